@@ -1,0 +1,128 @@
+"""The Python face of the kernel: :class:`Simulator` and its preallocated :class:`StepOutput`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from phev_marl.sim import kernel as _k
+from phev_marl.sim.params import Vehicle
+
+
+class StepOutput:
+    """Per-step outputs for N vehicles; each field is a read-only view of shape (N,).
+
+    Fields are listed in :data:`phev_marl.sim.kernel.FIELDS` (units in the names), e.g.
+    ``out.fuel_rate_g_per_s``, ``out.soc``, ``out.mode``, ``out.clamp_flags``.
+
+    Example:
+        >>> from phev_marl.sim import Simulator
+        >>> sim = Simulator()
+        >>> out = sim.step(10.0, 0.5, [0.0], [1.0], [0.5])
+        >>> int(out.mode[0])  # EV: MG2 covers the demand
+        0
+    """
+
+    __slots__ = ("buffer", "n")
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self.buffer = np.zeros((_k.N_FIELDS, self.n), dtype=np.float64)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        try:
+            row = _k.FIELD_INDEX[name]
+        except KeyError:
+            raise AttributeError(f"StepOutput has no field {name!r}; fields: {', '.join(_k.FIELDS)}") from None
+        view = self.buffer[row]
+        view.flags.writeable = False
+        return view
+
+    def as_dict(self, i: int | None = None) -> dict[str, np.ndarray | float]:
+        """All fields for all vehicles, or floats for vehicle ``i``."""
+        if i is None:
+            return {name: self.buffer[k].copy() for k, name in enumerate(_k.FIELDS)}
+        return {name: float(self.buffer[k, i]) for k, name in enumerate(_k.FIELDS)}
+
+
+def _as_array(name: str, value, n: int | None) -> np.ndarray:
+    arr = np.ascontiguousarray(np.atleast_1d(np.asarray(value, dtype=np.float64)))
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be a scalar or a 1-D array of shape (N,), got shape {arr.shape}.")
+    if n is not None and arr.size not in (1, n):
+        raise ValueError(f"{name} has {arr.size} values, expected {n} (one per vehicle) or 1.")
+    if not _k.all_finite(arr):
+        raise ValueError(f"{name} contains NaN or inf: {arr[~np.isfinite(arr)][:3]}.")
+    return arr
+
+
+class Simulator:
+    """Batched one-step simulator of a multi-mode PHEV; all controllers share it.
+
+    Args:
+        vehicle: a :class:`~phev_marl.sim.params.Vehicle`; the shipped reference car if None.
+
+    Example:
+        >>> from phev_marl.sim import Simulator
+        >>> sim = Simulator()
+        >>> out = sim.step(speed_mps=[20.0, 20.0], accel_mps2=[0.0, 0.0],
+        ...                u_mg1=[0.0, 0.5], u_mg2=[1.0, 1.0], soc=[0.3, 0.3])
+        >>> [int(m) for m in out.mode]  # EV, then series with MG1 generating
+        [0, 1]
+    """
+
+    def __init__(self, vehicle: Vehicle | None = None) -> None:
+        if vehicle is None:
+            from phev_marl.sim.vehicle import load_vehicle
+
+            vehicle = load_vehicle()
+        if not isinstance(vehicle, Vehicle):
+            raise ValueError(f"vehicle must be a phev_marl.sim.Vehicle, got {type(vehicle).__name__}.")
+        self.vehicle = vehicle
+        self.kp = _k.kernel_params(vehicle)
+
+    def wheel_demand(self, step_speed_mps: np.ndarray, accel_mps2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Demanded wheel torque [N m] and power [W] for arrays of step speeds and accelerations."""
+        v = np.ascontiguousarray(step_speed_mps, dtype=np.float64)
+        a = np.ascontiguousarray(accel_mps2, dtype=np.float64)
+        t, p = np.empty_like(v), np.empty_like(v)
+        _k.wheel_demand(self.kp.sc, v, a, t, p)
+        return t, p
+
+    def step(self, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out: StepOutput | None = None,
+             check: bool = True) -> StepOutput:
+        """Advance N vehicles by one ``dt_s`` step.
+
+        Args:
+            speed_mps: step (mean) speed, shape (N,) or (1,) shared by all.
+            accel_mps2: step acceleration, same shape as ``speed_mps``.
+            u_mg1, u_mg2: commands in [-1, 1] (clipped), shape (N,).
+            soc: state of charge at the start of the step, shape (N,), inside the SoC window.
+            out: a preallocated :class:`StepOutput` of size N to fill (allocated if None).
+            check: validate shapes, finiteness and the SoC window (the hot paths pass False).
+        """
+        if check:
+            s = _as_array("soc", soc, None)
+            n = s.size
+            bat = self.vehicle.battery
+            if np.any(s < bat.soc_min) or np.any(s > bat.soc_max):
+                raise ValueError(
+                    f"soc must lie in the window [{bat.soc_min}, {bat.soc_max}], got {s[(s < bat.soc_min) | (s > bat.soc_max)][:3]}."
+                )
+            v = _as_array("speed_mps", speed_mps, n)
+            a = _as_array("accel_mps2", accel_mps2, n)
+            if v.size != a.size:
+                raise ValueError(f"speed_mps and accel_mps2 must have the same size, got {v.size} and {a.size}.")
+            if np.any(v < 0):
+                raise ValueError("speed_mps must be >= 0.")
+            u1 = np.broadcast_to(_as_array("u_mg1", u_mg1, n), (n,)).copy()
+            u2 = np.broadcast_to(_as_array("u_mg2", u_mg2, n), (n,)).copy()
+            if out is None:
+                out = StepOutput(n)
+            elif out.n != n:
+                raise ValueError(f"out has room for {out.n} vehicles, expected {n}.")
+        else:
+            v, a, u1, u2, s = speed_mps, accel_mps2, u_mg1, u_mg2, soc
+            if out is None:
+                out = StepOutput(s.size)
+        _k.step_batch(self.kp, v, a, u1, u2, s, out.buffer)
+        return out

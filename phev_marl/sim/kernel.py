@@ -1,0 +1,521 @@
+"""The one physics kernel: a quasi-static 1 s step of the multi-mode PHEV, per vehicle, compiled by numba.
+
+Every controller, environment, ECMS and DP run through :func:`step_batch`; no other module carries
+physics. One vehicle is one column of the output buffer ``out`` of shape ``(N_FIELDS, N)``; the batched
+loop calls the same scalar function for every column, so a batch of N equals N single runs bit for bit.
+
+Sub-steps, in order (docs/model.md explains each):
+
+1. ``_road_load``: wheel force from the cycle's step speed and acceleration (eq. 1-3).
+2. ``_operating_point``: actions -> MG2 torque, clutch/parallel split (eq. 20), series generation on the
+   engine's optimal line, machine limits, MG2 top-up, friction brakes, shortfall; engine fuel (eq. 7),
+   machine losses (eq. 8-9, as loss maps), battery terminal power (eq. 10).
+3. ``_limit_battery``: the battery power caps and the SoC window, enforced by raising engine generation,
+   then capping MG2 (the engine or the friction brakes take over).
+4. ``_battery``: Rint current, internal power, ohmic loss and the next SoC.
+
+Nothing is allocated per step: the caller passes the output buffer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+from numba import njit, prange
+
+# Output rows, in order.  Units are in the names; mode is 0 = EV, 1 = series, 2 = parallel.
+FIELDS: tuple[str, ...] = (
+    "t_dem_nm",               # wheel torque demanded by the cycle
+    "p_dem_w",                # wheel power demanded
+    "wheel_speed_rad_per_s",
+    "t_wheel_nm",             # wheel torque delivered (powertrain + friction brake)
+    "p_wheel_w",              # wheel power delivered
+    "shortfall_nm",           # demanded minus delivered wheel torque (>= 0), 0 when the cycle is followed
+    "t_brake_nm",             # friction brake torque at the wheel (<= 0)
+    "p_brake_w",              # friction brake dissipation (>= 0)
+    "mode",
+    "clutch_closed",
+    "t_gb_nm",                # eq. 20: engine-shaft torque asked of the clutch path
+    "eng_speed_rad_per_s",
+    "eng_torque_nm",
+    "fuel_rate_g_per_s",
+    "p_eng_w",                # engine mechanical power
+    "p_fuel_w",               # fuel chemical power (fuel rate x LHV)
+    "loss_eng_w",             # eq. 6
+    "mg1_speed_rad_per_s",
+    "mg1_torque_nm",          # MG1 load torque on its shaft: > 0 generating, < 0 assisting
+    "p_mg1_elec_w",           # electric power drawn by MG1 (< 0 when generating)
+    "loss_mg1_w",
+    "mg2_speed_rad_per_s",
+    "mg2_torque_nm",          # > 0 motoring, < 0 regenerating
+    "p_mg2_elec_w",           # electric power drawn by MG2
+    "loss_mg2_w",
+    "p_aux_w",
+    "p_batt_w",               # battery terminal power, > 0 discharging (eq. 10)
+    "batt_current_a",
+    "p_batt_internal_w",      # open-circuit voltage x current: chemical power leaving the cells
+    "loss_batt_w",            # R I^2
+    "soc",                    # SoC after the step
+    "p_loss_w",               # the paper's P_loss = Loss_eng + Loss_batt (eq. 6)
+    "u_mg1_applied",          # the MG1 command after feasibility (differs from the action if clamped)
+    "mg2_cap",                # fraction of MG2's torque limit the battery limits allowed (1 = none)
+    "clamp_flags",            # bit mask, see CLAMP_BITS
+)
+N_FIELDS = len(FIELDS)
+FIELD_INDEX = {name: k for k, name in enumerate(FIELDS)}
+# Compile-time constants for numba: F_T_DEM_NM = 0, ...
+for _k, _name in enumerate(FIELDS):
+    globals()["F_" + _name.upper()] = _k
+
+MODE_EV, MODE_SERIES, MODE_PARALLEL = 0, 1, 2
+MODE_NAMES = ("ev", "series", "parallel")
+
+CLAMP_BITS = {
+    "mg2_torque": 1,        # MG2 torque limited by its curve
+    "clutch_blocked": 2,    # parallel needed but engine speed outside its window; MG2 took over
+    "engine_torque": 4,     # engine torque limited (WOT or >= 0)
+    "mg1_torque": 8,        # MG1 torque limited
+    "series_power": 16,     # series power request above the engine/MG1 capability
+    "battery_power": 32,    # battery power cap
+    "soc_window": 64,       # SoC window would have been left
+    "map_range": 128,       # a map was read outside its grid (clamped to the edge)
+    "shortfall": 256,       # the cycle was not followed
+}
+B_MG2, B_CLUTCH, B_ENG, B_MG1, B_SERIES, B_BATT, B_SOC, B_MAP, B_SHORT = (
+    1, 2, 4, 8, 16, 32, 64, 128, 256)
+
+# Scalar parameter vector layout.
+SCALARS: tuple[str, ...] = (
+    "mass_eff_kg", "wheel_radius_m", "f0_n", "f1_n_per_mps", "f2_n_per_mps2",
+    "i1", "i2", "r1", "lhv_j_per_g",
+    "eng_min_speed", "eng_max_speed", "series_max_power_w", "mg1_rated_power_w",
+    "ocv_v", "r_ohm", "capacity_c", "soc_min", "soc_max",
+    "p_dis_max_w", "p_chg_max_w", "p_aux_w", "dt_s",
+)
+for _k, _name in enumerate(SCALARS):
+    globals()["S_" + _name.upper()] = _k
+
+KernelParams = namedtuple(
+    "KernelParams",
+    [
+        "sc",
+        "eng_fuel_x", "eng_fuel_y", "eng_fuel_z", "eng_tmax_x", "eng_tmax_y", "ool_x", "ool_y",
+        "mg1_loss_x", "mg1_loss_y", "mg1_loss_z", "mg1_tmax_x", "mg1_tmax_y",
+        "mg2_loss_x", "mg2_loss_y", "mg2_loss_z", "mg2_tmax_x", "mg2_tmax_y",
+    ],
+)
+
+_BISECT_ITERS = 48
+_SOC_MARGIN = 1e-12
+
+
+def kernel_params(vehicle) -> KernelParams:
+    """Flatten a :class:`~phev_marl.sim.params.Vehicle` into the arrays the kernel reads."""
+    b, d, e, bat = vehicle.body, vehicle.driveline, vehicle.engine, vehicle.battery
+    f0, f1, f2 = b.road_load_coefficients
+    values = {
+        "mass_eff_kg": b.effective_mass_kg, "wheel_radius_m": b.wheel_radius_m,
+        "f0_n": f0, "f1_n_per_mps": f1, "f2_n_per_mps2": f2,
+        "i1": d.engine_to_wheel_ratio, "i2": d.mg2_to_wheel_ratio, "r1": d.mg1_to_engine_ratio,
+        "lhv_j_per_g": e.fuel_lhv_j_per_g,
+        "eng_min_speed": e.min_speed_rad_per_s, "eng_max_speed": e.max_speed_rad_per_s,
+        "series_max_power_w": e.max_series_power_w, "mg1_rated_power_w": vehicle.mg1.rated_power_w,
+        "ocv_v": bat.open_circuit_voltage_v, "r_ohm": bat.internal_resistance_ohm,
+        "capacity_c": bat.capacity_c, "soc_min": bat.soc_min, "soc_max": bat.soc_max,
+        "p_dis_max_w": bat.max_discharge_power_w, "p_chg_max_w": bat.max_charge_power_w,
+        "p_aux_w": bat.aux_power_w, "dt_s": vehicle.dt_s,
+    }
+    sc = np.array([values[name] for name in SCALARS], dtype=np.float64)
+    m1, m2 = vehicle.mg1, vehicle.mg2
+    return KernelParams(
+        sc,
+        e.fuel_map.x, e.fuel_map.y, e.fuel_map.z, e.max_torque.x, e.max_torque.y,
+        e.optimal_line.x, e.optimal_line.y,
+        m1.loss_map.x, m1.loss_map.y, m1.loss_map.z, m1.max_torque.x, m1.max_torque.y,
+        m2.loss_map.x, m2.loss_map.y, m2.loss_map.z, m2.max_torque.x, m2.max_torque.y,
+    )
+
+
+# --------------------------------------------------------------------------------------------- lookups
+@njit(cache=True)
+def interp1(x, y, q):
+    """Linear interpolation on a strictly increasing axis; clamps outside and says so."""
+    n = x.size
+    if q <= x[0]:
+        return y[0], q < x[0]
+    if q >= x[n - 1]:
+        return y[n - 1], q > x[n - 1]
+    j = np.searchsorted(x, q, side="right") - 1
+    t = (q - x[j]) / (x[j + 1] - x[j])
+    return y[j] + t * (y[j + 1] - y[j]), False
+
+
+@njit(cache=True)
+def interp2(x, y, z, qx, qy):
+    """Bilinear interpolation of z[len(x), len(y)]; clamps to the grid edge and says so."""
+    out = False
+    if qx < x[0]:
+        qx, out = x[0], True
+    elif qx > x[x.size - 1]:
+        qx, out = x[x.size - 1], True
+    if qy < y[0]:
+        qy, out = y[0], True
+    elif qy > y[y.size - 1]:
+        qy, out = y[y.size - 1], True
+    i = min(max(np.searchsorted(x, qx, side="right") - 1, 0), x.size - 2)
+    j = min(max(np.searchsorted(y, qy, side="right") - 1, 0), y.size - 2)
+    tx = (qx - x[i]) / (x[i + 1] - x[i])
+    ty = (qy - y[j]) / (y[j + 1] - y[j])
+    z0 = z[i, j] + ty * (z[i, j + 1] - z[i, j])
+    z1 = z[i + 1, j] + ty * (z[i + 1, j + 1] - z[i + 1, j])
+    return z0 + tx * (z1 - z0), out
+
+
+@njit(cache=True)
+def interp2_many(x, y, z, qx, qy, result):
+    for k in range(qx.size):
+        result[k] = interp2(x, y, z, qx[k], qy[k])[0]
+
+
+@njit(cache=True)
+def _machine_tmax(tx, ty, speed):
+    """Torque limit at |speed|; zero beyond the machine's maximum speed."""
+    s = abs(speed)
+    if s > tx[tx.size - 1]:
+        return 0.0, True
+    return interp1(tx, ty, s)[0], False
+
+
+@njit(cache=True)
+def _machine_loss(lx, ly, lz, speed, torque):
+    if speed == 0.0 and torque == 0.0:
+        return 0.0, False
+    return interp2(lx, ly, lz, abs(speed), abs(torque))
+
+
+# ------------------------------------------------------------------------------------------- sub-steps
+@njit(cache=True)
+def _road_load(sc, speed_mps, accel_mps2):
+    """Wheel force [N] (eq. 1); a stopped vehicle (step speed 0) feels no road load."""
+    inertial = sc[S_MASS_EFF_KG] * accel_mps2
+    if speed_mps <= 0.0:
+        return inertial
+    return sc[S_F0_N] + sc[S_F1_N_PER_MPS] * speed_mps + sc[S_F2_N_PER_MPS2] * speed_mps * speed_mps + inertial
+
+
+@njit(cache=True)
+def wheel_demand(sc, speed_mps, accel_mps2, t_dem_nm, p_dem_w):
+    """Demanded wheel torque and power for arrays of step speeds and accelerations."""
+    for k in range(speed_mps.size):
+        f = _road_load(sc, speed_mps[k], accel_mps2[k])
+        t_dem_nm[k] = f * sc[S_WHEEL_RADIUS_M]
+        p_dem_w[k] = f * speed_mps[k]
+
+
+@njit(cache=True)
+def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
+    """Map the two commands to a feasible operating point; write it to column i; return P_batt [W]."""
+    sc = kp.sc
+    i1 = sc[S_I1]
+    i2 = sc[S_I2]
+    r1 = sc[S_R1]
+    flags = 0
+
+    # MG2 (traction): u2 is a fraction of the speed-dependent torque limit (eq. 21).
+    w2 = i2 * w_wheel
+    t2max, beyond = _machine_tmax(kp.mg2_tmax_x, kp.mg2_tmax_y, w2)
+    if beyond:
+        flags |= B_MAP
+    t2lim = c2 * t2max
+    t_brake = 0.0
+    shaft = 0.0          # torque passed through the closed clutch, engine-shaft side
+    t_gb = 0.0
+    w_e = 0.0
+    t_eng = 0.0
+    t1e = 0.0            # MG1 load referred to the engine shaft
+    mode = MODE_EV
+    clutch = 0.0
+    if t_dem <= 0.0:
+        # Braking or standing: MG2 regenerates up to its limit, friction brakes take the rest.
+        t2 = max(t_dem / i2, -t2lim)
+        t_gb_wheel = 0.0
+    else:
+        t2 = u2 * t2max
+        if t2 > t_dem / i2:
+            t2 = t_dem / i2          # MG2 alone covers the demand: never deliver more than asked
+        if t2 > t2lim:
+            t2 = t2lim
+            flags |= B_MG2
+        elif t2 < -t2lim:
+            t2 = -t2lim
+            flags |= B_MG2
+        t_gb_wheel = t_dem - i2 * t2
+
+    if t_gb_wheel > 0.0:
+        # Eq. 20: what MG2 leaves of the demand must come through the clutch (parallel mode).
+        w_clutch = i1 * w_wheel
+        deficit = t_gb_wheel
+        if w_clutch >= sc[S_ENG_MIN_SPEED] and w_clutch <= sc[S_ENG_MAX_SPEED]:
+            mode = MODE_PARALLEL
+            clutch = 1.0
+            w_e = w_clutch
+            t_gb = t_gb_wheel / i1
+            temax = interp1(kp.eng_tmax_x, kp.eng_tmax_y, w_e)[0]
+            t1m, beyond = _machine_tmax(kp.mg1_tmax_x, kp.mg1_tmax_y, r1 * w_e)
+            t1m_e = r1 * t1m
+            lo = max(0.0, t_gb - t1m_e)
+            hi = min(temax, t_gb + t1m_e)
+            if lo > hi:
+                t_eng = temax
+                t1e = -t1m_e
+                flags |= B_ENG | B_MG1
+            else:
+                t_eng = t_gb + u1 * t1m_e
+                if t_eng < lo:
+                    t_eng = lo
+                    flags |= B_MG1 if t_gb - t1m_e > 0.0 else B_ENG
+                elif t_eng > hi:
+                    t_eng = hi
+                    flags |= B_ENG if temax < t_gb + t1m_e else B_MG1
+                t1e = t_eng - t_gb
+            shaft = t_eng - t1e
+            deficit = t_gb_wheel - i1 * shaft
+        else:
+            flags |= B_CLUTCH
+        if deficit > 1e-12 * max(1.0, t_dem):
+            # MG2 tops up what the engine path could not give.
+            t2_new = min(t2 + deficit / i2, t2lim)
+            if t2_new > t2:
+                t2 = t2_new
+                flags |= B_MG2
+            if t_dem - (i2 * t2 + i1 * shaft) > 1e-9 * max(1.0, t_dem):
+                flags |= B_SHORT
+    else:
+        t_brake = t_dem - i2 * t2     # <= 0 when braking, 0 otherwise
+
+    if mode != MODE_PARALLEL and u1 > 0.0:
+        # Series: MG1 generates u1 x its rated power; the engine runs on its optimal line.
+        p_gen = u1 * sc[S_MG1_RATED_POWER_W]
+        if p_gen > sc[S_SERIES_MAX_POWER_W]:
+            p_gen = sc[S_SERIES_MAX_POWER_W]
+            flags |= B_SERIES
+        w_e = interp1(kp.ool_x, kp.ool_y, p_gen)[0]
+        t1m, beyond = _machine_tmax(kp.mg1_tmax_x, kp.mg1_tmax_y, r1 * w_e)
+        tcap = min(interp1(kp.eng_tmax_x, kp.eng_tmax_y, w_e)[0], r1 * t1m)
+        t_eng = p_gen / w_e
+        if t_eng > tcap:
+            t_eng = tcap
+            flags |= B_SERIES
+        t1e = t_eng
+        mode = MODE_SERIES
+
+    # Engine (eq. 6-7).
+    if mode != MODE_EV:
+        fuel, outside = interp2(kp.eng_fuel_x, kp.eng_fuel_y, kp.eng_fuel_z, w_e, t_eng)
+        if outside:
+            flags |= B_MAP
+    else:
+        fuel = 0.0
+    p_eng = t_eng * w_e
+    p_fuel = fuel * sc[S_LHV_J_PER_G]
+
+    # MG1 and MG2 (eq. 8-9 as symmetric loss maps): electric = mechanical output + loss.
+    w1 = r1 * w_e
+    t1 = t1e / r1
+    loss1, outside = _machine_loss(kp.mg1_loss_x, kp.mg1_loss_y, kp.mg1_loss_z, w1, t1)
+    if outside:
+        flags |= B_MAP
+    p1e = -t1 * w1 + loss1
+    loss2, outside = _machine_loss(kp.mg2_loss_x, kp.mg2_loss_y, kp.mg2_loss_z, w2, t2)
+    if outside:
+        flags |= B_MAP
+    p2e = t2 * w2 + loss2
+    p_batt = p1e + p2e + sc[S_P_AUX_W]
+
+    t_wheel = i2 * t2 + i1 * shaft + t_brake
+    out[F_T_DEM_NM, i] = t_dem
+    out[F_P_DEM_W, i] = t_dem * w_wheel
+    out[F_WHEEL_SPEED_RAD_PER_S, i] = w_wheel
+    out[F_T_WHEEL_NM, i] = t_wheel
+    out[F_P_WHEEL_W, i] = t_wheel * w_wheel
+    out[F_SHORTFALL_NM, i] = max(0.0, t_dem - t_wheel)
+    out[F_T_BRAKE_NM, i] = t_brake
+    out[F_P_BRAKE_W, i] = -t_brake * w_wheel
+    out[F_MODE, i] = mode
+    out[F_CLUTCH_CLOSED, i] = clutch
+    out[F_T_GB_NM, i] = t_gb
+    out[F_ENG_SPEED_RAD_PER_S, i] = w_e
+    out[F_ENG_TORQUE_NM, i] = t_eng
+    out[F_FUEL_RATE_G_PER_S, i] = fuel
+    out[F_P_ENG_W, i] = p_eng
+    out[F_P_FUEL_W, i] = p_fuel
+    out[F_LOSS_ENG_W, i] = p_fuel - p_eng
+    out[F_MG1_SPEED_RAD_PER_S, i] = w1
+    out[F_MG1_TORQUE_NM, i] = t1
+    out[F_P_MG1_ELEC_W, i] = p1e
+    out[F_LOSS_MG1_W, i] = loss1
+    out[F_MG2_SPEED_RAD_PER_S, i] = w2
+    out[F_MG2_TORQUE_NM, i] = t2
+    out[F_P_MG2_ELEC_W, i] = p2e
+    out[F_LOSS_MG2_W, i] = loss2
+    out[F_P_AUX_W, i] = sc[S_P_AUX_W]
+    out[F_P_BATT_W, i] = p_batt
+    out[F_U_MG1_APPLIED, i] = u1
+    out[F_MG2_CAP, i] = c2
+    out[F_CLAMP_FLAGS, i] = flags
+    return p_batt
+
+
+@njit(cache=True)
+def _rint_power(sc, current_a):
+    """Terminal power [W] of the Rint battery at a current (> 0 discharging)."""
+    return sc[S_OCV_V] * current_a - sc[S_R_OHM] * current_a * current_a
+
+
+@njit(cache=True)
+def _power_limits(sc, soc):
+    """(max discharge, max charge) terminal power [W], from the caps and the SoC window."""
+    q = sc[S_CAPACITY_C] / sc[S_DT_S]
+    i_dis = max(0.0, (soc - sc[S_SOC_MIN]) * q - _SOC_MARGIN * q)
+    i_chg = max(0.0, (sc[S_SOC_MAX] - soc) * q - _SOC_MARGIN * q)
+    i_peak = sc[S_OCV_V] / (2.0 * sc[S_R_OHM])
+    p_dis_soc = _rint_power(sc, min(i_dis, i_peak))
+    p_chg_soc = -_rint_power(sc, -i_chg)
+    return min(sc[S_P_DIS_MAX_W], p_dis_soc), min(sc[S_P_CHG_MAX_W], p_chg_soc), p_dis_soc < sc[S_P_DIS_MAX_W], p_chg_soc < sc[S_P_CHG_MAX_W]
+
+
+@njit(cache=True)
+def _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i):
+    """Keep the battery inside its power caps and SoC window; the engine or brakes take over."""
+    p = _operating_point(kp, t_dem, w_wheel, u1, u2, 1.0, out, i)
+    p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(kp.sc, soc)
+    extra = 0
+    if p > p_dis:
+        extra = B_SOC if soc_bound_dis else B_BATT
+        if _operating_point(kp, t_dem, w_wheel, 1.0, u2, 1.0, out, i) <= p_dis:
+            lo, hi = u1, 1.0                        # lo infeasible, hi feasible
+            for _ in range(_BISECT_ITERS):
+                mid = 0.5 * (lo + hi)
+                if _operating_point(kp, t_dem, w_wheel, mid, u2, 1.0, out, i) <= p_dis:
+                    hi = mid
+                else:
+                    lo = mid
+            _operating_point(kp, t_dem, w_wheel, hi, u2, 1.0, out, i)
+        else:
+            lo, hi = 1.0, 0.0                       # MG2 cap: lo infeasible, hi feasible
+            if _operating_point(kp, t_dem, w_wheel, 1.0, u2, 0.0, out, i) <= p_dis:
+                for _ in range(_BISECT_ITERS):
+                    mid = 0.5 * (lo + hi)
+                    if _operating_point(kp, t_dem, w_wheel, 1.0, u2, mid, out, i) <= p_dis:
+                        hi = mid
+                    else:
+                        lo = mid
+            _operating_point(kp, t_dem, w_wheel, 1.0, u2, hi, out, i)
+    elif p < -p_chg:
+        extra = B_SOC if soc_bound_chg else B_BATT
+        u_floor = min(u1, 0.0)
+        if _operating_point(kp, t_dem, w_wheel, u_floor, u2, 1.0, out, i) >= -p_chg:
+            lo, hi = u1, u_floor
+            for _ in range(_BISECT_ITERS):
+                mid = 0.5 * (lo + hi)
+                if _operating_point(kp, t_dem, w_wheel, mid, u2, 1.0, out, i) >= -p_chg:
+                    hi = mid
+                else:
+                    lo = mid
+            _operating_point(kp, t_dem, w_wheel, hi, u2, 1.0, out, i)
+        else:
+            lo, hi = 1.0, 0.0
+            if _operating_point(kp, t_dem, w_wheel, u_floor, u2, 0.0, out, i) >= -p_chg:
+                for _ in range(_BISECT_ITERS):
+                    mid = 0.5 * (lo + hi)
+                    if _operating_point(kp, t_dem, w_wheel, u_floor, u2, mid, out, i) >= -p_chg:
+                        hi = mid
+                    else:
+                        lo = mid
+            _operating_point(kp, t_dem, w_wheel, u_floor, u2, hi, out, i)
+    if extra:
+        out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | extra
+    return out[F_P_BATT_W, i]
+
+
+@njit(cache=True)
+def _battery(sc, p_batt, soc, out, i):
+    """Rint battery (eq. 10): current, internal power, ohmic loss and the next SoC."""
+    u = sc[S_OCV_V]
+    r = sc[S_R_OHM]
+    disc = u * u - 4.0 * r * p_batt
+    current = (u - math.sqrt(max(disc, 0.0))) / (2.0 * r)
+    out[F_BATT_CURRENT_A, i] = current
+    out[F_P_BATT_INTERNAL_W, i] = u * current
+    out[F_LOSS_BATT_W, i] = r * current * current
+    out[F_SOC, i] = soc - current * sc[S_DT_S] / sc[S_CAPACITY_C]
+    out[F_P_LOSS_W, i] = out[F_LOSS_ENG_W, i] + out[F_LOSS_BATT_W, i]
+
+
+@njit(cache=True)
+def _step_one(kp, speed_mps, accel_mps2, u1, u2, soc, out, i):
+    sc = kp.sc
+    force = _road_load(sc, speed_mps, accel_mps2)
+    t_dem = force * sc[S_WHEEL_RADIUS_M]
+    w_wheel = speed_mps / sc[S_WHEEL_RADIUS_M]
+    u1 = min(1.0, max(-1.0, u1))
+    u2 = min(1.0, max(-1.0, u2))
+    p_batt = _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i)
+    _battery(sc, p_batt, soc, out, i)
+
+
+@njit(cache=True)
+def _step_serial(kp, speed_mps, accel_mps2, u1, u2, soc, out):
+    n = soc.size
+    one_speed = speed_mps.size == 1
+    for i in range(n):
+        k = 0 if one_speed else i
+        _step_one(kp, speed_mps[k], accel_mps2[k], u1[i], u2[i], soc[i], out, i)
+
+
+@njit(cache=True, parallel=True)
+def _step_parallel(kp, speed_mps, accel_mps2, u1, u2, soc, out):
+    n = soc.size
+    one_speed = speed_mps.size == 1
+    for i in prange(n):
+        k = 0 if one_speed else i
+        _step_one(kp, speed_mps[k], accel_mps2[k], u1[i], u2[i], soc[i], out, i)
+
+
+PARALLEL_THRESHOLD = 2048
+
+
+def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) -> None:
+    """Advance N vehicles by one step, writing column i of ``out`` for vehicle i.
+
+    ``speed_mps`` and ``accel_mps2`` have shape (N,) or (1,) (one cycle point shared by all vehicles).
+    Commands are clipped to [-1, 1]. No validation here: see :class:`phev_marl.sim.Simulator`.
+    """
+    if soc.size >= PARALLEL_THRESHOLD:
+        _step_parallel(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+    else:
+        _step_serial(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+
+
+@njit(cache=True)
+def all_finite(a):
+    for k in range(a.size):
+        if not math.isfinite(a[k]):
+            return False
+    return True
+
+
+def best_charge_efficiency(vehicle) -> float:
+    """Max over series power of (battery internal charge power) / (fuel chemical power), by the kernel."""
+    kp = kernel_params(vehicle)
+    powers = np.linspace(0.05, 1.0, 96)
+    n = powers.size
+    out = np.zeros((N_FIELDS, n))
+    zeros = np.zeros(1)
+    soc = np.full(n, 0.5 * (vehicle.battery.soc_min + vehicle.battery.soc_max))
+    # Vehicle at rest (no road load), MG1 generating: every watt of fuel that ends in the cells.
+    step_batch(kp, zeros, zeros, powers, np.ones(n), soc, out)
+    gain = -out[F_P_BATT_INTERNAL_W] / np.maximum(out[F_P_FUEL_W], 1e-9)
+    return float(np.max(gain))

@@ -1,0 +1,275 @@
+"""Frozen, validated parameter sets of the multi-mode PHEV (SI units inside).
+
+Every dataclass validates itself when built; a bad value raises ``ValueError`` naming the field.
+Maps are stored on their (scaled) native grids with speeds in rad/s, torques in N m, powers in W.
+
+Example:
+    >>> from phev_marl.sim import load_vehicle
+    >>> veh = load_vehicle()
+    >>> round(veh.battery.energy_kwh, 2)
+    19.0
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+GRAVITY_MPS2 = 9.80665
+RPM_PER_RAD_PER_S = 60.0 / (2.0 * math.pi)
+
+
+def _positive(owner: str, name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{owner}.{name} must be a positive finite number, got {value!r}.")
+
+
+def _non_negative(owner: str, name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {value!r}.")
+
+
+def _frozen_array(owner: str, name: str, values: np.ndarray, ndim: int) -> np.ndarray:
+    arr = np.array(values, dtype=np.float64, copy=True)
+    if arr.ndim != ndim:
+        raise ValueError(f"{owner}.{name} must be {ndim}-D, got shape {arr.shape}.")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{owner}.{name} contains NaN or inf; fill or trim the map before building it.")
+    arr.setflags(write=False)
+    return arr
+
+
+def _axis(owner: str, name: str, values: np.ndarray) -> np.ndarray:
+    arr = _frozen_array(owner, name, values, 1)
+    if arr.size < 2 or not np.all(np.diff(arr) > 0):
+        raise ValueError(
+            f"{owner}.{name} must be strictly increasing with at least 2 points "
+            f"(a monotonic map axis), got {arr[:6]}..."
+        )
+    return arr
+
+
+@dataclass(frozen=True)
+class Curve1D:
+    """A piecewise-linear curve y(x) on a strictly increasing axis."""
+
+    x: np.ndarray
+    y: np.ndarray
+    name: str = "curve"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "x", _axis(self.name, "x", self.x))
+        object.__setattr__(self, "y", _frozen_array(self.name, "y", self.y, 1))
+        if self.y.shape != self.x.shape:
+            raise ValueError(f"{self.name}.y has shape {self.y.shape}, expected {self.x.shape} (same as x).")
+
+
+@dataclass(frozen=True)
+class Map2D:
+    """A bilinear map z(x, y) with z of shape (len(x), len(y))."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    name: str = "map"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "x", _axis(self.name, "x", self.x))
+        object.__setattr__(self, "y", _axis(self.name, "y", self.y))
+        object.__setattr__(self, "z", _frozen_array(self.name, "z", self.z, 2))
+        if self.z.shape != (self.x.size, self.y.size):
+            raise ValueError(
+                f"{self.name}.z has shape {self.z.shape}, expected {(self.x.size, self.y.size)} (len(x), len(y))."
+            )
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Vehicle body and road load (paper eq. 1-3, or the EPA coast-down form)."""
+
+    mass_kg: float
+    wheel_radius_m: float
+    rotating_mass_factor: float = 0.0
+    road_load_model: Literal["coastdown", "physical"] = "coastdown"
+    coastdown_a_n: float = 0.0
+    coastdown_b_n_per_mps: float = 0.0
+    coastdown_c_n_per_mps2: float = 0.0
+    rolling_resistance_coeff: float = 0.0
+    drag_area_m2: float = 0.0
+    air_density_kg_per_m3: float = 1.2
+    grade_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        _positive("body", "mass_kg", self.mass_kg)
+        _positive("body", "wheel_radius_m", self.wheel_radius_m)
+        for name in ("rotating_mass_factor", "coastdown_a_n", "coastdown_b_n_per_mps", "coastdown_c_n_per_mps2",
+                     "rolling_resistance_coeff", "drag_area_m2", "air_density_kg_per_m3"):
+            _non_negative("body", name, getattr(self, name))
+        if self.road_load_model not in ("coastdown", "physical"):
+            raise ValueError(f"body.road_load_model must be 'coastdown' or 'physical', got {self.road_load_model!r}.")
+        if not (isinstance(self.grade_rad, (int, float)) and abs(self.grade_rad) < 0.5):
+            raise ValueError(f"body.grade_rad must be a number with |grade| < 0.5 rad, got {self.grade_rad!r}.")
+
+    @property
+    def effective_mass_kg(self) -> float:
+        return self.mass_kg * (1.0 + self.rotating_mass_factor)
+
+    @property
+    def road_load_coefficients(self) -> tuple[float, float, float]:
+        """(F0 [N], F1 [N/(m/s)], F2 [N/(m/s)^2]) of the road load at constant speed, grade included."""
+        slope_n = self.mass_kg * GRAVITY_MPS2 * math.sin(self.grade_rad)
+        if self.road_load_model == "coastdown":
+            return (self.coastdown_a_n + slope_n, self.coastdown_b_n_per_mps, self.coastdown_c_n_per_mps2)
+        rolling_n = self.mass_kg * GRAVITY_MPS2 * self.rolling_resistance_coeff * math.cos(self.grade_rad)
+        return (rolling_n + slope_n, 0.0, 0.5 * self.air_density_kg_per_m3 * self.drag_area_m2)
+
+
+@dataclass(frozen=True)
+class DrivelineParams:
+    """Fixed ratios: engine->wheel through the clutch (i1), MG2->wheel (i2), MG1 speed / engine speed."""
+
+    engine_to_wheel_ratio: float
+    mg2_to_wheel_ratio: float
+    mg1_to_engine_ratio: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("engine_to_wheel_ratio", "mg2_to_wheel_ratio", "mg1_to_engine_ratio"):
+            _positive("driveline", name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class EngineParams:
+    """Engine: fuel-rate map (g/s over rad/s x N m), wide-open-throttle curve, speed window, OOL.
+
+    ``optimal_line`` maps mechanical power [W] to the speed [rad/s] of least fuel rate for that power,
+    within the engine torque limit and MG1's torque limit (series mode runs on it).
+    """
+
+    fuel_map: Map2D
+    max_torque: Curve1D
+    optimal_line: Curve1D
+    fuel_lhv_j_per_g: float
+    fuel_density_kg_per_l: float
+
+    def __post_init__(self) -> None:
+        _positive("engine", "fuel_lhv_j_per_g", self.fuel_lhv_j_per_g)
+        _positive("engine", "fuel_density_kg_per_l", self.fuel_density_kg_per_l)
+        if np.any(self.fuel_map.z < 0):
+            raise ValueError("engine.fuel_map has negative fuel rates.")
+        if np.any(self.max_torque.y <= 0):
+            raise ValueError("engine.max_torque must be positive over its whole speed axis.")
+
+    @property
+    def min_speed_rad_per_s(self) -> float:
+        return float(self.max_torque.x[0])
+
+    @property
+    def max_speed_rad_per_s(self) -> float:
+        return float(self.max_torque.x[-1])
+
+    @property
+    def max_series_power_w(self) -> float:
+        return float(self.optimal_line.x[-1])
+
+
+@dataclass(frozen=True)
+class MachineParams:
+    """An electric machine with inverter: loss map [W] over (rad/s, |N m|) and a max-torque curve.
+
+    Losses are symmetric in torque sign (motoring and generating), the standard quasi-static assumption;
+    electric power = mechanical output power + loss.
+    """
+
+    name: str
+    loss_map: Map2D
+    max_torque: Curve1D
+    rated_power_w: float
+
+    def __post_init__(self) -> None:
+        _positive(self.name, "rated_power_w", self.rated_power_w)
+        if np.any(self.loss_map.z < 0):
+            raise ValueError(f"{self.name}.loss_map has negative losses.")
+        if np.any(self.max_torque.y < 0):
+            raise ValueError(f"{self.name}.max_torque must be >= 0.")
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    """Rint battery (paper eq. 10) with a usable SoC window and power caps."""
+
+    open_circuit_voltage_v: float
+    internal_resistance_ohm: float
+    capacity_ah: float
+    soc_min: float
+    soc_max: float
+    max_discharge_power_w: float
+    max_charge_power_w: float
+    aux_power_w: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("open_circuit_voltage_v", "internal_resistance_ohm", "capacity_ah",
+                     "max_discharge_power_w", "max_charge_power_w"):
+            _positive("battery", name, getattr(self, name))
+        _non_negative("battery", "aux_power_w", self.aux_power_w)
+        if not (0.0 < self.soc_min < self.soc_max < 1.0):
+            raise ValueError(
+                f"battery SoC window must satisfy 0 < soc_min < soc_max < 1, got soc_min={self.soc_min!r}, "
+                f"soc_max={self.soc_max!r}."
+            )
+        if self.max_discharge_power_w >= 0.999 * self.rint_max_power_w:
+            raise ValueError(
+                f"battery.max_discharge_power_w ({self.max_discharge_power_w:.0f} W) must be below the Rint "
+                f"limit U^2/(4R) = {self.rint_max_power_w:.0f} W."
+            )
+
+    @property
+    def rint_max_power_w(self) -> float:
+        return self.open_circuit_voltage_v**2 / (4.0 * self.internal_resistance_ohm)
+
+    @property
+    def capacity_c(self) -> float:
+        return self.capacity_ah * 3600.0
+
+    @property
+    def energy_kwh(self) -> float:
+        return self.capacity_ah * self.open_circuit_voltage_v / 1000.0
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A complete multi-mode PHEV: body, driveline, engine, MG1, MG2 and battery."""
+
+    name: str
+    body: BodyParams
+    driveline: DrivelineParams
+    engine: EngineParams
+    mg1: MachineParams
+    mg2: MachineParams
+    battery: BatteryParams
+    dt_s: float = 1.0
+    provenance: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        _positive("vehicle", "dt_s", self.dt_s)
+        for part, cls in (("body", BodyParams), ("driveline", DrivelineParams), ("engine", EngineParams),
+                          ("mg1", MachineParams), ("mg2", MachineParams), ("battery", BatteryParams)):
+            if not isinstance(getattr(self, part), cls):
+                raise ValueError(f"vehicle.{part} must be a {cls.__name__}, got {type(getattr(self, part)).__name__}.")
+
+    @property
+    def charge_equivalent_efficiency(self) -> float:
+        """Fuel-to-battery efficiency used for SoC correction (docs/metrics.md).
+
+        The best efficiency at which the model can turn fuel into stored charge: series charging on the
+        engine's optimal line, through MG1 and the battery's internal resistance, maximised over power.
+        """
+        from phev_marl.sim.kernel import best_charge_efficiency  # local: avoid a cycle at import
+
+        return best_charge_efficiency(self)
+
+    @property
+    def max_vehicle_speed_mps(self) -> float:
+        return float(self.mg2.max_torque.x[-1]) / self.driveline.mg2_to_wheel_ratio * self.body.wheel_radius_m
