@@ -469,19 +469,17 @@ def _step_one(kp, speed_mps, accel_mps2, u1, u2, soc, out, i):
 @njit(cache=True)
 def _step_serial(kp, speed_mps, accel_mps2, u1, u2, soc, out):
     n = soc.size
-    one_speed = speed_mps.size == 1
+    stride = 0 if speed_mps.size == 1 else 1
     for i in range(n):
-        k = 0 if one_speed else i
-        _step_one(kp, speed_mps[k], accel_mps2[k], u1[i], u2[i], soc[i], out, i)
+        _step_one(kp, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
 
 
 @njit(cache=True, parallel=True)
 def _step_parallel(kp, speed_mps, accel_mps2, u1, u2, soc, out):
     n = soc.size
-    one_speed = speed_mps.size == 1
+    stride = 0 if speed_mps.size == 1 else 1
     for i in prange(n):
-        k = 0 if one_speed else i
-        _step_one(kp, speed_mps[k], accel_mps2[k], u1[i], u2[i], soc[i], out, i)
+        _step_one(kp, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
 
 
 PARALLEL_THRESHOLD = 2048

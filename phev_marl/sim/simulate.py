@@ -118,12 +118,18 @@ def energy_residual_w(fields: dict[str, np.ndarray]) -> np.ndarray:
     return src - sum(fields[k] for k in ENERGY_SINKS)
 
 
+def sequential_sum(x: np.ndarray) -> np.ndarray:
+    """Sum over steps (axis 0) in step order: the same float result for a batch, a single run or an env
+    that accumulates ``total += value`` every step (numpy's pairwise ``sum`` would differ by round-off)."""
+    return np.cumsum(x, axis=0)[-1]
+
+
 def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km: float, vehicle: Vehicle,
               dt_s: float) -> list[dict[str, float]]:
     """Summaries per vehicle from a trace of (T, N) arrays. Definitions: docs/metrics.md."""
     from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km
 
-    fuel_g = trace["fuel_rate_g_per_s"].sum(axis=0) * dt_s
+    fuel_g = sequential_sum(trace["fuel_rate_g_per_s"] * dt_s)
     soc_end = trace["soc"][-1]
     resid = energy_residual_w(trace)
     flags = trace["clamp_flags"].astype(np.int64)
@@ -143,18 +149,18 @@ def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km
             "soc_initial": float(initial_soc[i]),
             "soc_end": float(soc_end[i]),
             "soc_error_pct": float(abs(soc_end[i] - initial_soc[i]) / initial_soc[i] * 100.0),
-            "energy_residual_j": float(resid[:, i].sum() * dt_s),
+            "energy_residual_j": float(sequential_sum(resid[:, i]) * dt_s),
             "energy_residual_max_w": float(np.max(np.abs(resid[:, i]))),
             "clamp_count": int(np.count_nonzero(flags[:, i] & ~_k.B_MAP)),
             "map_range_count": int(np.count_nonzero(flags[:, i] & _k.B_MAP)),
             "shortfall_steps": int(np.count_nonzero(trace["shortfall_nm"][:, i] > 1e-6)),
-            "shortfall_energy_j": float(np.sum(np.maximum(trace["p_dem_w"][:, i] - trace["p_wheel_w"][:, i], 0.0)
-                                               * (trace["shortfall_nm"][:, i] > 1e-6)) * dt_s),
+            "shortfall_energy_j": float(sequential_sum(np.maximum(trace["p_dem_w"][:, i] - trace["p_wheel_w"][:, i],
+                                                                  0.0) * dt_s)),
             "engine_starts": int(starts[i]),
             "mode_share_ev": float(np.mean(mode[:, i] == _k.MODE_EV)),
             "mode_share_series": float(np.mean(mode[:, i] == _k.MODE_SERIES)),
             "mode_share_parallel": float(np.mean(mode[:, i] == _k.MODE_PARALLEL)),
-            "loss_total_j": float(trace["p_loss_w"][:, i].sum() * dt_s),
+            "loss_total_j": float(sequential_sum(trace["p_loss_w"][:, i] * dt_s)),
             "charge_equivalent_efficiency": float(eta),
         }
         for bit_name, bit in _k.CLAMP_BITS.items():

@@ -1,0 +1,55 @@
+"""``phev-marl`` console script: one dispatcher, each sub-command lives with its layer.
+
+Arguments after the sub-command are Hydra-style ``key=value`` overrides.
+
+    phev-marl simulate cycle=udds initial_soc=0.3
+    phev-marl train [overrides]          # TorchRL DDPG learners (phev_marl.train)
+    phev-marl evaluate run_dir=... cycle=wltc initial_soc=0.28
+    phev-marl compare methods=rule,ecms,aecms,dp cycles=udds,wltc out=DIR
+    phev-marl dp cycle=wltc initial_soc=0.28
+    phev-marl report sweep_dir=multirun/...
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "simulate": ("phev_marl.simulate_cli", "main", "drive a cycle with a simple controller and print the summary"),
+    "train": ("phev_marl.train.cli", "train_main", "train DDPG agents (Hydra overrides)"),
+    "evaluate": ("phev_marl.train.cli", "evaluate_main", "evaluate a trained run directory on a cycle"),
+    "compare": ("phev_marl.control.cli", "compare_main", "the comparison table (paper Table 8) with DP"),
+    "dp": ("phev_marl.control.cli", "dp_main", "dynamic-programming optimum for a cycle"),
+    "report": ("phev_marl.analysis.cli", "report_main", "aggregate a Hydra multirun sweep"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: phev-marl <command> [key=value ...]", "", "commands:"]
+    lines += [f"  {name:<10} {help_}" for name, (_, _, help_) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"phev-marl: unknown command {name!r}.\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module_name, func_name, _ = COMMANDS[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        print(f"phev-marl {name}: missing dependency {exc.name!r}; install the extra: pip install 'phev-marl[train]'",
+              file=sys.stderr)
+        return 2
+    result = getattr(module, func_name)(rest)
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""``phev-marl simulate``: drive a cycle with a simple controller and print the summary.
+
+    phev-marl simulate cycle=udds initial_soc=0.3 controller=thermostat
+"""
+
+from __future__ import annotations
+
+import sys
+
+from phev_marl import cycles
+from phev_marl.sim import ConstantController, ThermostatController, load_vehicle, simulate
+
+_KEYS = {"cycle": "wltc", "initial_soc": "0.28", "controller": "thermostat", "vehicle": "immd_phev"}
+
+
+def parse_overrides(argv: list[str], defaults: dict[str, str]) -> dict[str, str]:
+    """``key=value`` arguments over ``defaults``; an unknown key or a malformed argument is an error."""
+    values = dict(defaults)
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if not sep:
+            raise ValueError(f"argument {arg!r} is not key=value; keys: {', '.join(defaults)}")
+        if key not in defaults:
+            raise ValueError(f"unknown key {key!r}; keys: {', '.join(defaults)}")
+        values[key] = value
+    return values
+
+
+def main(argv: list[str]) -> int:
+    try:
+        args = parse_overrides(argv, _KEYS)
+        try:
+            soc = float(args["initial_soc"])
+        except ValueError:
+            raise ValueError(f"initial_soc must be a number, got {args['initial_soc']!r}") from None
+        name = args["cycle"]
+        cyc = cycles.learning_cycle_fixed() if name == "learning" else cycles.load(name)
+        kinds = {"thermostat": ThermostatController, "ev": lambda: ConstantController(0.0, 1.0)}
+        if args["controller"] not in kinds:
+            raise ValueError(f"controller must be one of {sorted(kinds)}, got {args['controller']!r}")
+        res = simulate(kinds[args["controller"]](), cyc, soc, vehicle=load_vehicle(args["vehicle"]))
+    except ValueError as exc:
+        print(f"phev-marl simulate: {exc}", file=sys.stderr)
+        return 2
+    s = res.summary
+    print(f"cycle {cyc.name}: {cyc.distance_km:.3f} km, {cyc.n_steps} s; controller {args['controller']}")
+    rows = [
+        ("fuel", f"{s['fuel_g']:.1f} g"),
+        ("fuel (raw)", f"{s['fuel_l_per_100km']:.3f} L/100 km"),
+        ("fuel (SoC-corrected)", f"{s['fuel_corrected_l_per_100km']:.3f} L/100 km"),
+        ("SoC start -> end", f"{s['soc_initial']:.4f} -> {s['soc_end']:.4f} (error {s['soc_error_pct']:.2f} %)"),
+        ("modes EV/series/parallel", f"{s['mode_share_ev']:.1%} / {s['mode_share_series']:.1%} / {s['mode_share_parallel']:.1%}"),
+        ("engine starts", str(s["engine_starts"])),
+        ("shortfall steps", str(s["shortfall_steps"])),
+        ("clamped steps", str(s["clamp_count"])),
+        ("energy residual", f"{s['energy_residual_j']:.3e} J"),
+    ]
+    for label, value in rows:
+        print(f"  {label:<26} {value}")
+    return 0

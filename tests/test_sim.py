@@ -1,0 +1,335 @@
+"""Physics tests of the shared simulator: energy audit, cycle following, SoC window, batching."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from phev_marl import cycles
+from phev_marl._data import data_root
+from phev_marl.sim import (
+    BatteryParams,
+    ConstantController,
+    Curve1D,
+    Map2D,
+    Simulator,
+    StepOutput,
+    ThermostatController,
+    load_vehicle,
+    simulate,
+)
+from phev_marl.sim import kernel as K
+from phev_marl.sim.params import RPM_PER_RAD_PER_S
+
+VEH = load_vehicle()
+SIM = Simulator(VEH)
+
+
+class RandomController:
+    """Uniform random commands in [-1.2, 1.2] (out of range on purpose), from a seeded generator."""
+
+    def __init__(self, seed: int = 0, low: float = -1.2, high: float = 1.2) -> None:
+        self.seed, self.low, self.high = seed, low, high
+
+    def reset(self, n, cycle, vehicle):
+        self.rng = np.random.default_rng(self.seed)
+
+    def __call__(self, obs):
+        n = obs.soc.size
+        return self.rng.uniform(self.low, self.high, n), self.rng.uniform(self.low, self.high, n)
+
+
+class Replay:
+    def __init__(self, u1, u2):
+        self.u1, self.u2 = np.atleast_2d(u1.T).T, np.atleast_2d(u2.T).T
+
+    def __call__(self, obs):
+        return self.u1[obs.step], self.u2[obs.step]
+
+
+def _independent_residual(tr: dict) -> np.ndarray:
+    """Energy balance rebuilt from torques, speeds and the battery current, not from the kernel's sums."""
+    b = VEH.battery
+    current = tr["batt_current_a"]
+    p_cells = b.open_circuit_voltage_v * current
+    p_fuel = tr["fuel_rate_g_per_s"] * VEH.engine.fuel_lhv_j_per_g
+    p_eng = tr["eng_torque_nm"] * tr["eng_speed_rad_per_s"]
+    loss_eng = p_fuel - p_eng
+    loss_batt = b.internal_resistance_ohm * current**2
+    w = tr["wheel_speed_rad_per_s"]
+    p_wheel = tr["t_wheel_nm"] * w
+    p_brake = -tr["t_brake_nm"] * w
+    return p_fuel + p_cells - (p_wheel + loss_eng + tr["loss_mg1_w"] + tr["loss_mg2_w"] + loss_batt + p_brake
+                               + b.aux_power_w)
+
+
+@pytest.mark.parametrize("cycle", ["udds", "wltc", "us06", "artemis_urban"])
+@pytest.mark.parametrize("controller", [ThermostatController(), RandomController(1)], ids=["thermostat", "random"])
+def test_energy_closes_every_step(cycle, controller):
+    res = simulate(controller, cycle, 0.3, simulator=SIM)
+    tr = res.trace
+    scale = np.abs(tr["p_fuel_w"]) + np.abs(tr["p_batt_internal_w"]) + np.abs(tr["p_wheel_w"]) + 1.0
+    resid = _independent_residual(tr)
+    assert np.all(np.abs(resid) <= 1e-9 * scale), np.max(np.abs(resid) / scale)
+    # The pieces are consistent with each other: bus balance, Rint terminal power, torque balance.
+    bus = tr["p_mg1_elec_w"] + tr["p_mg2_elec_w"] + tr["p_aux_w"]
+    np.testing.assert_allclose(tr["p_batt_w"], bus, rtol=0, atol=1e-9 * scale.max())
+    b = VEH.battery
+    rint = b.open_circuit_voltage_v * tr["batt_current_a"] - b.internal_resistance_ohm * tr["batt_current_a"] ** 2
+    np.testing.assert_allclose(tr["p_batt_w"], rint, rtol=0, atol=1e-6)
+    d = VEH.driveline
+    shaft = tr["eng_torque_nm"] - d.mg1_to_engine_ratio * tr["mg1_torque_nm"]
+    wheel = d.mg2_to_wheel_ratio * tr["mg2_torque_nm"] + d.engine_to_wheel_ratio * shaft * tr["clutch_closed"] \
+        + tr["t_brake_nm"]
+    np.testing.assert_allclose(tr["t_wheel_nm"], wheel, rtol=0, atol=1e-9)
+    # In series and EV the engine shaft is balanced by MG1 (nothing reaches the wheels through it).
+    open_clutch = tr["clutch_closed"] == 0
+    np.testing.assert_allclose(shaft[open_clutch], 0.0, atol=1e-9)
+    assert abs(res.summary["energy_residual_j"]) < 1e-6 * tr["p_fuel_w"].sum() + 1e-3
+
+
+@pytest.mark.parametrize("cycle", cycles.available())
+def test_cycle_followed_or_shortfall_reported(cycle):
+    for controller in (ThermostatController(), RandomController(2)):
+        tr = simulate(controller, cycle, 0.3, simulator=SIM).trace
+        short = tr["shortfall_nm"]
+        np.testing.assert_allclose(short, np.maximum(tr["t_dem_nm"] - tr["t_wheel_nm"], 0.0), atol=1e-12)
+        followed = short <= 1e-9 * np.maximum(1.0, np.abs(tr["t_dem_nm"]))
+        np.testing.assert_allclose(tr["t_wheel_nm"][followed], tr["t_dem_nm"][followed], rtol=1e-12, atol=1e-9)
+        # Never more than demanded, and every shortfall carries its flag.
+        assert np.all(tr["t_wheel_nm"] <= tr["t_dem_nm"] + 1e-9)
+        flagged = (tr["clamp_flags"].astype(int) & K.B_SHORT) != 0
+        assert np.all(flagged[~followed])
+
+
+def test_thermostat_follows_standard_cycles_without_shortfall():
+    for cycle in ("udds", "wltc", "hwfet", "nedc", "artemis_rural"):
+        assert simulate(ThermostatController(), cycle, 0.3, simulator=SIM).summary["shortfall_steps"] == 0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    soc0=st.floats(0.15, 0.85),
+    seed=st.integers(0, 2**31 - 1),
+    low=st.sampled_from([-1.0, -3.0, 0.5, 0.99]),
+    high=st.sampled_from([1.0, 3.0, -0.5, -0.99]),
+    start=st.integers(0, 1700),
+)
+def test_soc_stays_in_window_under_adversarial_actions(soc0, seed, low, high, start):
+    lo, hi = min(low, high), max(low, high)
+    cyc = cycles.load("wltc").segment(start, start + 100)
+    tight = dataclasses.replace(VEH, battery=dataclasses.replace(VEH.battery, soc_min=0.29, soc_max=0.31))
+    for veh, s0 in ((VEH, soc0), (tight, 0.29 + 0.02 * (soc0 - 0.15) / 0.7)):
+        tr = simulate(RandomController(seed, lo, hi), cyc, s0, vehicle=veh).trace
+        b = veh.battery
+        assert np.all(tr["soc"] >= b.soc_min - 1e-12) and np.all(tr["soc"] <= b.soc_max + 1e-12)
+        assert np.all(tr["p_batt_w"] <= b.max_discharge_power_w + 1e-6)
+        assert np.all(tr["p_batt_w"] >= -b.max_charge_power_w - 1e-6)
+
+
+def test_batched_equals_single_bit_for_bit():
+    cyc = cycles.load("udds")
+    n = 7
+    soc0 = np.linspace(0.16, 0.84, n)
+    rng = np.random.default_rng(3)
+    u1 = rng.uniform(-1.1, 1.1, (cyc.n_steps, n))
+    u2 = rng.uniform(-1.1, 1.1, (cyc.n_steps, n))
+    batch = simulate(Replay(u1, u2), cyc, soc0, simulator=SIM)
+    for i in range(n):
+        single = simulate(Replay(u1[:, i], u2[:, i]), cyc, float(soc0[i]), simulator=SIM)
+        for name in K.FIELDS:
+            assert np.array_equal(batch.trace[name][:, i], single.trace[name]), name
+        assert batch.summary[i] == single.summary
+
+
+def test_parallel_kernel_equals_serial():
+    n = K.PARALLEL_THRESHOLD + 5
+    rng = np.random.default_rng(4)
+    v = rng.uniform(0, 40, n)
+    a = rng.uniform(-3, 3, n)
+    u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+    soc = rng.uniform(0.15, 0.85, n)
+    big = SIM.step(v, a, u1, u2, soc)
+    for i in rng.choice(n, 20, replace=False):
+        one = SIM.step(v[i:i + 1], a[i:i + 1], u1[i:i + 1], u2[i:i + 1], soc[i:i + 1])
+        assert np.array_equal(big.buffer[:, i], one.buffer[:, 0])
+
+
+def test_split_cycle_additivity():
+    udds = cycles.load("udds")
+    split = 507
+    assert udds.speed_mps[split] == 0.0
+    a, b = udds.segment(0, split), udds.segment(split, udds.duration_s)
+    rng = np.random.default_rng(5)
+    u1 = rng.uniform(-1, 1, udds.n_steps)
+    u2 = rng.uniform(-1, 1, udds.n_steps)
+    whole = simulate(Replay(u1, u2), udds, 0.3, simulator=SIM)
+    first = simulate(Replay(u1[:split], u2[:split]), a, 0.3, simulator=SIM)
+    second = simulate(Replay(u1[split:], u2[split:]), b, first.summary["soc_end"], simulator=SIM)
+    assert first.summary["fuel_g"] + second.summary["fuel_g"] == pytest.approx(whole.summary["fuel_g"], rel=1e-12)
+    assert second.summary["soc_end"] == whole.summary["soc_end"]
+    for name in ("fuel_rate_g_per_s", "soc", "p_batt_w"):
+        assert np.array_equal(np.concatenate([first.trace[name], second.trace[name]]), whole.trace[name])
+
+
+def test_positive_wheel_energy_matches_independent_road_load_integration():
+    with open(data_root() / "cycles" / "udds.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    v = np.array([float(r["speed_kmh"]) for r in rows]) / 3.6
+    body = VEH.body
+    f_a, f_b, f_c = body.coastdown_a_n, body.coastdown_b_n_per_mps, body.coastdown_c_n_per_mps2
+    mass = body.mass_kg * (1 + body.rotating_mass_factor)
+    energy = 0.0
+    for k in range(len(v) - 1):  # trapezoidal-speed step, as docs/model.md states
+        vm, acc = 0.5 * (v[k] + v[k + 1]), v[k + 1] - v[k]
+        force = mass * acc + ((f_a + f_b * vm + f_c * vm * vm) if vm > 0 else 0.0)
+        energy += max(force * vm, 0.0)
+    tr = simulate(ThermostatController(), "udds", 0.3, simulator=SIM).trace
+    assert np.sum(np.maximum(tr["p_dem_w"], 0.0)) == pytest.approx(energy, rel=1e-12)
+    assert np.sum(np.maximum(tr["p_wheel_w"], 0.0)) == pytest.approx(energy, rel=1e-9)
+    # About 1.4 kWh for this car on UDDS: a sanity bound on the units.
+    assert 1.1e3 * 3600 < energy < 1.7e3 * 3600
+
+
+def test_map_lookup_hand_computed():
+    x, y = np.array([0.0, 1.0, 3.0]), np.array([10.0, 20.0])
+    z = np.array([[1.0, 2.0], [3.0, 5.0], [7.0, 11.0]])
+    # (x=2, y=15): between rows 1 and 2 half way, columns half way: ((3+5)/2 + (7+11)/2)/2 = 6.5
+    assert K.interp2(x, y, z, 2.0, 15.0) == (6.5, False)
+    assert K.interp2(x, y, z, 0.5, 10.0) == (2.0, False)
+    assert K.interp2(x, y, z, -1.0, 25.0) == (2.0, True)  # clamped to (0, 20) and flagged
+    assert K.interp1(x, np.array([0.0, 2.0, 4.0]), 2.0) == (3.0, False)
+    assert K.interp1(x, np.array([0.0, 2.0, 4.0]), 5.0) == (4.0, True)
+
+
+def test_engine_map_scaled_grid_points_match_source_csv():
+    eng = VEH.engine
+    prov = VEH.provenance["engine"]
+    ts, ss = prov["torque_scale"], prov["speed_scale"]
+    with open(data_root() / "components" / "engine_advisor_prius_jpn_1p5L_fuel_gps.csv") as fh:
+        rows = list(csv.reader(fh))
+    torques = [float(t) for t in rows[0][1:]]
+    for r in (rows[1], rows[5], rows[-1]):
+        rpm = float(r[0])
+        for j in (0, 4, 11):
+            got, outside = K.interp2(eng.fuel_map.x, eng.fuel_map.y, eng.fuel_map.z, rpm / RPM_PER_RAD_PER_S * ss,
+                                     torques[j] * ts)
+            assert not outside
+            assert got == pytest.approx(float(r[j + 1]) * ts * ss, rel=1e-12)
+    # Ratings are met by the scaled curves.
+    assert np.max(eng.max_torque.y) == pytest.approx(175.0)
+    assert np.max(eng.max_torque.x * eng.max_torque.y) == pytest.approx(107e3, rel=1e-9)
+    assert np.max(VEH.mg2.max_torque.x * VEH.mg2.max_torque.y) == pytest.approx(135e3, rel=1e-9)
+    assert np.max(VEH.mg1.max_torque.y) == pytest.approx(180.0)
+
+
+def test_engine_efficiency_and_optimal_line_are_physical():
+    eng = VEH.engine
+    ool = eng.optimal_line
+    assert np.all(np.diff(ool.y) >= 0)
+    torque = ool.x[1:] / ool.y[1:]
+    assert np.all(torque <= np.interp(ool.y[1:], eng.max_torque.x, eng.max_torque.y) + 1e-9)
+    fuel = np.array([K.interp2(eng.fuel_map.x, eng.fuel_map.y, eng.fuel_map.z, w, t)[0]
+                     for w, t in zip(ool.y[1:], torque)])
+    eff = ool.x[1:] / (fuel * eng.fuel_lhv_j_per_g)
+    assert 0.36 < eff.max() < 0.40  # the ADVISOR map's 38.5 % peak (BSFC preserved by the scaling)
+    assert 0.30 < VEH.charge_equivalent_efficiency < eff.max()
+
+
+def test_modes_and_limits_behave():
+    out = SIM.step([20.0] * 4, [0.0] * 4, [0.0, 0.5, -1.0, 0.0], [1.0, 1.0, 0.0, -1.0], [0.3] * 4)
+    assert list(out.mode) == [0, 1, 2, 2]
+    assert out.fuel_rate_g_per_s[0] == 0.0 and out.p_batt_w[1] < 0  # series charges
+    assert out.mg1_torque_nm[2] < 0  # MG1 assists in parallel with u_mg1 = -1
+    assert out.mg2_torque_nm[3] < 0 and out.eng_torque_nm[3] > 0  # engine drives, MG2 generates
+    # Below the clutch speed (low vehicle speed), a large demand stays with MG2.
+    low = SIM.step([3.0], [2.5], [0.0], [0.0], [0.3])
+    assert low.mode[0] == 0 and low.clutch_closed[0] == 0
+    assert int(low.clamp_flags[0]) & K.B_CLUTCH
+    # Braking regenerates; friction takes what MG2 cannot.
+    brake = SIM.step([20.0], [-3.5], [0.0], [1.0], [0.3])
+    assert brake.mg2_torque_nm[0] < 0 and brake.p_brake_w[0] > 0 and brake.p_batt_w[0] < 0
+
+
+def test_step_writes_into_given_buffer_and_allocates_no_output():
+    out = StepOutput(3)
+    buf = out.buffer
+    res = SIM.step(np.full(3, 10.0), np.zeros(3), np.zeros(3), np.ones(3), np.full(3, 0.3), out=out)
+    assert res is out and res.buffer is buf
+    with pytest.raises(ValueError, match="room for 3 vehicles"):
+        SIM.step(np.full(2, 10.0), np.zeros(2), np.zeros(2), np.ones(2), np.full(2, 0.3), out=out)
+
+
+def test_sim_imports_no_learning_or_env_framework():
+    code = textwrap.dedent(
+        """
+        import sys
+        for name in ("torch", "torchrl", "tensordict", "gymnasium", "pettingzoo", "hydra", "omegaconf"):
+            sys.modules[name] = None  # any import of these now fails
+        import phev_marl.sim
+        from phev_marl.sim import simulate, ThermostatController
+        print(simulate(ThermostatController(), "udds", 0.3).summary["shortfall_steps"])
+        """
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "0"
+
+
+# ----------------------------------------------------------------------------------------- bad input
+def test_bad_parameters_name_the_field():
+    b = VEH.battery
+    with pytest.raises(ValueError, match="soc_min < soc_max"):
+        dataclasses.replace(b, soc_min=0.9)
+    with pytest.raises(ValueError, match="battery.capacity_ah"):
+        dataclasses.replace(b, capacity_ah=-1.0)
+    with pytest.raises(ValueError, match="body.mass_kg"):
+        dataclasses.replace(VEH.body, mass_kg=0.0)
+    with pytest.raises(ValueError, match="driveline.mg2_to_wheel_ratio"):
+        dataclasses.replace(VEH.driveline, mg2_to_wheel_ratio=-8.5)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        Curve1D(np.array([0.0, 2.0, 1.0]), np.zeros(3), name="bad")
+    with pytest.raises(ValueError, match="bad.z has shape"):
+        Map2D(np.arange(3.0), np.arange(2.0), np.zeros((2, 2)), name="bad")
+    with pytest.raises(ValueError, match="NaN"):
+        Map2D(np.arange(2.0), np.arange(2.0), np.array([[0.0, np.nan], [1.0, 1.0]]), name="bad")
+    with pytest.raises(ValueError, match="Rint"):
+        BatteryParams(350.0, 0.15, 54.3, 0.2, 0.8, 300e3, 100e3)
+
+
+def test_bad_vehicle_files(tmp_path):
+    with pytest.raises(ValueError, match="unknown vehicle 'nope'"):
+        load_vehicle("nope")
+    src = (data_root() / "vehicles" / "immd_phev.toml").read_text()
+    (tmp_path / "vehicles").mkdir()
+    bad = tmp_path / "vehicles" / "bad.toml"
+    bad.write_text(src.replace("[battery]", "[batteryx]"))
+    with pytest.raises(ValueError, match=r"missing section \[battery\]"):
+        load_vehicle(bad)
+    bad.write_text(src.replace("soc_min = 0.15", "soc_min = 0.95"))
+    with pytest.raises(ValueError, match="soc_min"):
+        load_vehicle(bad)
+    bad.write_text(src.replace("mass_kg = 1644.3", "mass_kgs = 1644.3"))
+    with pytest.raises(ValueError, match="mass_kgs"):
+        load_vehicle(bad)
+
+
+def test_bad_step_and_simulate_inputs():
+    with pytest.raises(ValueError, match="u_mg1 contains NaN"):
+        SIM.step([10.0], [0.0], [np.nan], [1.0], [0.3])
+    with pytest.raises(ValueError, match="soc must lie in the window"):
+        SIM.step([10.0], [0.0], [0.0], [1.0], [0.95])
+    with pytest.raises(ValueError, match="u_mg2 has 3 values, expected 2"):
+        SIM.step([10.0, 10.0], [0.0, 0.0], [0.0, 0.0], [1.0, 1.0, 1.0], [0.3, 0.3])
+    with pytest.raises(ValueError, match="outside the SoC window"):
+        simulate(ConstantController(), "udds", 0.05, simulator=SIM)
+    with pytest.raises(ValueError, match="returned NaN"):
+        simulate(lambda obs: (np.full(obs.soc.size, np.nan), np.ones(obs.soc.size)), "udds", 0.3, simulator=SIM)
