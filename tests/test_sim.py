@@ -10,7 +10,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from phev_marl import cycles
@@ -123,6 +123,7 @@ def test_thermostat_follows_standard_cycles_without_shortfall():
     high=st.sampled_from([1.0, 3.0, -0.5, -0.99]),
     start=st.integers(0, 1700),
 )
+@example(soc0=0.1875, seed=800, low=0.5, high=-0.99, start=799)  # engine at WOT with MG1 assist at soc_min
 def test_soc_stays_in_window_under_adversarial_actions(soc0, seed, low, high, start):
     lo, hi = min(low, high), max(low, high)
     cyc = cycles.load("wltc").segment(start, start + 100)

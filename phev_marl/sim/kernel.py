@@ -60,7 +60,7 @@ FIELDS: tuple[str, ...] = (
     "soc",                    # SoC after the step
     "p_loss_w",               # the paper's P_loss = Loss_eng + Loss_batt (eq. 6)
     "u_mg1_applied",          # the MG1 command after feasibility (differs from the action if clamped)
-    "mg2_cap",                # fraction of MG2's torque limit the battery limits allowed (1 = none)
+    "mg2_cap",                # battery limiter lever c2 (1 = none; MG2 cap max(c2,0); c2 < 0 forces MG1 load)
     "clamp_flags",            # bit mask, see CLAMP_BITS
 )
 N_FIELDS = len(FIELDS)
@@ -228,7 +228,9 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
     t2max, beyond = _machine_tmax(kp.mg2_tmax_x, kp.mg2_tmax_y, w2)
     if beyond:
         flags |= B_MAP
-    t2lim = c2 * t2max
+    # c2 in [-1, 1] is the battery limiter's lever (1 = no limit): MG2 may use max(c2, 0) of its torque
+    # limit, and MG1's load on the engine must be at least -c2 of its limit (c2 < 0 forces generation).
+    t2lim = max(c2, 0.0) * t2max
     t_brake = 0.0
     shaft = 0.0          # torque passed through the closed clutch, engine-shaft side
     t_gb = 0.0
@@ -265,21 +267,20 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
             temax = interp1(kp.eng_tmax_x, kp.eng_tmax_y, w_e)[0]
             t1m, beyond = _machine_tmax(kp.mg1_tmax_x, kp.mg1_tmax_y, r1 * w_e)
             t1m_e = r1 * t1m
-            lo = max(0.0, t_gb - t1m_e)
-            hi = min(temax, t_gb + t1m_e)
-            if lo > hi:
+            # The engine serves the clutch demand plus MG1's commanded load, within [0, WOT]; MG1 then
+            # takes what keeps the shaft at T_GB (assisting if the engine is short), within its limit.
+            t_eng = t_gb + u1 * t1m_e
+            if t_eng > temax:
                 t_eng = temax
-                t1e = -t1m_e
-                flags |= B_ENG | B_MG1
-            else:
-                t_eng = t_gb + u1 * t1m_e
-                if t_eng < lo:
-                    t_eng = lo
-                    flags |= B_MG1 if t_gb - t1m_e > 0.0 else B_ENG
-                elif t_eng > hi:
-                    t_eng = hi
-                    flags |= B_ENG if temax < t_gb + t1m_e else B_MG1
-                t1e = t_eng - t_gb
+                flags |= B_ENG
+            elif t_eng < 0.0:
+                t_eng = 0.0
+            t1e = t_eng - t_gb
+            load_min = -min(c2, 1.0) * t1m_e
+            if t1e < load_min:
+                t1e = load_min
+                t_eng = max(0.0, min(temax, t_gb + t1e))
+                flags |= B_MG1
             shaft = t_eng - t1e
             deficit = t_gb_wheel - i1 * shaft
         else:
@@ -404,8 +405,8 @@ def _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i):
                     lo = mid
             _operating_point(kp, t_dem, w_wheel, hi, u2, 1.0, out, i)
         else:
-            lo, hi = 1.0, 0.0                       # MG2 cap: lo infeasible, hi feasible
-            if _operating_point(kp, t_dem, w_wheel, 1.0, u2, 0.0, out, i) <= p_dis:
+            lo, hi = 1.0, -1.0                      # the c2 lever: lo infeasible, hi feasible
+            if _operating_point(kp, t_dem, w_wheel, 1.0, u2, -1.0, out, i) <= p_dis:
                 for _ in range(_BISECT_ITERS):
                     mid = 0.5 * (lo + hi)
                     if _operating_point(kp, t_dem, w_wheel, 1.0, u2, mid, out, i) <= p_dis:

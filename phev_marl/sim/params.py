@@ -266,9 +266,13 @@ class Vehicle:
         The best efficiency at which the model can turn fuel into stored charge: series charging on the
         engine's optimal line, through MG1 and the battery's internal resistance, maximised over power.
         """
-        from phev_marl.sim.kernel import best_charge_efficiency  # local: avoid a cycle at import
+        cached = self.__dict__.get("_charge_equivalent_efficiency")
+        if cached is None:
+            from phev_marl.sim.kernel import best_charge_efficiency  # local: avoid a cycle at import
 
-        return best_charge_efficiency(self)
+            cached = best_charge_efficiency(self)
+            object.__setattr__(self, "_charge_equivalent_efficiency", cached)  # derived once per vehicle
+        return cached
 
     @property
     def max_vehicle_speed_mps(self) -> float:

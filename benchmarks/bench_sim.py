@@ -1,0 +1,62 @@
+"""Simulator throughput: vehicle-steps per second of the batched kernel, and of ``Simulator.step``.
+
+    python benchmarks/bench_sim.py [--repeats 7]
+
+Prints the median over repeats for N = 1, 64, 4096, 65536 vehicles, each stepping WLTC-like random
+operating points with random commands, and a plain-numpy baseline (the road-load sub-step alone,
+written as array expressions) measured in the same run for scale.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from phev_marl.sim import Simulator, StepOutput
+from phev_marl.sim import kernel as K
+
+
+def _median_rate(fn, n_vehicles: int, steps: int, repeats: int) -> float:
+    fn()  # warm up (compilation, caches)
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        rates.append(n_vehicles * steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    sim = Simulator()
+    rng = np.random.default_rng(0)
+    print(f"{'N':>7} {'kernel (veh-steps/s)':>22} {'Simulator.step checked':>24} {'numpy road load only':>22}")
+    for n in (1, 64, 4096, 65536):
+        v = rng.uniform(0, 35, n)
+        a = rng.uniform(-2, 2, n)
+        u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+        soc = rng.uniform(0.2, 0.8, n)
+        out = StepOutput(n)
+        steps = max(5, min(20000, 2_000_000 // n))
+        kern = _median_rate(lambda: K.step_batch(sim.kp, v, a, u1, u2, soc, out.buffer), n, steps, args.repeats)
+        checked = _median_rate(lambda: sim.step(v, a, u1, u2, soc, out), n, max(5, steps // 4), args.repeats)
+        f0, f1, f2 = sim.vehicle.body.road_load_coefficients
+        m = sim.vehicle.body.effective_mass_kg
+
+        def numpy_road_load():
+            force = np.where(v > 0, f0 + f1 * v + f2 * v * v, 0.0) + m * a
+            return force * 0.32, force * v
+
+        base = _median_rate(numpy_road_load, n, steps, args.repeats)
+        print(f"{n:>7} {kern:>22,.0f} {checked:>24,.0f} {base:>22,.0f}")
+    print(f"(threads: numba parallel loop above N = {K.PARALLEL_THRESHOLD}; medians of {args.repeats} repeats)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,43 @@
+"""``multimode_phev_v0``: the versioned entry points of :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`.
+
+* ``parallel_env(**kwargs)``: the PettingZoo ParallelEnv (native form; use this one for training);
+* ``raw_env(**kwargs)``: the AEC form, ``parallel_to_aec_wrapper`` over the ParallelEnv, unwrapped;
+* ``env(**kwargs)``: the AEC form with the standard wrapper (``OrderEnforcingWrapper``, what
+  ``pettingzoo.utils.parallel_to_aec`` applies). ``ClipOutOfBoundsWrapper`` is deliberately not used:
+  the env clips out-of-range actions itself and counts them in ``info["action_clipped"]``.
+
+Keyword arguments are those of :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`.
+
+Example:
+    >>> from phev_marl.envs import multimode_phev_v0
+    >>> aec = multimode_phev_v0.env(cycle="udds")
+    >>> aec.reset(seed=0)
+    >>> aec.agent_selection
+    'mg1'
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
+from pettingzoo.utils.env import AECEnv
+
+from phev_marl.envs.multimode_phev import MultiModePHEVEnv
+
+__all__ = ["env", "parallel_env", "raw_env"]
+
+
+def parallel_env(**kwargs: Any) -> MultiModePHEVEnv:
+    """The ParallelEnv ``multimode_phev_v0``."""
+    return MultiModePHEVEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any) -> AECEnv:
+    """The AEC form without wrappers."""
+    return parallel_to_aec_wrapper(MultiModePHEVEnv(**kwargs))
+
+
+def env(**kwargs: Any) -> AECEnv:
+    """The AEC form with PettingZoo's standard ``OrderEnforcingWrapper``."""
+    return parallel_to_aec(MultiModePHEVEnv(**kwargs))

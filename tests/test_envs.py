@@ -1,0 +1,537 @@
+"""API, determinism, physics-bookkeeping and argument tests of the PettingZoo and Gymnasium envs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import api_test, parallel_api_test
+
+import phev_marl  # noqa: F401  (registers the Gymnasium ids)
+from phev_marl import cycles
+from phev_marl.envs import INFO_KEYS, MultiModePHEVJointEnv, MultiModePHEVSingleEnv, multimode_phev_v0, rewards
+from phev_marl.envs.multimode_phev import ACCEL_REF_MPS2, MultiModePHEVEnv
+from phev_marl.sim import load_vehicle, simulate
+
+SHORT = cycles.load("udds").segment(0, 60)  # 60 steps: idle, then the first launch
+MEDIUM = cycles.load("udds").segment(0, 200)
+AGENT_NAME_WARNING = "We recommend agents to be named"  # PettingZoo's style hint; the names are the spec
+
+
+def _act(u1: float, u2: float) -> dict[str, np.ndarray]:
+    return {"mg1": np.array([u1], np.float32), "mg2": np.array([u2], np.float32)}
+
+
+def _random_actions(rng: np.random.Generator, n: int, scale: float = 1.0) -> np.ndarray:
+    return rng.uniform(-scale, scale, size=(n, 2)).astype(np.float32)
+
+
+class ReplayController:
+    """Plays back a recorded (T, 2) sequence of applied commands through phev_marl.sim.simulate."""
+
+    def __init__(self, commands: np.ndarray) -> None:
+        self.commands = np.asarray(commands, dtype=np.float64)
+        self.k = 0
+
+    def __call__(self, obs):
+        u1, u2 = self.commands[obs.step]
+        return np.array([u1]), np.array([u2])
+
+
+# -- upstream checkers -------------------------------------------------------------------------
+
+
+def test_parallel_api_test_passes_through_the_end_of_a_cycle() -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        parallel_api_test(multimode_phev_v0.parallel_env(cycle=SHORT), num_cycles=100)
+    assert [str(w.message) for w in caught if AGENT_NAME_WARNING not in str(w.message)] == []
+
+
+def test_aec_api_test_passes() -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        api_test(multimode_phev_v0.env(cycle=SHORT), num_cycles=100)
+    assert [str(w.message) for w in caught if AGENT_NAME_WARNING not in str(w.message)] == []
+
+
+def test_v0_module_entry_points() -> None:
+    par = multimode_phev_v0.parallel_env(cycle=SHORT)
+    assert isinstance(par, MultiModePHEVEnv)
+    assert par.metadata["name"] == "multimode_phev_v0"
+    assert par.possible_agents == ["mg1", "mg2"]
+    aec = multimode_phev_v0.env(cycle=SHORT)
+    raw = multimode_phev_v0.raw_env(cycle=SHORT)
+    assert aec.unwrapped.metadata["name"] == raw.metadata["name"] == "multimode_phev_v0"
+    aec.reset(seed=1)
+    assert aec.agent_selection == "mg1"
+
+
+@pytest.mark.parametrize("env_id", ["phev_marl/MultiModePHEV-Single-v0", "phev_marl/MultiModePHEV-Joint-v0"])
+def test_gymnasium_check_env_without_warnings(env_id: str) -> None:
+    env = gym.make(env_id, cycle=SHORT)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_gym_make_passive_checker_quiet_over_a_whole_episode() -> None:
+    env = gym.make("phev_marl/MultiModePHEV-Joint-v0", cycle=SHORT)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.reset(seed=0)
+        truncated = False
+        steps = 0
+        while not truncated:
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            assert not terminated
+            steps += 1
+    assert steps == SHORT.n_steps
+    assert [str(w.message) for w in caught] == []
+
+
+def test_import_registers_gym_ids_without_torch() -> None:
+    code = ("import sys, phev_marl, gymnasium; "
+            "assert 'phev_marl/MultiModePHEV-Single-v0' in gymnasium.registry; "
+            "assert 'phev_marl/MultiModePHEV-Joint-v0' in gymnasium.registry; "
+            "import phev_marl.envs; assert 'torch' not in sys.modules, 'torch imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# -- spaces, info, observation -----------------------------------------------------------------
+
+
+def test_spaces_are_the_same_objects_and_normalised() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT, observation=["t_dem", "soc", "speed", "prev_actions"])
+    assert env.observation_space("mg1") is env.observation_space("mg1") is env.observation_spaces["mg2"]
+    assert env.action_space("mg2") is env.action_spaces["mg2"]
+    for agent in env.possible_agents:
+        act, obs = env.action_space(agent), env.observation_space(agent)
+        assert act == gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        assert obs.shape == (5,) and obs.dtype == np.float32
+        assert np.all(obs.low == -1.0) and np.all(obs.high == 1.0)
+    with pytest.raises(ValueError, match="unknown agent 'engine'"):
+        env.observation_space("engine")
+
+
+def test_info_keys_identical_at_reset_and_every_step_and_all_floats() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT)
+    _, infos = env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    all_infos = [infos]
+    while env.agents:
+        u = _random_actions(rng, 1)[0]
+        _, _, _, _, infos = env.step(_act(*u))
+        all_infos.append(infos)
+    for infos in all_infos:
+        assert set(infos) == {"mg1", "mg2"}
+        for info in infos.values():
+            assert tuple(info) == INFO_KEYS
+            assert all(type(v) is float for v in info.values())
+
+
+def test_observation_scaling_and_timing() -> None:
+    veh = load_vehicle()
+    env = multimode_phev_v0.parallel_env(
+        cycle=MEDIUM, initial_soc=0.4, observation=["t_dem", "soc", "speed", "accel", "prev_actions", "progress"])
+    obs, _ = env.reset(seed=0)
+    d = veh.driveline
+    t_ref = d.mg2_to_wheel_ratio * veh.mg2.max_torque.y.max() + d.engine_to_wheel_ratio * veh.engine.max_torque.y.max()
+    assert env.core.t_ref_nm == pytest.approx(t_ref)
+    t_dem = env.core.t_dem_nm
+    bat = veh.battery
+    soc_before = 0.4
+    rng = np.random.default_rng(0)
+    prev = np.zeros(2)
+    for k in range(MEDIUM.n_steps):
+        o = obs["mg1"]
+        np.testing.assert_array_equal(o, obs["mg2"])
+        assert o.dtype == np.float32 and o.shape == (7,)
+        expected = [
+            np.clip(t_dem[k] / t_ref, -1, 1),
+            2 * (soc_before - bat.soc_min) / (bat.soc_max - bat.soc_min) - 1,
+            MEDIUM.step_speed_mps[k] / veh.max_vehicle_speed_mps,
+            np.clip(MEDIUM.accel_mps2[k] / ACCEL_REF_MPS2, -1, 1),
+            prev[0], prev[1],
+            2 * k / MEDIUM.n_steps - 1,
+        ]
+        np.testing.assert_allclose(o, np.array(expected, np.float32), atol=1e-6)
+        u = _random_actions(rng, 1)[0]
+        obs, _, _, _, infos = env.step(_act(*u))
+        prev = u.astype(np.float64)
+        soc_before = infos["mg1"]["soc"]
+    final = obs["mg1"]
+    assert final[0] == 0.0 and final[3] == 0.0 and final[6] == 1.0
+
+
+def test_obs_arrays_are_fresh_each_step() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT)
+    obs0, _ = env.reset(seed=0)
+    snapshot = obs0["mg1"].copy()
+    obs0["mg2"][:] = 5.0
+    obs1, *_ = env.step(_act(0.0, 1.0))
+    np.testing.assert_array_equal(obs0["mg1"], snapshot)
+    assert obs1["mg1"] is not obs0["mg1"] and obs1["mg1"] is not obs1["mg2"]
+
+
+# -- determinism -------------------------------------------------------------------------------
+
+
+def _episode(env: MultiModePHEVEnv, seed: int, action_seed: int) -> tuple[str, list]:
+    rng = np.random.default_rng(action_seed)
+    obs, infos = env.reset(seed=seed)
+    record = [(obs, None, infos)]
+    while env.agents:
+        u = _random_actions(rng, 1, scale=1.2)[0]
+        obs, rew, term, trunc, infos = env.step(_act(*u))
+        record.append((obs, rew, infos, term, trunc))
+    return env.core.cycle.name, record
+
+
+def test_whole_learning_cycle_is_deterministic_for_a_seed() -> None:
+    name_a, rec_a = _episode(multimode_phev_v0.parallel_env(initial_soc=(0.25, 0.35)), seed=7, action_seed=1)
+    name_b, rec_b = _episode(multimode_phev_v0.parallel_env(initial_soc=(0.25, 0.35)), seed=7, action_seed=1)
+    assert name_a == name_b and name_a.startswith("learning[")
+    assert len(rec_a) == len(rec_b) == cycles.learning_cycle_fixed().n_steps + 1
+    for step_a, step_b in zip(rec_a, rec_b):
+        for part_a, part_b in zip(step_a, step_b):
+            if part_a is None:
+                assert part_b is None
+                continue
+            for agent in ("mg1", "mg2"):
+                a, b = part_a[agent], part_b[agent]
+                if isinstance(a, np.ndarray):
+                    np.testing.assert_array_equal(a, b)
+                else:
+                    assert a == b
+    assert rec_a[-1][4] == {"mg1": True, "mg2": True}
+
+
+def test_seed_drives_cycle_order_and_initial_soc() -> None:
+    env = multimode_phev_v0.parallel_env(initial_soc=(0.2, 0.4))
+    seen = set()
+    socs = []
+    for seed in range(8):
+        _, infos = env.reset(seed=seed)
+        seen.add(env.core.cycle.name)
+        socs.append(infos["mg1"]["soc"])
+        assert 0.2 <= socs[-1] <= 0.4
+        assert env.core.soc_ref == socs[-1]  # soc_ref=None: the episode's initial SoC
+    assert len(seen) > 1 and len(set(socs)) == 8
+    env.reset(seed=3)
+    first = (env.core.cycle.name, env.core.initial_soc)
+    env.reset()  # unseeded reset continues the generator: a new draw
+    env.reset(seed=3)
+    assert (env.core.cycle.name, env.core.initial_soc) == first
+
+
+# -- bookkeeping equals the simulator ----------------------------------------------------------
+
+
+def test_episode_totals_equal_simulate_with_the_same_actions() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3)
+    env.reset(seed=0)
+    rng = np.random.default_rng(11)
+    raw = _random_actions(rng, MEDIUM.n_steps, scale=1.3)
+    raw[:, 1] = np.abs(raw[:, 1])  # mostly traction on MG2 so the engine runs in all three modes
+    infos = None
+    for u in raw:
+        _, _, _, _, infos = env.step(_act(*u))
+    assert not env.agents
+    applied = np.clip(raw.astype(np.float64), -1.0, 1.0)
+    res = simulate(ReplayController(applied), MEDIUM, initial_soc=0.3)
+    info = infos["mg1"]
+    assert math.isclose(info["fuel_g"], res.summary["fuel_g"], rel_tol=1e-12, abs_tol=1e-9)
+    assert info["soc"] == res.summary["soc_end"]
+    assert math.isclose(info["fuel_corrected_g"], res.summary["fuel_corrected_g"], rel_tol=1e-12, abs_tol=1e-9)
+    assert info["action_clipped"] == float(np.count_nonzero(np.abs(raw) > 1.0))
+    assert res.summary["fuel_g"] > 0.0
+
+
+def test_single_agent_env_equals_simulate_with_constant_mg2() -> None:
+    env = MultiModePHEVSingleEnv(cycle=SHORT, initial_soc=0.3)
+    env.reset(seed=0)
+    u1 = np.linspace(-0.5, 0.8, SHORT.n_steps)
+    for u in u1:
+        _, _, _, truncated, info = env.step(np.array([u], np.float32))
+    assert truncated
+    commands = np.stack([u1.astype(np.float32).astype(np.float64), np.ones_like(u1)], axis=1)
+    res = simulate(ReplayController(commands), SHORT, initial_soc=0.3)
+    assert math.isclose(info["fuel_g"], res.summary["fuel_g"], rel_tol=1e-12, abs_tol=1e-9)
+    assert info["soc"] == res.summary["soc_end"]
+
+
+# -- rewards -----------------------------------------------------------------------------------
+
+
+def test_parallel_rewards_follow_eq_24_to_26() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, alpha=0.05, beta_low=7.0,
+                                         relevance_ratio=0.4, soc_ref=0.308)
+    env.reset(seed=0)
+    rng = np.random.default_rng(5)
+    below = 0
+    infos_log: list = []
+    while env.agents:
+        u = _random_actions(rng, 1)[0]
+        # Random MG1 for 40 s, then EV (u_mg1 <= 0, MG2 driving) so that the SoC falls below soc_ref too.
+        u1 = -abs(float(u[0])) if len(infos_log) >= 40 else float(u[0])
+        _, rew, _, _, infos = env.step(_act(u1, abs(float(u[1]))))
+        infos_log.append(infos)
+        i1, i2 = infos["mg1"], infos["mg2"]
+        r1, r2, rg = rewards.agent_rewards(i1["p_loss_kw"], i1["loss_eng_kw"], i1["soc"], 0.308, 0.05, 7.0, 0.4)
+        assert rew["mg1"] == pytest.approx(r1, rel=1e-12, abs=1e-12)
+        assert rew["mg2"] == pytest.approx(r2, rel=1e-12, abs=1e-12)
+        assert i1["r_global"] == i2["r_global"] == pytest.approx(rg, rel=1e-12, abs=1e-12)
+        assert i1["r_local"] == pytest.approx(rewards.soc_term(i1["soc"], 0.308, 7.0), abs=1e-12)
+        assert i2["r_local"] == pytest.approx(-0.05 * i1["loss_eng_kw"], abs=1e-12)
+        assert i1["p_loss_kw"] >= i1["loss_eng_kw"] - 1e-9
+        below += i1["soc"] < 0.308
+    assert 0 < below < len(infos_log)  # both branches of eq. 23 were exercised
+
+
+def test_reward_can_include_motor_and_brake_losses() -> None:
+    base = multimode_phev_v0.parallel_env(cycle=SHORT)
+    full = multimode_phev_v0.parallel_env(cycle=SHORT, reward_includes_motor_losses=True)
+    base.reset(seed=0)
+    full.reset(seed=0)
+    diffs = []
+    for k in range(SHORT.n_steps):
+        _, rb, *_, ib = base.step(_act(0.0, 1.0))
+        _, rf, *_, i_f = full.step(_act(0.0, 1.0))
+        assert i_f["mg1"]["p_loss_kw"] >= ib["mg1"]["p_loss_kw"]
+        diffs.append(i_f["mg1"]["p_loss_kw"] - ib["mg1"]["p_loss_kw"])
+        assert ib["mg1"]["fuel_g"] == i_f["mg1"]["fuel_g"]  # same physics, another reward
+    assert max(diffs) > 0.1
+
+
+@pytest.mark.parametrize("cls", [MultiModePHEVSingleEnv, MultiModePHEVJointEnv])
+def test_gym_rewards_follow_eq_22(cls) -> None:
+    env = cls(cycle=SHORT, initial_soc=0.3, soc_ref=0.32, alpha=0.2, beta_low=3.0)
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, np.float32)
+    truncated = False
+    while not truncated:
+        _, reward, _, truncated, info = env.step(action)
+        expected = rewards.single_agent_reward(info["p_loss_kw"], info["soc"], 0.32, 0.2, 3.0)
+        assert reward == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        assert info["r_local"] == pytest.approx(-3.0 * abs(0.32 - info["soc"]), abs=1e-12)
+
+
+def test_reward_functions_accept_arrays() -> None:
+    soc = np.array([0.25, 0.30, 0.35])
+    np.testing.assert_allclose(rewards.soc_term(soc, 0.3, 10.0), [-0.5, 0.0, 0.0], atol=1e-12)
+    r1, r2, rg = rewards.agent_rewards(np.array([10.0]), np.array([8.0]), np.array([0.35]), 0.3, 0.1, 10.0, 0.2)
+    np.testing.assert_allclose([r1[0], r2[0], rg[0]], [-0.2, -1.0, -1.0])
+
+
+# -- gym envs ----------------------------------------------------------------------------------
+
+
+def test_joint_env_matches_parallel_env_physics() -> None:
+    joint = MultiModePHEVJointEnv(cycle=SHORT)
+    par = multimode_phev_v0.parallel_env(cycle=SHORT)
+    joint.reset(seed=0)
+    par.reset(seed=0)
+    rng = np.random.default_rng(2)
+    for u in _random_actions(rng, SHORT.n_steps):
+        obs_j, _, _, trunc_j, info_j = joint.step(u)
+        obs_p, _, _, trunc_p, info_p = par.step(_act(*u))
+        np.testing.assert_array_equal(obs_j, obs_p["mg1"])
+        assert info_j["fuel_g"] == info_p["mg1"]["fuel_g"] and info_j["soc"] == info_p["mg1"]["soc"]
+        assert trunc_j == trunc_p["mg1"]
+    assert trunc_j
+
+
+def test_single_env_mg2_rule_is_configurable() -> None:
+    env = MultiModePHEVSingleEnv(cycle=SHORT, u_mg2_constant=0.5)
+    env.reset(seed=0)
+    mg2 = []
+    for _ in range(SHORT.n_steps):
+        *_, info = env.step(np.zeros(1, np.float32))
+        mg2.append(info["mg2_torque_nm"])
+    assert max(mg2) > 0.0
+    assert env.u_mg2_constant == 0.5
+
+
+def test_render_ansi_returns_one_line() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT, render_mode="ansi")
+    env.reset(seed=0)
+    env.step(_act(0.0, 1.0))
+    line = env.render()
+    assert isinstance(line, str) and "\n" not in line and "SoC=" in line
+    genv = MultiModePHEVSingleEnv(cycle=SHORT, render_mode="ansi")
+    genv.reset(seed=0)
+    assert "\n" not in genv.render()
+
+
+def test_soc_window_override_builds_a_new_vehicle() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT, soc_window=(0.2, 0.8), initial_soc=0.5)
+    assert (env.core.vehicle.battery.soc_min, env.core.vehicle.battery.soc_max) == (0.2, 0.8)
+    obs, _ = env.reset(seed=0)
+    assert obs["mg1"][1] == pytest.approx(0.0)
+    veh = dataclasses.replace(load_vehicle(), name="copy")
+    assert multimode_phev_v0.parallel_env(cycle=SHORT, vehicle=veh).core.vehicle is veh
+    assert multimode_phev_v0.parallel_env(cycle=SHORT, vehicle="immd_phev").core.vehicle.name == load_vehicle().name
+
+
+# -- bad actions -------------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def running_env() -> MultiModePHEVEnv:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT)
+    env.reset(seed=0)
+    return env
+
+
+def test_nan_and_inf_actions_name_the_agent(running_env) -> None:
+    with pytest.raises(ValueError, match=r"agent 'mg1'.*NaN or inf"):
+        running_env.step(_act(float("nan"), 0.0))
+    with pytest.raises(ValueError, match=r"agent 'mg2'.*NaN or inf"):
+        running_env.step(_act(0.0, float("inf")))
+
+
+def test_wrong_action_shape_is_rejected(running_env) -> None:
+    bad = {"mg1": np.zeros(2, np.float32), "mg2": np.zeros(1, np.float32)}
+    with pytest.raises(ValueError, match=r"agent 'mg1'.*expected shape \(1,\), got \(2,\)"):
+        running_env.step(bad)
+    with pytest.raises(ValueError, match=r"expected shape \(1,\), got \(\)"):
+        running_env.step({"mg1": np.zeros(1), "mg2": 0.5})
+    with pytest.raises(ValueError, match=r"agent 'mg2' must be a numeric array"):
+        running_env.step({"mg1": np.zeros(1), "mg2": "fast"})
+
+
+def test_missing_and_unknown_agent_keys_are_rejected(running_env) -> None:
+    with pytest.raises(ValueError, match=r"missing \['mg2'\]"):
+        running_env.step({"mg1": np.zeros(1, np.float32)})
+    with pytest.raises(ValueError, match=r"unknown \['engine'\]"):
+        running_env.step({**_act(0.0, 0.0), "engine": np.zeros(1, np.float32)})
+    with pytest.raises(ValueError, match="actions must be a dict"):
+        running_env.step([np.zeros(1), np.zeros(1)])
+
+
+def test_out_of_range_actions_are_clipped_and_counted(running_env) -> None:
+    ref = multimode_phev_v0.parallel_env(cycle=SHORT)
+    ref.reset(seed=0)
+    for k in range(40):
+        _, _, _, _, infos = running_env.step(_act(3.0, -1.5))
+        _, _, _, _, ref_infos = ref.step(_act(1.0, -1.0))
+        assert infos["mg1"]["action_clipped"] == infos["mg2"]["action_clipped"] == 2.0 * (k + 1)
+        assert infos["mg1"]["soc"] == ref_infos["mg1"]["soc"]
+    running_env.reset(seed=0)
+    _, infos = running_env.reset(seed=0)
+    assert infos["mg1"]["action_clipped"] == 0.0
+
+
+def test_step_outside_an_episode_is_rejected() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT)
+    with pytest.raises(ValueError, match="call reset"):
+        env.step(_act(0.0, 0.0))
+    env.reset(seed=0)
+    while env.agents:
+        env.step(_act(0.0, 1.0))
+    with pytest.raises(ValueError, match="episode has ended"):
+        env.step(_act(0.0, 0.0))
+    genv = MultiModePHEVSingleEnv(cycle=SHORT)
+    with pytest.raises(ValueError, match="before reset"):
+        genv.step(np.zeros(1, np.float32))
+
+
+def test_gym_bad_actions() -> None:
+    single = MultiModePHEVSingleEnv(cycle=SHORT)
+    single.reset(seed=0)
+    with pytest.raises(ValueError, match=r"u_mg1.*NaN or inf"):
+        single.step(np.array([np.nan], np.float32))
+    with pytest.raises(ValueError, match=r"expected shape \(1,\), got \(2,\)"):
+        single.step(np.zeros(2, np.float32))
+    joint = MultiModePHEVJointEnv(cycle=SHORT)
+    joint.reset(seed=0)
+    with pytest.raises(ValueError, match=r"u_mg2.*NaN or inf"):
+        joint.step(np.array([0.0, np.inf], np.float32))
+    with pytest.raises(ValueError, match=r"expected shape \(2,\), got \(1,\)"):
+        joint.step(np.zeros(1, np.float32))
+    *_, info = joint.step(np.array([-2.0, 2.0], np.float32))
+    assert info["action_clipped"] == 2.0
+
+
+# -- bad arguments -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"cycle": "not_a_cycle"}, "Unknown drive cycle 'not_a_cycle'"),
+    ({"cycle": 42}, "expects a cycle name, a path or a DriveCycle"),
+    ({"cycle": "missing/file.csv"}, "not found"),
+    ({"initial_soc": 0.95}, r"initial_soc=0.95 lies outside the SoC window \[0.15, 0.85\]"),
+    ({"initial_soc": (0.3, 0.2)}, "must have low <= high"),
+    ({"initial_soc": (0.1, 0.3)}, "lies outside the SoC window"),
+    ({"initial_soc": (0.2, 0.3, 0.4)}, r"\(low, high\) pair"),
+    ({"initial_soc": "0.3"}, "must be a float or a"),
+    ({"initial_soc": float("nan")}, "initial_soc must be finite"),
+    ({"soc_window": (0.5, 0.4)}, r"soc_window=\(0.5, 0.4\) is not a valid SoC window"),
+    ({"soc_window": 0.5}, r"soc_window must be None or a \(soc_min, soc_max\) pair"),
+    ({"soc_window": (0.3, 0.9), "initial_soc": 0.28}, r"lies outside the SoC window \[0.3, 0.9\]"),
+    ({"alpha": 0.0}, "alpha must be > 0.0"),
+    ({"alpha": "big"}, "alpha must be a number"),
+    ({"beta_low": -1.0}, "beta_low must be >= 0.0"),
+    ({"relevance_ratio": float("nan")}, "relevance_ratio must be finite"),
+    ({"relevance_ratio": -0.1}, "relevance_ratio must be >= 0.0"),
+    ({"soc_ref": 0.9}, "soc_ref=0.9 lies outside the SoC window"),
+    ({"observation": ["t_dem", "rpm"]}, "unknown observation feature 'rpm'"),
+    ({"observation": ["soc", "soc"]}, "lists a feature twice"),
+    ({"observation": "speed"}, "must be a list of feature names"),
+    ({"observation": []}, "at least one feature"),
+    ({"vehicle": 3.0}, "vehicle must be None"),
+    ({"vehicle": "no_such_car"}, "unknown vehicle 'no_such_car'"),
+    ({"reward_includes_motor_losses": "yes"}, "must be True or False"),
+    ({"render_mode": "human"}, "render_mode must be None or 'ansi'"),
+])
+def test_bad_arguments_are_rejected(kwargs, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        multimode_phev_v0.parallel_env(**kwargs)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"u_mg2_constant": 1.5}, "u_mg2_constant must be <= 1.0"),
+    ({"u_mg2_constant": float("inf")}, "u_mg2_constant must be finite"),
+    ({"initial_soc": 0.05}, "lies outside the SoC window"),
+    ({"render_mode": "rgb_array"}, "render_mode must be None or 'ansi'"),
+])
+def test_bad_gym_arguments_are_rejected(kwargs, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        MultiModePHEVSingleEnv(**kwargs)
+
+
+def test_gym_make_forwards_arguments_and_rejects_bad_ones() -> None:
+    env = gym.make("phev_marl/MultiModePHEV-Single-v0", cycle="udds", observation=["t_dem", "soc", "progress"])
+    assert env.observation_space.shape == (3,)
+    with pytest.raises(ValueError, match="unknown observation feature"):
+        gym.make("phev_marl/MultiModePHEV-Joint-v0", observation=["torque"])
+
+
+def test_cycle_argument_forms(tmp_path) -> None:
+    fixed = multimode_phev_v0.parallel_env(cycle="learning_fixed")
+    fixed.reset(seed=0)
+    assert fixed.core.cycle.name == "learning[0,1,2,3]"
+    fixed.reset(seed=1)
+    assert fixed.core.cycle.name == "learning[0,1,2,3]"
+    path = tmp_path / "ramp.csv"
+    path.write_text("time_s,speed_kmh\n0,0\n1,3.6\n2,7.2\n3,7.2\n4,0\n", encoding="utf-8")
+    env = multimode_phev_v0.parallel_env(cycle=str(path))
+    env.reset(seed=0)
+    assert env.core.cycle.name == "ramp" and env.core.n_steps == 4
+    steps = 0
+    while env.agents:
+        env.step(_act(0.0, 1.0))
+        steps += 1
+    assert steps == 4
+    wltc = multimode_phev_v0.parallel_env(cycle="WLTP")
+    wltc.reset(seed=0)
+    assert wltc.core.cycle.name == "wltc"
