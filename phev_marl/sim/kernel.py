@@ -107,7 +107,7 @@ KernelParams = namedtuple(
     ],
 )
 
-_BISECT_ITERS = 48
+_BISECT_ITERS = 30
 _SOC_MARGIN = 1e-12
 
 
@@ -139,7 +139,24 @@ def kernel_params(vehicle) -> KernelParams:
 
 
 # --------------------------------------------------------------------------------------------- lookups
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _cell(x, q):
+    """The grid cell j (0 <= j <= n-2) with x[j] <= q < x[j+1] (the last cell for q = x[-1]).
+
+    Starts from the uniform-grid guess and walks to the right cell: O(1) on the uniform axes of the
+    machine maps, a step or two on the engine's irregular ones; the same cell as a binary search.
+    """
+    n = x.size
+    j = int((q - x[0]) * (n - 1) / (x[n - 1] - x[0]))
+    j = min(max(j, 0), n - 2)
+    while j < n - 2 and q >= x[j + 1]:
+        j += 1
+    while j > 0 and q < x[j]:
+        j -= 1
+    return j
+
+
+@njit(cache=True, inline="always")
 def interp1(x, y, q):
     """Linear interpolation on a strictly increasing axis; clamps outside and says so."""
     n = x.size
@@ -147,12 +164,12 @@ def interp1(x, y, q):
         return y[0], q < x[0]
     if q >= x[n - 1]:
         return y[n - 1], q > x[n - 1]
-    j = np.searchsorted(x, q, side="right") - 1
+    j = _cell(x, q)
     t = (q - x[j]) / (x[j + 1] - x[j])
     return y[j] + t * (y[j + 1] - y[j]), False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def interp2(x, y, z, qx, qy):
     """Bilinear interpolation of z[len(x), len(y)]; clamps to the grid edge and says so."""
     out = False
@@ -164,8 +181,8 @@ def interp2(x, y, z, qx, qy):
         qy, out = y[0], True
     elif qy > y[y.size - 1]:
         qy, out = y[y.size - 1], True
-    i = min(max(np.searchsorted(x, qx, side="right") - 1, 0), x.size - 2)
-    j = min(max(np.searchsorted(y, qy, side="right") - 1, 0), y.size - 2)
+    i = _cell(x, qx)
+    j = _cell(y, qy)
     tx = (qx - x[i]) / (x[i + 1] - x[i])
     ty = (qy - y[j]) / (y[j + 1] - y[j])
     z0 = z[i, j] + ty * (z[i, j + 1] - z[i, j])
@@ -179,7 +196,7 @@ def interp2_many(x, y, z, qx, qy, result):
         result[k] = interp2(x, y, z, qx[k], qy[k])[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _machine_tmax(tx, ty, speed):
     """Torque limit at |speed|; zero beyond the machine's maximum speed."""
     s = abs(speed)
@@ -188,7 +205,7 @@ def _machine_tmax(tx, ty, speed):
     return interp1(tx, ty, s)[0], False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _machine_loss(lx, ly, lz, speed, torque):
     if speed == 0.0 and torque == 0.0:
         return 0.0, False
@@ -196,7 +213,7 @@ def _machine_loss(lx, ly, lz, speed, torque):
 
 
 # ------------------------------------------------------------------------------------------- sub-steps
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _road_load(sc, speed_mps, accel_mps2):
     """Wheel force [N] (eq. 1); a stopped vehicle (step speed 0) feels no road load."""
     inertial = sc[S_MASS_EFF_KG] * accel_mps2
@@ -369,13 +386,13 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
     return p_batt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rint_power(sc, current_a):
     """Terminal power [W] of the Rint battery at a current (> 0 discharging)."""
     return sc[S_OCV_V] * current_a - sc[S_R_OHM] * current_a * current_a
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _power_limits(sc, soc):
     """(max discharge, max charge) terminal power [W], from the caps and the SoC window."""
     q = sc[S_CAPACITY_C] / sc[S_DT_S]
@@ -441,7 +458,7 @@ def _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i):
     return out[F_P_BATT_W, i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _battery(sc, p_batt, soc, out, i):
     """Rint battery (eq. 10): current, internal power, ohmic loss and the next SoC."""
     u = sc[S_OCV_V]
