@@ -44,10 +44,17 @@ def soc_error_pct(soc_initial: float, soc_end: float) -> float:
 
 
 def saving_pct(fuel: float, baseline_fuel: float) -> float:
-    """Fuel saved against a baseline, in % of the baseline (positive = less fuel than the baseline)."""
+    """Fuel saved against a baseline, in % of the baseline (positive = less fuel than the baseline).
+
+    NaN when the baseline used no fuel (a saving is then undefined).
+    """
+    if baseline_fuel == 0:
+        return float("nan")
     return float((baseline_fuel - fuel) / baseline_fuel * 100.0)
 
 
 def gap_to_optimum_pct(fuel: float, optimum_fuel: float) -> float:
-    """How much more fuel than the DP optimum, in % of the optimum."""
+    """How much more fuel than the DP optimum, in % of the optimum (NaN if the optimum used none)."""
+    if optimum_fuel == 0:
+        return float("nan")
     return float((fuel - optimum_fuel) / optimum_fuel * 100.0)

@@ -1,0 +1,32 @@
+"""Controllers for the multi-mode PHEV: one interface, rule-based, ECMS, adaptive ECMS and the DP optimum.
+
+All of them run through :func:`phev_marl.sim.simulate`; ``phev_marl.control`` needs no torch (learned
+policies are loaded lazily by :func:`phev_marl.control.compare.compare`).
+
+Example:
+    >>> from phev_marl.control import RuleBasedController
+    >>> from phev_marl.sim import simulate
+    >>> simulate(RuleBasedController(), "udds", 0.28).summary["shortfall_steps"]
+    0
+"""
+
+from phev_marl.control.base import (
+    BaseController,
+    CandidateEvaluator,
+    Controller,
+    OpenLoopController,
+    action_grid,
+    candidate_tables,
+    from_actions,
+)
+from phev_marl.control.compare import METHODS, check_run_dir, compare
+from phev_marl.control.dp import DPConfig, DPResult, convergence_check, solve_dp
+from phev_marl.control.ecms import AdaptiveECMSController, ECMSController, ECMSTuning, tune_equivalence_factor
+from phev_marl.control.rule_based import RuleBasedController, RuleParams
+
+__all__ = [
+    "AdaptiveECMSController", "BaseController", "CandidateEvaluator", "Controller", "DPConfig", "DPResult",
+    "ECMSController", "ECMSTuning", "METHODS", "OpenLoopController", "RuleBasedController", "RuleParams",
+    "action_grid", "candidate_tables", "check_run_dir", "compare", "convergence_check", "from_actions",
+    "solve_dp", "tune_equivalence_factor",
+]

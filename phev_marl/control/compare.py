@@ -1,0 +1,353 @@
+"""The comparison table (the paper's Table 8, plus the DP optimum): every method on every cycle and SoC.
+
+Every method runs through :func:`phev_marl.sim.simulate` on the same simulator; rows are ranked on
+SoC-corrected fuel (docs/metrics.md). Learned methods come from run directories of the trainer
+(``phev_marl.train.policy.load_controller``, imported only when a learned method is asked for, so this
+module needs no torch otherwise).
+
+Example:
+    >>> import tempfile
+    >>> from phev_marl.control.compare import compare
+    >>> from phev_marl.cycles import load
+    >>> rows = compare(["rule", "aecms"], [load("udds").segment(0, 100)], [0.3], tempfile.mkdtemp(), plots=False)
+    >>> [r["method"] for r in rows]
+    ['rule', 'aecms']
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from phev_marl.control.dp import DPConfig, solve_dp
+from phev_marl.control.ecms import AdaptiveECMSController, tune_equivalence_factor
+from phev_marl.control.rule_based import RuleBasedController
+from phev_marl.sim.core import Simulator
+from phev_marl.sim.metrics import gap_to_optimum_pct, saving_pct
+from phev_marl.sim.params import Vehicle
+from phev_marl.sim.simulate import SimResult, simulate
+
+__all__ = ["BASELINE_METHODS", "COLUMNS", "LEARNED_METHODS", "METHODS", "check_run_dir", "compare",
+           "resolve_cycle", "validate_methods"]
+
+BASELINE_METHODS = ("rule", "ecms", "aecms", "dp")
+# method name -> key under ``runs`` (``runs.multi_agent=RUN_DIR``)
+LEARNED_METHODS = {"single": "single_agent", "joint": "joint", "multi": "multi_agent"}
+METHODS = BASELINE_METHODS + tuple(LEARNED_METHODS)
+LABELS = {"rule": "Rule-based", "ecms": "ECMS", "aecms": "Adaptive ECMS", "dp": "DP optimum",
+          "single": "Single-agent", "joint": "Joint-action", "multi": "Multi-agent"}
+
+COLUMNS = (
+    "method", "cycle", "initial_soc", "fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end",
+    "soc_error_pct", "saving_pct", "saving_corrected_pct", "gap_to_dp_pct", "rank", "engine_starts",
+    "mode_share_ev", "mode_share_series", "mode_share_parallel", "shortfall_steps", "clamp_count",
+    "fuel_g", "fuel_corrected_g", "distance_km", "wall_time_s", "detail",
+)
+
+
+def resolve_cycle(name: Any):
+    """``"learning"`` -> the learning cycle in its fixed order; otherwise :func:`phev_marl.cycles.load`."""
+    from phev_marl import cycles as _cycles
+
+    if isinstance(name, str) and name.strip().lower() in ("learning", "learning_fixed"):
+        return _cycles.learning_cycle_fixed()
+    return _cycles.load(name)
+
+
+def validate_methods(methods: Iterable[str]) -> list[str]:
+    """Lower-cased, de-duplicated method names; ValueError naming the unknown ones."""
+    out: list[str] = []
+    for m in methods:
+        key = str(m).strip().lower()
+        if key not in METHODS:
+            raise ValueError(f"unknown method {m!r}; expected some of {', '.join(METHODS)} "
+                             "(e.g. methods=rule,ecms,aecms,dp).")
+        if key not in out:
+            out.append(key)
+    if not out:
+        raise ValueError(f"no method given; expected some of {', '.join(METHODS)}.")
+    return out
+
+
+def check_run_dir(run_dir: str | Path) -> Path:
+    """A trainer run directory must hold ``checkpoints/*.pt``; ValueError naming the directory otherwise."""
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise ValueError(f"run directory {str(path)!r} does not exist; pass runs.<name>=DIR of a finished "
+                         "`phev-marl train` run.")
+    ckpt = path / "checkpoints"
+    if not ckpt.is_dir() or not any(ckpt.glob("*.pt")):
+        raise ValueError(f"run directory {str(path)!r} has no checkpoint (expected {ckpt}/*.pt); train it first "
+                         "or point runs.<name> at a finished run.")
+    return path
+
+
+def _learned_controller(run_dir: Path):
+    try:
+        from phev_marl.train.policy import load_controller
+    except ImportError as exc:
+        raise ValueError(f"cannot load the learned policy in {str(run_dir)!r}: {exc}; the trainer "
+                         "(phev_marl.train.policy, extra 'train': pip install 'phev-marl[train]') is needed.") from None
+    return load_controller(run_dir)
+
+
+def _run_method(method: str, cycle, soc0: float, sim: Simulator, runs: dict[str, Path],
+                dp_config: DPConfig) -> tuple[SimResult, str]:
+    if method == "rule":
+        return simulate(RuleBasedController(), cycle, soc0, simulator=sim), ""
+    if method == "ecms":
+        tuning = tune_equivalence_factor(cycle, soc0, vehicle=sim.vehicle)
+        return tuning.result, (f"s={tuning.equivalence_factor:.4f}, charge_sustaining={tuning.charge_sustaining}, "
+                               f"iterations={tuning.iterations}")
+    if method == "aecms":
+        ctrl = AdaptiveECMSController()
+        return simulate(ctrl, cycle, soc0, simulator=sim), f"s0={ctrl.s0}, k_p={ctrl.k_p}, k_i={ctrl.k_i}"
+    if method == "dp":
+        res = solve_dp(cycle, soc0, dp_config, simulator=sim)
+        d = res.describe()
+        return res.result, (f"grid={d['grid_soc_step']:.2e} ({d['grid_points']} pts), actions={d['n_u1']}x{d['n_u2']}, "
+                            f"end SoC >= {d['soc_end_min']:.5f}, replayed end SoC={d['soc_end_replayed']:.5f}, "
+                            f"constraint_met={d['constraint_met']}")
+    ctrl = _learned_controller(runs[LEARNED_METHODS[method]])
+    return simulate(ctrl, cycle, soc0, simulator=sim), f"run_dir={runs[LEARNED_METHODS[method]]}"
+
+
+def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequence[float], out_dir: str | Path,
+            runs: dict[str, str | Path] | None = None, dp_config: DPConfig | None = None,
+            vehicle: Vehicle | None = None, plots: bool = True, verbose: bool = False) -> list[dict[str, Any]]:
+    """Run ``methods`` x ``cycles`` x ``initial_socs``; write compare.csv, compare.md and plots to ``out_dir``.
+
+    Args:
+        methods: names from :data:`METHODS`.
+        cycles: cycle names (``"learning"`` = the learning cycle in its fixed order) or DriveCycles.
+        initial_socs: initial SoCs, each strictly inside the battery window.
+        out_dir: output directory (created).
+        runs: trainer run directories by key ``single_agent``, ``joint``, ``multi_agent`` (or the method
+            names ``single``, ``joint``, ``multi``). A learned method without one is skipped with a note.
+        dp_config: the DP's grid and action set (default :class:`DPConfig`).
+        plots: write the PNG plots (needs matplotlib).
+
+    Returns:
+        One row (dict with :data:`COLUMNS`) per run, in (cycle, initial SoC, method) order.
+
+    Raises:
+        ValueError: unknown method, initial SoC outside the window, a run directory without a checkpoint.
+    """
+    from phev_marl.sim.vehicle import load_vehicle
+
+    veh = vehicle if vehicle is not None else load_vehicle()
+    sim = Simulator(veh)
+    methods = validate_methods(methods)
+    bat = veh.battery
+    socs = [float(s) for s in initial_socs]
+    if not socs:
+        raise ValueError("initial_socs is empty; give at least one, e.g. initial_socs=0.25,0.28,0.30.")
+    for s in socs:
+        if not (math.isfinite(s) and bat.soc_min < s < bat.soc_max):
+            raise ValueError(f"initial SoC {s} lies outside the SoC window ({bat.soc_min}, {bat.soc_max}); "
+                             "pick initial_socs inside it.")
+    cycle_objs = [resolve_cycle(c) for c in cycles]
+    if not cycle_objs:
+        raise ValueError("cycles is empty; give at least one, e.g. cycles=learning,udds,wltc.")
+    run_dirs: dict[str, Path] = {}
+    for key, value in (runs or {}).items():
+        k = LEARNED_METHODS.get(key, key)
+        if k not in LEARNED_METHODS.values():
+            raise ValueError(f"unknown run key {key!r}; expected runs.single_agent, runs.joint or runs.multi_agent.")
+        if value is not None and str(value) != "":
+            run_dirs[k] = Path(value)
+    notes: list[str] = []
+    active = []
+    for m in methods:
+        if m in LEARNED_METHODS:
+            key = LEARNED_METHODS[m]
+            if key not in run_dirs:
+                notes.append(f"skipped {m}: no run directory given (runs.{key}=RUN_DIR)")
+                continue
+            check_run_dir(run_dirs[key])
+        active.append(m)
+    for n in notes:
+        print(f"phev-marl compare: {n}")
+    dp_cfg = dp_config if dp_config is not None else DPConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    rows: list[dict[str, Any]] = []
+    traces: dict[tuple[str, str, float], dict[str, np.ndarray]] = {}
+    for cyc in cycle_objs:
+        for soc0 in socs:
+            group = []
+            for m in active:
+                t0 = time.perf_counter()
+                res, detail = _run_method(m, cyc, soc0, sim, run_dirs, dp_cfg)
+                wall = time.perf_counter() - t0
+                s = res.summary
+                row = {"method": m, "cycle": cyc.name, "initial_soc": soc0, "wall_time_s": wall, "detail": detail}
+                for key in ("fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end", "soc_error_pct",
+                            "engine_starts", "mode_share_ev", "mode_share_series", "mode_share_parallel",
+                            "shortfall_steps", "clamp_count", "fuel_g", "fuel_corrected_g", "distance_km"):
+                    row[key] = s[key]
+                group.append(row)
+                traces[(m, cyc.name, soc0)] = {
+                    "soc": np.concatenate([[soc0], res.trace["soc"]]),
+                    "eng_speed_rad_per_s": res.trace["eng_speed_rad_per_s"].copy(),
+                    "eng_torque_nm": res.trace["eng_torque_nm"].copy(),
+                    "mode": res.trace["mode"].copy(),
+                }
+                if verbose:
+                    print(f"  {cyc.name:>20s} soc0={soc0:.3f} {m:>6s}: corrected {row['fuel_corrected_l_per_100km']:.3f} "
+                          f"L/100km, end SoC {row['soc_end']:.4f} ({wall:.1f} s)")
+            _relative_metrics(group)
+            rows.extend(group)
+
+    _write_csv(out / "compare.csv", rows)
+    _write_markdown(out / "compare.md", rows, notes)
+    meta = {"methods": active, "skipped": notes, "cycles": [c.name for c in cycle_objs], "initial_socs": socs,
+            "dp_config": {k: getattr(dp_cfg, k) for k in dp_cfg.__dataclass_fields__},
+            "run_dirs": {k: str(v) for k, v in run_dirs.items()},
+            "charge_equivalent_efficiency": veh.charge_equivalent_efficiency}
+    (out / "compare.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    if plots:
+        _plots(out, rows, traces, veh, [c.name for c in cycle_objs], socs, active)
+    return rows
+
+
+def _relative(fn, value: float, base: dict[str, Any] | None, key: str) -> float:
+    """``fn(value, base[key])``; NaN without a baseline row or with a baseline of zero fuel."""
+    if base is None or not base[key] > 0:
+        return math.nan
+    return fn(value, base[key])
+
+
+def _relative_metrics(group: list[dict[str, Any]]) -> None:
+    """Saving vs rule-based (raw and corrected), gap to DP (corrected) and rank on corrected fuel."""
+    by = {r["method"]: r for r in group}
+    rule, dp = by.get("rule"), by.get("dp")
+    for r in group:
+        r["saving_pct"] = _relative(saving_pct, r["fuel_l_per_100km"], rule, "fuel_l_per_100km")
+        r["saving_corrected_pct"] = _relative(saving_pct, r["fuel_corrected_l_per_100km"], rule,
+                                              "fuel_corrected_l_per_100km")
+        r["gap_to_dp_pct"] = _relative(gap_to_optimum_pct, r["fuel_corrected_l_per_100km"], dp,
+                                       "fuel_corrected_l_per_100km")
+    order = sorted(group, key=lambda r: r["fuel_corrected_l_per_100km"])
+    for k, r in enumerate(order, start=1):
+        r["rank"] = k
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(COLUMNS))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in COLUMNS})
+
+
+def _fmt(x: Any, digits: int = 3) -> str:
+    if isinstance(x, float):
+        return "–" if math.isnan(x) else f"{x:.{digits}f}"
+    return str(x)
+
+
+def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) -> None:
+    lines = ["# Comparison (paper Table 8 with the DP optimum)", "",
+             "Ranked on SoC-corrected fuel (docs/metrics.md). Saving is against rule-based; gap to DP is on "
+             "corrected fuel.", ""]
+    for n in notes:
+        lines.append(f"- note: {n}")
+    if notes:
+        lines.append("")
+    cycles = list(dict.fromkeys(r["cycle"] for r in rows))
+    for cyc in cycles:
+        lines += [f"## {cyc}", "",
+                  "| Initial SoC | Method | End SoC | SoC error (%) | Fuel (L/100 km) | Corrected fuel (L/100 km) "
+                  "| Saving (%) | Corrected saving (%) | Gap to DP (%) | Rank | Engine starts |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            if r["cycle"] != cyc:
+                continue
+            lines.append(f"| {r['initial_soc']:.2f} | {LABELS.get(r['method'], r['method'])} | {r['soc_end']:.3f} | "
+                         f"{_fmt(r['soc_error_pct'], 2)} | {_fmt(r['fuel_l_per_100km'])} | "
+                         f"{_fmt(r['fuel_corrected_l_per_100km'])} | {_fmt(r['saving_pct'], 2)} | "
+                         f"{_fmt(r['saving_corrected_pct'], 2)} | {_fmt(r['gap_to_dp_pct'], 2)} | {r['rank']} | "
+                         f"{r['engine_starts']} |")
+        lines.append("")
+    path.write_text("\n".join(lines))
+
+
+def _plots(out: Path, rows, traces, veh: Vehicle, cycle_names: list[str], socs: list[float],
+           methods: list[str]) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("phev-marl compare: matplotlib is missing, no plots written (pip install 'phev-marl[train]').")
+        return
+    safe = {c: c.replace("[", "_").replace("]", "").replace(",", "-").replace(":", "-") for c in cycle_names}
+    # SoC traces: one panel per initial SoC.
+    for cyc in cycle_names:
+        fig, axes = plt.subplots(1, len(socs), figsize=(5 * len(socs), 3.6), squeeze=False, sharey=True)
+        for ax, soc0 in zip(axes[0], socs):
+            for m in methods:
+                tr = traces[(m, cyc, soc0)]
+                ax.plot(np.arange(tr["soc"].size), tr["soc"], label=LABELS.get(m, m), lw=1.0)
+            ax.set_title(f"{cyc}, initial SoC {soc0:.2f}")
+            ax.set_xlabel("time (s)")
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel("SoC")
+        axes[0][-1].legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / f"soc_{safe[cyc]}.png", dpi=110)
+        plt.close(fig)
+    # Engine operating points over the fuel map (BSFC contours), middle initial SoC.
+    fm, tmax = veh.engine.fuel_map, veh.engine.max_torque
+    w, t = np.meshgrid(fm.x, fm.y, indexing="ij")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bsfc = fm.z / (w * t) * 3.6e6  # g/kWh
+    tcap = np.interp(fm.x, tmax.x, tmax.y)
+    bsfc = np.where((t > 0) & (t <= tcap[:, None] * 1.001), bsfc, np.nan)
+    rpm = 60.0 / (2 * np.pi)
+    soc_mid = socs[len(socs) // 2]
+    for cyc in cycle_names:
+        fig, axes = plt.subplots(1, len(methods), figsize=(4.2 * len(methods), 3.6), squeeze=False,
+                                 sharey=True)
+        for ax, m in zip(axes[0], methods):
+            cs = ax.contour(w * rpm, t, bsfc, levels=[220, 230, 240, 250, 270, 300, 350, 450], colors="0.6",
+                            linewidths=0.7)
+            ax.clabel(cs, fontsize=6)
+            ax.plot(tmax.x * rpm, tmax.y, "k-", lw=1.2)
+            tr = traces[(m, cyc, soc_mid)]
+            on = tr["mode"] >= 1
+            ax.scatter(tr["eng_speed_rad_per_s"][on] * rpm, tr["eng_torque_nm"][on], s=5, alpha=0.5,
+                       c=np.where(tr["mode"][on] == 2, "tab:red", "tab:blue"))
+            ax.set_title(f"{LABELS.get(m, m)} ({cyc}, {soc_mid:.2f})", fontsize=9)
+            ax.set_xlabel("engine speed (rpm)")
+        axes[0][0].set_ylabel("engine torque (N m); blue series, red parallel")
+        fig.tight_layout()
+        fig.savefig(out / f"engine_{safe[cyc]}.png", dpi=110)
+        plt.close(fig)
+    # Bars of corrected fuel per method, grouped by (cycle, initial SoC).
+    groups = [(c, s) for c in cycle_names for s in socs]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups) * max(1, len(methods)) / 3), 4))
+    width = 0.8 / max(1, len(methods))
+    for k, m in enumerate(methods):
+        vals = []
+        for c, s in groups:
+            r = next((r for r in rows if r["method"] == m and r["cycle"] == c and r["initial_soc"] == s), None)
+            vals.append(r["fuel_corrected_l_per_100km"] if r else np.nan)
+        ax.bar(np.arange(len(groups)) + k * width, vals, width, label=LABELS.get(m, m))
+    ax.set_xticks(np.arange(len(groups)) + 0.4 - width / 2)
+    ax.set_xticklabels([f"{c}\n{s:.2f}" for c, s in groups], fontsize=7)
+    ax.set_ylabel("SoC-corrected fuel (L/100 km)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "fuel_corrected.png", dpi=110)
+    plt.close(fig)
