@@ -1,0 +1,48 @@
+"""The wheel ships envs/ (cycles, maps, vehicle) and conf/; a non-editable install works from elsewhere."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "--no-build-isolation",
+                    "-q", "-w", str(out)], check=True, capture_output=True, timeout=600)
+    return next(out.glob("phev_marl-*.whl"))
+
+
+def test_wheel_contains_data_and_configs(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for cycle in ("udds", "wltc_class3b", "us06", "hwfet", "nedc", "artemis_urban", "artemis_rural"):
+        assert f"phev_marl/envdata/cycles/{cycle}.csv" in names
+    assert "phev_marl/envdata/vehicles/immd_phev.toml" in names
+    assert "phev_marl/envdata/README.md" in names
+    assert any(n.startswith("phev_marl/envdata/licenses/") for n in names)
+    assert "phev_marl/hydra_conf/config.yaml" in names
+    assert "phev_marl/py.typed" in names
+
+
+def test_installed_wheel_loads_every_cycle_and_the_vehicle_outside_the_repo(wheel, tmp_path):
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
+                   check=True, capture_output=True, timeout=600)
+    code = (
+        "import phev_marl, phev_marl.cycles as c, phev_marl.sim as s;"
+        f"assert phev_marl.__file__.startswith({str(target)!r}), phev_marl.__file__;"
+        "[c.load(n) for n in c.available()];"
+        "v = s.load_vehicle(); assert 'envdata' in v.provenance['file'];"
+        "print(s.simulate(s.ThermostatController(), 'udds', 0.3).summary['shortfall_steps'])"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                          env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "0"
