@@ -405,56 +405,44 @@ def _power_limits(sc, soc):
 
 
 @njit(cache=True)
+def _bisect_lever(kp, t_dem, w_wheel, u1, u2, c2, lever_is_u1, lo, hi, sign, limit, out, i):
+    """Bisect one lever (u_mg1 if ``lever_is_u1`` else the limiter's c2) between ``lo`` (infeasible)
+    and ``hi`` (feasible: ``sign * P_batt <= limit``); column i is left at the feasible end."""
+    for _ in range(_BISECT_ITERS):
+        mid = 0.5 * (lo + hi)
+        p = _operating_point(kp, t_dem, w_wheel, mid if lever_is_u1 else u1, u2, c2 if lever_is_u1 else mid, out, i)
+        if sign * p <= limit:
+            hi = mid
+        else:
+            lo = mid
+    _operating_point(kp, t_dem, w_wheel, hi if lever_is_u1 else u1, u2, c2 if lever_is_u1 else hi, out, i)
+
+
+@njit(cache=True)
 def _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i):
-    """Keep the battery inside its power caps and SoC window; the engine or brakes take over."""
+    """Keep the battery inside its power caps and SoC window; the engine or the brakes take over.
+
+    Too much discharge: u_mg1 moves towards 1 (more generation); if that is not enough, the lever c2
+    moves from 1 to -1 (less MG2 torque, no MG1 assist, then forced MG1 load). Too much charge: u_mg1
+    moves towards 0 (less generation), then c2 from 1 to 0 (less regeneration). Each bisection keeps
+    its feasible end, so the limits hold exactly; the step is flagged.
+    """
     p = _operating_point(kp, t_dem, w_wheel, u1, u2, 1.0, out, i)
     p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(kp.sc, soc)
-    extra = 0
     if p > p_dis:
+        sign, limit, u_end, c_end = 1.0, p_dis, 1.0, -1.0
         extra = B_SOC if soc_bound_dis else B_BATT
-        if _operating_point(kp, t_dem, w_wheel, 1.0, u2, 1.0, out, i) <= p_dis:
-            lo, hi = u1, 1.0                        # lo infeasible, hi feasible
-            for _ in range(_BISECT_ITERS):
-                mid = 0.5 * (lo + hi)
-                if _operating_point(kp, t_dem, w_wheel, mid, u2, 1.0, out, i) <= p_dis:
-                    hi = mid
-                else:
-                    lo = mid
-            _operating_point(kp, t_dem, w_wheel, hi, u2, 1.0, out, i)
-        else:
-            lo, hi = 1.0, -1.0                      # the c2 lever: lo infeasible, hi feasible
-            if _operating_point(kp, t_dem, w_wheel, 1.0, u2, -1.0, out, i) <= p_dis:
-                for _ in range(_BISECT_ITERS):
-                    mid = 0.5 * (lo + hi)
-                    if _operating_point(kp, t_dem, w_wheel, 1.0, u2, mid, out, i) <= p_dis:
-                        hi = mid
-                    else:
-                        lo = mid
-            _operating_point(kp, t_dem, w_wheel, 1.0, u2, hi, out, i)
     elif p < -p_chg:
+        sign, limit, u_end, c_end = -1.0, p_chg, min(u1, 0.0), 0.0
         extra = B_SOC if soc_bound_chg else B_BATT
-        u_floor = min(u1, 0.0)
-        if _operating_point(kp, t_dem, w_wheel, u_floor, u2, 1.0, out, i) >= -p_chg:
-            lo, hi = u1, u_floor
-            for _ in range(_BISECT_ITERS):
-                mid = 0.5 * (lo + hi)
-                if _operating_point(kp, t_dem, w_wheel, mid, u2, 1.0, out, i) >= -p_chg:
-                    hi = mid
-                else:
-                    lo = mid
-            _operating_point(kp, t_dem, w_wheel, hi, u2, 1.0, out, i)
-        else:
-            lo, hi = 1.0, 0.0
-            if _operating_point(kp, t_dem, w_wheel, u_floor, u2, 0.0, out, i) >= -p_chg:
-                for _ in range(_BISECT_ITERS):
-                    mid = 0.5 * (lo + hi)
-                    if _operating_point(kp, t_dem, w_wheel, u_floor, u2, mid, out, i) >= -p_chg:
-                        hi = mid
-                    else:
-                        lo = mid
-            _operating_point(kp, t_dem, w_wheel, u_floor, u2, hi, out, i)
-    if extra:
-        out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | extra
+    else:
+        return p
+    if sign * _operating_point(kp, t_dem, w_wheel, u_end, u2, 1.0, out, i) <= limit:
+        _bisect_lever(kp, t_dem, w_wheel, u1, u2, 1.0, True, u1, u_end, sign, limit, out, i)
+    elif sign * _operating_point(kp, t_dem, w_wheel, u_end, u2, c_end, out, i) <= limit:
+        _bisect_lever(kp, t_dem, w_wheel, u_end, u2, 1.0, False, 1.0, c_end, sign, limit, out, i)
+    # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
+    out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | extra
     return out[F_P_BATT_W, i]
 
 
