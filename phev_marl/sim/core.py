@@ -45,7 +45,10 @@ class StepOutput:
 
 
 def _as_array(name: str, value, n: int | None) -> np.ndarray:
-    arr = np.ascontiguousarray(np.atleast_1d(np.asarray(value, dtype=np.float64)))
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == 1 and value.flags.c_contiguous:
+        arr = value  # the common case, without conversions
+    else:
+        arr = np.ascontiguousarray(np.atleast_1d(np.asarray(value, dtype=np.float64)))
     if arr.ndim != 1:
         raise ValueError(f"{name} must be a scalar or a 1-D array of shape (N,), got shape {arr.shape}.")
     if n is not None and arr.size not in (1, n):
@@ -104,7 +107,7 @@ class Simulator:
             s = _as_array("soc", soc, None)
             n = s.size
             bat = self.vehicle.battery
-            if np.any(s < bat.soc_min) or np.any(s > bat.soc_max):
+            if s.min() < bat.soc_min or s.max() > bat.soc_max:
                 raise ValueError(
                     f"soc must lie in the window [{bat.soc_min}, {bat.soc_max}], got {s[(s < bat.soc_min) | (s > bat.soc_max)][:3]}."
                 )
@@ -112,10 +115,14 @@ class Simulator:
             a = _as_array("accel_mps2", accel_mps2, n)
             if v.size != a.size:
                 raise ValueError(f"speed_mps and accel_mps2 must have the same size, got {v.size} and {a.size}.")
-            if np.any(v < 0):
+            if v.min() < 0:
                 raise ValueError("speed_mps must be >= 0.")
-            u1 = np.broadcast_to(_as_array("u_mg1", u_mg1, n), (n,)).copy()
-            u2 = np.broadcast_to(_as_array("u_mg2", u_mg2, n), (n,)).copy()
+            u1 = _as_array("u_mg1", u_mg1, n)
+            u2 = _as_array("u_mg2", u_mg2, n)
+            if u1.size != n:
+                u1 = np.full(n, u1[0])
+            if u2.size != n:
+                u2 = np.full(n, u2[0])
             if out is None:
                 out = StepOutput(n)
             elif out.n != n:
