@@ -17,12 +17,19 @@ from pettingzoo.test import api_test, parallel_api_test
 import phev_marl  # noqa: F401  (registers the Gymnasium ids)
 from phev_marl import cycles
 from phev_marl.envs import INFO_KEYS, MultiModePHEVJointEnv, MultiModePHEVSingleEnv, multimode_phev_v0, rewards
-from phev_marl.envs.multimode_phev import ACCEL_REF_MPS2, MultiModePHEVEnv
+from phev_marl.envs.multimode_phev import ACCEL_REF_MPS2, SOC_OBS_SCALE, MultiModePHEVEnv, sim_commands
 from phev_marl.sim import load_vehicle, simulate
 
 SHORT = cycles.load("udds").segment(0, 60)  # 60 steps: idle, then the first launch
 MEDIUM = cycles.load("udds").segment(0, 200)
 AGENT_NAME_WARNING = "We recommend agents to be named"  # PettingZoo's style hint; the names are the spec
+# At a standstill with SoC on its target the observation is legitimately [0, 0] (PettingZoo's hint).
+ZERO_OBS_WARNING = "Observation numpy array is all zeros"
+
+
+def _unexpected(caught) -> list[str]:
+    return [str(w.message) for w in caught
+            if AGENT_NAME_WARNING not in str(w.message) and ZERO_OBS_WARNING not in str(w.message)]
 
 
 def _act(u1: float, u2: float) -> dict[str, np.ndarray]:
@@ -52,14 +59,14 @@ def test_parallel_api_test_passes_through_the_end_of_a_cycle() -> None:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         parallel_api_test(multimode_phev_v0.parallel_env(cycle=SHORT), num_cycles=100)
-    assert [str(w.message) for w in caught if AGENT_NAME_WARNING not in str(w.message)] == []
+    assert _unexpected(caught) == []
 
 
 def test_aec_api_test_passes() -> None:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         api_test(multimode_phev_v0.env(cycle=SHORT), num_cycles=100)
-    assert [str(w.message) for w in caught if AGENT_NAME_WARNING not in str(w.message)] == []
+    assert _unexpected(caught) == []
 
 
 def test_v0_module_entry_points() -> None:
@@ -157,7 +164,7 @@ def test_observation_scaling_and_timing() -> None:
         assert o.dtype == np.float32 and o.shape == (7,)
         expected = [
             np.clip(t_dem[k] / t_ref, -1, 1),
-            2 * (soc_before - bat.soc_min) / (bat.soc_max - bat.soc_min) - 1,
+            np.clip((soc_before - 0.4) / SOC_OBS_SCALE, -1, 1),  # relative to soc_ref = initial SoC
             MEDIUM.step_speed_mps[k] / veh.max_vehicle_speed_mps,
             np.clip(MEDIUM.accel_mps2[k] / ACCEL_REF_MPS2, -1, 1),
             prev[0], prev[1],
@@ -246,7 +253,7 @@ def test_episode_totals_equal_simulate_with_the_same_actions() -> None:
     for u in raw:
         _, _, _, _, infos = env.step(_act(*u))
     assert not env.agents
-    applied = np.clip(raw.astype(np.float64), -1.0, 1.0)
+    applied = np.array([sim_commands(a1, a2) for a1, a2 in np.clip(raw.astype(np.float64), -1.0, 1.0)])
     res = simulate(ReplayController(applied), MEDIUM, initial_soc=0.3)
     info = infos["mg1"]
     assert math.isclose(info["fuel_g"], res.summary["fuel_g"], rel_tol=1e-12, abs_tol=1e-9)
@@ -263,7 +270,7 @@ def test_single_agent_env_equals_simulate_with_constant_mg2() -> None:
     for u in u1:
         _, _, _, truncated, info = env.step(np.array([u], np.float32))
     assert truncated
-    commands = np.stack([u1.astype(np.float32).astype(np.float64), np.ones_like(u1)], axis=1)
+    commands = np.array([sim_commands(a, 1.0) for a in u1.astype(np.float32).astype(np.float64)])
     res = simulate(ReplayController(commands), SHORT, initial_soc=0.3)
     assert math.isclose(info["fuel_g"], res.summary["fuel_g"], rel_tol=1e-12, abs_tol=1e-9)
     assert info["soc"] == res.summary["soc_end"]
@@ -316,7 +323,7 @@ def test_reward_can_include_motor_and_brake_losses() -> None:
 def test_gym_rewards_follow_eq_22(cls) -> None:
     env = cls(cycle=SHORT, initial_soc=0.3, soc_ref=0.32, alpha=0.2, beta_low=3.0)
     env.reset(seed=0)
-    action = np.zeros(env.action_space.shape, np.float32)
+    action = np.full(env.action_space.shape, -1.0, np.float32)  # MG1 idle: SoC stays below soc_ref
     truncated = False
     while not truncated:
         _, reward, _, truncated, info = env.step(action)

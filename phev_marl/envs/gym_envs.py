@@ -91,7 +91,7 @@ class MultiModePHEVSingleEnv(_GymBase):
 
     def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 20.0,
+                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
         self.u_mg2_constant = _finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
@@ -135,7 +135,7 @@ class MultiModePHEVJointEnv(_GymBase):
 
     def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 20.0,
+                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
                  render_mode: str | None = None) -> None:
         super().__init__(render_mode, dict(

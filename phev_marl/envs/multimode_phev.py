@@ -45,6 +45,29 @@ OBSERVATION_FEATURES: dict[str, int] = {
 """Observation feature name -> number of entries it adds."""
 
 DEFAULT_OBSERVATION: tuple[str, ...] = ("t_dem", "soc")
+
+SOC_OBS_SCALE: float = 0.1
+"""SoC deviation from ``soc_ref`` that maps to +-1 in the ``soc`` feature (clipped beyond)."""
+
+MG1_ON_THRESHOLD: float = 0.02
+"""Smallest MG1 load fraction that turns the engine on in series mode; below it MG1 is idle."""
+
+
+def sim_commands(a_mg1: float, a_mg2: float) -> tuple[float, float]:
+    """The simulator's commands for the agents' actions (both in [-1, 1]).
+
+    MG1's action is a load fraction ``g = (a_mg1 + 1) / 2`` in [0, 1]: -1 means MG1 idle (engine off
+    unless the clutch closes), +1 full load (series: full generation; parallel: full MG1 load on the
+    engine). Loads below :data:`MG1_ON_THRESHOLD` are idle, so a saturated actor output is truly EV
+    and not an idling engine. The whole range moves the operating point (no dead half-range, which
+    would give DDPG no gradient). MG2's action is passed through (eq. 21).
+
+    Example:
+        >>> sim_commands(-1.0, 1.0), sim_commands(1.0, 0.5)
+        ((0.0, 1.0), (1.0, 0.5))
+    """
+    g = 0.5 * (a_mg1 + 1.0)
+    return (g if g >= MG1_ON_THRESHOLD else 0.0), a_mg2
 """The paper's state (eq. 18): ``[T_dem, SoC]``."""
 
 ACCEL_REF_MPS2: float = 4.0
@@ -140,7 +163,7 @@ class PHEVCore:
 
     def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 20.0,
+                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False) -> None:
         self.vehicle = _resolve_vehicle(vehicle, soc_window)
@@ -293,12 +316,12 @@ class PHEVCore:
         return self.k >= self.n_steps or self.failed
 
     def advance(self, u_mg1: float, u_mg2: float) -> None:
-        """Drive step ``k`` with commands already in [-1, 1]; update SoC, fuel and the reward terms."""
+        """Drive step ``k`` with actions already in [-1, 1] (mapped by :func:`sim_commands`); update
+        SoC, fuel and the reward terms."""
         k = self.k
         self._v[0] = self._speed[k]
         self._a[0] = self._accel[k]
-        self._u1[0] = u_mg1
-        self._u2[0] = u_mg2
+        self._u1[0], self._u2[0] = sim_commands(u_mg1, u_mg2)
         self._soc_in[0] = self.soc
         self.sim.step(self._v, self._a, self._u1, self._u2, self._soc_in, self.out, check=False)
         o = self.out.buffer[:, 0].tolist()
@@ -331,13 +354,19 @@ class PHEVCore:
 
     def observe(self) -> np.ndarray:
         """A fresh float32 observation for the step about to be driven (row ``k`` of the table)."""
-        obs = self._table[self.k].copy()
+        return self.observation_for(self.k, self.soc, self.soc_ref, self.prev_u1, self.prev_u2)
+
+    def observation_for(self, k: int, soc: float, soc_ref: float, prev_u1: float = 0.0,
+                        prev_u2: float = 0.0) -> np.ndarray:
+        """The observation before step ``k`` of the loaded cycle for a given state (evaluation uses it
+        to show a policy exactly what the env would)."""
+        obs = self._table[k].copy()
         if self._i_soc >= 0:
-            x = 2.0 * (self.soc - self.soc_min) / (self.soc_max - self.soc_min) - 1.0
+            x = (soc - soc_ref) / SOC_OBS_SCALE
             obs[self._i_soc] = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)  # NaN only after a failure
         if self._i_prev >= 0:
-            obs[self._i_prev] = self.prev_u1
-            obs[self._i_prev + 1] = self.prev_u2
+            obs[self._i_prev] = prev_u1
+            obs[self._i_prev + 1] = prev_u2
         return obs
 
     @property
@@ -447,9 +476,10 @@ class MultiModePHEVEnv(ParallelEnv):
     ======  =====  ====================================================================  ========
     agent   index  quantity                                                              bounds
     ======  =====  ====================================================================  ========
-    mg1     0      ``u_mg1``: parallel: MG1 load on the engine as a fraction of MG1's    [-1, 1]
-                   torque limit (< 0 assists); clutch open: > 0 asks series generation
-                   of ``u_mg1 * P_mg1_rated`` on the engine's optimal line, <= 0 = EV
+    mg1     0      MG1 load fraction ``g = (a + 1) / 2``: clutch open: series            [-1, 1]
+                   generation of ``g * P_mg1_rated`` on the engine's optimal line
+                   (``g < 0.02``: MG1 idle, EV); parallel: MG1 load ``g * T_mg1_max``
+                   on the engine (:func:`sim_commands`)
     mg2     0      ``u_mg2``: MG2 torque as a fraction of its speed-dependent limit       [-1, 1]
                    (< 0 regenerates); capped at the demand by the simulator
     ======  =====  ====================================================================  ========
@@ -467,7 +497,7 @@ class MultiModePHEVEnv(ParallelEnv):
     ================  ====  ===========================  =====  ============================================
     ``t_dem``         1     wheel torque demand          N m    ``T_dem / T_ref``, ``T_ref = i2 max T_mg2 +
                                                                 i1 max T_eng`` (3162 N m, reference car)
-    ``soc``           1     battery SoC before the step  -      ``2 (soc - soc_min) / (soc_max - soc_min) - 1``
+    ``soc``           1     battery SoC before the step  -      ``(soc - soc_ref) / 0.1``
     ``speed``         1     step (mean) speed            m/s    ``v / v_max`` (MG2 top speed, 39.7 m/s)
     ``accel``         1     step acceleration            m/s2   ``a / 4``
     ``prev_actions``  2     last applied (clipped)       -      as is (0 at reset)
@@ -487,10 +517,11 @@ class MultiModePHEVEnv(ParallelEnv):
     * ``r_mg1 = R_rel * r_global + r_local_mg1``, ``r_mg2 = R_rel * r_global + r_local_mg2``.
 
     ``alpha`` scales every power term so that they share one unit (``alpha = 1`` is the paper's literal
-    ``r_global = -P_loss``). Calibration of the defaults: 0.01 SoC is about 684 kJ in the cells and,
-    at the model's best fuel-to-cell efficiency (``vehicle.charge_equivalent_efficiency``, about
-    0.36), about 1.9 MJ of fuel; with ``alpha = 0.1`` a typical engine-on loss of 30 kW costs -3 per
-    second, and a 0.01 SoC deficit costs ``beta_low * 0.01 = -0.2`` per second it persists.
+    ``r_global = -P_loss``). Calibration of the defaults (docs/env.md): one second of series charging
+    at 50 kW stores about 6.6e-4 SoC and adds about 85 kW of engine loss. With ``gamma = 0.99`` the
+    stored charge lowers a SoC deficit for about 100 discounted steps, worth ``beta_low * 0.066``; its
+    cost is ``alpha * 85 = 8.5`` for the single agent and ``R_rel * 8.5 = 1.7`` for ``mg1``. Charging
+    below ``soc_ref`` pays for both only when ``beta_low`` is well above 130: the default is 300.
 
     **Starting state**: the cycle (``"learning"``: the four phases reshuffled by the env's own
     ``np_random``), SoC ``initial_soc`` (or uniform in ``(low, high)``), ``soc_ref`` (default: the
@@ -519,14 +550,15 @@ class MultiModePHEVEnv(ParallelEnv):
         soc_window: ``None`` (the vehicle's, 0.15-0.85 for the reference car) or ``(soc_min, soc_max)``.
         observation: feature names (see the table); default ``["t_dem", "soc"]``.
         alpha: power scaling, 1/kW (> 0), default 0.1.
-        beta_low: SoC weight below ``soc_ref`` (>= 0), default 20.
+        beta_low: SoC weight below ``soc_ref`` (>= 0), default 300.
         relevance_ratio: ``R_rel`` (>= 0), default 0.2 (the paper's best).
         soc_ref: SoC target inside the window; ``None`` = the episode's initial SoC.
         reward_includes_motor_losses: add MG1, MG2 and brake losses to ``P_loss``; default False (paper).
         render_mode: ``None`` or ``"ansi"`` (``render()`` returns one status line).
 
     Version history:
-        * v0: initial version (simulator of issue 2, rewards eq. 24-26 in kW).
+        * v0: initial version (simulator of issue 2, rewards eq. 24-26 in kW; MG1 action as a load
+          fraction; SoC observed relative to ``soc_ref``).
 
     Example:
         >>> import numpy as np
@@ -545,7 +577,7 @@ class MultiModePHEVEnv(ParallelEnv):
 
     def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 20.0,
+                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

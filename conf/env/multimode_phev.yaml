@@ -1,0 +1,14 @@
+# multimode_phev_v0 (PettingZoo) and the Gymnasium ids MultiModePHEV-Single-v0 / -Joint-v0.
+# Schema: EnvConfig in phev_marl/train/config.py.
+defaults:
+  - env_schema
+  - _self_
+
+cycle: learning               # training cycle: learning (4 phases reshuffled per episode), learning_fixed, a shipped name, or a CSV path
+initial_soc: 0.28             # SoC at the start of each training episode, 1 (paper: 0.28)
+relevance_ratio: 0.2          # R_rel of eq. 24, in [0, 1] (paper's best: 0.2)
+alpha: 0.1                    # reward scale of power losses, 1/kW
+beta_low: 300.0               # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
+soc_ref: null                 # SoC target, 1; null = the episode's initial SoC
+observation: [t_dem, soc]     # observed features (eq. 18); also speed, accel, prev_actions, progress
+reward_includes_motor_losses: false   # add MG1/MG2 and friction-brake losses to P_loss

@@ -1,0 +1,337 @@
+"""DDPG learners built from TorchRL parts: two agents (IDDPG / MADDPG), single-agent, joint.
+
+One :class:`Learner` bundles what the training loop needs: the TorchRL environment, the
+deterministic actor, the exploration policy (actor + Ornstein-Uhlenbeck noise), the critic, the
+``DDPGLoss`` with its TD(0) value estimator, the soft target updater, the two Adam optimisers and the
+keys of the tensordicts. :func:`build_learner` makes one from a validated config.
+
+* ``agent.system=multi``: ``multimode_phev_v0`` through ``PettingZooWrapper`` with both agents in
+  one group ``"agents"`` (``MarlGroupMapType.ALL_IN_ONE_GROUP``): one ``MultiAgentMLP`` actor with
+  separate parameters per agent (``share_params=False``), one OU module whose noise has one
+  independent process per agent, and one ``MultiAgentMLP`` critic: ``centralized=False`` (IDDPG,
+  each critic sees its own observation and action, the paper) or ``centralized=True`` (MADDPG).
+* ``agent.system=single``: ``phev_marl/MultiModePHEV-Single-v0`` through ``GymWrapper`` (u_mg1).
+* ``agent.system=joint``: ``phev_marl/MultiModePHEV-Joint-v0`` through ``GymWrapper`` ([u_mg1, u_mg2]).
+
+Network depth is the number of hidden layers (``agent.actor_depth=3`` is the paper's 3-layer actor).
+
+Example:
+    >>> from omegaconf import OmegaConf
+    >>> from phev_marl.train.config import TrainConfig
+    >>> learner = build_learner(OmegaConf.structured(TrainConfig))
+    >>> learner.agents
+    ('mg1', 'mg2')
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import RandomSampler
+from torchrl.envs import EnvBase, InitTracker, RewardSum, StepCounter, TransformedEnv
+from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, ProbabilisticActor, TanhDelta
+from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
+
+__all__ = ["Learner", "LearnerKeys", "build_env", "build_learner", "env_kwargs"]
+
+_ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU,
+}
+GYM_IDS: dict[str, str] = {
+    "single": "phev_marl/MultiModePHEV-Single-v0",
+    "joint": "phev_marl/MultiModePHEV-Joint-v0",
+}
+"""Gymnasium id of each single-actor system."""
+
+GROUP = "agents"
+"""The one TorchRL group holding both agents (``ALL_IN_ONE_GROUP``)."""
+
+
+EPISODE_INFO_KEYS: tuple[str, ...] = ("fuel_g", "fuel_corrected_g", "soc", "action_clipped")
+"""Env info entries the trainer reads (at episode ends) for the Gymnasium systems."""
+
+
+def _float_info_reader(keys: list[str]) -> Any:
+    from torchrl.envs.gym_like import default_info_dict_reader
+
+    class _Reader(default_info_dict_reader):
+        """TorchRL's info reader wants numpy values; the envs' info values are Python floats."""
+
+        def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
+            info = {k: np.asarray(info_dict[k], dtype=np.float32) for k in self.keys if k in info_dict}
+            return super().__call__(info, tensordict)
+
+    return _Reader(keys)
+
+
+@dataclass(frozen=True)
+class LearnerKeys:
+    """Tensordict keys of one learner (nested under ``"agents"`` for the multi-agent system)."""
+
+    observation: Any
+    action: Any
+    reward: Any
+    done: Any
+    terminated: Any
+    episode_reward: Any
+    info_prefix: tuple[str, ...]
+
+    def info(self, name: str) -> Any:
+        """The key of an env info entry (``fuel_g``, ``soc`` ...)."""
+        return (*self.info_prefix, name) if self.info_prefix else name
+
+    @property
+    def replay(self) -> list[Any]:
+        """The entries a transition needs in the replay buffer (everything the loss reads)."""
+        nxt = lambda k: ("next", *k) if isinstance(k, tuple) else ("next", k)  # noqa: E731
+        return [self.observation, self.action, nxt(self.observation), nxt(self.reward), nxt(self.done),
+                nxt(self.terminated)]
+
+
+@dataclass
+class Learner:
+    """Everything one DDPG system needs to act, explore and learn.
+
+    Attributes:
+        system: ``multi``, ``single`` or ``joint``.
+        agents: agent names, in the order of the agent dimension (``("mg1", "mg2")``, ``("mg1",)``
+            or ``("joint",)``).
+        env: the TorchRL env (with ``InitTracker``, ``RewardSum`` and an optional ``StepCounter``).
+        policy: the deterministic actor (``TanhDelta`` over an MLP), what evaluation runs.
+        exploration: ``policy`` followed by the OU noise, what the collector runs.
+        ou: the ``OrnsteinUhlenbeckProcessModule`` (``.step(frames)`` anneals its ``eps``).
+        critic: the Q network.
+        loss: the ``DDPGLoss`` (holds the actor, critic and their target parameters).
+        target_updater: ``SoftUpdate(loss, tau)``.
+        actor_optim: Adam over the actor parameters (weight decay = L2).
+        critic_optim: Adam over the critic parameters.
+        keys: the tensordict keys.
+    """
+
+    system: str
+    agents: tuple[str, ...]
+    env: EnvBase
+    policy: ProbabilisticActor
+    exploration: TensorDictSequential
+    ou: OrnsteinUhlenbeckProcessModule
+    critic: TensorDictSequential
+    loss: DDPGLoss
+    target_updater: SoftUpdate
+    actor_optim: torch.optim.Optimizer
+    critic_optim: torch.optim.Optimizer
+    keys: LearnerKeys
+    observation_features: tuple[str, ...]
+    actor_net: nn.Module
+    soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
+
+    def actor_copies(self) -> list[nn.Module]:
+        """Plain per-agent copies of the actor MLPs (detached), for fast evaluation.
+
+        For the multi-agent system, one ``nn.Sequential`` per agent in :attr:`agents` order (the
+        ``MultiAgentMLP`` runs agents through ``vmap``, which costs about 1 ms per call on tiny
+        inputs); otherwise a one-element list. The policy's action is
+        ``low + (high - low) * (tanh(net(obs)) + 1) / 2`` (``TanhDelta``'s deterministic value).
+        """
+        import copy
+
+        net = self.actor_net
+        if isinstance(net, MultiAgentMLP):
+            copies = []
+            for i in range(net.n_agents):
+                m = copy.deepcopy(net._empty_net)
+                net.params[i].detach().clone().to_module(m)
+                copies.append(m.eval())
+            return copies
+        return [copy.deepcopy(net).eval()]
+
+    @property
+    def action_bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(low, high)`` of the action spec (shape ``(n_agents, 1)`` or ``(n_actions,)``)."""
+        space = self.env.full_action_spec_unbatched[self.keys.action].space
+        return space.low.clone(), space.high.clone()
+
+    def update(self, batch: TensorDictBase) -> tuple[float, float]:
+        """One gradient step of actor and critic on ``batch``, then the soft target update.
+
+        Backward runs once on the summed losses before either optimiser steps: stepping the critic
+        first would change, in place, tensors the actor loss still needs (an autograd error). The
+        actor loss reads the critic through detached parameters, so it puts no gradient on the critic.
+
+        Returns:
+            ``(loss_actor, loss_value)`` as floats.
+        """
+        losses = self.loss(batch)
+        total = losses["loss_actor"] + losses["loss_value"]
+        self.actor_optim.zero_grad(set_to_none=True)
+        self.critic_optim.zero_grad(set_to_none=True)
+        total.backward()
+        self.actor_optim.step()
+        self.critic_optim.step()
+        self.target_updater.step()
+        return float(losses["loss_actor"].detach()), float(losses["loss_value"].detach())
+
+    def make_replay_buffer(self, size: int, batch_size: int) -> TensorDictReplayBuffer:
+        """A uniform replay buffer of ``size`` transitions on CPU memory."""
+        return TensorDictReplayBuffer(storage=LazyTensorStorage(size), sampler=RandomSampler(),
+                                      batch_size=batch_size)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, targets, optimisers and the noise annealing state."""
+        return {
+            "loss": self.loss.state_dict(),
+            "actor_optim": self.actor_optim.state_dict(),
+            "critic_optim": self.critic_optim.state_dict(),
+            "ou": self.ou.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` saved."""
+        self.loss.load_state_dict(state["loss"])
+        self.actor_optim.load_state_dict(state["actor_optim"])
+        self.critic_optim.load_state_dict(state["critic_optim"])
+        self.ou.load_state_dict(state["ou"])
+
+    @property
+    def eps(self) -> float:
+        """The current OU noise scale."""
+        return float(self.ou.eps)
+
+
+def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
+    """Keyword arguments of the environment constructors from ``cfg.env`` and ``cfg.vehicle``."""
+    e = cfg.env
+    kw: dict[str, Any] = dict(
+        cycle=str(e.cycle), initial_soc=float(e.initial_soc), observation=list(e.observation),
+        alpha=float(e.alpha), beta_low=float(e.beta_low),
+        soc_ref=None if e.soc_ref is None else float(e.soc_ref),
+        reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
+        vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
+    )
+    if cfg.agent.system == "multi":
+        kw["relevance_ratio"] = float(e.relevance_ratio)
+    return kw
+
+
+def _vehicle(cfg: Any) -> Any:
+    from phev_marl.sim.vehicle import load_vehicle
+
+    return load_vehicle(str(cfg.vehicle.name))
+
+
+def build_env(cfg: Any, seed: int, vehicle: Any = None) -> tuple[EnvBase, LearnerKeys, tuple[str, ...]]:
+    """The TorchRL env of ``cfg.agent.system`` with its keys and agent names.
+
+    Transforms: ``InitTracker`` (OU resets at episode starts), ``RewardSum`` (episode return per
+    agent) and, when ``trainer.max_episode_steps`` is set, ``StepCounter`` (truncation).
+    """
+    system = cfg.agent.system
+    vehicle = vehicle if vehicle is not None else _vehicle(cfg)
+    kwargs = env_kwargs(cfg, vehicle)
+    if system == "multi":
+        from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+        from torchrl.envs.utils import MarlGroupMapType
+
+        from phev_marl.envs import multimode_phev_v0
+
+        base = PettingZooWrapper(multimode_phev_v0.parallel_env(**kwargs),
+                                 group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, use_mask=False,
+                                 categorical_actions=False, done_on_any=False, seed=int(seed))
+        agents = tuple(base.group_map[GROUP])
+        keys = LearnerKeys(observation=(GROUP, "observation"), action=(GROUP, "action"),
+                           reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
+                           episode_reward=(GROUP, "episode_reward"), info_prefix=(GROUP, "info"))
+    elif system in GYM_IDS:
+        import gymnasium
+
+        import phev_marl  # noqa: F401  (registers the Gymnasium ids)
+        from torchrl.envs import GymWrapper
+
+        base = GymWrapper(gymnasium.make(GYM_IDS[system], **kwargs))
+        base.set_info_dict_reader(_float_info_reader(list(EPISODE_INFO_KEYS)))
+        base.set_seed(int(seed))
+        agents = ("mg1",) if system == "single" else ("joint",)
+        keys = LearnerKeys(observation="observation", action="action", reward="reward", done="done",
+                           terminated="terminated", episode_reward="episode_reward", info_prefix=())
+    else:  # validated earlier
+        raise ValueError(f"agent.system must be one of ['multi', 'single', 'joint'], got {system!r}.")
+    env = TransformedEnv(base, InitTracker())
+    if cfg.trainer.max_episode_steps is not None:
+        env.append_transform(StepCounter(max_steps=int(cfg.trainer.max_episode_steps)))
+    reset_key = (GROUP, "_reset") if system == "multi" else "_reset"
+    env.append_transform(RewardSum(in_keys=[keys.reward], out_keys=[keys.episode_reward], reset_keys=[reset_key]))
+    return env, keys, agents
+
+
+def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Learner:
+    """Build the learner that ``cfg`` describes (a composed, validated config).
+
+    Args:
+        cfg: the training config (``DictConfig`` of :class:`~phev_marl.train.config.TrainConfig`).
+        seed: env seed; ``cfg.seed`` if None. Torch's global RNG must be seeded by the caller before
+            this call (it initialises the networks).
+        vehicle: a prebuilt :class:`~phev_marl.sim.Vehicle`, else ``cfg.vehicle.name`` is loaded.
+    """
+    a = cfg.agent
+    seed = int(cfg.seed if seed is None else seed)
+    env, keys, agents = build_env(cfg, seed, vehicle)
+    system = str(a.system)
+    act = _ACTIVATIONS[str(a.activation)]
+    action_spec = env.full_action_spec_unbatched[keys.action]
+    obs_dim = int(env.full_observation_spec_unbatched[keys.observation].shape[-1])
+    act_dim = int(action_spec.shape[-1])
+    n_agents = len(agents)
+
+    if system == "multi":
+        actor_net: nn.Module = MultiAgentMLP(
+            n_agent_inputs=obs_dim, n_agent_outputs=act_dim, n_agents=n_agents, centralized=False,
+            share_params=False, depth=int(a.actor_depth), num_cells=int(a.actor_cells), activation_class=act)
+        critic_net: nn.Module = MultiAgentMLP(
+            n_agent_inputs=obs_dim + act_dim, n_agent_outputs=1, n_agents=n_agents,
+            centralized=(a.critic == "centralised"), share_params=False, depth=int(a.critic_depth),
+            num_cells=int(a.critic_cells), activation_class=act)
+        value_key: Any = (GROUP, "state_action_value")
+        param_key: Any = (GROUP, "param")
+        obs_action_key: Any = (GROUP, "obs_action")
+    else:
+        actor_net = MLP(in_features=obs_dim, out_features=act_dim, depth=int(a.actor_depth),
+                        num_cells=int(a.actor_cells), activation_class=act)
+        critic_net = MLP(in_features=obs_dim + act_dim, out_features=1, depth=int(a.critic_depth),
+                         num_cells=int(a.critic_cells), activation_class=act)
+        value_key, param_key, obs_action_key = "state_action_value", "param", "obs_action"
+
+    policy = ProbabilisticActor(
+        module=TensorDictModule(actor_net, in_keys=[keys.observation], out_keys=[param_key]),
+        spec=action_spec, in_keys=[param_key], out_keys=[keys.action], distribution_class=TanhDelta,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        return_log_prob=False)
+    n = a.noise
+    ou = OrnsteinUhlenbeckProcessModule(
+        spec=env.full_action_spec_unbatched.clone(), eps_init=float(n.eps_init), eps_end=float(n.eps_end),
+        annealing_num_steps=int(n.annealing_frames), theta=float(n.theta), mu=float(n.mu),
+        sigma=float(n.sigma), dt=float(n.dt), action_key=keys.action, is_init_key="is_init")
+    exploration = TensorDictSequential(policy, ou)
+    critic = TensorDictSequential(
+        TensorDictModule(lambda o, u: torch.cat([o, u], dim=-1), in_keys=[keys.observation, keys.action],
+                         out_keys=[obs_action_key]),
+        TensorDictModule(critic_net, in_keys=[obs_action_key], out_keys=[value_key]),
+    )
+    loss = DDPGLoss(actor_network=policy, value_network=critic, delay_actor=True, delay_value=True,
+                    loss_function="l2")
+    loss.set_keys(state_action_value=value_key, reward=keys.reward, done=keys.done, terminated=keys.terminated)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=float(a.gamma))
+    target_updater = SoftUpdate(loss, tau=float(a.tau))
+    actor_optim = torch.optim.Adam(list(loss.actor_network_params.flatten_keys().values()), lr=float(a.actor_lr),
+                                   weight_decay=float(a.weight_decay))
+    critic_optim = torch.optim.Adam(list(loss.value_network_params.flatten_keys().values()), lr=float(a.critic_lr),
+                                    weight_decay=float(a.weight_decay))
+    return Learner(system=system, agents=agents, env=env, policy=policy, exploration=exploration, ou=ou,
+                   critic=critic, loss=loss, target_updater=target_updater, actor_optim=actor_optim,
+                   critic_optim=critic_optim, keys=keys, observation_features=tuple(cfg.env.observation),
+                   actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref))
