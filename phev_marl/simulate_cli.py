@@ -8,27 +8,15 @@ from __future__ import annotations
 import sys
 
 from phev_marl import cycles
+from phev_marl._cli_args import parse_overrides
 from phev_marl.sim import ConstantController, ThermostatController, load_vehicle, simulate
 
 _KEYS = {"cycle": "wltc", "initial_soc": "0.28", "controller": "thermostat", "vehicle": "immd_phev"}
 
 
-def parse_overrides(argv: list[str], defaults: dict[str, str]) -> dict[str, str]:
-    """``key=value`` arguments over ``defaults``; an unknown key or a malformed argument is an error."""
-    values = dict(defaults)
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise ValueError(f"argument {arg!r} is not key=value; keys: {', '.join(defaults)}")
-        if key not in defaults:
-            raise ValueError(f"unknown key {key!r}; keys: {', '.join(defaults)}")
-        values[key] = value
-    return values
-
-
 def main(argv: list[str]) -> int:
     try:
-        args = parse_overrides(argv, _KEYS)
+        args = {**_KEYS, **parse_overrides(argv, _KEYS, "cycle=udds initial_soc=0.3")}
         try:
             soc = float(args["initial_soc"])
         except ValueError:

@@ -22,31 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from phev_marl._cli_args import parse_overrides
+
 __all__ = ["compare_main", "dp_main", "parse_overrides"]
 
 COMPARE_KEYS = {"methods", "cycles", "initial_socs", "out", "runs", "dp", "plots", "verbose"}
 DP_KEYS = {"cycle", "initial_soc", "soc_step", "n_u1", "n_u2", "terminal", "soc_tol", "credit_surplus", "out",
            "convergence", "prune"}
-
-
-def parse_overrides(argv: list[str]) -> dict[str, Any]:
-    """``["a=1", "b.c=x"]`` -> ``{"a": "1", "b": {"c": "x"}}`` (values stay strings; a leading ``+`` is dropped)."""
-    out: dict[str, Any] = {}
-    for arg in argv:
-        if "=" not in arg:
-            raise ValueError(f"argument {arg!r} is not key=value (e.g. cycles=udds,wltc).")
-        key, value = arg.split("=", 1)
-        key = key.strip().lstrip("+")
-        if not key:
-            raise ValueError(f"argument {arg!r} has an empty key.")
-        node = out
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ValueError(f"argument {arg!r}: {p!r} is both a value and a group.")
-        node[parts[-1]] = value.strip()
-    return out
 
 
 def _list(value: Any) -> list[str]:
