@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -489,6 +490,11 @@ def _step_parallel(kp, speed_mps, accel_mps2, u1, u2, soc, out):
 
 
 PARALLEL_THRESHOLD = 2048
+"""From this batch size on, the kernel runs on all of numba's threads."""
+LOOP_THRESHOLD = 16
+"""From this batch size on, the parfor-compiled loop is used (on one thread below PARALLEL_THRESHOLD):
+numba compiles the ``prange`` loop about 3x faster per vehicle than the plain loop, which stays for
+tiny batches because switching the thread count costs about 2 us a call."""
 
 
 def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) -> None:
@@ -496,9 +502,18 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
 
     ``speed_mps`` and ``accel_mps2`` have shape (N,) or (1,) (one cycle point shared by all vehicles).
     Commands are clipped to [-1, 1]. No validation here: see :class:`phev_marl.sim.Simulator`.
+    Every path calls the same scalar ``_step_one``: results are bit-for-bit the same (a test).
     """
-    if soc.size >= PARALLEL_THRESHOLD:
+    n = soc.size
+    if n >= PARALLEL_THRESHOLD:
         _step_parallel(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+    elif n >= LOOP_THRESHOLD:
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            _step_parallel(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+        finally:
+            numba.set_num_threads(threads)
     else:
         _step_serial(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
 
