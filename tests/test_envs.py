@@ -280,24 +280,36 @@ def test_single_agent_env_equals_simulate_with_constant_mg2() -> None:
 
 
 def test_parallel_rewards_follow_eq_24_to_26() -> None:
+    _check_parallel_rewards(shaping=0.0)  # the paper's literal rewards
+
+
+def test_parallel_rewards_with_potential_based_soc_shaping() -> None:
+    _check_parallel_rewards(shaping=0.99)
+
+
+def _check_parallel_rewards(shaping: float) -> None:
     env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, alpha=0.05, beta_low=7.0,
-                                         relevance_ratio=0.4, soc_ref=0.308)
+                                         relevance_ratio=0.4, soc_ref=0.308, soc_shaping=shaping)
     env.reset(seed=0)
     rng = np.random.default_rng(5)
     below = 0
     infos_log: list = []
+    soc_before = 0.3
     while env.agents:
         u = _random_actions(rng, 1)[0]
-        # Random MG1 for 40 s, then EV (u_mg1 <= 0, MG2 driving) so that the SoC falls below soc_ref too.
-        u1 = -abs(float(u[0])) if len(infos_log) >= 40 else float(u[0])
+        # Random MG1 for 40 s, then MG1 idle (EV, MG2 driving) so that the SoC falls below soc_ref too.
+        u1 = -1.0 if len(infos_log) >= 40 else float(u[0])
         _, rew, _, _, infos = env.step(_act(u1, abs(float(u[1]))))
         infos_log.append(infos)
         i1, i2 = infos["mg1"], infos["mg2"]
         r1, r2, rg = rewards.agent_rewards(i1["p_loss_kw"], i1["loss_eng_kw"], i1["soc"], 0.308, 0.05, 7.0, 0.4)
+        shaped = rewards.soc_shaping_term(soc_before, i1["soc"], 0.308, 7.0, shaping) if shaping else 0.0
+        soc_before = i1["soc"]
+        r1 += shaped
         assert rew["mg1"] == pytest.approx(r1, rel=1e-12, abs=1e-12)
         assert rew["mg2"] == pytest.approx(r2, rel=1e-12, abs=1e-12)
         assert i1["r_global"] == i2["r_global"] == pytest.approx(rg, rel=1e-12, abs=1e-12)
-        assert i1["r_local"] == pytest.approx(rewards.soc_term(i1["soc"], 0.308, 7.0), abs=1e-12)
+        assert i1["r_local"] == pytest.approx(rewards.soc_term(i1["soc"], 0.308, 7.0) + shaped, rel=1e-12, abs=1e-12)
         assert i2["r_local"] == pytest.approx(-0.05 * i1["loss_eng_kw"], abs=1e-12)
         assert i1["p_loss_kw"] >= i1["loss_eng_kw"] - 1e-9
         below += i1["soc"] < 0.308
@@ -321,7 +333,7 @@ def test_reward_can_include_motor_and_brake_losses() -> None:
 
 @pytest.mark.parametrize("cls", [MultiModePHEVSingleEnv, MultiModePHEVJointEnv])
 def test_gym_rewards_follow_eq_22(cls) -> None:
-    env = cls(cycle=SHORT, initial_soc=0.3, soc_ref=0.32, alpha=0.2, beta_low=3.0)
+    env = cls(cycle=SHORT, initial_soc=0.3, soc_ref=0.32, alpha=0.2, beta_low=3.0, soc_shaping=0.0)
     env.reset(seed=0)
     action = np.full(env.action_space.shape, -1.0, np.float32)  # MG1 idle: SoC stays below soc_ref
     truncated = False

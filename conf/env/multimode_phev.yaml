@@ -12,3 +12,4 @@ beta_low: 300.0               # SoC-deficit weight of eq. 23 below soc_ref, 1 (c
 soc_ref: null                 # SoC target, 1; null = the episode's initial SoC
 observation: [t_dem, soc]     # observed features (eq. 18); also speed, accel, prev_actions, progress
 reward_includes_motor_losses: false   # add MG1/MG2 and friction-brake losses to P_loss
+soc_shaping: 0.99             # discount of the potential-based SoC shaping, 1; 0 = off (paper)

@@ -92,12 +92,13 @@ class MultiModePHEVSingleEnv(_GymBase):
     def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
+                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
         self.u_mg2_constant = _finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
+            soc_shaping=soc_shaping,
         ), 1)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
@@ -136,11 +137,12 @@ class MultiModePHEVJointEnv(_GymBase):
     def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
+                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
                  render_mode: str | None = None) -> None:
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
+            soc_shaping=soc_shaping,
         ), 2)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:

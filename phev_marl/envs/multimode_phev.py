@@ -165,8 +165,9 @@ class PHEVCore:
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
-                 reward_includes_motor_losses: bool = False) -> None:
+                 reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99) -> None:
         self.vehicle = _resolve_vehicle(vehicle, soc_window)
+        self.soc_shaping = _finite_number("soc_shaping", soc_shaping, low=0.0, high=0.999999)
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
         self.alpha = _finite_number("alpha", alpha, low=0.0, low_open=True)
@@ -336,8 +337,15 @@ class PHEVCore:
         alpha = self.alpha
         r_global = -alpha * p_loss_kw
         soc_ref = self.soc_ref
-        # Eq. 23 and 26 (same as rewards.soc_term, inlined for the hot path).
-        self.r_local_mg1 = 0.0 if soc >= soc_ref else -self.beta_low * (soc_ref - soc)
+        # Eq. 23 and 26 (same as rewards.soc_term, inlined for the hot path), plus the potential-based
+        # shaping of the SoC deficit (rewards.soc_shaping_term), which leaves optimal policies unchanged.
+        deficit = soc_ref - soc if soc < soc_ref else 0.0
+        self.r_local_mg1 = -self.beta_low * deficit
+        g = self.soc_shaping
+        if g > 0.0:
+            before = self.soc
+            deficit_before = soc_ref - before if before < soc_ref else 0.0
+            self.r_local_mg1 += self.beta_low / (1.0 - g) * (deficit_before - g * deficit)
         self.r_local_mg2 = -alpha * loss_eng_kw
         self.r_global = r_global
         self.p_loss_kw = p_loss_kw
@@ -514,7 +522,12 @@ class MultiModePHEVEnv(ParallelEnv):
       and friction-brake losses when ``reward_includes_motor_losses``);
     * ``r_local_mg1 = -beta * |soc_ref - soc|``, ``beta = 0`` if ``soc >= soc_ref`` else ``beta_low``;
     * ``r_local_mg2 = -alpha * Loss_eng_kW``;
-    * ``r_mg1 = R_rel * r_global + r_local_mg1``, ``r_mg2 = R_rel * r_global + r_local_mg2``.
+    * ``r_mg1 = R_rel * r_global + r_local_mg1``, ``r_mg2 = R_rel * r_global + r_local_mg2``;
+    * SoC shaping (``soc_shaping = g > 0``, default 0.99): ``r_local_mg1`` (and the SoC term of the Gym
+      envs) also gets ``g * Phi(soc') - Phi(soc)`` with ``Phi = -beta_low / (1 - g) * max(0, soc_ref -
+      soc)``: potential-based shaping (Ng, Harada and Russell, 1999), which changes no optimal policy
+      when ``g`` is the learner's discount but credits charging below ``soc_ref`` in the same step
+      instead of over the ~100 steps the deficit term needs.
 
     ``alpha`` scales every power term so that they share one unit (``alpha = 1`` is the paper's literal
     ``r_global = -P_loss``). Calibration of the defaults (docs/env.md): one second of series charging
@@ -554,11 +567,13 @@ class MultiModePHEVEnv(ParallelEnv):
         relevance_ratio: ``R_rel`` (>= 0), default 0.2 (the paper's best).
         soc_ref: SoC target inside the window; ``None`` = the episode's initial SoC.
         reward_includes_motor_losses: add MG1, MG2 and brake losses to ``P_loss``; default False (paper).
+        soc_shaping: discount ``g`` of the potential-based shaping of the SoC term (0 = off, the
+            paper's literal reward); default 0.99, the learners' ``gamma``.
         render_mode: ``None`` or ``"ansi"`` (``render()`` returns one status line).
 
     Version history:
         * v0: initial version (simulator of issue 2, rewards eq. 24-26 in kW; MG1 action as a load
-          fraction; SoC observed relative to ``soc_ref``).
+          fraction; SoC observed relative to ``soc_ref``; potential-based SoC shaping).
 
     Example:
         >>> import numpy as np
@@ -579,14 +594,16 @@ class MultiModePHEVEnv(ParallelEnv):
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
-                 reward_includes_motor_losses: bool = False, render_mode: str | None = None) -> None:
+                 reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
+                 render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'ansi', got {render_mode!r}.")
         self.render_mode = render_mode
         self.core = PHEVCore(cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                              observation=observation, alpha=alpha, beta_low=beta_low,
                              relevance_ratio=relevance_ratio, soc_ref=soc_ref,
-                             reward_includes_motor_losses=reward_includes_motor_losses)
+                             reward_includes_motor_losses=reward_includes_motor_losses,
+                             soc_shaping=soc_shaping)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         obs_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)

@@ -86,3 +86,18 @@ def agent_rewards(p_loss_kw: Number, loss_eng_kw: Number, soc: Number, soc_ref: 
 def single_agent_reward(p_loss_kw: Number, soc: Number, soc_ref: float, alpha: float, beta_low: float) -> Number:
     """Eq. 22: ``r = -alpha * P_loss - beta * |soc_ref - soc|`` (also the joint env's reward)."""
     return -alpha * p_loss_kw + soc_term(soc, soc_ref, beta_low)
+
+
+def soc_shaping_term(soc_before: Number, soc_after: Number, soc_ref: float, beta_low: float, gamma: float) -> Number:
+    """Potential-based shaping of the SoC deficit: ``gamma * Phi(soc_after) - Phi(soc_before)`` with
+    ``Phi(soc) = -beta_low / (1 - gamma) * max(0, soc_ref - soc)`` (Ng, Harada and Russell, 1999).
+
+    Example:
+        >>> round(soc_shaping_term(0.27, 0.271, 0.28, 300.0, 0.99), 6)  # charging below the target
+        32.7
+    """
+    k = beta_low / (1.0 - gamma)
+    before = np.maximum(soc_ref - np.asarray(soc_before, dtype=float), 0.0)
+    after = np.maximum(soc_ref - np.asarray(soc_after, dtype=float), 0.0)
+    out = k * (before - gamma * after)
+    return float(out) if np.ndim(out) == 0 else out

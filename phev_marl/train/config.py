@@ -85,6 +85,7 @@ class EnvConfig:
     soc_ref: Optional[float] = None  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
     observation: list[str] = field(default_factory=lambda: ["t_dem", "soc"])  # features (eq. 18)
     reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
+    soc_shaping: float = 0.99  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
 
 
 @dataclass

@@ -212,6 +212,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
         alpha=float(e.alpha), beta_low=float(e.beta_low),
         soc_ref=None if e.soc_ref is None else float(e.soc_ref),
         reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
+        soc_shaping=float(e.soc_shaping),
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if cfg.agent.system == "multi":

@@ -1,0 +1,28 @@
+# Two DDPG agents (MG1, MG2) with independent critics (IDDPG), the paper's system. Schema: AgentConfig.
+# Defaults: paper Table 2, critic depth of Group 1.2, learning rates of Group 2.3, OU noise of Group 3.1.
+defaults:
+  - agent_schema
+  - _self_
+
+system: multi                 # multi | single | joint
+critic: independent           # independent (IDDPG) | centralised (MADDPG)
+actor_depth: 3                # hidden layers of each actor
+actor_cells: 64               # units per hidden layer
+critic_depth: 3               # hidden layers of each critic (paper Groups 1.1-1.6: 2..7)
+critic_cells: 64              # units per hidden layer
+activation: relu              # relu | tanh | elu | leaky_relu
+actor_lr: 1.0e-4              # Adam learning rate of the actors, 1
+critic_lr: 1.0e-3             # Adam learning rate of the critics, 1
+weight_decay: 1.0e-4          # L2 regularisation of both networks (Adam weight_decay), 1
+gamma: 0.99                   # discount factor per 1 s step
+tau: 0.005                    # soft target update rate
+batch_size: 64                # minibatch, transitions
+buffer_size: 100000           # replay buffer capacity, transitions
+noise:
+  theta: 1.0e-4               # OU mean reversion ("beta" of Table 4), 1/s
+  sigma: 0.2                  # OU diffusion, 1/sqrt(s)
+  dt: 0.01                    # OU time step per env step, s (per-step std ~ sigma*sqrt(dt)); TorchRL default
+  mu: 0.0                     # OU mean, 1
+  eps_init: 1.0               # noise scale at the start of training, 1
+  eps_end: 0.1                # noise scale after annealing_frames, 1
+  annealing_frames: 40000     # frames of linear eps annealing

@@ -1,0 +1,4 @@
+# Paper Group 3.3 (Table 4): OU decay rate ("beta", here theta) and variation (sigma).
+# An overlay on agent.noise (typed by AgentConfig.noise); the other noise keys keep their values.
+theta: 1.0e-3                # OU mean reversion, 1/s
+sigma: 0.2                    # OU diffusion, 1/sqrt(s)

@@ -1,0 +1,9 @@
+# TensorBoard through TorchRL's TensorboardLogger. Schema: LoggerConfig.
+defaults:
+  - logger_schema
+  - _self_
+
+backend: tensorboard          # tensorboard | none
+log_dir: tb                   # sub-folder of the run dir holding the event files
+figures: true                 # SoC trace and engine operating points at each evaluation
+hparams: true                 # the flattened config as TensorBoard hparams

@@ -1,0 +1,553 @@
+"""The training loop: collect, learn, evaluate, log, checkpoint, resume.
+
+One :class:`Trainer` owns a run directory (Hydra's run dir). It collects transitions with TorchRL's
+:class:`~torchrl.collectors.Collector` running the exploration policy (actor + OU noise), stores them
+in a ``TensorDictReplayBuffer``, and updates actor and critic with ``DDPGLoss`` either after every
+collected batch (``trainer.update_schedule=step``) or all at once when an episode ends
+(``episode``, the paper's outer loop). The deterministic policy is evaluated through
+``phev_marl.sim.simulate`` (the same physics) before training, every ``trainer.eval_every``
+episodes and at the end.
+
+Per finished episode, in this order: TensorBoard scalars, flush, ``metrics.json``, checkpoint. A
+run killed at any point keeps everything it flushed; ``trainer.resume=true`` restarts from the last
+checkpoint and tells TensorBoard to drop events logged after it (``purge_step``), so the logged
+episodes continue with no gap and no duplicate.
+
+Run directory layout::
+
+    config.yaml              the resolved config
+    .hydra/                  Hydra's config.yaml, hydra.yaml, overrides.yaml
+    tb/                      TensorBoard event files
+    checkpoints/last.pt      networks, targets, optimisers, OU state, RNG states, counters, history
+    checkpoints/replay.pt    the replay buffer (trainer.save_replay_buffer=true)
+    metrics.json             computation_time_s, convergence_episode, eval, history
+
+Example:
+    >>> from omegaconf import OmegaConf
+    >>> from phev_marl.train.config import TrainConfig
+    >>> cfg = OmegaConf.structured(TrainConfig)
+    >>> cfg.trainer.episodes, cfg.trainer.max_episode_steps = 1, 50
+    >>> result = Trainer(cfg, "/tmp/phev_doctest_run").train()  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from phev_marl.train.config import TrainConfig, flatten, to_container
+from phev_marl.train.logging import RunLogger, eval_figure, summary_table
+from phev_marl.train.policy import CHECKPOINT_DIR, checkpoint_path, controller_from_learner, summary_of
+
+__all__ = ["EpisodeRecord", "TrainResult", "Trainer", "TrainerError", "convergence_episode"]
+
+SOC_ERROR_LIMIT_PCT = 5.0
+"""The charge-sustaining threshold of the paper (and of most test regulations), %."""
+METRICS_FILE = "metrics.json"
+CONFIG_FILE = "config.yaml"
+REPLAY_NAME = "replay.pt"
+CONVERGENCE_CRITERION = (
+    "first episode e such that the moving average (window trainer.convergence_window, ending at each "
+    "episode) of the total episode reward stays, from e to the last episode, within max("
+    "trainer.convergence_band * |final moving average|, 3 standard errors of the last window's rewards) "
+    "of the final moving average; null if it stayed there for fewer than window episodes (not converged)"
+)
+
+
+class TrainerError(ValueError):
+    """The run cannot start (e.g. ``trainer.resume=true`` without a checkpoint); names what to fix."""
+
+
+@dataclass
+class EpisodeRecord:
+    """What one training episode produced (one row of ``metrics.json`` ``history``)."""
+
+    episode: int
+    frames: int
+    steps: int
+    reward: dict[str, float]
+    reward_total: float
+    fuel_l_per_100km: float
+    fuel_corrected_l_per_100km: float
+    soc_end: float
+    soc_error_pct: float
+    loss_actor: float | None
+    loss_critic: float | None
+    updates: int
+    ou_eps: float
+    frames_per_s: float
+    wall_time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class TrainResult:
+    """The outcome of :meth:`Trainer.train`."""
+
+    run_dir: Path
+    episodes: int
+    frames: int
+    computation_time_s: float
+    convergence_episode: int | None
+    eval: dict[str, dict[str, float]]
+    eval_start: dict[str, dict[str, float]]
+    history: list[EpisodeRecord] = field(default_factory=list)
+    system: str = "multi"
+    eval_initial_soc: float = 0.28
+    vehicle_name: str = "immd_phev"
+
+    def table(self) -> str:
+        """The learned system's evaluation, before and after training."""
+        label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
+        rows = {f"{label} (start)": self.eval_start, label: self.eval}
+        return (f"Trained {self.episodes} episodes ({self.frames} frames) in {self.computation_time_s:.0f} s; "
+                f"convergence episode: {self.convergence_episode}\n" + summary_table(rows))
+
+    def baseline_table(self) -> str:
+        """The learned system beside the rule-based and DP baselines (``phev_marl.control``), if present."""
+        label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
+        rows: dict[str, dict[str, dict[str, float]]] = {}
+        try:
+            baselines = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name)
+        except (ImportError, AttributeError) as exc:
+            return f"(baselines are not available: {exc}; showing the learned results only)\n" + summary_table(
+                {label: self.eval})
+        rows.update(baselines)
+        rows[label] = self.eval
+        text = "Comparison (SoC-corrected fuel, docs/metrics.md):\n" + summary_table(rows)
+        over = [c for c, m in self.eval.items() if m["soc_error_pct"] > SOC_ERROR_LIMIT_PCT]
+        if over:
+            text += (f"\nnote: the {label} SoC error exceeds {SOC_ERROR_LIMIT_PCT:g} % on {', '.join(over)}: it is not "
+                     "charge-sustaining there, and the corrected fuel prices its SoC change at the best "
+                     "fuel-to-battery efficiency.")
+        return text
+
+
+def _baselines(cycles: list[str], soc0: float, vehicle_name: str) -> dict[str, dict[str, dict[str, float]]]:
+    import phev_marl.control as control  # lazy: another layer, maybe not installed
+
+    from phev_marl.sim import simulate
+    from phev_marl.sim.core import Simulator
+    from phev_marl.sim.vehicle import load_vehicle
+
+    sim = Simulator(load_vehicle(vehicle_name))
+    rule = getattr(control, "RuleBasedController")
+    solve_dp = getattr(control, "solve_dp")
+    out: dict[str, dict[str, dict[str, float]]] = {"rule-based": {}, "DP optimum": {}}
+    for c in cycles:
+        out["rule-based"][c] = summary_of(simulate(rule(), c, soc0, simulator=sim).summary)
+        out["DP optimum"][c] = summary_of(solve_dp(c, soc0, simulator=sim).result.summary)
+    return out
+
+
+def convergence_episode(rewards: list[float], window: int, band: float) -> int | None:
+    """The convergence episode of a learning curve, or None (one definition for the project:
+    :func:`phev_marl.analysis.convergence.convergence_episode`, see :data:`CONVERGENCE_CRITERION`).
+
+    Example:
+        >>> convergence_episode([-10, -8, -5, -4, -4, -4, -4], window=2, band=0.05)
+        5
+    """
+    from phev_marl.analysis.convergence import convergence_episode as _ce
+
+    if len(rewards) < window:
+        return None
+    return _ce(rewards, window=window, band=band).episode
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _atomic_torch_save(obj: Any, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _raw_env(learner: Any) -> Any:
+    """The Python env under the TorchRL wrappers (owner of the cycle-order RNG)."""
+    base = learner.env.base_env
+    env = base._env
+    return getattr(env, "unwrapped", env)
+
+
+class Trainer:
+    """Train one DDPG system into a run directory.
+
+    Args:
+        cfg: the composed, validated config (``DictConfig`` of :class:`TrainConfig`).
+        run_dir: the run directory (created).
+        hydra_cfg: Hydra's config of this job, to write ``.hydra/`` (None outside Hydra).
+
+    Raises:
+        TrainerError: ``trainer.resume=true`` without ``checkpoints/last.pt`` in ``run_dir``, or a
+            run directory that already holds a run and ``trainer.resume=false``.
+    """
+
+    def __init__(self, cfg: DictConfig, run_dir: str | Path, hydra_cfg: Any = None) -> None:
+        if not isinstance(cfg, DictConfig):
+            cfg = OmegaConf.structured(cfg)
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        t = cfg.trainer
+        ckpt = checkpoint_path(self.run_dir)
+        if t.resume and not ckpt.is_file():
+            raise TrainerError(f"trainer.resume=true but {ckpt} does not exist; point hydra.run.dir at the run "
+                               "to continue, or drop trainer.resume.")
+        if not t.resume and ckpt.is_file():
+            raise TrainerError(f"{self.run_dir} already holds a run ({ckpt}); continue it with trainer.resume=true "
+                               "or pick a new hydra.run.dir.")
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
+        self._write_config(hydra_cfg)
+
+        torch.set_num_threads(int(t.num_threads))
+        seed = int(cfg.seed)
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
+
+        from phev_marl.sim.core import Simulator
+        from phev_marl.sim.vehicle import load_vehicle
+        from phev_marl.train.learners import build_learner
+
+        self.vehicle = load_vehicle(str(cfg.vehicle.name))
+        self.simulator = Simulator(self.vehicle)
+        self.learner = build_learner(cfg, seed=seed, vehicle=self.vehicle)
+        a = cfg.agent
+        self.buffer = self.learner.make_replay_buffer(int(a.buffer_size), int(a.batch_size))
+        self.eval_soc = float(t.eval_initial_soc if t.eval_initial_soc is not None else cfg.env.initial_soc)
+        # Distance of one training episode, for L/100 km (the learning cycle's phases always add up
+        # to the same distance; truncated episodes use the mean distance per step of the cycle).
+        from phev_marl import cycles as _cycles
+
+        spec = str(cfg.env.cycle)
+        self._train_cycle = _cycles.learning_cycle_fixed() if spec in ("learning", "learning_fixed") else _cycles.load(spec)
+
+        self.episode = 0
+        self.frames = 0
+        self.updates = 0
+        self.computation_time_s = 0.0
+        self.time_update_s = 0.0   # gradient updates (replay sampling included)
+        self.time_eval_s = 0.0     # deterministic evaluations
+        self.status: str = "running"
+        self.error: str | None = None
+        self.history: list[EpisodeRecord] = []
+        self.eval_history: list[dict[str, Any]] = []
+        self.eval_start: dict[str, dict[str, float]] = {}
+        self.eval_last: dict[str, dict[str, float]] = {}
+        self._update_credit = 0.0
+        self._resumed = False
+        if t.resume:
+            self._load_checkpoint(ckpt)
+            self._resumed = True
+        enabled = cfg.logger.backend == "tensorboard"
+        self.log = RunLogger(self.run_dir, str(cfg.logger.log_dir), purge_step=self.episode + 1 if self._resumed else None,
+                             enabled=enabled)
+        if enabled and cfg.logger.hparams and not self._resumed:
+            self.log.hparams(flatten(to_container(cfg)))
+
+    # -- files -------------------------------------------------------------------------------------
+
+    def _write_config(self, hydra_cfg: Any) -> None:
+        resolved = to_container(self.cfg)
+        (self.run_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
+        if hydra_cfg is not None:
+            hdir = self.run_dir / ".hydra"
+            hdir.mkdir(exist_ok=True)
+            (hdir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
+            (hdir / "hydra.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create({"hydra": OmegaConf.to_container(
+                hydra_cfg, resolve=False)})))
+            (hdir / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(
+                list(hydra_cfg.overrides.task))))
+
+    def _metrics(self) -> dict[str, Any]:
+        rewards = [h.reward_total for h in self.history]
+        conv = convergence_episode(rewards, int(self.cfg.trainer.convergence_window),
+                                   float(self.cfg.trainer.convergence_band))
+        return {
+            "system": str(self.cfg.agent.system),
+            "critic": str(self.cfg.agent.critic),
+            "episodes": self.episode,
+            "frames": self.frames,
+            "updates": self.updates,
+            "computation_time_s": self.computation_time_s,
+            "frames_per_s": self.frames / self.computation_time_s if self.computation_time_s > 0 else None,
+            "status": self.status,
+            "error": self.error,
+            # Environment stepping, exploration and bookkeeping: the rest of the training wall time.
+            "time_collect_s": max(0.0, self.computation_time_s - self.time_update_s - self.time_eval_s),
+            "time_update_s": self.time_update_s,
+            "time_eval_s": self.time_eval_s,
+            "convergence_episode": conv,
+            "convergence_criterion": CONVERGENCE_CRITERION,
+            "eval_initial_soc": self.eval_soc,
+            "eval": self.eval_last,
+            "eval_start": self.eval_start,
+            "eval_history": self.eval_history,
+            "history": [h.to_dict() for h in self.history],
+        }
+
+    def _write_metrics(self) -> None:
+        _atomic_write(self.run_dir / METRICS_FILE, json.dumps(self._metrics(), indent=1).encode())
+
+    def _save_checkpoint(self) -> None:
+        env_rng = _raw_env(self.learner).np_random.bit_generator.state
+        state = {
+            "learner": self.learner.state_dict(),
+            "episode": self.episode,
+            "frames": self.frames,
+            "updates": self.updates,
+            "update_credit": self._update_credit,
+            "computation_time_s": self.computation_time_s,
+            "time_update_s": self.time_update_s,
+            "time_eval_s": self.time_eval_s,
+            "history": [h.to_dict() for h in self.history],
+            "eval_history": self.eval_history,
+            "eval_start": self.eval_start,
+            "eval_last": self.eval_last,
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+                    "env": env_rng},
+        }
+        _atomic_torch_save(state, checkpoint_path(self.run_dir))
+        if self.cfg.trainer.save_replay_buffer:
+            _atomic_torch_save(self.buffer.state_dict(), self.run_dir / CHECKPOINT_DIR / REPLAY_NAME)
+
+    def _load_checkpoint(self, path: Path) -> None:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        self.learner.load_state_dict(state["learner"])
+        self.episode = int(state["episode"])
+        self.frames = int(state["frames"])
+        self.updates = int(state["updates"])
+        self._update_credit = float(state.get("update_credit", 0.0))
+        self.computation_time_s = float(state["computation_time_s"])
+        self.time_update_s = float(state.get("time_update_s", 0.0))
+        self.time_eval_s = float(state.get("time_eval_s", 0.0))
+        self.history = [EpisodeRecord(**h) for h in state["history"]]
+        self.eval_history = list(state["eval_history"])
+        self.eval_start = dict(state["eval_start"])
+        self.eval_last = dict(state["eval_last"])
+        rng = state["rng"]
+        torch.set_rng_state(rng["torch"])
+        np.random.set_state(rng["numpy"])
+        random.setstate(rng["python"])
+        _raw_env(self.learner).np_random.bit_generator.state = rng["env"]
+        replay = self.run_dir / CHECKPOINT_DIR / REPLAY_NAME
+        if self.cfg.trainer.save_replay_buffer and replay.is_file():
+            self.buffer.load_state_dict(torch.load(replay, map_location="cpu", weights_only=False))
+
+    # -- evaluation ---------------------------------------------------------------------------------
+
+    def evaluate(self, step: int) -> dict[str, dict[str, float]]:
+        """Drive every evaluation cycle with the deterministic policy; log the metrics and figures."""
+        from phev_marl.sim import simulate
+
+        t0 = time.perf_counter()
+        ctrl = controller_from_learner(self.learner)
+        results: dict[str, dict[str, float]] = {}
+        scalars: dict[str, float] = {}
+        for name in self.cfg.trainer.eval_cycles:
+            res = simulate(ctrl, str(name), self.eval_soc, simulator=self.simulator)
+            m = summary_of(res.summary)
+            results[str(name)] = m
+            for k, v in m.items():
+                scalars[f"eval/{name}/{k}"] = v
+            if self.log.enabled and self.cfg.logger.figures:
+                self.log.figure(f"eval/{name}/soc_and_engine", eval_figure(
+                    res.trace, self.vehicle, f"{name}, episode {step}: corrected fuel "
+                    f"{m['fuel_corrected_l_per_100km']:.3f} L/100km, end SoC {m['soc_end']:.3f}"), step)
+        self.log.scalars(scalars, step)
+        self.eval_history.append({"episode": step, **results})
+        self.time_eval_s += time.perf_counter() - t0
+        return results
+
+    # -- training -----------------------------------------------------------------------------------
+
+    def _episode_record(self, nxt: Any, frames_in_episode: int, losses: list[tuple[float, float]],
+                        n_updates: int, wall_s: float, frames_total: int) -> EpisodeRecord:
+        from phev_marl.sim.metrics import fuel_l_per_100km
+
+        keys = self.learner.keys
+        er = nxt.get(keys.episode_reward).reshape(-1).tolist()
+        reward = {agent: float(er[i]) for i, agent in enumerate(self.learner.agents)}
+
+        def info(name: str) -> float:
+            return float(nxt.get(keys.info(name)).reshape(-1)[0])
+
+        steps = frames_in_episode
+        cyc = self._train_cycle
+        distance = cyc.distance_km if steps == cyc.n_steps else cyc.distance_km * steps / cyc.n_steps
+        soc_end = info("soc")
+        soc0 = float(self.cfg.env.initial_soc)
+        return EpisodeRecord(
+            episode=self.episode,
+            frames=frames_total,
+            steps=steps,
+            reward=reward,
+            reward_total=float(sum(reward.values())),
+            fuel_l_per_100km=fuel_l_per_100km(info("fuel_g"), distance, self.vehicle),
+            fuel_corrected_l_per_100km=fuel_l_per_100km(info("fuel_corrected_g"), distance, self.vehicle),
+            soc_end=soc_end,
+            soc_error_pct=abs(soc_end - soc0) / soc0 * 100.0,
+            loss_actor=float(np.mean([x[0] for x in losses])) if losses else None,
+            loss_critic=float(np.mean([x[1] for x in losses])) if losses else None,
+            updates=n_updates,
+            ou_eps=self.learner.eps,
+            frames_per_s=frames_in_episode / wall_s if wall_s > 0 else float("nan"),
+            wall_time_s=self.computation_time_s,
+        )
+
+    def _log_episode(self, rec: EpisodeRecord) -> None:
+        s: dict[str, float] = {f"train/reward/{agent}": r for agent, r in rec.reward.items()}
+        s["train/reward/total"] = rec.reward_total
+        s["train/fuel_l_per_100km"] = rec.fuel_l_per_100km
+        s["train/fuel_corrected_l_per_100km"] = rec.fuel_corrected_l_per_100km
+        s["train/soc_end"] = rec.soc_end
+        s["train/soc_error_pct"] = rec.soc_error_pct
+        if rec.loss_actor is not None:
+            s["train/loss_actor"] = rec.loss_actor
+            s["train/loss_critic"] = rec.loss_critic  # type: ignore[assignment]
+        s["train/ou_eps"] = rec.ou_eps
+        s["train/frames_per_s"] = rec.frames_per_s
+        s["train/wall_time_s"] = rec.wall_time_s
+        s["train/updates"] = float(self.updates)
+        self.log.scalars(s, rec.episode)
+
+    def _do_updates(self, n: int, losses: list[tuple[float, float]]) -> int:
+        t = self.cfg.trainer
+        if n <= 0 or self.frames < int(t.learning_starts) or len(self.buffer) < int(self.cfg.agent.batch_size):
+            return 0
+        t0 = time.perf_counter()
+        for _ in range(n):
+            losses.append(self.learner.update(self.buffer.sample()))
+        self.time_update_s += time.perf_counter() - t0
+        self.updates += n
+        return n
+
+    def train(self) -> TrainResult:
+        """Run (or continue) training to ``trainer.episodes`` episodes; returns the result.
+
+        Every artefact is on disk as soon as its episode ends (see the module docstring).
+        ``metrics.json`` says ``status``: ``running`` while it trains, ``done`` at the end, ``failed``
+        (with ``error``) if it raised; a killed run stays ``running``.
+        """
+        self.status, self.error = "running", None
+        try:
+            return self._train()
+        except BaseException as exc:
+            self.status, self.error = "failed", f"{type(exc).__name__}: {exc}"
+            try:
+                self._write_metrics()
+            finally:
+                raise
+
+    def _train(self) -> TrainResult:
+        from torchrl.collectors import Collector
+        from tqdm import tqdm
+
+        cfg, t = self.cfg, self.cfg.trainer
+        learner = self.learner
+        keys = learner.keys
+        target = int(t.episodes)
+        t_start = time.perf_counter()
+        base_time = self.computation_time_s
+        if not self._resumed:
+            self.eval_start = self.evaluate(0)
+            self.eval_last = self.eval_start
+            self.computation_time_s = base_time + time.perf_counter() - t_start
+            self._write_metrics()
+            self.log.flush()
+        if self.episode >= target:
+            return self._result()
+        fpb = int(t.frames_per_batch)
+        init_random = max(0, int(t.init_random_frames) - self.frames)
+        collector = Collector(learner.env, learner.exploration, frames_per_batch=fpb, total_frames=-1,
+                              init_random_frames=init_random if init_random > 0 else None)
+        bar = tqdm(total=target, initial=self.episode, desc="train", unit="ep", disable=not t.progress, dynamic_ncols=True)
+        done_key = ("next", "done")
+        episode_frames = 0
+        episode_t0 = time.perf_counter()
+        losses: list[tuple[float, float]] = []
+        episode_updates = 0
+        try:
+            for batch in collector:
+                n = batch.numel()
+                frames_before = self.frames
+                learner.ou.step(n)
+                self.buffer.extend(batch.select(*keys.replay).reshape(-1))
+                if t.update_schedule == "step":
+                    self._update_credit += n * float(t.updates_per_frame)
+                    k = int(self._update_credit)
+                    self._update_credit -= k
+                    self.frames += n
+                    episode_updates += self._do_updates(k, losses)
+                else:
+                    self.frames += n
+                dones = batch.get(done_key).reshape(n, -1).any(-1).nonzero().flatten().tolist()
+                start = 0
+                for idx in dones:
+                    episode_frames += idx + 1 - start
+                    start = idx + 1
+                    if t.update_schedule == "episode":
+                        episode_updates += self._do_updates(round(episode_frames * float(t.updates_per_frame)), losses)
+                    self.episode += 1
+                    now = time.perf_counter()
+                    self.computation_time_s = base_time + now - t_start
+                    rec = self._episode_record(batch[idx].get("next"), episode_frames, losses, episode_updates,
+                                               now - episode_t0, frames_before + idx + 1)
+                    self.history.append(rec)
+                    self._log_episode(rec)
+                    final = self.episode >= target
+                    if final or (int(t.eval_every) > 0 and self.episode % int(t.eval_every) == 0):
+                        self.eval_last = self.evaluate(self.episode)
+                        self.computation_time_s = base_time + time.perf_counter() - t_start
+                    self.log.flush()
+                    self._write_metrics()
+                    if final or self.episode % int(t.checkpoint_every) == 0:
+                        self._save_checkpoint()
+                    bar.update(1)
+                    bar.set_postfix(reward=f"{rec.reward_total:.0f}", fuel=f"{rec.fuel_corrected_l_per_100km:.2f}",
+                                    soc=f"{rec.soc_end:.3f}")
+                    episode_frames, episode_updates, losses = 0, 0, []
+                    episode_t0 = time.perf_counter()
+                    if final:
+                        break
+                episode_frames += n - start
+                if self.episode >= target:
+                    break
+        finally:
+            collector.shutdown()
+            bar.close()
+            self.log.flush()
+        self.computation_time_s = base_time + time.perf_counter() - t_start
+        self.status = "done"
+        self._write_metrics()
+        self._save_checkpoint()
+        self.log.close()
+        return self._result()
+
+    def _result(self) -> TrainResult:
+        m = self._metrics()
+        return TrainResult(run_dir=self.run_dir, episodes=self.episode, frames=self.frames,
+                           computation_time_s=self.computation_time_s, convergence_episode=m["convergence_episode"],
+                           eval=self.eval_last, eval_start=self.eval_start, history=list(self.history),
+                           system=str(self.cfg.agent.system), eval_initial_soc=self.eval_soc,
+                           vehicle_name=str(self.cfg.vehicle.name))
