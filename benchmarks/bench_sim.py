@@ -36,11 +36,17 @@ def main() -> None:
     args = ap.parse_args()
     sim = Simulator()
     rng = np.random.default_rng(0)
-    print(f"{'N':>7} {'kernel (veh-steps/s)':>22} {'Simulator.step checked':>24} {'numpy road load only':>22}")
-    for n in (1, 64, 4096, 65536):
+    print("commands: 'random' = uniform in [-1, 1]^2 (about 5 % of vehicles hit a battery limit and run the"
+          " limiter's bisection); 'typical' = MG2 drives, a third of the vehicles charge in series")
+    print(f"{'N':>7} {'commands':>9} {'kernel (veh-steps/s)':>22} {'Simulator.step checked':>24} "
+          f"{'numpy road load only':>22}")
+    for n, kind in [(n, kind) for n in (1, 64, 4096, 65536) for kind in ("random", "typical")]:
         v = rng.uniform(0, 35, n)
         a = rng.uniform(-2, 2, n)
-        u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+        if kind == "random":
+            u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+        else:
+            u1, u2 = np.where(rng.uniform(size=n) < 1 / 3, 0.4, 0.0), np.ones(n)
         soc = rng.uniform(0.2, 0.8, n)
         out = StepOutput(n)
         steps = max(5, min(20000, 2_000_000 // n))
@@ -54,7 +60,7 @@ def main() -> None:
             return force * 0.32, force * v
 
         base = _median_rate(numpy_road_load, n, steps, args.repeats)
-        print(f"{n:>7} {kern:>22,.0f} {checked:>24,.0f} {base:>22,.0f}")
+        print(f"{n:>7} {kind:>9} {kern:>22,.0f} {checked:>24,.0f} {base:>22,.0f}")
     print(f"(threads: numba parallel loop above N = {K.PARALLEL_THRESHOLD}; medians of {args.repeats} repeats)")
 
 
