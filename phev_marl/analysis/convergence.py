@@ -6,7 +6,8 @@ Definition (also in ``docs/reproduction.md``, section "Convergence episode"):
    ``k - window + 1 .. k`` (1-based episode numbers); it exists for ``k >= window``.
 2. The final value is ``m_N``, the moving average of the last ``window`` episodes.
 3. The band is ``band * max(|m_N|, floor)`` around ``m_N`` (``band`` relative, default 0.05;
-   ``floor`` keeps the band from vanishing when the final reward is close to zero).
+   ``floor`` keeps the band from vanishing when the final reward is close to zero); optionally
+   (``noise_se > 0``, off by default) at least that many standard errors of the last window's mean.
 4. CE is the first episode ``k >= window`` such that ``|m_j - m_N| <= band_abs`` for every
    ``j >= k``: from CE on, the smoothed curve never leaves the band again.
 5. A curve counts as converged only when it stayed in the band for at least ``window`` episodes
@@ -37,6 +38,11 @@ DEFAULT_WINDOW: int = 5
 
 DEFAULT_BAND: float = 0.05
 """Relative band around the final moving average (the trainer's ``trainer.convergence_band``)."""
+
+DEFAULT_NOISE_SE: float = 0.0
+"""If > 0, the band is at least this many standard errors of the last window's mean reward (off by
+default: with a short window the SE also absorbs a trend, so a still-rising curve would count as
+converged)."""
 
 
 def _as_curve(rewards: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -101,7 +107,8 @@ class Convergence:
 
 
 def convergence_episode(rewards: Sequence[float] | np.ndarray, window: int = DEFAULT_WINDOW,
-                        band: float = DEFAULT_BAND, floor: float = 1e-9) -> Convergence:
+                        band: float = DEFAULT_BAND, floor: float = 1e-9,
+                        noise_se: float = DEFAULT_NOISE_SE) -> Convergence:
     """The first episode after which the moving average stays within ``band`` of its final value.
 
     Args:
@@ -109,6 +116,9 @@ def convergence_episode(rewards: Sequence[float] | np.ndarray, window: int = DEF
         window: moving-average window, episodes.
         band: relative half-width of the band, a fraction of ``|final value|`` (> 0).
         floor: smallest ``|final value|`` used for the band, so a final reward near 0 keeps a band.
+        noise_se: the band is at least this many standard errors of the mean of the last ``window``
+            rewards: a fixed policy's episode reward still varies with the learning cycle's random
+            phase order, and the band must not be narrower than that noise (0 disables it).
 
     Returns:
         A :class:`Convergence`; ``episode`` is ``None`` when the curve is shorter than ``window`` or
@@ -131,6 +141,9 @@ def convergence_episode(rewards: Sequence[float] | np.ndarray, window: int = DEF
         return Convergence(None, float("nan"), float("nan"), n, int(window), float(band))
     final = float(ma[-1])
     band_abs = float(band) * max(abs(final), float(floor))
+    if noise_se > 0 and window > 1:
+        last = np.asarray(rewards, dtype=float)[-int(window):]
+        band_abs = max(band_abs, float(noise_se) * float(np.std(last, ddof=1)) / float(np.sqrt(window)))
     outside = np.abs(ma - final) > band_abs * (1.0 + 1e-12)
     if outside.any():
         first_in = int(np.flatnonzero(outside)[-1]) + 1  # index into ma of the first of the final in-band run

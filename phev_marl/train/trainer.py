@@ -58,9 +58,9 @@ CONFIG_FILE = "config.yaml"
 REPLAY_NAME = "replay.pt"
 CONVERGENCE_CRITERION = (
     "first episode e such that the moving average (window trainer.convergence_window, ending at each "
-    "episode) of the total episode reward stays, from e to the last episode, within max("
-    "trainer.convergence_band * |final moving average|, 3 standard errors of the last window's rewards) "
-    "of the final moving average; null if it stayed there for fewer than window episodes (not converged)"
+    "episode) of the total episode reward stays, from e to the last episode, within "
+    "trainer.convergence_band * |final moving average| of the final moving average; null if it stayed "
+    "there for fewer than window episodes (not converged); phev_marl.analysis.convergence"
 )
 
 
