@@ -1,0 +1,206 @@
+"""Hydra config tree, schemas and validation of the trainer (phev_marl.train.config, conf/).
+
+Composition tests use Hydra's compose API on the shipped tree; the CLI tests run ``phev-marl train``
+in a subprocess and check that a rejected config exits nonzero, names the key and leaves no run
+directory (no training started).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from phev_marl.train.cli import conf_search_path
+from phev_marl.train.config import ConfigError, TrainConfig, flatten, register_configs, to_container, validate
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+EXPERIMENTS = ("critic_depth", "learning_rate", "ou_noise", "relevance_ratio")
+
+
+@pytest.fixture()
+def hydra_conf():
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        yield
+    GlobalHydra.instance().clear()
+
+
+def _compose(overrides=(), hydra=False):
+    return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra)
+
+
+def test_conf_dir_found_from_source_tree() -> None:
+    path = conf_search_path()
+    assert path.startswith("pkg://") or (Path(path) / "config.yaml").is_file()
+
+
+def test_defaults_compose_and_validate(hydra_conf) -> None:
+    cfg = _compose()
+    validate(cfg)
+    assert cfg.agent.system == "multi" and cfg.agent.critic == "independent"
+    # Paper Table 2 and the best groups.
+    assert cfg.agent.gamma == 0.99 and cfg.agent.batch_size == 64 and cfg.agent.buffer_size == 100_000
+    assert cfg.agent.weight_decay == 1e-4 and cfg.agent.actor_depth == 3 and cfg.agent.critic_depth == 3
+    assert (cfg.agent.actor_lr, cfg.agent.critic_lr) == (1e-4, 1e-3)
+    assert (cfg.agent.noise.theta, cfg.agent.noise.sigma) == (1e-4, 0.2)
+    assert cfg.env.relevance_ratio == 0.2 and cfg.env.initial_soc == 0.28 and cfg.env.cycle == "learning"
+    assert list(cfg.trainer.eval_cycles) == ["udds", "wltc"]
+
+
+def test_schema_defaults_equal_yaml_defaults(hydra_conf) -> None:
+    """The YAML tree and the dataclass defaults describe the same default run."""
+    yaml_cfg = to_container(_compose())
+    schema = OmegaConf.to_container(OmegaConf.structured(TrainConfig))
+    assert yaml_cfg == schema
+
+
+@pytest.mark.parametrize("option,system,critic", [("iddpg", "multi", "independent"),
+                                                  ("maddpg", "multi", "centralised"),
+                                                  ("single", "single", "independent"),
+                                                  ("joint", "joint", "independent")])
+def test_agent_options(hydra_conf, option, system, critic) -> None:
+    cfg = _compose([f"agent={option}"])
+    validate(cfg)
+    assert (cfg.agent.system, cfg.agent.critic) == (system, critic)
+
+
+@pytest.mark.parametrize("preset", ["default", "smoke", "quick"])
+def test_trainer_presets_compose(hydra_conf, preset) -> None:
+    cfg = _compose([f"trainer={preset}"])
+    validate(cfg)
+    if preset == "smoke":
+        frames = cfg.trainer.episodes * cfg.trainer.max_episode_steps
+        assert 100 <= frames <= 1000, "smoke must be a few hundred frames"
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_experiment_preset_composes(hydra_conf, name) -> None:
+    cfg = _compose([f"experiment={name}"], hydra=True)
+    assert cfg.hydra.mode.name == "MULTIRUN"
+    params = cfg.hydra.sweeper.params
+    assert "seed" in params, "every sweep offers a seed axis"
+    assert cfg.run_name == name
+    # Each job of the sweep composes and validates (the sweeper's own grid, expanded here).
+    axes = {k: str(v).split(",") for k, v in params.items()}
+    (key, values), = [(k, v) for k, v in axes.items() if k != "seed"]
+    for value in values:
+        job = _compose([f"experiment={name}", f"{key}={value}"])
+        validate(job)
+
+
+def test_paper_groups(hydra_conf) -> None:
+    lr = {"g2_1": (1e-4, 1e-4), "g2_2": (1e-3, 1e-3), "g2_3": (1e-4, 1e-3), "g2_4": (1e-3, 1e-4), "g2_5": (1e-5, 1e-5)}
+    for group, (actor, critic) in lr.items():
+        cfg = _compose([f"+agent/lr={group}"])
+        assert (cfg.agent.actor_lr, cfg.agent.critic_lr) == (actor, critic), group
+        assert cfg.agent.critic_depth == 3  # the rest of the agent is untouched
+    noise = {"g3_1": (1e-4, 0.2), "g3_2": (1e-4, 0.5), "g3_3": (1e-3, 0.2)}
+    for group, (theta, sigma) in noise.items():
+        cfg = _compose([f"+agent/noise={group}", "agent.noise.dt=0.1"])
+        assert (cfg.agent.noise.theta, cfg.agent.noise.sigma, cfg.agent.noise.dt) == (theta, sigma, 0.1), group
+    cfg = _compose(["experiment=critic_depth"], hydra=True)
+    assert str(cfg.hydra.sweeper.params["agent.critic_depth"]) == "2,3,4,5,6,7"
+    cfg = _compose(["experiment=relevance_ratio"], hydra=True)
+    assert [float(x) for x in str(cfg.hydra.sweeper.params["env.relevance_ratio"]).split(",")] == [0, 0.2, 0.4, 0.6, 0.8]
+
+
+@pytest.mark.parametrize("override,key", [
+    ("agent.actor_lr=-1e-4", "agent.actor_lr"),
+    ("agent.critic_lr=0", "agent.critic_lr"),
+    ("env.relevance_ratio=1.5", "env.relevance_ratio"),
+    ("env.relevance_ratio=-0.1", "env.relevance_ratio"),
+    ("env.relevance_ratio=nan", "env.relevance_ratio"),
+    ("agent.critic_depth=0", "agent.critic_depth"),
+    ("agent.critic_depth=8", "agent.critic_depth"),
+    ("env.cycle=nowhere", "env.cycle"),
+    ("trainer.eval_cycles=[udds,nowhere]", r"trainer.eval_cycles\[1\]"),
+    ("agent.system=triple", "agent.system"),
+    ("agent.noise.dt=0", "agent.noise.dt"),
+    ("vehicle.name=no_such_car", "vehicle.name"),
+])
+def test_validate_rejects_bad_values(hydra_conf, override, key) -> None:
+    cfg = _compose([override])
+    with pytest.raises(ConfigError, match=rf"^{key}"):
+        validate(cfg)
+
+
+def test_validate_rejects_centralised_single_agent(hydra_conf) -> None:
+    with pytest.raises(ConfigError, match=r"agent.critic=centralised needs agent.system=multi"):
+        validate(_compose(["agent=single", "agent.critic=centralised"]))
+
+
+@pytest.mark.parametrize("override,key", [
+    ("env.relevance_ratio=abc", "env.relevance_ratio"),
+    ("agent.critic_depth=deep", "agent.critic_depth"),
+    ("trainer.episodes=1.5", "trainer.episodes"),
+])
+def test_wrong_types_fail_at_composition(hydra_conf, override, key) -> None:
+    with pytest.raises(ConfigCompositionException) as info:
+        _compose([override])
+    assert key in str(info.value) or key in str(info.value.__cause__)
+
+
+def test_config_error_is_value_error() -> None:
+    assert issubclass(ConfigError, ValueError)
+    cfg = OmegaConf.structured(TrainConfig)
+    cfg.env.relevance_ratio = math.inf
+    with pytest.raises(ValueError, match=r"env.relevance_ratio must be a finite number in \[0, 1\]"):
+        validate(cfg)
+
+
+def test_flatten_for_hparams() -> None:
+    flat = flatten(OmegaConf.to_container(OmegaConf.structured(TrainConfig)))
+    assert flat["agent.noise.theta"] == 1e-4
+    assert flat["trainer.eval_cycles"] == "['udds', 'wltc']"
+    assert all(isinstance(v, (bool, int, float, str)) for v in flat.values())
+
+
+# -- the CLI rejects bad configs before any work --------------------------------------------------
+
+
+def _cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "phev_marl.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("override,key", [
+    ("env.relevance_ratio=abc", "env.relevance_ratio"),
+    ("env.relevance_ratio=1.5", "env.relevance_ratio"),
+    ("agent.actor_lr=-0.001", "agent.actor_lr"),
+    ("agent.critic_depth=0", "agent.critic_depth"),
+    ("env.cycle=atlantis", "env.cycle"),
+])
+def test_cli_rejects_bad_config_before_training(tmp_path, override, key) -> None:
+    run_dir = tmp_path / "run"
+    proc = _cli(["train", override, f"hydra.run.dir={run_dir}", "trainer=smoke"], tmp_path)
+    assert proc.returncode != 0
+    assert key in proc.stderr, proc.stderr
+    assert not run_dir.exists() or not any(run_dir.iterdir()), "a rejected config must leave no run content"
+    assert "Initialized LazyTensorStorage" not in proc.stderr + proc.stdout, "training must not start"
+
+
+def test_cli_resume_without_checkpoint_is_rejected(tmp_path) -> None:
+    run_dir = tmp_path / "run"
+    proc = _cli(["train", "trainer=smoke", "trainer.resume=true", f"hydra.run.dir={run_dir}"], tmp_path)
+    assert proc.returncode == 2
+    assert "trainer.resume" in proc.stderr
+
+
+def test_cli_evaluate_rejects_missing_run_dir(tmp_path) -> None:
+    proc = _cli(["evaluate", f"run_dir={tmp_path / 'nothing'}", "cycle=wltc"], tmp_path)
+    assert proc.returncode == 2
+    assert "nothing" in proc.stderr and "run dir" in proc.stderr
+    proc = _cli(["evaluate", f"run_dir={tmp_path}", "speed=3"], tmp_path)
+    assert proc.returncode == 2 and "unknown key 'speed'" in proc.stderr

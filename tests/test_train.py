@@ -1,0 +1,319 @@
+"""The TorchRL DDPG learners, the training loop, logging, checkpoints, resume and the CLI.
+
+Every training here is tiny (episodes of a few dozen steps, evaluation on UDDS only) so the file runs
+in well under a minute or two on a busy 2-core machine. The learning-quality run is a benchmark
+(benchmarks/bench_train.py), not a test.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+from phev_marl.sim import simulate
+from phev_marl.train.config import TrainConfig, validate
+from phev_marl.train.learners import build_learner
+from phev_marl.train.policy import SUMMARY_KEYS, controller_from_learner, load_controller
+from phev_marl.train.trainer import Trainer, TrainerError, convergence_episode
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+def tiny_cfg(**over):
+    """A config of a few hundred frames: 3 episodes of 40 steps, eval on UDDS, no figures."""
+    cfg = OmegaConf.structured(TrainConfig)
+    cfg.trainer.episodes = 3
+    cfg.trainer.max_episode_steps = 40
+    cfg.trainer.frames_per_batch = 20
+    cfg.trainer.learning_starts = 40
+    cfg.trainer.updates_per_frame = 0.25
+    cfg.trainer.eval_every = 0
+    cfg.trainer.eval_cycles = ["udds"]
+    cfg.trainer.progress = False
+    cfg.trainer.compare_baselines = False
+    cfg.logger.figures = False
+    cfg.agent.actor_cells = cfg.agent.critic_cells = 16
+    cfg.agent.buffer_size = 1000
+    for key, value in over.items():
+        OmegaConf.update(cfg, key, value, merge=False)
+    validate(cfg)
+    return cfg
+
+
+def _scalars(log_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(log_dir), size_guidance={"scalars": 0, "images": 0})
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}, acc.Tags()
+
+
+# -- learners --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("system,critic", [("multi", "independent"), ("multi", "centralised"),
+                                           ("single", "independent"), ("joint", "independent")])
+def test_tiny_training_trains_and_evaluates(tmp_path, system, critic) -> None:
+    cfg = tiny_cfg(**{"agent.system": system, "agent.critic": critic, "logger.backend": "none"})
+    result = Trainer(cfg, tmp_path / "run").train()
+    assert result.episodes == 3 and result.frames == 120
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["updates"] > 0
+    assert set(metrics["eval"]) == {"udds"} and set(metrics["eval"]["udds"]) == set(SUMMARY_KEYS)
+    assert metrics["computation_time_s"] > 0
+    assert "convergence_episode" in metrics and [h["episode"] for h in metrics["history"]] == [1, 2, 3]
+    assert all(np.isfinite(h["reward_total"]) and h["steps"] == 40 for h in metrics["history"])
+    agents = {"multi": ["mg1", "mg2"], "single": ["mg1"], "joint": ["joint"]}[system]
+    assert list(metrics["history"][0]["reward"]) == agents
+    # The saved policy drives the simulator deterministically.
+    ctrl = load_controller(tmp_path / "run")
+    a = simulate(ctrl, "udds", 0.28).summary
+    b = simulate(load_controller(tmp_path / "run"), "udds", 0.28).summary
+    assert a == b
+    assert a["fuel_corrected_l_per_100km"] == pytest.approx(metrics["eval"]["udds"]["fuel_corrected_l_per_100km"])
+
+
+def test_multi_agent_critic_inputs() -> None:
+    """IDDPG critics see one agent's obs+action; MADDPG critics see both agents'."""
+    torch.manual_seed(0)
+    for critic, expected in (("independent", 3), ("centralised", 6)):
+        learner = build_learner(tiny_cfg(**{"agent.critic": critic}))
+        first = learner.critic[1].module.params[0]  # the first agent's critic parameters
+        w = [v for k, v in first.flatten_keys().items() if k.endswith("weight")][0]
+        assert w.shape[-1] == expected, critic
+        learner.env.close()
+
+
+def test_actor_copies_match_torchrl_policy() -> None:
+    """Evaluation runs plain copies of the actor MLPs; they equal TanhDelta's deterministic output."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    torch.manual_seed(0)
+    for system in ("multi", "single", "joint"):
+        learner = build_learner(tiny_cfg(**{"agent.system": system}))
+        ctrl = controller_from_learner(learner)
+        x = torch.rand(7, 2) * 2 - 1
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            if system == "multi":
+                td = TensorDict({"agents": TensorDict({"observation": x.unsqueeze(1).expand(7, 2, 2)},
+                                                      batch_size=[7, 2])}, batch_size=[7])
+                ref = learner.policy(td)["agents", "action"][..., 0]
+            else:
+                ref = learner.policy(TensorDict({"observation": x}, batch_size=[7]))["action"]
+        fast = torch.as_tensor(ctrl.actions(x.numpy()))
+        if system == "single":
+            assert torch.allclose(fast[:, 0], ref[:, 0].double(), atol=1e-6)
+            assert torch.all(fast[:, 1] == 1.0)
+        else:
+            assert torch.allclose(fast, ref.double(), atol=1e-6), system
+        learner.env.close()
+
+
+def test_actor_loss_leaves_critic_gradients_zero_and_targets_move_by_tau() -> None:
+    torch.manual_seed(0)
+    learner = build_learner(tiny_cfg())
+    batch = learner.env.rollout(64, learner.exploration, break_when_any_done=False).select(*learner.keys.replay)
+    losses = learner.loss(batch)
+    learner.actor_optim.zero_grad()
+    learner.critic_optim.zero_grad()
+    losses["loss_actor"].backward()
+    critic_grads = [p.grad for p in learner.loss.value_network_params.flatten_keys().values()]
+    assert all(g is None or torch.count_nonzero(g) == 0 for g in critic_grads)
+    actor_grads = [p.grad for p in learner.loss.actor_network_params.flatten_keys().values()]
+    assert any(g is not None and torch.count_nonzero(g) > 0 for g in actor_grads)
+    # One update: each target moves exactly tau of the way to the updated online parameters.
+    tau = 0.005  # tiny_cfg keeps the default agent.tau
+    before = learner.loss.target_value_network_params.clone()
+    learner.update(batch)
+    online = learner.loss.value_network_params
+    after = learner.loss.target_value_network_params
+    for key, old in before.flatten_keys().items():
+        expected = (1 - tau) * old + tau * online.flatten_keys()[key]
+        assert torch.allclose(after.flatten_keys()[key], expected, atol=1e-6), key
+    learner.env.close()
+
+
+def test_ou_noise_independent_across_agents() -> None:
+    """One OU module covers both agents with one process per agent; the processes are independent.
+
+    (Two OU modules would share their state keys and produce the same noise: correlation ~1.)
+    """
+    torch.manual_seed(0)
+    learner = build_learner(tiny_cfg(**{"agent.noise.theta": 0.15, "agent.noise.dt": 0.05}))
+    td = learner.policy(learner.env.reset())
+    td.set("is_init", torch.ones_like(td["is_init"]))
+    states = []
+    with torch.no_grad():
+        for _ in range(3000):
+            td = learner.ou(td)
+            states.append(td["_ou_prev_noise"].reshape(-1).clone())
+            td.set("is_init", torch.zeros_like(td["is_init"]))
+    noise = torch.stack(states).numpy()
+    assert noise.shape[1] == 2, "one noise process per agent"
+    inc = np.diff(noise, axis=0)
+    assert np.std(inc[:, 0]) > 0 and np.std(inc[:, 1]) > 0
+    assert abs(np.corrcoef(inc.T)[0, 1]) < 0.1
+    assert not np.allclose(noise[:, 0], noise[:, 1])
+    learner.env.close()
+
+
+def test_same_seed_gives_identical_weights(tmp_path) -> None:
+    cfg = tiny_cfg(**{"trainer.episodes": 2, "logger.backend": "none", "trainer.eval_cycles": ["udds"]})
+    states = []
+    for name in ("a", "b"):
+        Trainer(cfg, tmp_path / name).train()
+        states.append(torch.load(tmp_path / name / "checkpoints" / "last.pt", weights_only=False))
+    assert states[0]["updates"] == states[1]["updates"] > 0
+    w0, w1 = states[0]["learner"]["loss"], states[1]["learner"]["loss"]
+    assert w0.keys() == w1.keys()
+    assert all(torch.equal(w0[k], w1[k]) for k in w0)
+    other = tiny_cfg(**{"trainer.episodes": 2, "logger.backend": "none", "seed": 1})
+    Trainer(other, tmp_path / "c").train()
+    w2 = torch.load(tmp_path / "c" / "checkpoints" / "last.pt", weights_only=False)["learner"]["loss"]
+    assert not all(torch.equal(w0[k], w2[k]) for k in w0)
+
+
+def test_episode_update_schedule(tmp_path) -> None:
+    cfg = tiny_cfg(**{"trainer.update_schedule": "episode", "trainer.updates_per_frame": 0.5,
+                      "logger.backend": "none", "trainer.episodes": 2, "agent.batch_size": 16})
+    Trainer(cfg, tmp_path / "run").train()
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    # Updates happen at the end of each episode: 40 steps * 0.5 = 20 per episode once the buffer is warm.
+    assert [h["updates"] for h in metrics["history"]] == [20, 20]
+
+
+# -- logging, checkpoints, resume -----------------------------------------------------------------
+
+
+TRAIN_TAGS = ["train/reward/mg1", "train/reward/mg2", "train/reward/total", "train/fuel_l_per_100km",
+              "train/fuel_corrected_l_per_100km", "train/soc_end", "train/soc_error_pct", "train/loss_actor",
+              "train/loss_critic", "train/ou_eps", "train/frames_per_s", "train/wall_time_s"]
+EVAL_TAGS = [f"eval/udds/{k}" for k in SUMMARY_KEYS]
+
+
+def test_tensorboard_scalars_figures_and_hparams(tmp_path) -> None:
+    cfg = tiny_cfg(**{"logger.figures": True, "trainer.eval_every": 2})
+    Trainer(cfg, tmp_path / "run").train()
+    scalars, tags = _scalars(tmp_path / "run" / "tb")
+    for tag in TRAIN_TAGS:
+        assert tag in scalars, tag
+        assert [s for s, _ in scalars[tag]] == ([2, 3] if "loss" in tag else [1, 2, 3]), tag
+    for tag in EVAL_TAGS:
+        assert [s for s, _ in scalars[tag]] == [0, 2, 3], tag  # before training, every 2 episodes, at the end
+    assert "eval/udds/soc_and_engine" in tags["images"]
+    hparam_runs = [p for p in (tmp_path / "run" / "tb").iterdir() if p.is_dir()]
+    assert hparam_runs, "the flattened config is logged as hparams"
+    assert (tmp_path / "run" / "config.yaml").is_file()
+
+
+class _Killed(Exception):
+    pass
+
+
+def test_resume_continues_counter_and_logs(tmp_path, monkeypatch) -> None:
+    """A run killed after logging episode 3 but before its checkpoint resumes from episode 2's checkpoint;
+    the logs then hold episodes 1..5 once each (no gap, no duplicate)."""
+    run = tmp_path / "run"
+    cfg = tiny_cfg(**{"trainer.episodes": 5})
+    trainer = Trainer(cfg, run)
+    original = Trainer._save_checkpoint
+
+    def save_then_die(self):
+        if self.episode == 3:
+            raise _Killed
+        original(self)
+
+    monkeypatch.setattr(Trainer, "_save_checkpoint", save_then_die)
+    with pytest.raises(_Killed):
+        trainer.train()
+    monkeypatch.setattr(Trainer, "_save_checkpoint", original)
+    killed, _ = _scalars(run / "tb")
+    assert [s for s, _ in killed["train/reward/mg1"]] == [1, 2, 3], "a killed run keeps what it logged"
+    assert json.loads((run / "metrics.json").read_text())["episodes"] == 3
+
+    resumed = Trainer(tiny_cfg(**{"trainer.episodes": 5, "trainer.resume": True}), run)
+    assert resumed.episode == 2
+    result = resumed.train()
+    assert result.episodes == 5
+    scalars, _ = _scalars(run / "tb")
+    for tag in ("train/reward/mg1", "train/fuel_corrected_l_per_100km"):
+        assert [s for s, _ in scalars[tag]] == [1, 2, 3, 4, 5], tag
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert [h["episode"] for h in metrics["history"]] == [1, 2, 3, 4, 5]
+    assert [e["episode"] for e in metrics["eval_history"]] == [0, 5]
+    # Frames continue from the checkpoint (episode 2: 80 frames) with 40 per episode.
+    assert [h["frames"] for h in metrics["history"]] == [40, 80, 120, 160, 200]
+
+
+def test_resume_and_fresh_run_guards(tmp_path) -> None:
+    with pytest.raises(TrainerError, match=r"trainer.resume=true but .*last.pt does not exist"):
+        Trainer(tiny_cfg(**{"trainer.resume": True}), tmp_path / "empty")
+    cfg = tiny_cfg(**{"trainer.episodes": 1, "logger.backend": "none"})
+    Trainer(cfg, tmp_path / "run").train()
+    with pytest.raises(TrainerError, match=r"already holds a run"):
+        Trainer(cfg, tmp_path / "run")
+
+
+def test_load_controller_without_checkpoint_names_run_dir(tmp_path) -> None:
+    with pytest.raises(ValueError, match=r"run dir .*nothing.* does not exist"):
+        load_controller(tmp_path / "nothing")
+    (tmp_path / "bare").mkdir()
+    with pytest.raises(ValueError, match=r"run dir .*bare.* has no checkpoint"):
+        load_controller(tmp_path / "bare")
+
+
+def test_convergence_episode() -> None:
+    assert convergence_episode([1.0, 2.0], window=5, band=0.05) is None
+    assert convergence_episode([-100.0] * 3 + [-10.0] * 10, window=2, band=0.05) == 5
+    assert convergence_episode([-10.0] * 6, window=3, band=0.05) == 3
+
+
+# -- CLI ------------------------------------------------------------------------------------------
+
+
+def _cli(args: list[str], cwd: Path, timeout: int = 300) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "phev_marl.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_cli_smoke_train_then_evaluate(tmp_path) -> None:
+    run = tmp_path / "run"
+    proc = _cli(["train", "trainer=smoke", "trainer.eval_cycles=[udds]", "logger.figures=false",
+                 f"hydra.run.dir={run}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "multi-agent" in proc.stdout and "udds" in proc.stdout
+    for name in ("config.yaml", ".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.json",
+                 "checkpoints/last.pt"):
+        assert (run / name).is_file(), name
+    proc = _cli(["evaluate", f"run_dir={run}", "cycle=wltc", "initial_soc=0.28"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "wltc" in proc.stdout and "corrected" in proc.stdout
+
+
+def test_submitit_local_sweep(tmp_path) -> None:
+    """A 2-job multirun on the submitit_local launcher (each job a smoke run)."""
+    sweep = tmp_path / "sweep"
+    proc = _cli(["train", "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
+                 "trainer=smoke", "trainer.episodes=1", "trainer.eval_cycles=[udds]", "logger.figures=false",
+                 "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for job in ("0", "1"):
+        metrics = json.loads((sweep / job / "metrics.json").read_text())
+        assert metrics["episodes"] == 1
+    seeds = [OmegaConf.load(sweep / job / "config.yaml").seed for job in ("0", "1")]
+    assert seeds == [0, 1]
