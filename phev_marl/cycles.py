@@ -33,6 +33,7 @@ from phev_marl._data import data_root
 
 __all__ = [
     "DriveCycle",
+    "LEARNING_NAMES",
     "LEARNING_PHASES",
     "KMH_PER_MPS",
     "available",
@@ -65,6 +66,9 @@ _SHIPPED: dict[str, str] = {
     "artemis_rural": "artemis_rural.csv",
 }
 _ALIASES: dict[str, str] = {"wltc_class3b": "wltc", "wltp": "wltc"}
+
+LEARNING_NAMES: tuple[str, ...] = ("learning", "learning_fixed")
+"""Names :func:`load` resolves to :func:`learning_cycle_fixed`."""
 
 LEARNING_PHASES: dict[str, tuple[str, int, int]] = {
     # Phase 1: the low-speed start of Artemis Rural: idle, then the two urban-like micro-trips
@@ -366,8 +370,10 @@ def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
     second, with a ``UserWarning``.
 
     Args:
-        name_or_path: A shipped name (case-insensitive, see :func:`available`), a path to a CSV
-            file (``str`` or ``Path``), or a ``DriveCycle`` (returned as is).
+        name_or_path: A shipped name (case-insensitive, see :func:`available`), ``"learning"`` or
+            ``"learning_fixed"`` (the learning cycle with its phases in the paper's order: ``load``
+            is deterministic; the reshuffled one is :func:`learning_cycle`), a path to a CSV file
+            (``str`` or ``Path``), or a ``DriveCycle`` (returned as is).
 
     Returns:
         The cycle in SI units at 1 Hz. A user cycle is named after the file stem.
@@ -384,6 +390,8 @@ def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
     if isinstance(name_or_path, DriveCycle):
         return name_or_path
     if isinstance(name_or_path, str):
+        if name_or_path.strip().lower() in LEARNING_NAMES:
+            return learning_cycle_fixed()
         canonical = _canonical(name_or_path)
         if canonical is not None:
             return _load_shipped(canonical)

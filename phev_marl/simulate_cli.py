@@ -22,7 +22,7 @@ def main(argv: list[str]) -> int:
         except ValueError:
             raise ValueError(f"initial_soc must be a number, got {args['initial_soc']!r}") from None
         name = args["cycle"]
-        cyc = cycles.learning_cycle_fixed() if name == "learning" else cycles.load(name)
+        cyc = cycles.load(name)
         kinds = {"thermostat": ThermostatController, "ev": lambda: ConstantController(0.0, 1.0)}
         if args["controller"] not in kinds:
             raise ValueError(f"controller must be one of {sorted(kinds)}, got {args['controller']!r}")

@@ -388,3 +388,8 @@ def test_all_orders_same_distance_and_duration() -> None:
 def test_learning_cycle_rejects_non_generator() -> None:
     with pytest.raises(TypeError, match="Generator"):
         cycles.learning_cycle(0)  # type: ignore[arg-type]
+
+
+def test_load_resolves_the_learning_cycle_by_name():
+    fixed = cycles.learning_cycle_fixed()
+    assert cycles.load("learning") == fixed and cycles.load("Learning_Fixed") == fixed

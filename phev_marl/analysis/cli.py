@@ -92,15 +92,10 @@ class Report:
 
 
 def _parse(argv: Sequence[str]) -> dict[str, str]:
-    args: dict[str, str] = {}
-    for item in argv:
-        if "=" not in item:
-            raise ValueError(f"argument {item!r} is not key=value; expected keys: {list(REPORT_KEYS)} "
-                             "(e.g. sweep_dir=multirun/relevance_ratio/2026-12-13_17-00-00 out=report).")
-        key, value = item.split("=", 1)
-        if key not in REPORT_KEYS:
-            raise ValueError(f"unknown key {key!r}; expected keys: {list(REPORT_KEYS)}.")
-        args[key] = value
+    from phev_marl._cli_args import parse_overrides
+
+    args = parse_overrides(list(argv), REPORT_KEYS,
+                           "sweep_dir=multirun/relevance_ratio/2026-12-13_17-00-00 out=report")
     if not args.get("sweep_dir"):
         raise ValueError("sweep_dir is required: phev-marl report sweep_dir=multirun/<run_name>/<date> [out=DIR].")
     return args

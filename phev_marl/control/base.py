@@ -33,10 +33,6 @@ from phev_marl.sim.params import Vehicle
 __all__ = ["BaseController", "CandidateEvaluator", "Controller", "OpenLoopController", "action_grid",
            "from_actions"]
 
-# The kernel's parallel path (N >= kernel.PARALLEL_THRESHOLD) does not compile with numba 0.68 when
-# speed/accel have shape (1,); candidate batches are cut below it (see the report on phev_marl/sim).
-_MAX_BATCH = _k.PARALLEL_THRESHOLD - 1
-
 
 @runtime_checkable
 class Controller(Protocol):
@@ -173,8 +169,8 @@ class CandidateEvaluator:
     """Evaluates a fixed set of candidate actions at one cycle point with batched kernel calls.
 
     Buffers are allocated once; :meth:`evaluate` writes the kernel outputs of every candidate into
-    :attr:`buffer` (shape ``(N_FIELDS, n_candidates)``, rows named by ``kernel.FIELD_INDEX``).
-    One kernel call per chunk of at most ``kernel.PARALLEL_THRESHOLD - 1`` candidates.
+    :attr:`buffer` (shape ``(N_FIELDS, n_candidates)``, rows named by ``kernel.FIELD_INDEX``) in one
+    batched kernel call.
 
     Args:
         simulator: the shared :class:`~phev_marl.sim.Simulator`.
@@ -196,32 +192,18 @@ class CandidateEvaluator:
             raise ValueError(f"candidate commands must be two 1-D arrays of one shape, got {self.u_mg1.shape} "
                              f"and {self.u_mg2.shape}.")
         self.n = self.u_mg1.size
-        self.buffer = np.zeros((_k.N_FIELDS, self.n))
+        self._out = StepOutput(self.n)
+        self.buffer = self._out.buffer  # the kernel writes the result in place
         self._soc = np.zeros(self.n)
         self._v = np.zeros(1)
         self._a = np.zeros(1)
-        self._chunks = []
-        for lo in range(0, self.n, _MAX_BATCH):
-            hi = min(self.n, lo + _MAX_BATCH)
-            out = StepOutput(hi - lo)
-            self._chunks.append((lo, hi, out, self.u_mg1[lo:hi].copy(), self.u_mg2[lo:hi].copy(),
-                                 np.zeros(hi - lo)))
-        if len(self._chunks) == 1:
-            self.buffer = self._chunks[0][2].buffer  # one chunk: the kernel writes the result in place
 
     def evaluate(self, speed_mps: float, accel_mps2: float, soc: float) -> np.ndarray:
         """Kernel outputs of every candidate from ``soc`` at this cycle point; returns :attr:`buffer`."""
         self._v[0] = speed_mps
         self._a[0] = accel_mps2
-        if len(self._chunks) == 1:
-            lo, hi, out, u1, u2, s = self._chunks[0]
-            s.fill(soc)
-            self.sim.step(self._v, self._a, u1, u2, s, out, check=False)
-            return self.buffer
-        for lo, hi, out, u1, u2, s in self._chunks:
-            s.fill(soc)
-            self.sim.step(self._v, self._a, u1, u2, s, out, check=False)
-            self.buffer[:, lo:hi] = out.buffer
+        self._soc.fill(soc)
+        self.sim.step(self._v, self._a, self.u_mg1, self.u_mg2, self._soc, self._out, check=False)
         return self.buffer
 
 

@@ -52,11 +52,9 @@ COLUMNS = (
 
 
 def resolve_cycle(name: Any):
-    """``"learning"`` -> the learning cycle in its fixed order; otherwise :func:`phev_marl.cycles.load`."""
+    """A cycle by name (``"learning"`` is the learning cycle in its fixed order), path or object."""
     from phev_marl import cycles as _cycles
 
-    if isinstance(name, str) and name.strip().lower() in ("learning", "learning_fixed"):
-        return _cycles.learning_cycle_fixed()
     return _cycles.load(name)
 
 

@@ -80,7 +80,6 @@ INFO_KEYS: tuple[str, ...] = (
 )
 """Keys of every ``info`` dict, at reset and at every step; every value is a Python float."""
 
-_LEARNING = ("learning", "learning_fixed")
 _F = _k.FIELD_INDEX
 # Rows of the step output read every step (one .tolist() of the column, then plain list indexing).
 _I_T_DEM, _I_P_WHEEL, _I_SHORT, _I_MODE = _F["t_dem_nm"], _F["p_wheel_w"], _F["shortfall_nm"], _F["mode"]
@@ -213,9 +212,9 @@ class PHEVCore:
         self._i_soc = self.obs_index.get("soc", -1)
         self._i_prev = self.obs_index.get("prev_actions", -1)
 
-        if isinstance(cycle, str) and cycle in _LEARNING:
+        if isinstance(cycle, str) and cycle in _cycles.LEARNING_NAMES:
             self.cycle_spec: str | _cycles.DriveCycle = cycle
-            self._fixed_cycle = _cycles.learning_cycle_fixed() if cycle == "learning_fixed" else None
+            self._fixed_cycle = None if cycle == "learning" else _cycles.load(cycle)
         else:
             self._fixed_cycle = _cycles.load(cycle)  # ValueError for an unknown name, a bad file or type
             self.cycle_spec = self._fixed_cycle

@@ -151,7 +151,7 @@ def evaluate_main(argv: list[str]) -> int:
 
         for c in cycles:
             try:
-                _known_cycle("cycle", c, allow_learning=False)
+                _known_cycle("cycle", c)
             except ConfigError as exc:
                 raise ValueError(str(exc)) from None
         results = evaluate_run(args["run_dir"], cycles, initial_soc=initial_soc, agent=args.get("agent"))

@@ -62,10 +62,6 @@ ACTIVATIONS: tuple[str, ...] = ("relu", "tanh", "elu", "leaky_relu")
 MAX_DEPTH: int = 7
 """Largest actor or critic depth accepted (the paper studies critic depths 2-7)."""
 
-LEARNING_CYCLES: tuple[str, ...] = ("learning", "learning_fixed")
-"""Training-cycle names that are not files: the reshuffled learning cycle and its fixed order."""
-
-
 class ConfigError(ValueError):
     """A config value is wrong; the message names the key, what was expected and how to fix it."""
 
@@ -252,17 +248,15 @@ def _choice(cfg: Any, key: str, choices: tuple[str, ...]) -> str:
     return str(value)
 
 
-def _known_cycle(key: str, name: Any, *, allow_learning: bool) -> None:
+def _known_cycle(key: str, name: Any) -> None:
     from phev_marl import cycles as _cycles
 
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{key} must be a cycle name, got {name!r}.")
-    if allow_learning and name in LEARNING_CYCLES:
-        return
     try:
-        _cycles.load(name)  # cached for shipped names; parses a CSV path
+        _cycles.load(name)  # cached for shipped names; the learning cycle by name; parses a CSV path
     except (ValueError, OSError) as exc:
-        names = list(_cycles.available()) + (list(LEARNING_CYCLES) if allow_learning else [])
+        names = list(_cycles.available()) + list(_cycles.LEARNING_NAMES)
         raise ConfigError(f"{key}: unknown cycle {name!r}; choose one of {names} or give the path of a "
                           f"valid CSV file ({exc}).") from None
 
@@ -278,7 +272,7 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
             key, says what was expected and how to fix it.
     """
     # env
-    _known_cycle("env.cycle", _get(cfg, "env.cycle"), allow_learning=True)
+    _known_cycle("env.cycle", _get(cfg, "env.cycle"))
     _number(cfg, "env.initial_soc", low=0.0, high=1.0, low_open=True, hint="e.g. env.initial_soc=0.28")
     _number(cfg, "env.relevance_ratio", low=0.0, high=1.0, hint="the paper sweeps 0, 0.2, ..., 0.8")
     _number(cfg, "env.alpha", low=0.0, low_open=True)
@@ -342,7 +336,7 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     if not isinstance(cyc, (list, tuple, ListConfig)):
         raise ConfigError(f"trainer.eval_cycles must be a list of cycle names, got {cyc!r}; e.g. [udds,wltc].")
     for i, c in enumerate(cyc):
-        _known_cycle(f"trainer.eval_cycles[{i}]", c, allow_learning=False)
+        _known_cycle(f"trainer.eval_cycles[{i}]", c)
     if _get(cfg, "trainer.eval_initial_soc") is not None:
         _number(cfg, "trainer.eval_initial_soc", low=0.0, high=1.0, low_open=True)
     _integer(cfg, "trainer.checkpoint_every", low=1)

@@ -240,7 +240,7 @@ class Trainer:
         from phev_marl import cycles as _cycles
 
         spec = str(cfg.env.cycle)
-        self._train_cycle = _cycles.learning_cycle_fixed() if spec in ("learning", "learning_fixed") else _cycles.load(spec)
+        self._train_cycle = _cycles.load(spec)
 
         self.episode = 0
         self.frames = 0
