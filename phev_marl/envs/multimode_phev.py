@@ -23,6 +23,7 @@ from pettingzoo.utils.env import ParallelEnv
 from phev_marl import cycles as _cycles
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator, StepOutput
+from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
@@ -230,10 +231,7 @@ class PHEVCore:
                               + d.engine_to_wheel_ratio * np.max(veh.engine.max_torque.y))
         self.v_ref_mps = float(veh.max_vehicle_speed_mps)
         self.dt_s = float(veh.dt_s)
-        eta = veh.charge_equivalent_efficiency  # computed once: a property that searches the optimal line
-        # Fuel [g] that puts back one unit of SoC (docs/metrics.md, corrected fuel).
-        self.fuel_g_per_soc = float(bat.capacity_c * bat.open_circuit_voltage_v / (eta * veh.engine.fuel_lhv_j_per_g))
-        self.charge_equivalent_efficiency = float(eta)
+        veh.charge_equivalent_efficiency  # derive (and cache on the vehicle) before the first step
 
         self.out = StepOutput(1)
         self._v, self._a = np.zeros(1), np.zeros(1)
@@ -386,7 +384,7 @@ class PHEVCore:
         o = self.last
         fuel_g = self.fuel_rate_sum_g_per_s * self.dt_s
         soc = self.soc
-        fuel_corr = fuel_g + (self.initial_soc - soc) * self.fuel_g_per_soc
+        fuel_corr = corrected_fuel_g(fuel_g, self.initial_soc, soc, self.vehicle)
         if o is None:
             return {
                 "fuel_g": 0.0, "fuel_corrected_g": 0.0, "soc": soc, "p_loss_kw": 0.0, "loss_eng_kw": 0.0,

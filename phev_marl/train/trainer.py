@@ -162,8 +162,6 @@ def convergence_episode(rewards: list[float], window: int, band: float) -> int |
     """
     from phev_marl.analysis.convergence import convergence_episode as _ce
 
-    if len(rewards) < window:
-        return None
     return _ce(rewards, window=window, band=band).episode
 
 
