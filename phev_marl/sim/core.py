@@ -26,7 +26,7 @@ class StepOutput:
 
     def __init__(self, n: int) -> None:
         self.n = int(n)
-        self.buffer = np.zeros((_k.N_FIELDS, self.n), dtype=np.float64)
+        self.buffer = _k.output_buffer(self.n)  # (N_FIELDS, n), each vehicle's fields adjacent in memory
 
     def __getattr__(self, name: str) -> np.ndarray:
         try:

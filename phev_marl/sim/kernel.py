@@ -1,7 +1,8 @@
 """The one physics kernel: a quasi-static 1 s step of the multi-mode PHEV, per vehicle, compiled by numba.
 
 Every controller, environment, ECMS and DP run through :func:`step_batch`; no other module carries
-physics. One vehicle is one column of the output buffer ``out`` of shape ``(N_FIELDS, N)``; the batched
+physics. One vehicle is one column of the output buffer ``out`` of shape ``(N_FIELDS, N)`` (see
+:func:`output_buffer` for its memory layout); the batched
 loop calls the same scalar function for every column, so a batch of N equals N single runs bit for bit.
 
 Sub-steps, in order (docs/model.md explains each):
@@ -87,29 +88,77 @@ CLAMP_BITS = {
 B_MG2, B_CLUTCH, B_ENG, B_MG1, B_SERIES, B_BATT, B_SOC, B_MAP, B_SHORT = (
     1, 2, 4, 8, 16, 32, 64, 128, 256)
 
-# Scalar parameter vector layout.
+# Scalar parameter vector layout: the vehicle's scalars, then quantities derived from them once.
 SCALARS: tuple[str, ...] = (
     "mass_eff_kg", "wheel_radius_m", "f0_n", "f1_n_per_mps", "f2_n_per_mps2",
     "i1", "i2", "r1", "lhv_j_per_g",
     "eng_min_speed", "eng_max_speed", "series_max_power_w", "mg1_rated_power_w",
     "ocv_v", "r_ohm", "capacity_c", "soc_min", "soc_max",
     "p_dis_max_w", "p_chg_max_w", "p_aux_w", "dt_s",
+    # derived
+    "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
+    "peak_power_current_a",   # ocv / (2 r): the current of the Rint battery's peak power
 )
 for _k, _name in enumerate(SCALARS):
     globals()["S_" + _name.upper()] = _k
 
-KernelParams = namedtuple(
-    "KernelParams",
-    [
-        "sc",
-        "eng_fuel_x", "eng_fuel_y", "eng_fuel_z", "eng_tmax_x", "eng_tmax_y", "ool_x", "ool_y",
-        "mg1_loss_x", "mg1_loss_y", "mg1_loss_z", "mg1_tmax_x", "mg1_tmax_y",
-        "mg2_loss_x", "mg2_loss_y", "mg2_loss_z", "mg2_tmax_x", "mg2_tmax_y",
-    ],
-)
+# The component maps, packed into one float array ``tab`` and located by the int array ``idx``.
+# An axis of n points at offset a: tab[a] = (n - 1) / (x[n-1] - x[0]) (the uniform-grid cell guess),
+# tab[a+1 : a+1+n] = x, tab[a+1+n : a+2n] = 1 / (x[j+1] - x[j]) (the cells' inverse widths).  A curve's descriptor in idx is (a_x, n, a_y); a map's is (a_x, nx, a_y, ny, a_z)
+# with z[i, j] = tab[a_z + i * ny + j].  One flat pair of arrays instead of 18 keeps every call cheap.
+CURVES: tuple[str, ...] = ("eng_tmax", "ool", "mg1_tmax", "mg2_tmax")
+MAPS: tuple[str, ...] = ("eng_fuel", "mg1_loss", "mg2_loss")
+for _k, _name in enumerate(CURVES):
+    globals()["C_" + _name.upper()] = 3 * _k
+for _k, _name in enumerate(MAPS):
+    globals()["M_" + _name.upper()] = 3 * len(CURVES) + 5 * _k
 
-_BISECT_ITERS = 30
+KernelParams = namedtuple("KernelParams", ["sc", "tab", "idx"])
+"""What the kernel reads: ``sc`` (scalars, see SCALARS), ``tab`` and ``idx`` (the packed maps)."""
+
+# The hot functions are compiled without numba's reference counting (``_nrt=False``, a long-standing
+# numba target option): they only read and write the arrays they are given and never allocate, and
+# with it every call between them paid atomic incref/decref pairs on four arrays, cache lines that
+# both threads share: about 40 % of a step (measured: 119 -> 61 ns per vehicle-step at N = 4096,
+# 2 threads).  The small sub-steps are inlined into ``_step_one`` by numba; ``_operating_point``
+# and ``_solve_lever`` stay calls (inlining those makes compilation take minutes).
+_hot = njit(cache=True, _nrt=False)
+_hot_inline = njit(cache=True, _nrt=False, inline="always")
+
+_MAX_SOLVER_ITERS = 60
+_LEVER_TOL = 1e-12        # the limiter's lever is resolved to this width, or
+_POWER_TOL_W = 1e-3       # until the battery power is within this of its limit (on the feasible side)
 _SOC_MARGIN = 1e-12
+
+
+class _Packer:
+    def __init__(self) -> None:
+        self.chunks: list[np.ndarray] = []
+        self.size = 0
+        self.idx: list[int] = []
+
+    def _put(self, values) -> int:
+        arr = np.ascontiguousarray(values, dtype=np.float64).ravel()
+        self.chunks.append(arr)
+        self.size += arr.size
+        return self.size - arr.size
+
+    def axis(self, x) -> int:
+        x = np.asarray(x, dtype=np.float64)
+        a = self._put([(x.size - 1) / (x[-1] - x[0])])
+        self._put(x)
+        self._put(1.0 / np.diff(x))
+        return a
+
+    def curve(self, x, y) -> None:
+        self.idx += [self.axis(x), len(x), self._put(y)]
+
+    def map(self, x, y, z) -> None:
+        self.idx += [self.axis(x), len(x), self.axis(y), len(y), self._put(z)]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        tab = np.concatenate(self.chunks) if self.chunks else np.zeros(0)
+        return tab, np.array(self.idx, dtype=np.int64)
 
 
 def kernel_params(vehicle) -> KernelParams:
@@ -127,94 +176,138 @@ def kernel_params(vehicle) -> KernelParams:
         "capacity_c": bat.capacity_c, "soc_min": bat.soc_min, "soc_max": bat.soc_max,
         "p_dis_max_w": bat.max_discharge_power_w, "p_chg_max_w": bat.max_charge_power_w,
         "p_aux_w": bat.aux_power_w, "dt_s": vehicle.dt_s,
+        "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
+        "peak_power_current_a": bat.open_circuit_voltage_v / (2.0 * bat.internal_resistance_ohm),
     }
     sc = np.array([values[name] for name in SCALARS], dtype=np.float64)
     m1, m2 = vehicle.mg1, vehicle.mg2
-    return KernelParams(
-        sc,
-        e.fuel_map.x, e.fuel_map.y, e.fuel_map.z, e.max_torque.x, e.max_torque.y,
-        e.optimal_line.x, e.optimal_line.y,
-        m1.loss_map.x, m1.loss_map.y, m1.loss_map.z, m1.max_torque.x, m1.max_torque.y,
-        m2.loss_map.x, m2.loss_map.y, m2.loss_map.z, m2.max_torque.x, m2.max_torque.y,
-    )
+    pk = _Packer()
+    for curve in (e.max_torque, e.optimal_line, m1.max_torque, m2.max_torque):  # order of CURVES
+        pk.curve(curve.x, curve.y)
+    for m in (e.fuel_map, m1.loss_map, m2.loss_map):  # order of MAPS
+        pk.map(m.x, m.y, m.z)
+    tab, idx = pk.arrays()
+    return KernelParams(sc, tab, idx)
 
 
 # --------------------------------------------------------------------------------------------- lookups
-@njit(cache=True, inline="always")
-def _cell(x, q):
-    """The grid cell j (0 <= j <= n-2) with x[j] <= q < x[j+1] (the last cell for q = x[-1]).
+@_hot
+def _cell(tab, a, n, q):
+    """The grid cell j (0 <= j <= n-2) of the axis at ``a`` with x[j] <= q < x[j+1] (the last cell for
+    q = x[-1]).
 
     Starts from the uniform-grid guess and walks to the right cell: O(1) on the uniform axes of the
     machine maps, a step or two on the engine's irregular ones; the same cell as a binary search.
     """
-    n = x.size
-    j = int((q - x[0]) * (n - 1) / (x[n - 1] - x[0]))
+    x = a + 1
+    j = int((q - tab[x]) * tab[a])
     j = min(max(j, 0), n - 2)
-    while j < n - 2 and q >= x[j + 1]:
+    while j < n - 2 and q >= tab[x + j + 1]:
         j += 1
-    while j > 0 and q < x[j]:
+    while j > 0 and q < tab[x + j]:
         j -= 1
     return j
 
 
-@njit(cache=True, inline="always")
-def interp1(x, y, q):
-    """Linear interpolation on a strictly increasing axis; clamps outside and says so."""
-    n = x.size
-    if q <= x[0]:
-        return y[0], q < x[0]
-    if q >= x[n - 1]:
-        return y[n - 1], q > x[n - 1]
-    j = _cell(x, q)
-    t = (q - x[j]) / (x[j + 1] - x[j])
-    return y[j] + t * (y[j + 1] - y[j]), False
+@_hot
+def _curve(tab, idx, c, q):
+    """Linear interpolation of curve ``c`` (its descriptor's position in idx); clamps outside and says so."""
+    a = idx[c]
+    n = idx[c + 1]
+    y = idx[c + 2]
+    x = a + 1
+    if q <= tab[x]:
+        return tab[y], q < tab[x]
+    if q >= tab[x + n - 1]:
+        return tab[y + n - 1], q > tab[x + n - 1]
+    j = _cell(tab, a, n, q)
+    t = (q - tab[x + j]) * tab[x + n + j]
+    return tab[y + j] + t * (tab[y + j + 1] - tab[y + j]), False
 
 
-@njit(cache=True, inline="always")
-def interp2(x, y, z, qx, qy):
-    """Bilinear interpolation of z[len(x), len(y)]; clamps to the grid edge and says so."""
+@_hot
+def _map(tab, idx, m, qx, qy):
+    """Bilinear interpolation of map ``m``; clamps to the grid edge and says so."""
+    ax = idx[m]
+    nx = idx[m + 1]
+    ay = idx[m + 2]
+    ny = idx[m + 3]
+    z = idx[m + 4]
+    x = ax + 1
+    y = ay + 1
     out = False
-    if qx < x[0]:
-        qx, out = x[0], True
-    elif qx > x[x.size - 1]:
-        qx, out = x[x.size - 1], True
-    if qy < y[0]:
-        qy, out = y[0], True
-    elif qy > y[y.size - 1]:
-        qy, out = y[y.size - 1], True
-    i = _cell(x, qx)
-    j = _cell(y, qy)
-    tx = (qx - x[i]) / (x[i + 1] - x[i])
-    ty = (qy - y[j]) / (y[j + 1] - y[j])
-    z0 = z[i, j] + ty * (z[i, j + 1] - z[i, j])
-    z1 = z[i + 1, j] + ty * (z[i + 1, j + 1] - z[i + 1, j])
+    if qx < tab[x]:
+        qx, out = tab[x], True
+    elif qx > tab[x + nx - 1]:
+        qx, out = tab[x + nx - 1], True
+    if qy < tab[y]:
+        qy, out = tab[y], True
+    elif qy > tab[y + ny - 1]:
+        qy, out = tab[y + ny - 1], True
+    i = _cell(tab, ax, nx, qx)
+    j = _cell(tab, ay, ny, qy)
+    tx = (qx - tab[x + i]) * tab[x + nx + i]
+    ty = (qy - tab[y + j]) * tab[y + ny + j]
+    k = z + i * ny + j
+    z0 = tab[k] + ty * (tab[k + 1] - tab[k])
+    z1 = tab[k + ny] + ty * (tab[k + ny + 1] - tab[k + ny])
     return z0 + tx * (z1 - z0), out
 
 
-@njit(cache=True)
-def interp2_many(x, y, z, qx, qy, result):
+@_hot
+def _map_many(tab, idx, qx, qy, result):
     for k in range(qx.size):
-        result[k] = interp2(x, y, z, qx[k], qy[k])[0]
+        result[k] = _map(tab, idx, 0, qx[k], qy[k])[0]
 
 
-@njit(cache=True, inline="always")
-def _machine_tmax(tx, ty, speed):
+def interp1(x, y, q) -> tuple[float, bool]:
+    """Linear interpolation on a strictly increasing axis, by the kernel's own lookup; clamps outside
+    and says so (the flag is True when ``q`` lies outside the axis)."""
+    pk = _Packer()
+    pk.curve(x, y)
+    tab, idx = pk.arrays()
+    value, outside = _curve(tab, idx, 0, float(q))
+    return value, outside
+
+
+def interp2(x, y, z, qx, qy) -> tuple[float, bool]:
+    """Bilinear interpolation of z[len(x), len(y)] by the kernel's own lookup; clamps to the grid edge
+    and says so."""
+    pk = _Packer()
+    pk.map(x, y, z)
+    tab, idx = pk.arrays()
+    value, outside = _map(tab, idx, 0, float(qx), float(qy))
+    return value, outside
+
+
+def interp2_many(x, y, z, qx, qy, result) -> None:
+    """:func:`interp2` at every (qx[k], qy[k]), written to ``result``."""
+    pk = _Packer()
+    pk.map(x, y, z)
+    tab, idx = pk.arrays()
+    _map_many(tab, idx, np.ascontiguousarray(qx, dtype=np.float64), np.ascontiguousarray(qy, dtype=np.float64),
+              result)
+
+
+@_hot
+def _machine_tmax(tab, idx, c, speed):
     """Torque limit at |speed|; zero beyond the machine's maximum speed."""
     s = abs(speed)
-    if s > tx[tx.size - 1]:
+    n = idx[c + 1]
+    if s > tab[idx[c] + n]:
         return 0.0, True
-    return interp1(tx, ty, s)[0], False
+    return _curve(tab, idx, c, s)[0], False
 
 
-@njit(cache=True, inline="always")
-def _machine_loss(lx, ly, lz, speed, torque):
+@_hot
+def _machine_loss(tab, idx, m, speed, torque):
     if speed == 0.0 and torque == 0.0:
         return 0.0, False
-    return interp2(lx, ly, lz, abs(speed), abs(torque))
+    return _map(tab, idx, m, abs(speed), abs(torque))
 
 
 # ------------------------------------------------------------------------------------------- sub-steps
-@njit(cache=True, inline="always")
+@_hot_inline
 def _road_load(sc, speed_mps, accel_mps2):
     """Wheel force [N] (eq. 1); a stopped vehicle (step speed 0) feels no road load."""
     inertial = sc[S_MASS_EFF_KG] * accel_mps2
@@ -223,7 +316,7 @@ def _road_load(sc, speed_mps, accel_mps2):
     return sc[S_F0_N] + sc[S_F1_N_PER_MPS] * speed_mps + sc[S_F2_N_PER_MPS2] * speed_mps * speed_mps + inertial
 
 
-@njit(cache=True)
+@_hot
 def wheel_demand(sc, speed_mps, accel_mps2, t_dem_nm, p_dem_w):
     """Demanded wheel torque and power for arrays of step speeds and accelerations."""
     for k in range(speed_mps.size):
@@ -232,10 +325,9 @@ def wheel_demand(sc, speed_mps, accel_mps2, t_dem_nm, p_dem_w):
         p_dem_w[k] = f * speed_mps[k]
 
 
-@njit(cache=True)
-def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
+@_hot
+def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     """Map the two commands to a feasible operating point; write it to column i; return P_batt [W]."""
-    sc = kp.sc
     i1 = sc[S_I1]
     i2 = sc[S_I2]
     r1 = sc[S_R1]
@@ -243,7 +335,7 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
 
     # MG2 (traction): u2 is a fraction of the speed-dependent torque limit (eq. 21).
     w2 = i2 * w_wheel
-    t2max, beyond = _machine_tmax(kp.mg2_tmax_x, kp.mg2_tmax_y, w2)
+    t2max, beyond = _machine_tmax(tab, idx, C_MG2_TMAX, w2)
     if beyond:
         flags |= B_MAP
     # c2 in [-1, 1] is the battery limiter's lever (1 = no limit): MG2 may use max(c2, 0) of its torque
@@ -282,8 +374,8 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
             clutch = 1.0
             w_e = w_clutch
             t_gb = t_gb_wheel / i1
-            temax = interp1(kp.eng_tmax_x, kp.eng_tmax_y, w_e)[0]
-            t1m, beyond = _machine_tmax(kp.mg1_tmax_x, kp.mg1_tmax_y, r1 * w_e)
+            temax = _curve(tab, idx, C_ENG_TMAX, w_e)[0]
+            t1m, beyond = _machine_tmax(tab, idx, C_MG1_TMAX, r1 * w_e)
             t1m_e = r1 * t1m
             # The engine serves the clutch demand plus MG1's commanded load, within [0, WOT]; MG1 then
             # takes what keeps the shaft at T_GB (assisting if the engine is short), within its limit.
@@ -320,9 +412,9 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
         if p_gen > sc[S_SERIES_MAX_POWER_W]:
             p_gen = sc[S_SERIES_MAX_POWER_W]
             flags |= B_SERIES
-        w_e = interp1(kp.ool_x, kp.ool_y, p_gen)[0]
-        t1m, beyond = _machine_tmax(kp.mg1_tmax_x, kp.mg1_tmax_y, r1 * w_e)
-        tcap = min(interp1(kp.eng_tmax_x, kp.eng_tmax_y, w_e)[0], r1 * t1m)
+        w_e = _curve(tab, idx, C_OOL, p_gen)[0]
+        t1m, beyond = _machine_tmax(tab, idx, C_MG1_TMAX, r1 * w_e)
+        tcap = min(_curve(tab, idx, C_ENG_TMAX, w_e)[0], r1 * t1m)
         t_eng = p_gen / w_e
         if t_eng > tcap:
             t_eng = tcap
@@ -332,7 +424,7 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
 
     # Engine (eq. 6-7).
     if mode != MODE_EV:
-        fuel, outside = interp2(kp.eng_fuel_x, kp.eng_fuel_y, kp.eng_fuel_z, w_e, t_eng)
+        fuel, outside = _map(tab, idx, M_ENG_FUEL, w_e, t_eng)
         if outside:
             flags |= B_MAP
     else:
@@ -343,11 +435,11 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
     # MG1 and MG2 (eq. 8-9 as symmetric loss maps): electric = mechanical output + loss.
     w1 = r1 * w_e
     t1 = t1e / r1
-    loss1, outside = _machine_loss(kp.mg1_loss_x, kp.mg1_loss_y, kp.mg1_loss_z, w1, t1)
+    loss1, outside = _machine_loss(tab, idx, M_MG1_LOSS, w1, t1)
     if outside:
         flags |= B_MAP
     p1e = -t1 * w1 + loss1
-    loss2, outside = _machine_loss(kp.mg2_loss_x, kp.mg2_loss_y, kp.mg2_loss_z, w2, t2)
+    loss2, outside = _machine_loss(tab, idx, M_MG2_LOSS, w2, t2)
     if outside:
         flags |= B_MAP
     p2e = t2 * w2 + loss2
@@ -387,49 +479,79 @@ def _operating_point(kp, t_dem, w_wheel, u1, u2, c2, out, i):
     return p_batt
 
 
-@njit(cache=True, inline="always")
+@_hot_inline
 def _rint_power(sc, current_a):
     """Terminal power [W] of the Rint battery at a current (> 0 discharging)."""
     return sc[S_OCV_V] * current_a - sc[S_R_OHM] * current_a * current_a
 
 
-@njit(cache=True, inline="always")
+@_hot_inline
 def _power_limits(sc, soc):
-    """(max discharge, max charge) terminal power [W], from the caps and the SoC window."""
-    q = sc[S_CAPACITY_C] / sc[S_DT_S]
+    """(max discharge, max charge) terminal power [W], from the caps and the SoC window, and whether the
+    SoC window (not the cap) binds each."""
+    q = sc[S_CURRENT_PER_SOC_A]
     i_dis = max(0.0, (soc - sc[S_SOC_MIN]) * q - _SOC_MARGIN * q)
     i_chg = max(0.0, (sc[S_SOC_MAX] - soc) * q - _SOC_MARGIN * q)
-    i_peak = sc[S_OCV_V] / (2.0 * sc[S_R_OHM])
-    p_dis_soc = _rint_power(sc, min(i_dis, i_peak))
+    p_dis_soc = _rint_power(sc, min(i_dis, sc[S_PEAK_POWER_CURRENT_A]))
     p_chg_soc = -_rint_power(sc, -i_chg)
-    return min(sc[S_P_DIS_MAX_W], p_dis_soc), min(sc[S_P_CHG_MAX_W], p_chg_soc), p_dis_soc < sc[S_P_DIS_MAX_W], p_chg_soc < sc[S_P_CHG_MAX_W]
+    return (min(sc[S_P_DIS_MAX_W], p_dis_soc), min(sc[S_P_CHG_MAX_W], p_chg_soc),
+            p_dis_soc < sc[S_P_DIS_MAX_W], p_chg_soc < sc[S_P_CHG_MAX_W])
 
 
-@njit(cache=True)
-def _bisect_lever(kp, t_dem, w_wheel, u1, u2, c2, lever_is_u1, lo, hi, sign, limit, out, i):
-    """Bisect one lever (u_mg1 if ``lever_is_u1`` else the limiter's c2) between ``lo`` (infeasible)
-    and ``hi`` (feasible: ``sign * P_batt <= limit``); column i is left at the feasible end."""
-    for _ in range(_BISECT_ITERS):
-        mid = 0.5 * (lo + hi)
-        p = _operating_point(kp, t_dem, w_wheel, mid if lever_is_u1 else u1, u2, c2 if lever_is_u1 else mid, out, i)
-        if sign * p <= limit:
-            hi = mid
+@_hot
+def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi, f_hi, sign, limit, out, i):
+    """Move one lever (u_mg1 if ``lever_is_u1``, else the limiter's c2 with u_mg1 = ``u1``) to where the
+    battery power meets its limit: f(lever) = sign * P_batt - limit is > 0 at ``lo`` (infeasible) and
+    <= 0 at ``hi`` (feasible).  Illinois-modified regula falsi on the bracket; P_batt is nearly linear
+    in either lever, so a handful of evaluations replace a 30-step bisection.  The bracket's feasible
+    end is kept, so the limit holds exactly; column i is left at it.
+    """
+    # Iterate on f + tol/2, the middle of the accepted band f in [-tol, 0], so that an iterate usually
+    # lands inside the band (and is kept) rather than just outside it (and would be re-evaluated).
+    aim = 0.5 * _POWER_TOL_W
+    g_hi = f_hi               # the true f at hi
+    f_lo += aim               # the Illinois-weighted ends, shifted by aim
+    f_hi += aim
+    last = 0                  # which end moved last: +1 hi, -1 lo
+    at_hi = False             # does column i hold the point at hi?
+    for _ in range(_MAX_SOLVER_ITERS):
+        if abs(hi - lo) <= _LEVER_TOL or g_hi >= -_POWER_TOL_W:
+            break
+        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        if not (min(lo, hi) < mid < max(lo, hi)):
+            mid = 0.5 * (lo + hi)
+        if lever_is_u1:
+            f = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, mid, u2, 1.0, out, i) - limit
         else:
-            lo = mid
-    _operating_point(kp, t_dem, w_wheel, hi if lever_is_u1 else u1, u2, c2 if lever_is_u1 else hi, out, i)
+            f = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, mid, out, i) - limit
+        if f <= 0.0:
+            hi, g_hi, f_hi, at_hi = mid, f, f + aim, True
+            if last == 1:
+                f_lo *= 0.5
+            last = 1
+        else:
+            lo, f_lo, at_hi = mid, f + aim, False
+            if last == -1:
+                f_hi *= 0.5
+            last = -1
+    if not at_hi:
+        if lever_is_u1:
+            _operating_point(sc, tab, idx, t_dem, w_wheel, hi, u2, 1.0, out, i)
+        else:
+            _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, hi, out, i)
 
 
-@njit(cache=True)
-def _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i):
+@_hot_inline
+def _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i):
     """Keep the battery inside its power caps and SoC window; the engine or the brakes take over.
 
     Too much discharge: u_mg1 moves towards 1 (more generation); if that is not enough, the lever c2
     moves from 1 to -1 (less MG2 torque, no MG1 assist, then forced MG1 load). Too much charge: u_mg1
-    moves towards 0 (less generation), then c2 from 1 to 0 (less regeneration). Each bisection keeps
-    its feasible end, so the limits hold exactly; the step is flagged.
+    moves towards 0 (less generation), then c2 from 1 to 0 (less regeneration). The solver keeps the
+    feasible end of its bracket, so the limits hold exactly; the step is flagged.
     """
-    p = _operating_point(kp, t_dem, w_wheel, u1, u2, 1.0, out, i)
-    p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(kp.sc, soc)
+    p = _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, 1.0, out, i)
+    p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(sc, soc)
     if p > p_dis:
         sign, limit, u_end, c_end = 1.0, p_dis, 1.0, -1.0
         extra = B_SOC if soc_bound_dis else B_BATT
@@ -438,16 +560,21 @@ def _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i):
         extra = B_SOC if soc_bound_chg else B_BATT
     else:
         return p
-    if sign * _operating_point(kp, t_dem, w_wheel, u_end, u2, 1.0, out, i) <= limit:
-        _bisect_lever(kp, t_dem, w_wheel, u1, u2, 1.0, True, u1, u_end, sign, limit, out, i)
-    elif sign * _operating_point(kp, t_dem, w_wheel, u_end, u2, c_end, out, i) <= limit:
-        _bisect_lever(kp, t_dem, w_wheel, u_end, u2, 1.0, False, 1.0, c_end, sign, limit, out, i)
-    # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
+    f_start = sign * p - limit
+    f_u_end = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, u_end, u2, 1.0, out, i) - limit
+    if f_u_end <= 0.0:
+        _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u1, f_start, u_end, f_u_end, sign, limit, out, i)
+    else:
+        f_c_end = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, u_end, u2, c_end, out, i) - limit
+        if f_c_end <= 0.0:
+            _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f_u_end, c_end, f_c_end, sign, limit,
+                         out, i)
+        # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
     out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | extra
     return out[F_P_BATT_W, i]
 
 
-@njit(cache=True, inline="always")
+@_hot_inline
 def _battery(sc, p_batt, soc, out, i):
     """Rint battery (eq. 10): current, internal power, ohmic loss and the next SoC."""
     u = sc[S_OCV_V]
@@ -461,32 +588,31 @@ def _battery(sc, p_batt, soc, out, i):
     out[F_P_LOSS_W, i] = out[F_LOSS_ENG_W, i] + out[F_LOSS_BATT_W, i]
 
 
-@njit(cache=True)
-def _step_one(kp, speed_mps, accel_mps2, u1, u2, soc, out, i):
-    sc = kp.sc
+@_hot_inline
+def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
     force = _road_load(sc, speed_mps, accel_mps2)
     t_dem = force * sc[S_WHEEL_RADIUS_M]
     w_wheel = speed_mps / sc[S_WHEEL_RADIUS_M]
     u1 = min(1.0, max(-1.0, u1))
     u2 = min(1.0, max(-1.0, u2))
-    p_batt = _limit_battery(kp, t_dem, w_wheel, u1, u2, soc, out, i)
+    p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i)
     _battery(sc, p_batt, soc, out, i)
 
 
-@njit(cache=True)
-def _step_serial(kp, speed_mps, accel_mps2, u1, u2, soc, out):
+@_hot
+def _step_serial(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out):
     n = soc.size
     stride = 0 if speed_mps.size == 1 else 1
     for i in range(n):
-        _step_one(kp, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
+        _step_one(sc, tab, idx, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
 
 
 @njit(cache=True, parallel=True)
-def _step_parallel(kp, speed_mps, accel_mps2, u1, u2, soc, out):
+def _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out):
     n = soc.size
     stride = 0 if speed_mps.size == 1 else 1
     for i in prange(n):
-        _step_one(kp, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
+        _step_one(sc, tab, idx, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
 
 
 PARALLEL_THRESHOLD = 2048
@@ -504,21 +630,35 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
     Commands are clipped to [-1, 1]. No validation here: see :class:`phev_marl.sim.Simulator`.
     Every path calls the same scalar ``_step_one``: results are bit-for-bit the same (a test).
     """
+    sc, tab, idx = kp
     n = soc.size
     if n >= PARALLEL_THRESHOLD:
-        _step_parallel(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+        _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
     elif n >= LOOP_THRESHOLD:
         threads = numba.get_num_threads()
         numba.set_num_threads(1)
         try:
-            _step_parallel(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+            _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
         finally:
             numba.set_num_threads(threads)
     else:
-        _step_serial(kp, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+        _step_serial(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
 
 
-@njit(cache=True)
+def output_buffer(n: int) -> np.ndarray:
+    """A zeroed output buffer for ``n`` vehicles: shape (N_FIELDS, n), stored vehicle-major.
+
+    It is the transpose of a C-ordered (n, N_FIELDS) array, so the ~35 values one vehicle writes lie
+    in five adjacent cache lines. Field-major storage (one contiguous row per field) is 15-20 % slower
+    to write, and with n a multiple of 512 its rows alias in the L1 cache (measured in
+    benchmarks/bench_sim.py's history, docs/model.md "Performance"). Any (N_FIELDS, n) float64 array
+    works with :func:`step_batch`; this layout is the fast one and the one every caller in the package
+    uses, so numba compiles one specialisation.
+    """
+    return np.zeros((int(n), N_FIELDS), dtype=np.float64).T
+
+
+@_hot
 def all_finite(a):
     for k in range(a.size):
         if not math.isfinite(a[k]):
@@ -531,7 +671,7 @@ def best_charge_efficiency(vehicle) -> float:
     kp = kernel_params(vehicle)
     powers = np.linspace(0.05, 1.0, 96)
     n = powers.size
-    out = np.zeros((N_FIELDS, n))
+    out = output_buffer(n)
     zeros = np.zeros(1)
     soc = np.full(n, 0.5 * (vehicle.battery.soc_min + vehicle.battery.soc_max))
     # Vehicle at rest (no road load), MG1 generating: every watt of fuel that ends in the cells.

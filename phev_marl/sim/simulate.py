@@ -201,7 +201,7 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
     n = soc0.size
     steps = cyc.n_steps
     t_dem, p_dem = sim.wheel_demand(cyc.step_speed_mps, cyc.accel_mps2)
-    trace_buf = np.empty((steps, _k.N_FIELDS, n))
+    trace_buf = np.empty((steps, n, _k.N_FIELDS))  # the output buffer's memory order: a plain copy per step
     u1_log = np.empty((steps, n))
     u2_log = np.empty((steps, n))
     soc_log = np.empty((steps, n))
@@ -231,10 +231,10 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
         v_k[0] = cyc.step_speed_mps[k]
         a_k[0] = cyc.accel_mps2[k]
         sim.step(v_k, a_k, u1_log[k], u2_log[k], soc, out, check=False)
-        trace_buf[k] = out.buffer
+        trace_buf[k] = out.buffer.T
         soc[:] = out.buffer[_k.F_SOC]
         obs.last = out
-    trace = {name: trace_buf[:, j, :] for j, name in enumerate(_k.FIELDS)}
+    trace = {name: trace_buf[:, :, j] for j, name in enumerate(_k.FIELDS)}
     trace["u_mg1"] = u1_log
     trace["u_mg2"] = u2_log
     trace["soc_start"] = soc_log
