@@ -136,6 +136,46 @@ def test_soc_stays_in_window_under_adversarial_actions(soc0, seed, low, high, st
         assert np.all(tr["p_batt_w"] >= -b.max_charge_power_w - 1e-6)
 
 
+def test_battery_limiter_meets_the_limit_or_the_end_of_its_levers():
+    """Limited steps end inside the limits and give away at most the solver's tolerance of the allowed
+    power, unless the feasible set ends there (a jump: a lever value just towards the command breaks
+    the limit)."""
+    n = 20_000
+    rng = np.random.default_rng(11)
+    v, a = rng.uniform(0, 45, n), rng.uniform(-4, 4, n)
+    u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+    soc = np.where(rng.uniform(size=n) < 0.3, rng.choice([VEH.battery.soc_min, VEH.battery.soc_max], n),
+                   rng.uniform(0.15, 0.85, n))
+    out = SIM.step(v, a, u1, u2, soc)
+    flags = out.clamp_flags.astype(int)
+    limited = np.flatnonzero(flags & (K.B_BATT | K.B_SOC))
+    assert limited.size > 500
+    sc, tab, idx = SIM.kp
+    col = K.output_buffer(1)
+    n_tol = n_jump = 0
+    for i in limited:
+        t_dem, w = out.t_dem_nm[i], out.wheel_speed_rad_per_s[i]
+        p_dis, p_chg, _, _ = K._power_limits(sc, soc[i])
+        p_cmd = K._operating_point(sc, tab, idx, t_dem, w, u1[i], u2[i], 1.0, col, 0)
+        sign, limit = (1.0, p_dis) if p_cmd > p_dis else (-1.0, p_chg)
+        p = out.p_batt_w[i]
+        assert sign * p <= limit                     # the limit holds exactly
+        if sign * p >= limit - K._POWER_TOL_W:
+            n_tol += 1
+            continue
+        # Otherwise the feasible set ends here: one step of the lever back towards the command breaks it.
+        u_app, c2 = out.u_mg1_applied[i], out.mg2_cap[i]
+        if c2 == 1.0:
+            back = K._operating_point(sc, tab, idx, t_dem, w, u_app + np.sign(u1[i] - u_app) * 1e-9, u2[i], 1.0, col, 0)
+        elif c2 == (-1.0 if sign > 0 else 0.0):
+            continue                                 # the last lever at its end: nothing more to give
+        else:
+            back = K._operating_point(sc, tab, idx, t_dem, w, u_app, u2[i], c2 + 1e-9, col, 0)
+        assert sign * back > limit, (i, p, limit)
+        n_jump += 1
+    assert n_tol > 0.9 * limited.size, (n_tol, n_jump, limited.size)
+
+
 def test_batched_equals_single_bit_for_bit():
     cyc = cycles.load("udds")
     n = 7

@@ -98,6 +98,8 @@ SCALARS: tuple[str, ...] = (
     # derived
     "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
     "peak_power_current_a",   # ocv / (2 r): the current of the Rint battery's peak power
+    "inv_i1", "inv_i2", "inv_r1", "inv_wheel_radius_per_m", "inv_2r_per_ohm",
+    "soc_per_a",              # dt_s / capacity_c: the SoC one ampere moves in one step
 )
 for _k, _name in enumerate(SCALARS):
     globals()["S_" + _name.upper()] = _k
@@ -126,8 +128,9 @@ _hot = njit(cache=True, _nrt=False)
 _hot_inline = njit(cache=True, _nrt=False, inline="always")
 
 _MAX_SOLVER_ITERS = 60
+_MAX_BRACKET_STEPS = 4
 _LEVER_TOL = 1e-12        # the limiter's lever is resolved to this width, or
-_POWER_TOL_W = 1e-3       # until the battery power is within this of its limit (on the feasible side)
+_POWER_TOL_W = 0.1        # until the battery power is within this of its limit, on the feasible side
 _SOC_MARGIN = 1e-12
 
 
@@ -178,6 +181,10 @@ def kernel_params(vehicle) -> KernelParams:
         "p_aux_w": bat.aux_power_w, "dt_s": vehicle.dt_s,
         "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
         "peak_power_current_a": bat.open_circuit_voltage_v / (2.0 * bat.internal_resistance_ohm),
+        # Reciprocals, so that the step multiplies where it would divide.
+        "inv_i1": 1.0 / d.engine_to_wheel_ratio, "inv_i2": 1.0 / d.mg2_to_wheel_ratio,
+        "inv_r1": 1.0 / d.mg1_to_engine_ratio, "inv_wheel_radius_per_m": 1.0 / b.wheel_radius_m,
+        "inv_2r_per_ohm": 1.0 / (2.0 * bat.internal_resistance_ohm), "soc_per_a": vehicle.dt_s / bat.capacity_c,
     }
     sc = np.array([values[name] for name in SCALARS], dtype=np.float64)
     m1, m2 = vehicle.mg1, vehicle.mg2
@@ -191,7 +198,7 @@ def kernel_params(vehicle) -> KernelParams:
 
 
 # --------------------------------------------------------------------------------------------- lookups
-@_hot
+@_hot_inline
 def _cell(tab, a, n, q):
     """The grid cell j (0 <= j <= n-2) of the axis at ``a`` with x[j] <= q < x[j+1] (the last cell for
     q = x[-1]).
@@ -209,7 +216,7 @@ def _cell(tab, a, n, q):
     return j
 
 
-@_hot
+@_hot_inline
 def _curve(tab, idx, c, q):
     """Linear interpolation of curve ``c`` (its descriptor's position in idx); clamps outside and says so."""
     a = idx[c]
@@ -225,7 +232,7 @@ def _curve(tab, idx, c, q):
     return tab[y + j] + t * (tab[y + j + 1] - tab[y + j]), False
 
 
-@_hot
+@_hot_inline
 def _map(tab, idx, m, qx, qy):
     """Bilinear interpolation of map ``m``; clamps to the grid edge and says so."""
     ax = idx[m]
@@ -289,7 +296,7 @@ def interp2_many(x, y, z, qx, qy, result) -> None:
               result)
 
 
-@_hot
+@_hot_inline
 def _machine_tmax(tab, idx, c, speed):
     """Torque limit at |speed|; zero beyond the machine's maximum speed."""
     s = abs(speed)
@@ -299,7 +306,7 @@ def _machine_tmax(tab, idx, c, speed):
     return _curve(tab, idx, c, s)[0], False
 
 
-@_hot
+@_hot_inline
 def _machine_loss(tab, idx, m, speed, torque):
     if speed == 0.0 and torque == 0.0:
         return 0.0, False
@@ -351,12 +358,12 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     clutch = 0.0
     if t_dem <= 0.0:
         # Braking or standing: MG2 regenerates up to its limit, friction brakes take the rest.
-        t2 = max(t_dem / i2, -t2lim)
+        t2 = max(t_dem * sc[S_INV_I2], -t2lim)
         t_gb_wheel = 0.0
     else:
         t2 = u2 * t2max
-        if t2 > t_dem / i2:
-            t2 = t_dem / i2          # MG2 alone covers the demand: never deliver more than asked
+        if t2 > t_dem * sc[S_INV_I2]:
+            t2 = t_dem * sc[S_INV_I2]         # MG2 alone covers the demand: never deliver more than asked
         if t2 > t2lim:
             t2 = t2lim
             flags |= B_MG2
@@ -373,7 +380,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             mode = MODE_PARALLEL
             clutch = 1.0
             w_e = w_clutch
-            t_gb = t_gb_wheel / i1
+            t_gb = t_gb_wheel * sc[S_INV_I1]
             temax = _curve(tab, idx, C_ENG_TMAX, w_e)[0]
             t1m, beyond = _machine_tmax(tab, idx, C_MG1_TMAX, r1 * w_e)
             t1m_e = r1 * t1m
@@ -397,7 +404,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             flags |= B_CLUTCH
         if deficit > 1e-12 * max(1.0, t_dem):
             # MG2 tops up what the engine path could not give.
-            t2_new = min(t2 + deficit / i2, t2lim)
+            t2_new = min(t2 + deficit * sc[S_INV_I2], t2lim)
             if t2_new > t2:
                 t2 = t2_new
                 flags |= B_MG2
@@ -434,7 +441,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
 
     # MG1 and MG2 (eq. 8-9 as symmetric loss maps): electric = mechanical output + loss.
     w1 = r1 * w_e
-    t1 = t1e / r1
+    t1 = t1e * sc[S_INV_R1]
     loss1, outside = _machine_loss(tab, idx, M_MG1_LOSS, w1, t1)
     if outside:
         flags |= B_MAP
@@ -498,32 +505,73 @@ def _power_limits(sc, soc):
             p_dis_soc < sc[S_P_DIS_MAX_W], p_chg_soc < sc[S_P_CHG_MAX_W])
 
 
+@_hot_inline
+def _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x, sign, limit, out, i):
+    """f(x) = sign * P_batt - limit with the lever at x (u_mg1 if ``lever_is_u1``, else c2 with u_mg1
+    = u1); writes the point to column i."""
+    if lever_is_u1:
+        return sign * _operating_point(sc, tab, idx, t_dem, w_wheel, x, u2, 1.0, out, i) - limit
+    return sign * _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, x, out, i) - limit
+
+
 @_hot
-def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi, f_hi, sign, limit, out, i):
-    """Move one lever (u_mg1 if ``lever_is_u1``, else the limiter's c2 with u_mg1 = ``u1``) to where the
-    battery power meets its limit: f(lever) = sign * P_batt - limit is > 0 at ``lo`` (infeasible) and
-    <= 0 at ``hi`` (feasible).  Illinois-modified regula falsi on the bracket; P_batt is nearly linear
-    in either lever, so a handful of evaluations replace a 30-step bisection.  The bracket's feasible
-    end is kept, so the limit holds exactly; column i is left at it.
+def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x0, f0, x_end, slope, sign, limit, out, i):
+    """Move one lever from x0 (infeasible: f(x0) = f0 > 0) towards x_end until f <= 0, where
+    f = sign * P_batt - limit (:func:`_lever_f`).
+
+    1. Bracket: Newton steps from the infeasible side, first with the nominal slope df/dx ``slope``
+       (0: none, go straight to x_end), then secant steps through the last two infeasible points,
+       until a feasible point is found; x_end is tried last.
+    2. Refine: Illinois-modified regula falsi on the bracket until f lies in [-tol, 0] or the
+       bracket is narrower than _LEVER_TOL.
+    P_batt is nearly linear in either lever, so this takes 2-4 evaluations where a bisection took 30.
+    The bracket's feasible end is kept, so the limit holds exactly; column i is left at it.
+
+    Returns (True, f) with column i at the solution, or (False, f(x_end)) with column i at x_end when
+    even x_end is infeasible.
     """
-    # Iterate on f + tol/2, the middle of the accepted band f in [-tol, 0], so that an iterate usually
-    # lands inside the band (and is kept) rather than just outside it (and would be re-evaluated).
+    # Steps aim at f = -tol/2, the middle of the accepted band [-tol, 0], so that an iterate usually
+    # lands inside it (and is kept) rather than just outside it (and is followed by another).
     aim = 0.5 * _POWER_TOL_W
-    g_hi = f_hi               # the true f at hi
+    lo, f_lo = x0, f0
+    x_prev, f_prev = x0, f0
+    span = abs(x_end - x0)
+    hi, f_hi = x_end, 0.0
+    found = False
+    for k in range(_MAX_BRACKET_STEPS):
+        s = slope
+        if k > 0 and f_lo < f_prev:
+            s = (f_lo - f_prev) / (lo - x_prev)
+        x = x_end
+        if s != 0.0:
+            x = lo - (f_lo + aim) / s
+            if not ((x - x0) * (x_end - x0) > 0.0 and abs(x - x0) < span):
+                x = x_end         # a step backwards or past the end
+        f = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x, sign, limit, out, i)
+        if f <= 0.0:
+            hi, f_hi, found = x, f, True
+            break
+        if x == x_end:
+            return False, f
+        x_prev, f_prev = lo, f_lo
+        lo, f_lo = x, f
+    if not found:
+        f = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x_end, sign, limit, out, i)
+        if f > 0.0:
+            return False, f
+        hi, f_hi = x_end, f
+    g_hi = f_hi               # the true f at hi; column i holds hi
+    at_hi = True
     f_lo += aim               # the Illinois-weighted ends, shifted by aim
     f_hi += aim
     last = 0                  # which end moved last: +1 hi, -1 lo
-    at_hi = False             # does column i hold the point at hi?
     for _ in range(_MAX_SOLVER_ITERS):
         if abs(hi - lo) <= _LEVER_TOL or g_hi >= -_POWER_TOL_W:
             break
         mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
         if not (min(lo, hi) < mid < max(lo, hi)):
             mid = 0.5 * (lo + hi)
-        if lever_is_u1:
-            f = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, mid, u2, 1.0, out, i) - limit
-        else:
-            f = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, mid, out, i) - limit
+        f = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, mid, sign, limit, out, i)
         if f <= 0.0:
             hi, g_hi, f_hi, at_hi = mid, f, f + aim, True
             if last == 1:
@@ -535,42 +583,51 @@ def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi
                 f_hi *= 0.5
             last = -1
     if not at_hi:
-        if lever_is_u1:
-            _operating_point(sc, tab, idx, t_dem, w_wheel, hi, u2, 1.0, out, i)
-        else:
-            _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, hi, out, i)
+        g_hi = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, hi, sign, limit, out, i)
+    return True, g_hi
 
 
 @_hot_inline
 def _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i):
     """Keep the battery inside its power caps and SoC window; the engine or the brakes take over.
 
-    Too much discharge: u_mg1 moves towards 1 (more generation); if that is not enough, the lever c2
-    moves from 1 to -1 (less MG2 torque, no MG1 assist, then forced MG1 load). Too much charge: u_mg1
-    moves towards 0 (less generation), then c2 from 1 to 0 (less regeneration). The solver keeps the
-    feasible end of its bracket, so the limits hold exactly; the step is flagged.
+    The commanded point is computed here; only a step that breaks a limit goes on to
+    :func:`_enforce_limit`.
     """
     p = _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, 1.0, out, i)
     p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(sc, soc)
     if p > p_dis:
-        sign, limit, u_end, c_end = 1.0, p_dis, 1.0, -1.0
-        extra = B_SOC if soc_bound_dis else B_BATT
-    elif p < -p_chg:
-        sign, limit, u_end, c_end = -1.0, p_chg, min(u1, 0.0), 0.0
-        extra = B_SOC if soc_bound_chg else B_BATT
+        return _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, 1.0, p_dis,
+                              B_SOC if soc_bound_dis else B_BATT, out, i)
+    if p < -p_chg:
+        return _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, -1.0, p_chg,
+                              B_SOC if soc_bound_chg else B_BATT, out, i)
+    return p
+
+
+@_hot
+def _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, sign, limit, flag, out, i):
+    """Move the levers until ``sign * P_batt <= limit``; return the new P_batt.
+
+    Too much discharge (sign +1): u_mg1 moves towards 1 (more generation); if that is not enough, the
+    lever c2 moves from 1 to -1 (less MG2 torque, no MG1 assist, then forced MG1 load). Too much charge
+    (sign -1): u_mg1 moves towards 0 (less generation), then c2 from 1 to 0 (less regeneration). The
+    solver keeps the feasible end of its bracket, so the limits hold exactly; the step is flagged.
+    """
+    if sign > 0.0:
+        u_end, c_end = 1.0, -1.0
     else:
-        return p
-    f_start = sign * p - limit
-    f_u_end = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, u_end, u2, 1.0, out, i) - limit
-    if f_u_end <= 0.0:
-        _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u1, f_start, u_end, f_u_end, sign, limit, out, i)
-    else:
-        f_c_end = sign * _operating_point(sc, tab, idx, t_dem, w_wheel, u_end, u2, c_end, out, i) - limit
-        if f_c_end <= 0.0:
-            _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f_u_end, c_end, f_c_end, sign, limit,
-                         out, i)
-        # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
-    out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | extra
+        u_end, c_end = min(u1, 0.0), 0.0
+    f = sign * p - limit
+    ok = False
+    if u_end != u1:
+        # Generation moves P_batt by about MG1's rated power per unit of u_mg1.
+        ok, f = _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u1, f, u_end,
+                             -sign * sc[S_MG1_RATED_POWER_W], sign, limit, out, i)
+    if not ok:
+        ok, f = _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f, c_end, 0.0, sign, limit, out, i)
+        # not ok: nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
+    out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
     return out[F_P_BATT_W, i]
 
 
@@ -580,11 +637,11 @@ def _battery(sc, p_batt, soc, out, i):
     u = sc[S_OCV_V]
     r = sc[S_R_OHM]
     disc = u * u - 4.0 * r * p_batt
-    current = (u - math.sqrt(max(disc, 0.0))) / (2.0 * r)
+    current = (u - math.sqrt(max(disc, 0.0))) * sc[S_INV_2R_PER_OHM]
     out[F_BATT_CURRENT_A, i] = current
     out[F_P_BATT_INTERNAL_W, i] = u * current
     out[F_LOSS_BATT_W, i] = r * current * current
-    out[F_SOC, i] = soc - current * sc[S_DT_S] / sc[S_CAPACITY_C]
+    out[F_SOC, i] = soc - current * sc[S_SOC_PER_A]
     out[F_P_LOSS_W, i] = out[F_LOSS_ENG_W, i] + out[F_LOSS_BATT_W, i]
 
 
@@ -592,7 +649,7 @@ def _battery(sc, p_batt, soc, out, i):
 def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
     force = _road_load(sc, speed_mps, accel_mps2)
     t_dem = force * sc[S_WHEEL_RADIUS_M]
-    w_wheel = speed_mps / sc[S_WHEEL_RADIUS_M]
+    w_wheel = speed_mps * sc[S_INV_WHEEL_RADIUS_PER_M]
     u1 = min(1.0, max(-1.0, u1))
     u2 = min(1.0, max(-1.0, u2))
     p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i)
