@@ -4,7 +4,9 @@
 
 Prints the median over repeats for N = 1, 64, 4096, 65536 vehicles, each stepping WLTC-like random
 operating points with random commands, and a plain-numpy baseline (the road-load sub-step alone,
-written as array expressions) measured in the same run for scale.
+written as array expressions) measured in the same run for scale. Then, at N = 4096, the kernel
+writing into a field-major buffer (one contiguous row per field) against the package's vehicle-major
+buffer (:func:`phev_marl.sim.kernel.output_buffer`), measured in the same run.
 """
 
 from __future__ import annotations
@@ -62,6 +64,20 @@ def main() -> None:
         base = _median_rate(numpy_road_load, n, steps, args.repeats)
         print(f"{n:>7} {kind:>9} {kern:>22,.0f} {checked:>24,.0f} {base:>22,.0f}")
     print(f"(threads: numba parallel loop above N = {K.PARALLEL_THRESHOLD}; medians of {args.repeats} repeats)")
+    print("\noutput layout at N = 4096 (kernel veh-steps/s; the field-major buffer compiles a second specialisation)")
+    n = 4096
+    for kind in ("random", "typical"):
+        v, a = rng.uniform(0, 35, n), rng.uniform(-2, 2, n)
+        if kind == "random":
+            u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+        else:
+            u1, u2 = np.where(rng.uniform(size=n) < 1 / 3, 0.4, 0.0), np.ones(n)
+        soc = rng.uniform(0.2, 0.8, n)
+        rates = {}
+        for layout, buf in (("vehicle-major", K.output_buffer(n)), ("field-major", np.zeros((K.N_FIELDS, n)))):
+            rates[layout] = _median_rate(lambda: K.step_batch(sim.kp, v, a, u1, u2, soc, buf), n, 500, args.repeats)
+        print(f"  {kind:>8}: vehicle-major {rates['vehicle-major']:,.0f}  field-major {rates['field-major']:,.0f}"
+              f"  ratio {rates['vehicle-major'] / rates['field-major']:.2f}")
 
 
 if __name__ == "__main__":

@@ -156,7 +156,7 @@ def test_battery_limiter_meets_the_limit_or_the_end_of_its_levers():
     for i in limited:
         t_dem, w = out.t_dem_nm[i], out.wheel_speed_rad_per_s[i]
         p_dis, p_chg, _, _ = K._power_limits(sc, soc[i])
-        p_cmd = K._operating_point(sc, tab, idx, t_dem, w, u1[i], u2[i], 1.0, col, 0)
+        p_cmd = K._operating_point(sc, tab, idx, t_dem, w, u1[i], u2[i], 1.0, col, np.uint64(0))
         sign, limit = (1.0, p_dis) if p_cmd > p_dis else (-1.0, p_chg)
         p = out.p_batt_w[i]
         assert sign * p <= limit                     # the limit holds exactly
@@ -166,11 +166,11 @@ def test_battery_limiter_meets_the_limit_or_the_end_of_its_levers():
         # Otherwise the feasible set ends here: one step of the lever back towards the command breaks it.
         u_app, c2 = out.u_mg1_applied[i], out.mg2_cap[i]
         if c2 == 1.0:
-            back = K._operating_point(sc, tab, idx, t_dem, w, u_app + np.sign(u1[i] - u_app) * 1e-9, u2[i], 1.0, col, 0)
+            back = K._operating_point(sc, tab, idx, t_dem, w, u_app + np.sign(u1[i] - u_app) * 1e-9, u2[i], 1.0, col, np.uint64(0))
         elif c2 == (-1.0 if sign > 0 else 0.0):
             continue                                 # the last lever at its end: nothing more to give
         else:
-            back = K._operating_point(sc, tab, idx, t_dem, w, u_app, u2[i], c2 + 1e-9, col, 0)
+            back = K._operating_point(sc, tab, idx, t_dem, w, u_app, u2[i], c2 + 1e-9, col, np.uint64(0))
         assert sign * back > limit, (i, p, limit)
         n_jump += 1
     assert n_tol > 0.9 * limited.size, (n_tol, n_jump, limited.size)

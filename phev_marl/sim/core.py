@@ -45,6 +45,7 @@ class StepOutput:
 
 
 def _as_array(name: str, value, n: int | None) -> np.ndarray:
+    """A float64, C-contiguous 1-D view or copy of ``value``, of size 1 or ``n`` (values not checked)."""
     if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == 1 and value.flags.c_contiguous:
         arr = value  # the common case, without conversions
     else:
@@ -53,9 +54,22 @@ def _as_array(name: str, value, n: int | None) -> np.ndarray:
         raise ValueError(f"{name} must be a scalar or a 1-D array of shape (N,), got shape {arr.shape}.")
     if n is not None and arr.size not in (1, n):
         raise ValueError(f"{name} has {arr.size} values, expected {n} (one per vehicle) or 1.")
-    if not _k.all_finite(arr):
-        raise ValueError(f"{name} contains NaN or inf: {arr[~np.isfinite(arr)][:3]}.")
     return arr
+
+
+_INPUT_NAMES = ("speed_mps", "accel_mps2", "u_mg1", "u_mg2", "soc")
+
+
+def _input_error(code: int, arrays: tuple[np.ndarray, ...], soc_min: float, soc_max: float) -> ValueError:
+    """The message for the first problem :func:`~phev_marl.sim.kernel.check_step_inputs` found."""
+    if code <= len(_INPUT_NAMES):
+        arr = arrays[code - 1]
+        return ValueError(f"{_INPUT_NAMES[code - 1]} contains NaN or inf: {arr[~np.isfinite(arr)][:3]}.")
+    if code == _k.BAD_SPEED_NEGATIVE:
+        v = arrays[0]
+        return ValueError(f"speed_mps must be >= 0, got {v[v < 0][:3]}.")
+    s = arrays[4]
+    return ValueError(f"soc must lie in the window [{soc_min}, {soc_max}], got {s[(s < soc_min) | (s > soc_max)][:3]}.")
 
 
 class Simulator:
@@ -106,19 +120,17 @@ class Simulator:
         if check:
             s = _as_array("soc", soc, None)
             n = s.size
-            bat = self.vehicle.battery
-            if s.min() < bat.soc_min or s.max() > bat.soc_max:
-                raise ValueError(
-                    f"soc must lie in the window [{bat.soc_min}, {bat.soc_max}], got {s[(s < bat.soc_min) | (s > bat.soc_max)][:3]}."
-                )
             v = _as_array("speed_mps", speed_mps, n)
             a = _as_array("accel_mps2", accel_mps2, n)
             if v.size != a.size:
                 raise ValueError(f"speed_mps and accel_mps2 must have the same size, got {v.size} and {a.size}.")
-            if v.min() < 0:
-                raise ValueError("speed_mps must be >= 0.")
             u1 = _as_array("u_mg1", u_mg1, n)
             u2 = _as_array("u_mg2", u_mg2, n)
+            bat = self.vehicle.battery
+            # One pass over every input (finite values, speed >= 0, SoC in its window).
+            code = _k.check_step_inputs(v, a, u1, u2, s, bat.soc_min, bat.soc_max)
+            if code:
+                raise _input_error(code, (v, a, u1, u2, s), bat.soc_min, bat.soc_max)
             if u1.size != n:
                 u1 = np.full(n, u1[0])
             if u2.size != n:

@@ -2,8 +2,8 @@
 
 Every controller, environment, ECMS and DP run through :func:`step_batch`; no other module carries
 physics. One vehicle is one column of the output buffer ``out`` of shape ``(N_FIELDS, N)`` (see
-:func:`output_buffer` for its memory layout); the batched
-loop calls the same scalar function for every column, so a batch of N equals N single runs bit for bit.
+:func:`output_buffer` for its memory layout); the batched loop calls the same scalar function for every
+column, so a batch of N equals N single runs bit for bit.
 
 Sub-steps, in order (docs/model.md explains each):
 
@@ -11,11 +11,17 @@ Sub-steps, in order (docs/model.md explains each):
 2. ``_operating_point``: actions -> MG2 torque, clutch/parallel split (eq. 20), series generation on the
    engine's optimal line, machine limits, MG2 top-up, friction brakes, shortfall; engine fuel (eq. 7),
    machine losses (eq. 8-9, as loss maps), battery terminal power (eq. 10).
-3. ``_limit_battery``: the battery power caps and the SoC window, enforced by raising engine generation,
-   then capping MG2 (the engine or the friction brakes take over).
+3. ``_limit_battery``: the battery power caps and the SoC window. A step that breaks one goes to
+   ``_enforce_limit``, which moves engine generation, then the MG2 cap, with a bracketing root finder
+   (``_solve_lever``) until the limit holds (the engine or the friction brakes take over).
 4. ``_battery``: Rint current, internal power, ohmic loss and the next SoC.
 
 Nothing is allocated per step: the caller passes the output buffer.
+
+Speed (docs/model.md, "Performance", has the measurements): the maps are packed into one table so
+that calls pass three arrays, not eighteen; the hot functions run without reference counting; the
+lookups are inlined into ``_operating_point`` and the small sub-steps into ``_step_one``; divisions
+by constants are multiplications by reciprocals computed once in :func:`kernel_params`.
 """
 
 from __future__ import annotations
@@ -106,8 +112,9 @@ for _k, _name in enumerate(SCALARS):
 
 # The component maps, packed into one float array ``tab`` and located by the int array ``idx``.
 # An axis of n points at offset a: tab[a] = (n - 1) / (x[n-1] - x[0]) (the uniform-grid cell guess),
-# tab[a+1 : a+1+n] = x, tab[a+1+n : a+2n] = 1 / (x[j+1] - x[j]) (the cells' inverse widths).  A curve's descriptor in idx is (a_x, n, a_y); a map's is (a_x, nx, a_y, ny, a_z)
-# with z[i, j] = tab[a_z + i * ny + j].  One flat pair of arrays instead of 18 keeps every call cheap.
+# tab[a+1 : a+1+n] = x, tab[a+1+n : a+2n] = 1 / (x[j+1] - x[j]) (the cells' inverse widths).
+# A curve's descriptor in idx is (a_x, n, a_y); a map's is (a_x, nx, a_y, ny, a_z) with
+# z[i, j] = tab[a_z + i * ny + j].  One flat pair of arrays instead of 18 keeps every call cheap.
 CURVES: tuple[str, ...] = ("eng_tmax", "ool", "mg1_tmax", "mg2_tmax")
 MAPS: tuple[str, ...] = ("eng_fuel", "mg1_loss", "mg2_loss")
 for _k, _name in enumerate(CURVES):
@@ -121,11 +128,16 @@ KernelParams = namedtuple("KernelParams", ["sc", "tab", "idx"])
 # The hot functions are compiled without numba's reference counting (``_nrt=False``, a long-standing
 # numba target option): they only read and write the arrays they are given and never allocate, and
 # with it every call between them paid atomic incref/decref pairs on four arrays, cache lines that
-# both threads share: about 40 % of a step (measured: 119 -> 61 ns per vehicle-step at N = 4096,
-# 2 threads).  The small sub-steps are inlined into ``_step_one`` by numba; ``_operating_point``
-# and ``_solve_lever`` stay calls (inlining those makes compilation take minutes).
+# both threads share (measured at N = 4096 on 2 threads: 84 -> 61 ns per vehicle-step with typical
+# commands, 122 -> 88 ns with random ones).  ``_hot_inline`` functions are inlined by numba into
+# their callers; ``_operating_point``, ``_enforce_limit`` and ``_solve_lever`` stay calls: inlining
+# ``_operating_point`` too saves about 10 % but makes the first compilation take a minute, not 13 s.
 _hot = njit(cache=True, _nrt=False)
 _hot_inline = njit(cache=True, _nrt=False, inline="always")
+
+# Table offsets and the vehicle index are unsigned: numba then indexes without the negative-index
+# wrap-around (three instructions per array access, about a fifth of a lookup).
+_U0, _U1, _U2 = np.uint64(0), np.uint64(1), np.uint64(2)
 
 _MAX_SOLVER_ITERS = 60
 _MAX_BRACKET_STEPS = 4
@@ -161,7 +173,7 @@ class _Packer:
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         tab = np.concatenate(self.chunks) if self.chunks else np.zeros(0)
-        return tab, np.array(self.idx, dtype=np.int64)
+        return tab, np.array(self.idx, dtype=np.uint64)
 
 
 def kernel_params(vehicle) -> KernelParams:
@@ -206,13 +218,14 @@ def _cell(tab, a, n, q):
     Starts from the uniform-grid guess and walks to the right cell: O(1) on the uniform axes of the
     machine maps, a step or two on the engine's irregular ones; the same cell as a binary search.
     """
-    x = a + 1
-    j = int((q - tab[x]) * tab[a])
-    j = min(max(j, 0), n - 2)
-    while j < n - 2 and q >= tab[x + j + 1]:
-        j += 1
-    while j > 0 and q < tab[x + j]:
-        j -= 1
+    x = a + _U1
+    g = int((q - tab[x]) * tab[a])
+    j = np.uint64(min(max(g, 0), int(n) - 2))
+    last = n - _U2
+    while j < last and q >= tab[x + j + _U1]:
+        j += _U1
+    while j > _U0 and q < tab[x + j]:
+        j -= _U1
     return j
 
 
@@ -222,14 +235,14 @@ def _curve(tab, idx, c, q):
     a = idx[c]
     n = idx[c + 1]
     y = idx[c + 2]
-    x = a + 1
+    x = a + _U1
     if q <= tab[x]:
         return tab[y], q < tab[x]
-    if q >= tab[x + n - 1]:
-        return tab[y + n - 1], q > tab[x + n - 1]
+    if q >= tab[x + n - _U1]:
+        return tab[y + n - _U1], q > tab[x + n - _U1]
     j = _cell(tab, a, n, q)
     t = (q - tab[x + j]) * tab[x + n + j]
-    return tab[y + j] + t * (tab[y + j + 1] - tab[y + j]), False
+    return tab[y + j] + t * (tab[y + j + _U1] - tab[y + j]), False
 
 
 @_hot_inline
@@ -240,24 +253,25 @@ def _map(tab, idx, m, qx, qy):
     ay = idx[m + 2]
     ny = idx[m + 3]
     z = idx[m + 4]
-    x = ax + 1
-    y = ay + 1
+    x = ax + _U1
+    y = ay + _U1
     out = False
     if qx < tab[x]:
         qx, out = tab[x], True
-    elif qx > tab[x + nx - 1]:
-        qx, out = tab[x + nx - 1], True
+    elif qx > tab[x + nx - _U1]:
+        qx, out = tab[x + nx - _U1], True
     if qy < tab[y]:
         qy, out = tab[y], True
-    elif qy > tab[y + ny - 1]:
-        qy, out = tab[y + ny - 1], True
+    elif qy > tab[y + ny - _U1]:
+        qy, out = tab[y + ny - _U1], True
     i = _cell(tab, ax, nx, qx)
     j = _cell(tab, ay, ny, qy)
     tx = (qx - tab[x + i]) * tab[x + nx + i]
     ty = (qy - tab[y + j]) * tab[y + ny + j]
     k = z + i * ny + j
-    z0 = tab[k] + ty * (tab[k + 1] - tab[k])
-    z1 = tab[k + ny] + ty * (tab[k + ny + 1] - tab[k + ny])
+    k1 = k + ny
+    z0 = tab[k] + ty * (tab[k + _U1] - tab[k])
+    z1 = tab[k1] + ty * (tab[k1 + _U1] - tab[k1])
     return z0 + tx * (z1 - z0), out
 
 
@@ -659,17 +673,19 @@ def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
 @_hot
 def _step_serial(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out):
     n = soc.size
-    stride = 0 if speed_mps.size == 1 else 1
+    stride = _U0 if speed_mps.size == 1 else _U1
     for i in range(n):
-        _step_one(sc, tab, idx, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
+        k = np.uint64(i)
+        _step_one(sc, tab, idx, speed_mps[k * stride], accel_mps2[k * stride], u1[k], u2[k], soc[k], out, k)
 
 
 @njit(cache=True, parallel=True)
 def _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out):
     n = soc.size
-    stride = 0 if speed_mps.size == 1 else 1
+    stride = _U0 if speed_mps.size == 1 else _U1
     for i in prange(n):
-        _step_one(sc, tab, idx, speed_mps[i * stride], accel_mps2[i * stride], u1[i], u2[i], soc[i], out, i)
+        k = np.uint64(i)
+        _step_one(sc, tab, idx, speed_mps[k * stride], accel_mps2[k * stride], u1[k], u2[k], soc[k], out, k)
 
 
 PARALLEL_THRESHOLD = 2048
@@ -713,6 +729,26 @@ def output_buffer(n: int) -> np.ndarray:
     uses, so numba compiles one specialisation.
     """
     return np.zeros((int(n), N_FIELDS), dtype=np.float64).T
+
+
+BAD_SPEED_NEGATIVE, BAD_SOC_WINDOW = 6, 7
+
+
+@_hot
+def check_step_inputs(speed_mps, accel_mps2, u_mg1, u_mg2, soc, soc_min, soc_max):
+    """0 if the step inputs are valid, else the first problem: k = 1..5 if input k (speed, accel,
+    u_mg1, u_mg2, soc) holds NaN or inf, BAD_SPEED_NEGATIVE, or BAD_SOC_WINDOW. One pass."""
+    for k, arr in enumerate((speed_mps, accel_mps2, u_mg1, u_mg2, soc)):
+        for j in range(arr.size):
+            if not math.isfinite(arr[j]):
+                return k + 1
+    for j in range(speed_mps.size):
+        if speed_mps[j] < 0.0:
+            return BAD_SPEED_NEGATIVE
+    for j in range(soc.size):
+        if soc[j] < soc_min or soc[j] > soc_max:
+            return BAD_SOC_WINDOW
+    return 0
 
 
 @_hot
