@@ -136,6 +136,22 @@ def test_soc_stays_in_window_under_adversarial_actions(soc0, seed, low, high, st
         assert np.all(tr["p_batt_w"] >= -b.max_charge_power_w - 1e-6)
 
 
+def test_mg2_covering_the_demand_leaves_nothing_to_round_off():
+    """When MG2 alone delivers the demand, the clutch stays open and the brakes idle, whatever
+    i2 * (t_dem / i2) rounds to (a bug once ran the engine in parallel for 1e-14 N m on a few steps
+    per cycle)."""
+    rng = np.random.default_rng(5)
+    n = 50_000
+    v, a = rng.uniform(0.5, 30, n), rng.uniform(-3, 1.5, n)
+    out = SIM.step(v, a, np.zeros(n), np.ones(n), np.full(n, 0.5))
+    covered = np.abs(out.mg2_torque_nm * VEH.driveline.mg2_to_wheel_ratio - out.t_dem_nm) <= 1e-9 * np.abs(out.t_dem_nm)
+    assert covered.sum() > 0.8 * n
+    assert np.all(out.mode[covered] == K.MODE_EV)
+    assert np.all(out.fuel_rate_g_per_s[covered] == 0.0)
+    assert np.all(out.t_gb_nm[covered] == 0.0) and np.all(out.t_brake_nm[covered] == 0.0)
+    assert np.all(out.t_brake_nm <= 0.0) and np.all(out.p_brake_w >= 0.0)
+
+
 def test_battery_limiter_meets_the_limit_or_the_end_of_its_levers():
     """Limited steps end inside the limits and give away at most the solver's tolerance of the allowed
     power, unless the feasible set ends there (a jump: a lever value just towards the command breaks

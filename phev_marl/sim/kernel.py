@@ -370,21 +370,31 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     t1e = 0.0            # MG1 load referred to the engine shaft
     mode = MODE_EV
     clutch = 0.0
+    # ``covered``: MG2 alone delivers the demand. Then nothing is left for the clutch or the friction
+    # brakes, whatever i2 * (t_dem / i2) rounds to (a round-off remainder would otherwise close the
+    # clutch and run the engine for 1e-14 N m, or brake with a positive 1e-14 N m).
+    covered = False
     if t_dem <= 0.0:
         # Braking or standing: MG2 regenerates up to its limit, friction brakes take the rest.
-        t2 = max(t_dem * sc[S_INV_I2], -t2lim)
+        t2 = t_dem * sc[S_INV_I2]
+        covered = True
+        if t2 < -t2lim:
+            t2 = -t2lim
+            covered = False
         t_gb_wheel = 0.0
     else:
         t2 = u2 * t2max
-        if t2 > t_dem * sc[S_INV_I2]:
+        if t2 >= t_dem * sc[S_INV_I2]:
             t2 = t_dem * sc[S_INV_I2]         # MG2 alone covers the demand: never deliver more than asked
+            covered = True
         if t2 > t2lim:
             t2 = t2lim
             flags |= B_MG2
+            covered = False
         elif t2 < -t2lim:
             t2 = -t2lim
             flags |= B_MG2
-        t_gb_wheel = t_dem - i2 * t2
+        t_gb_wheel = 0.0 if covered else t_dem - i2 * t2
 
     if t_gb_wheel > 0.0:
         # Eq. 20: what MG2 leaves of the demand must come through the clutch (parallel mode).
@@ -425,7 +435,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             if t_dem - (i2 * t2 + i1 * shaft) > 1e-9 * max(1.0, t_dem):
                 flags |= B_SHORT
     else:
-        t_brake = t_dem - i2 * t2     # <= 0 when braking, 0 otherwise
+        t_brake = 0.0 if covered else t_dem - i2 * t2     # < 0: the friction brakes take the rest
 
     if mode != MODE_PARALLEL and u1 > 0.0:
         # Series: MG1 generates u1 x its rated power; the engine runs on its optimal line.
