@@ -39,7 +39,7 @@ def main() -> None:
     sim = Simulator()
     rng = np.random.default_rng(0)
     print("commands: 'random' = uniform in [-1, 1]^2 (about 5 % of vehicles hit a battery limit and run the"
-          " limiter's bisection); 'typical' = MG2 drives, a third of the vehicles charge in series")
+          " limiter's root finder); 'typical' = MG2 drives, a third of the vehicles charge in series")
     print(f"{'N':>7} {'commands':>9} {'kernel (veh-steps/s)':>22} {'Simulator.step checked':>24} "
           f"{'numpy road load only':>22}")
     for n, kind in [(n, kind) for n in (1, 64, 4096, 65536) for kind in ("random", "typical")]:
