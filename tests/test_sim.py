@@ -215,7 +215,7 @@ def test_parallel_kernel_equals_serial():
     u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
     soc = rng.uniform(0.15, 0.85, n)
     big = SIM.step(v, a, u1, u2, soc)
-    mid = SIM.step(v[:100], a[:100], u1[:100], u2[:100], soc[:100])  # the one-thread parfor path
+    mid = SIM.step(v[:100], a[:100], u1[:100], u2[:100], soc[:100])  # the serial loop
     assert np.array_equal(big.buffer[:, :100], mid.buffer)
     for i in rng.choice(n, 20, replace=False):
         one = SIM.step(v[i:i + 1], a[i:i + 1], u1[i:i + 1], u2[i:i + 1], soc[i:i + 1])

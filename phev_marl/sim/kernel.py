@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -136,7 +135,8 @@ _hot = njit(cache=True, _nrt=False)
 _hot_inline = njit(cache=True, _nrt=False, inline="always")
 
 # Table offsets and the vehicle index are unsigned: numba then indexes without the negative-index
-# wrap-around (three instructions per array access, about a fifth of a lookup).
+# wrap-around, three instructions per array access (without it ``_operating_point`` fell from 1784
+# to 1157 instructions, and a step with random commands from 97 to 78 ns on one thread).
 _U0, _U1, _U2 = np.uint64(0), np.uint64(1), np.uint64(2)
 
 _MAX_SOLVER_ITERS = 60
@@ -147,6 +147,8 @@ _SOC_MARGIN = 1e-12
 
 
 class _Packer:
+    """Builds ``tab`` and ``idx`` (layout above) from axes, curves and maps, in call order."""
+
     def __init__(self) -> None:
         self.chunks: list[np.ndarray] = []
         self.size = 0
@@ -698,12 +700,10 @@ def _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out):
         _step_one(sc, tab, idx, speed_mps[k * stride], accel_mps2[k * stride], u1[k], u2[k], soc[k], out, k)
 
 
-PARALLEL_THRESHOLD = 2048
-"""From this batch size on, the kernel runs on all of numba's threads."""
-LOOP_THRESHOLD = 16
-"""From this batch size on, the parfor-compiled loop is used (on one thread below PARALLEL_THRESHOLD):
-numba compiles the ``prange`` loop about 3x faster per vehicle than the plain loop, which stays for
-tiny batches because switching the thread count costs about 2 us a call."""
+PARALLEL_THRESHOLD = 1024
+"""From this batch size on, the kernel runs on all of numba's threads; below it, the serial loop
+(measured on 2 cores: at N = 512 the two are even, at N = 1024 the parallel loop takes 26 us a call
+against 40 us)."""
 
 
 def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) -> None:
@@ -711,19 +711,11 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
 
     ``speed_mps`` and ``accel_mps2`` have shape (N,) or (1,) (one cycle point shared by all vehicles).
     Commands are clipped to [-1, 1]. No validation here: see :class:`phev_marl.sim.Simulator`.
-    Every path calls the same scalar ``_step_one``: results are bit-for-bit the same (a test).
+    Both loops call the same scalar ``_step_one``: results are bit-for-bit the same (a test).
     """
     sc, tab, idx = kp
-    n = soc.size
-    if n >= PARALLEL_THRESHOLD:
+    if soc.size >= PARALLEL_THRESHOLD:
         _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
-    elif n >= LOOP_THRESHOLD:
-        threads = numba.get_num_threads()
-        numba.set_num_threads(1)
-        try:
-            _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
-        finally:
-            numba.set_num_threads(threads)
     else:
         _step_serial(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
 
@@ -731,12 +723,12 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
 def output_buffer(n: int) -> np.ndarray:
     """A zeroed output buffer for ``n`` vehicles: shape (N_FIELDS, n), stored vehicle-major.
 
-    It is the transpose of a C-ordered (n, N_FIELDS) array, so the ~35 values one vehicle writes lie
-    in five adjacent cache lines. Field-major storage (one contiguous row per field) is 15-20 % slower
-    to write, and with n a multiple of 512 its rows alias in the L1 cache (measured in
-    benchmarks/bench_sim.py's history, docs/model.md "Performance"). Any (N_FIELDS, n) float64 array
-    works with :func:`step_batch`; this layout is the fast one and the one every caller in the package
-    uses, so numba compiles one specialisation.
+    It is the transpose of a C-ordered (n, N_FIELDS) array, so the 35 values one vehicle writes lie in
+    five adjacent cache lines. With field-major storage (one contiguous row per field) the kernel runs
+    2-2.6x slower at n = 4096, where the rows, 32 KiB apart, also alias in the L1 cache
+    (``benchmarks/bench_sim.py`` measures both in the same run). Any (N_FIELDS, n) float64 array works
+    with :func:`step_batch`; this layout is the fast one and the one every caller in the package uses,
+    so numba compiles one specialisation.
     """
     return np.zeros((int(n), N_FIELDS), dtype=np.float64).T
 
