@@ -152,44 +152,82 @@ def test_mg2_covering_the_demand_leaves_nothing_to_round_off():
     assert np.all(out.t_brake_nm <= 0.0) and np.all(out.p_brake_w >= 0.0)
 
 
+def _check_limited_steps(v, a, u1, u2, soc):
+    """Every limited step ends inside its limit and gives away at most the solver's tolerance of the
+    allowed power, unless the feasible set ends there (a jump: the lever one step back towards the
+    command breaks the limit) or the last lever is at its end. Returns (limited, within tolerance)."""
+    out = SIM.step(v, a, u1, u2, soc)
+    limited = np.flatnonzero(out.clamp_flags.astype(int) & (K.B_BATT | K.B_SOC))
+    sc, tab, idx = SIM.kp
+    col, z = K.output_buffer(1), np.uint64(0)
+    n_tol = 0
+    for i in limited:
+        t_dem, w = out.t_dem_nm[i], out.wheel_speed_rad_per_s[i]
+        p_dis, p_chg, _, _ = K._power_limits(sc, soc[i])
+        u1c, u2c = min(1.0, max(-1.0, u1[i])), min(1.0, max(-1.0, u2[i]))
+        p_cmd = K._operating_point(sc, tab, idx, t_dem, w, u1c, u2c, 1.0, col, z)
+        sign, limit = (1.0, p_dis) if p_cmd > p_dis else (-1.0, p_chg)
+        p = out.p_batt_w[i]
+        assert sign * p <= limit, (i, p, limit)      # the limit holds exactly
+        if sign * p >= limit - K._POWER_TOL_W:
+            n_tol += 1
+            continue
+        u_app, c2 = out.u_mg1_applied[i], out.mg2_cap[i]
+        if c2 == 1.0:
+            back = K._operating_point(sc, tab, idx, t_dem, w, u_app + np.sign(u1c - u_app) * 1e-9, u2c, 1.0, col, z)
+        elif c2 == (-1.0 if sign > 0 else 0.0):
+            continue                                 # the last lever at its end: nothing more to give
+        else:
+            back = K._operating_point(sc, tab, idx, t_dem, w, u_app, u2c, c2 + 1e-9, col, z)
+        assert sign * back > limit, (i, v[i], a[i], u1[i], u2[i], soc[i], p, limit)
+    return limited.size, n_tol
+
+
 def test_battery_limiter_meets_the_limit_or_the_end_of_its_levers():
-    """Limited steps end inside the limits and give away at most the solver's tolerance of the allowed
-    power, unless the feasible set ends there (a jump: a lever value just towards the command breaks
-    the limit)."""
     n = 20_000
     rng = np.random.default_rng(11)
     v, a = rng.uniform(0, 45, n), rng.uniform(-4, 4, n)
     u1, u2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
     soc = np.where(rng.uniform(size=n) < 0.3, rng.choice([VEH.battery.soc_min, VEH.battery.soc_max], n),
                    rng.uniform(0.15, 0.85, n))
-    out = SIM.step(v, a, u1, u2, soc)
-    flags = out.clamp_flags.astype(int)
-    limited = np.flatnonzero(flags & (K.B_BATT | K.B_SOC))
-    assert limited.size > 500
-    sc, tab, idx = SIM.kp
-    col = K.output_buffer(1)
-    n_tol = n_jump = 0
-    for i in limited:
-        t_dem, w = out.t_dem_nm[i], out.wheel_speed_rad_per_s[i]
-        p_dis, p_chg, _, _ = K._power_limits(sc, soc[i])
-        p_cmd = K._operating_point(sc, tab, idx, t_dem, w, u1[i], u2[i], 1.0, col, np.uint64(0))
-        sign, limit = (1.0, p_dis) if p_cmd > p_dis else (-1.0, p_chg)
-        p = out.p_batt_w[i]
-        assert sign * p <= limit                     # the limit holds exactly
-        if sign * p >= limit - K._POWER_TOL_W:
-            n_tol += 1
-            continue
-        # Otherwise the feasible set ends here: one step of the lever back towards the command breaks it.
-        u_app, c2 = out.u_mg1_applied[i], out.mg2_cap[i]
-        if c2 == 1.0:
-            back = K._operating_point(sc, tab, idx, t_dem, w, u_app + np.sign(u1[i] - u_app) * 1e-9, u2[i], 1.0, col, np.uint64(0))
-        elif c2 == (-1.0 if sign > 0 else 0.0):
-            continue                                 # the last lever at its end: nothing more to give
-        else:
-            back = K._operating_point(sc, tab, idx, t_dem, w, u_app, u2[i], c2 + 1e-9, col, np.uint64(0))
-        assert sign * back > limit, (i, p, limit)
-        n_jump += 1
-    assert n_tol > 0.9 * limited.size, (n_tol, n_jump, limited.size)
+    n_lim, n_tol = _check_limited_steps(v, a, u1, u2, soc)
+    assert n_lim > 500 and n_tol > 0.9 * n_lim, (n_lim, n_tol)
+
+
+def _soc_at_window_limit(p_w, side):
+    """The SoC at which the SoC-window limit on discharge (side +1) or charge (-1) is p_w [W]."""
+    b = VEH.battery
+    u, r = b.open_circuit_voltage_v, b.internal_resistance_ohm
+    q = b.capacity_c / VEH.dt_s
+    if side > 0:
+        return b.soc_min + K._SOC_MARGIN + (u - np.sqrt(u * u - 4 * r * p_w)) / (2 * r) / q
+    return b.soc_max - K._SOC_MARGIN - (-u + np.sqrt(u * u + 4 * r * p_w)) / (2 * r) / q
+
+
+@pytest.mark.parametrize("case", ["discharge, EV", "charge, engine off", "charge, generating"])
+def test_battery_limiter_on_steps_just_over_the_limit(case):
+    """Steps 1 mW or 1 W over an SoC-window limit, where the levers are flat over part of their range
+    (u_mg1 in EV, c2 while MG2 is not capped): a regula falsi alone crawls there (a bug once left such
+    steps up to 13 kW short of the limit)."""
+    rng = np.random.default_rng(len(case))
+    n = 3000
+    b = VEH.battery
+    v = rng.uniform(0, 35, n)
+    v[: n // 10] = 0.0
+    if case == "discharge, EV":
+        a, u1 = rng.uniform(-0.5, 2, n), rng.uniform(-1, 0, n)
+    else:
+        a = rng.uniform(-3, -0.05, n)
+        u1 = rng.uniform(-1, 0, n) if case == "charge, engine off" else rng.uniform(0.01, 1, n)
+    u2 = rng.uniform(-1, 1, n)
+    p = SIM.step(v, a, u1, u2, np.full(n, 0.5)).p_batt_w.copy()
+    side = 1 if case.startswith("discharge") else -1
+    for delta in (1e-3, 1.0):
+        ok = (delta < side * p) & (side * p < (b.max_discharge_power_w if side > 0 else b.max_charge_power_w))
+        soc = _soc_at_window_limit(side * p[ok] - delta, side)
+        keep = (soc >= b.soc_min) & (soc <= b.soc_max)
+        n_lim, n_tol = _check_limited_steps(v[ok][keep], a[ok][keep], u1[ok][keep], u2[ok][keep], soc[keep])
+        assert n_lim > 500 and n_tol > 0.95 * n_lim, (delta, n_lim, n_tol)
 
 
 def test_batched_equals_single_bit_for_bit():

@@ -139,8 +139,8 @@ _hot_inline = njit(cache=True, _nrt=False, inline="always")
 # to 1157 instructions, and a step with random commands from 97 to 78 ns on one thread).
 _U0, _U1, _U2 = np.uint64(0), np.uint64(1), np.uint64(2)
 
-_MAX_SOLVER_ITERS = 60
-_MAX_BRACKET_STEPS = 4
+_MAX_SOLVER_ITERS = 100
+_MAX_NEWTON_STEPS = 4
 _LEVER_TOL = 1e-12        # the limiter's lever is resolved to this width, or
 _POWER_TOL_W = 0.1        # until the battery power is within this of its limit, on the feasible side
 _SOC_MARGIN = 1e-12
@@ -541,76 +541,73 @@ def _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x, sign, limit, 
 
 
 @_hot
-def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x0, f0, x_end, slope, sign, limit, out, i):
-    """Move one lever from x0 (infeasible: f(x0) = f0 > 0) towards x_end until f <= 0, where
-    f = sign * P_batt - limit (:func:`_lever_f`).
+def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi, f_hi, slope, sign, limit, out, i):
+    """Move one lever into [lo, hi] to where f = sign * P_batt - limit (:func:`_lever_f`) is in
+    [-_POWER_TOL_W, 0]: f(lo) = f_lo > 0 (infeasible), f(hi) = f_hi <= 0 (feasible), and column i
+    holds the point at hi.
 
-    1. Bracket: Newton steps from the infeasible side, first with the nominal slope df/dx ``slope``
-       (0: none, go straight to x_end), then secant steps through the last two infeasible points,
-       until a feasible point is found; x_end is tried last.
-    2. Refine: Illinois-modified regula falsi on the bracket until f lies in [-tol, 0] or the
-       bracket is narrower than _LEVER_TOL.
-    P_batt is nearly linear in either lever, so this takes 2-4 evaluations where a bisection took 30.
-    The bracket's feasible end is kept, so the limit holds exactly; column i is left at it.
-
-    Returns (True, f) with column i at the solution, or (False, f(x_end)) with column i at x_end when
-    even x_end is infeasible.
+    1. Newton steps from the infeasible end, first with the nominal slope df/dx ``slope`` (0: none),
+       then with the secant through the last two infeasible points, while they stay inside the
+       bracket and f keeps falling. P_batt is nearly linear in the levers, so this usually lands
+       within the tolerance in two or three evaluations.
+    2. Illinois-modified regula falsi on the bracket, with a bisection step whenever the same end
+       has moved twice in a row: f may be flat over part of the bracket (u_mg1 in EV, c2 while MG2
+       is not capped), where regula falsi alone crawls. Ends once f is within the tolerance or the
+       bracket is narrower than _LEVER_TOL (at a jump of P_batt).
+    The feasible end is kept throughout, so the limit holds exactly; column i is left at it.
     """
     # Steps aim at f = -tol/2, the middle of the accepted band [-tol, 0], so that an iterate usually
     # lands inside it (and is kept) rather than just outside it (and is followed by another).
     aim = 0.5 * _POWER_TOL_W
-    lo, f_lo = x0, f0
-    x_prev, f_prev = x0, f0
-    span = abs(x_end - x0)
-    hi, f_hi = x_end, 0.0
-    found = False
-    for k in range(_MAX_BRACKET_STEPS):
-        s = slope
-        if k > 0 and f_lo < f_prev:
-            s = (f_lo - f_prev) / (lo - x_prev)
-        x = x_end
-        if s != 0.0:
-            x = lo - (f_lo + aim) / s
-            if not ((x - x0) * (x_end - x0) > 0.0 and abs(x - x0) < span):
-                x = x_end         # a step backwards or past the end
+    g_hi = f_hi               # f at hi
+    at_hi = True              # does column i hold the point at hi?
+    s = slope
+    for _ in range(_MAX_NEWTON_STEPS):
+        if s == 0.0 or g_hi >= -_POWER_TOL_W:
+            break
+        x = lo - (f_lo + aim) / s
+        if not (min(lo, hi) < x < max(lo, hi)):
+            break
         f = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x, sign, limit, out, i)
         if f <= 0.0:
-            hi, f_hi, found = x, f, True
+            hi, g_hi, at_hi = x, f, True
             break
-        if x == x_end:
-            return False, f
-        x_prev, f_prev = lo, f_lo
+        at_hi = False
+        falling = f < f_lo
+        if falling:
+            s = (f - f_lo) / (x - lo)
         lo, f_lo = x, f
-    if not found:
-        f = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, x_end, sign, limit, out, i)
-        if f > 0.0:
-            return False, f
-        hi, f_hi = x_end, f
-    g_hi = f_hi               # the true f at hi; column i holds hi
-    at_hi = True
-    f_lo += aim               # the Illinois-weighted ends, shifted by aim
-    f_hi += aim
+        if not falling:
+            break             # flat (or rising): nothing for Newton to go on
+    w_lo = f_lo + aim         # the Illinois-weighted ends, shifted by aim
+    w_hi = g_hi + aim
     last = 0                  # which end moved last: +1 hi, -1 lo
+    streak = 0                # how many times in a row it moved
     for _ in range(_MAX_SOLVER_ITERS):
         if abs(hi - lo) <= _LEVER_TOL or g_hi >= -_POWER_TOL_W:
             break
-        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
-        if not (min(lo, hi) < mid < max(lo, hi)):
-            mid = 0.5 * (lo + hi)
+        mid = 0.5 * (lo + hi)
+        if streak < 2:
+            x = hi - w_hi * (hi - lo) / (w_hi - w_lo)
+            if min(lo, hi) < x < max(lo, hi):
+                mid = x
         f = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, mid, sign, limit, out, i)
         if f <= 0.0:
-            hi, g_hi, f_hi, at_hi = mid, f, f + aim, True
+            hi, g_hi, w_hi, at_hi = mid, f, f + aim, True
             if last == 1:
-                f_lo *= 0.5
-            last = 1
+                w_lo *= 0.5
+                streak += 1
+            else:
+                last, streak = 1, 1
         else:
-            lo, f_lo, at_hi = mid, f + aim, False
+            lo, w_lo, at_hi = mid, f + aim, False
             if last == -1:
-                f_hi *= 0.5
-            last = -1
+                w_hi *= 0.5
+                streak += 1
+            else:
+                last, streak = -1, 1
     if not at_hi:
-        g_hi = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, hi, sign, limit, out, i)
-    return True, g_hi
+        _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, hi, sign, limit, out, i)
 
 
 @_hot_inline
@@ -635,24 +632,32 @@ def _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i):
 def _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, sign, limit, flag, out, i):
     """Move the levers until ``sign * P_batt <= limit``; return the new P_batt.
 
-    Too much discharge (sign +1): u_mg1 moves towards 1 (more generation); if that is not enough, the
-    lever c2 moves from 1 to -1 (less MG2 torque, no MG1 assist, then forced MG1 load). Too much charge
-    (sign -1): u_mg1 moves towards 0 (less generation), then c2 from 1 to 0 (less regeneration). The
-    solver keeps the feasible end of its bracket, so the limits hold exactly; the step is flagged.
+    Too much discharge (sign +1): u_mg1 moves towards 1 (more generation); if even 1 is not enough,
+    u_mg1 stays at 1 and the lever c2 moves from 1 to -1 (less MG2 torque, no MG1 assist, then forced
+    MG1 load). Too much charge (sign -1): u_mg1 moves towards 0 (less generation); if even 0 is not
+    enough, the engine stays off and c2 moves from 1 to 0 (less regeneration, the friction brakes take
+    the rest). The solver keeps the feasible end of its bracket, so the limits hold exactly; the step
+    is flagged.
     """
     if sign > 0.0:
         u_end, c_end = 1.0, -1.0
     else:
         u_end, c_end = min(u1, 0.0), 0.0
-    f = sign * p - limit
-    ok = False
+    f = sign * p - limit      # at (u1, c2 = 1), in column i
     if u_end != u1:
-        # Generation moves P_batt by about MG1's rated power per unit of u_mg1.
-        ok, f = _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u1, f, u_end,
-                             -sign * sc[S_MG1_RATED_POWER_W], sign, limit, out, i)
-    if not ok:
-        ok, f = _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f, c_end, 0.0, sign, limit, out, i)
-        # not ok: nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
+        f_end = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u_end, sign, limit, out, i)
+        if f_end <= 0.0:
+            # Generation moves P_batt by about MG1's rated power per unit of u_mg1.
+            _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u1, f, u_end, f_end,
+                         -sign * sc[S_MG1_RATED_POWER_W], sign, limit, out, i)
+            out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
+            return out[F_P_BATT_W, i]
+        f = f_end             # at (u_end, 1): the c2 lever starts here
+    f_end = _lever_f(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, c_end, sign, limit, out, i)
+    if f_end <= 0.0:
+        _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f, c_end, f_end, 0.0, sign, limit,
+                     out, i)
+    # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
     out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
     return out[F_P_BATT_W, i]
 
