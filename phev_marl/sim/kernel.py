@@ -285,7 +285,10 @@ def _map_many(tab, idx, qx, qy, result):
 
 def interp1(x, y, q) -> tuple[float, bool]:
     """Linear interpolation on a strictly increasing axis, by the kernel's own lookup; clamps outside
-    and says so (the flag is True when ``q`` lies outside the axis)."""
+    and says so (the flag is True when ``q`` lies outside the axis).
+
+    A Python helper for checks and tools: it packs a table on every call (microseconds); the kernel
+    reads the tables :func:`kernel_params` packed once."""
     pk = _Packer()
     pk.curve(x, y)
     tab, idx = pk.arrays()
@@ -549,7 +552,7 @@ def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi
     1. Newton steps from the infeasible end, first with the nominal slope df/dx ``slope`` (0: none),
        then with the secant through the last two infeasible points, while they stay inside the
        bracket and f keeps falling. P_batt is nearly linear in the levers, so this usually lands
-       within the tolerance in two or three evaluations.
+       within the tolerance in about three evaluations.
     2. Illinois-modified regula falsi on the bracket, with a bisection step whenever the same end
        has moved twice in a row: f may be flat over part of the bracket (u_mg1 in EV, c2 while MG2
        is not capped), where regula falsi alone crawls. Ends once f is within the tolerance or the
