@@ -305,6 +305,11 @@ def test_map_lookup_hand_computed():
     assert K.interp2(x, y, z, -1.0, 25.0) == (2.0, True)  # clamped to (0, 20) and flagged
     assert K.interp1(x, np.array([0.0, 2.0, 4.0]), 2.0) == (3.0, False)
     assert K.interp1(x, np.array([0.0, 2.0, 4.0]), 5.0) == (4.0, True)
+    # The last node exactly, although 1/49 is not a binary fraction (the lookup multiplies by it).
+    x2, y2, z2 = np.array([0.0, 49.0]), np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 3.0]])
+    assert K.interp2(x2, y2, z2, 49.0, 0.0) == (1.0, False)
+    assert K.interp2(x2, y2, z2, 1e9, 1.0) == (3.0, True)
+    assert K.interp2(x2, y2, z2, 24.5, 1.0)[0] == pytest.approx(1.5, rel=1e-15)  # inside a cell: to round-off
 
 
 def test_engine_map_scaled_grid_points_match_source_csv():

@@ -270,6 +270,10 @@ def _map(tab, idx, m, qx, qy):
     j = _cell(tab, ay, ny, qy)
     tx = (qx - tab[x + i]) * tab[x + nx + i]
     ty = (qy - tab[y + j]) * tab[y + ny + j]
+    if qx == tab[x + nx - _U1]:
+        tx = 1.0              # the last node (or a query clamped to it) exactly: 1/width rounds
+    if qy == tab[y + ny - _U1]:
+        ty = 1.0
     k = z + i * ny + j
     k1 = k + ny
     z0 = tab[k] + ty * (tab[k + _U1] - tab[k])
