@@ -97,7 +97,7 @@ def main() -> None:
             jobs[n, kind, "kernel"] = (_stepper(lambda v, a, u1, u2, s, out=out: K.step_batch(
                 sim.kp, v, a, u1, u2, s, out.buffer), kind, v, a, u1, u2, soc, wltc), n)
             jobs[n, kind, "checked"] = (_stepper(lambda v, a, u1, u2, s, out=out: sim.step(
-                v, a, u1, u2, s, out), kind, v.copy(), a.copy(), u1, u2, soc, wltc), n)
+                v, a, u1, u2, s, out), kind, v, a, u1, u2, soc, wltc), n)
         v_n, a_n = rng.uniform(0, 35, n), rng.uniform(-2, 2, n)
 
         def numpy_road_load(v_n=v_n, a_n=a_n):

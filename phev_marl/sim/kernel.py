@@ -98,8 +98,8 @@ SCALARS: tuple[str, ...] = (
     "mass_eff_kg", "wheel_radius_m", "f0_n", "f1_n_per_mps", "f2_n_per_mps2",
     "i1", "i2", "r1", "lhv_j_per_g",
     "eng_min_speed", "eng_max_speed", "series_max_power_w", "mg1_rated_power_w",
-    "ocv_v", "r_ohm", "capacity_c", "soc_min", "soc_max",
-    "p_dis_max_w", "p_chg_max_w", "p_aux_w", "dt_s",
+    "ocv_v", "r_ohm", "soc_min", "soc_max",
+    "p_dis_max_w", "p_chg_max_w", "p_aux_w",
     # derived
     "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
     "peak_power_current_a",   # ocv / (2 r): the current of the Rint battery's peak power
@@ -177,6 +177,13 @@ class _Packer:
         tab = np.concatenate(self.chunks) if self.chunks else np.zeros(0)
         return tab, np.array(self.idx, dtype=np.uint64)
 
+    @classmethod
+    def one(cls, *arrays) -> tuple[np.ndarray, np.ndarray]:
+        """(tab, idx) of one curve (x, y) or one map (x, y, z), at descriptor position 0."""
+        pk = cls()
+        (pk.curve if len(arrays) == 2 else pk.map)(*arrays)
+        return pk.arrays()
+
 
 def kernel_params(vehicle) -> KernelParams:
     """Flatten a :class:`~phev_marl.sim.params.Vehicle` into the arrays the kernel reads."""
@@ -190,9 +197,9 @@ def kernel_params(vehicle) -> KernelParams:
         "eng_min_speed": e.min_speed_rad_per_s, "eng_max_speed": e.max_speed_rad_per_s,
         "series_max_power_w": e.max_series_power_w, "mg1_rated_power_w": vehicle.mg1.rated_power_w,
         "ocv_v": bat.open_circuit_voltage_v, "r_ohm": bat.internal_resistance_ohm,
-        "capacity_c": bat.capacity_c, "soc_min": bat.soc_min, "soc_max": bat.soc_max,
+        "soc_min": bat.soc_min, "soc_max": bat.soc_max,
         "p_dis_max_w": bat.max_discharge_power_w, "p_chg_max_w": bat.max_charge_power_w,
-        "p_aux_w": bat.aux_power_w, "dt_s": vehicle.dt_s,
+        "p_aux_w": bat.aux_power_w,
         "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
         "peak_power_current_a": bat.open_circuit_voltage_v / (2.0 * bat.internal_resistance_ohm),
         # Reciprocals, so that the step multiplies where it would divide.
@@ -293,9 +300,7 @@ def interp1(x, y, q) -> tuple[float, bool]:
 
     A Python helper for checks and tools: it packs a table on every call (microseconds); the kernel
     reads the tables :func:`kernel_params` packed once."""
-    pk = _Packer()
-    pk.curve(x, y)
-    tab, idx = pk.arrays()
+    tab, idx = _Packer.one(x, y)
     value, outside = _curve(tab, idx, 0, float(q))
     return value, outside
 
@@ -303,18 +308,14 @@ def interp1(x, y, q) -> tuple[float, bool]:
 def interp2(x, y, z, qx, qy) -> tuple[float, bool]:
     """Bilinear interpolation of z[len(x), len(y)] by the kernel's own lookup; clamps to the grid edge
     and says so."""
-    pk = _Packer()
-    pk.map(x, y, z)
-    tab, idx = pk.arrays()
+    tab, idx = _Packer.one(x, y, z)
     value, outside = _map(tab, idx, 0, float(qx), float(qy))
     return value, outside
 
 
 def interp2_many(x, y, z, qx, qy, result) -> None:
     """:func:`interp2` at every (qx[k], qy[k]), written to ``result``."""
-    pk = _Packer()
-    pk.map(x, y, z)
-    tab, idx = pk.arrays()
+    tab, idx = _Packer.one(x, y, z)
     _map_many(tab, idx, np.ascontiguousarray(qx, dtype=np.float64), np.ascontiguousarray(qy, dtype=np.float64),
               result)
 
@@ -580,12 +581,11 @@ def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi
             hi, g_hi, at_hi = x, f, True
             break
         at_hi = False
-        falling = f < f_lo
-        if falling:
-            s = (f - f_lo) / (x - lo)
-        lo, f_lo = x, f
-        if not falling:
+        if f >= f_lo:
+            lo, f_lo = x, f
             break             # flat (or rising): nothing for Newton to go on
+        s = (f - f_lo) / (x - lo)
+        lo, f_lo = x, f
     w_lo = f_lo + aim         # the Illinois-weighted ends, shifted by aim
     w_hi = g_hi + aim
     last = 0                  # which end moved last: +1 hi, -1 lo
@@ -651,20 +651,21 @@ def _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, sign, limit, flag, o
     else:
         u_end, c_end = min(u1, 0.0), 0.0
     f = sign * p - limit      # at (u1, c2 = 1), in column i
+    u1_lever = False
     if u_end != u1:
         f_end = _lever_f(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u_end, sign, limit, out, i)
-        if f_end <= 0.0:
+        u1_lever = f_end <= 0.0
+        if u1_lever:
             # Generation moves P_batt by about MG1's rated power per unit of u_mg1.
             _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u1, f, u_end, f_end,
                          -sign * sc[S_MG1_RATED_POWER_W], sign, limit, out, i)
-            out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
-            return out[F_P_BATT_W, i]
-        f = f_end             # at (u_end, 1): the c2 lever starts here
-    f_end = _lever_f(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, c_end, sign, limit, out, i)
-    if f_end <= 0.0:
-        _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f, c_end, f_end, 0.0, sign, limit,
-                     out, i)
-    # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
+        f = f_end             # at (u_end, 1): where the c2 lever starts
+    if not u1_lever:
+        f_end = _lever_f(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, c_end, sign, limit, out, i)
+        if f_end <= 0.0:
+            _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f, c_end, f_end, 0.0, sign, limit,
+                         out, i)
+        # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
     out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
     return out[F_P_BATT_W, i]
 
