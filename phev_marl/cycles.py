@@ -40,6 +40,7 @@ __all__ = [
     "concatenate",
     "learning_cycle",
     "learning_cycle_fixed",
+    "learning_cycle_for_order",
     "load",
 ]
 
@@ -590,6 +591,20 @@ def learning_cycle(rng: np.random.Generator) -> DriveCycle:
             f"{type(rng).__name__}."
         )
     return _learning(rng.permutation(len(LEARNING_PHASES)))
+
+
+def learning_cycle_for_order(order: Sequence[int]) -> DriveCycle:
+    """The learning cycle with its phases in ``order`` (a permutation of 0..3, indices into
+    :data:`LEARNING_PHASES`); ``learning_cycle(rng)`` is this with ``order = rng.permutation(4)``.
+
+    Example:
+        >>> learning_cycle_for_order([3, 2, 1, 0]).name
+        'learning[3,2,1,0]'
+    """
+    idx = [int(i) for i in order]
+    if sorted(idx) != list(range(len(LEARNING_PHASES))):
+        raise ValueError(f"order must be a permutation of 0..{len(LEARNING_PHASES) - 1}, got {list(order)!r}.")
+    return _learning(idx)
 
 
 def learning_cycle_fixed() -> DriveCycle:

@@ -153,7 +153,7 @@ def test_observation_scaling_and_timing() -> None:
     d = veh.driveline
     t_ref = d.mg2_to_wheel_ratio * veh.mg2.max_torque.y.max() + d.engine_to_wheel_ratio * veh.engine.max_torque.y.max()
     assert env.core.t_ref_nm == pytest.approx(t_ref)
-    t_dem = env.core.t_dem_nm
+    t_dem = env.core.t_dem_nm[0]
     bat = veh.battery
     soc_before = 0.4
     rng = np.random.default_rng(0)
@@ -200,7 +200,7 @@ def _episode(env: MultiModePHEVEnv, seed: int, action_seed: int) -> tuple[str, l
         u = _random_actions(rng, 1, scale=1.2)[0]
         obs, rew, term, trunc, infos = env.step(_act(*u))
         record.append((obs, rew, infos, term, trunc))
-    return env.core.cycle.name, record
+    return env.cycle.name, record
 
 
 def test_whole_learning_cycle_is_deterministic_for_a_seed() -> None:
@@ -228,16 +228,16 @@ def test_seed_drives_cycle_order_and_initial_soc() -> None:
     socs = []
     for seed in range(8):
         _, infos = env.reset(seed=seed)
-        seen.add(env.core.cycle.name)
+        seen.add(env.cycle.name)
         socs.append(infos["mg1"]["soc"])
         assert 0.2 <= socs[-1] <= 0.4
-        assert env.core.soc_ref == socs[-1]  # soc_ref=None: the episode's initial SoC
+        assert env.core.soc_ref[0] == socs[-1]  # soc_ref=None: the episode's initial SoC
     assert len(seen) > 1 and len(set(socs)) == 8
     env.reset(seed=3)
-    first = (env.core.cycle.name, env.core.initial_soc)
+    first = (env.cycle.name, float(env.core.initial_soc[0]))
     env.reset()  # unseeded reset continues the generator: a new draw
     env.reset(seed=3)
-    assert (env.core.cycle.name, env.core.initial_soc) == first
+    assert (env.cycle.name, float(env.core.initial_soc[0])) == first
 
 
 # -- bookkeeping equals the simulator ----------------------------------------------------------
@@ -538,14 +538,14 @@ def test_gym_make_forwards_arguments_and_rejects_bad_ones() -> None:
 def test_cycle_argument_forms(tmp_path) -> None:
     fixed = multimode_phev_v0.parallel_env(cycle="learning_fixed")
     fixed.reset(seed=0)
-    assert fixed.core.cycle.name == "learning[0,1,2,3]"
+    assert fixed.cycle.name == "learning[0,1,2,3]"
     fixed.reset(seed=1)
-    assert fixed.core.cycle.name == "learning[0,1,2,3]"
+    assert fixed.cycle.name == "learning[0,1,2,3]"
     path = tmp_path / "ramp.csv"
     path.write_text("time_s,speed_kmh\n0,0\n1,3.6\n2,7.2\n3,7.2\n4,0\n", encoding="utf-8")
     env = multimode_phev_v0.parallel_env(cycle=str(path))
     env.reset(seed=0)
-    assert env.core.cycle.name == "ramp" and env.core.n_steps == 4
+    assert env.cycle.name == "ramp" and env.core.n_steps == 4
     steps = 0
     while env.agents:
         env.step(_act(0.0, 1.0))
@@ -553,4 +553,4 @@ def test_cycle_argument_forms(tmp_path) -> None:
     assert steps == 4
     wltc = multimode_phev_v0.parallel_env(cycle="WLTP")
     wltc.reset(seed=0)
-    assert wltc.core.cycle.name == "wltc"
+    assert wltc.cycle.name == "wltc"

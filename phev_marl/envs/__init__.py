@@ -12,11 +12,36 @@ Example:
     ['mg1', 'mg2']
 """
 
+from typing import Any
+
 from phev_marl.envs import multimode_phev_v0, rewards
+from phev_marl.envs.core import INFO_KEYS, BatchedCore, vehicle_seeds
 from phev_marl.envs.gym_envs import MultiModePHEVJointEnv, MultiModePHEVSingleEnv
-from phev_marl.envs.multimode_phev import INFO_KEYS, OBSERVATION_FEATURES, MultiModePHEVEnv, PHEVCore
+from phev_marl.envs.multimode_phev import MultiModePHEVEnv
+from phev_marl.envs.observation import OBSERVATION_FEATURES, ObservationLayout
 
 __all__ = [
-    "INFO_KEYS", "OBSERVATION_FEATURES", "MultiModePHEVEnv", "MultiModePHEVJointEnv", "MultiModePHEVSingleEnv",
-    "PHEVCore", "multimode_phev_v0", "rewards",
+    "INFO_KEYS", "OBSERVATION_FEATURES", "BatchedCore", "MultiModePHEVEnv", "MultiModePHEVJointEnv",
+    "MultiModePHEVSingleEnv", "ObservationLayout", "make_torchrl_env", "multimode_phev_v0", "rewards",
+    "vehicle_seeds",
 ]
+
+
+def make_torchrl_env(system: str = "multi", num_envs: int = 1, **env_kwargs: Any) -> Any:
+    """The native batched TorchRL env of ``system`` (``"multi"``, ``"single"`` or ``"joint"``) over
+    ``num_envs`` vehicles: one kernel call steps them all. ``env_kwargs`` are those of
+    ``multimode_phev_v0.parallel_env`` (``relevance_ratio`` only for ``multi``; ``u_mg2_constant``
+    only for ``single``) plus ``seed``, ``device`` and ``info_keys``; see
+    :class:`phev_marl.envs.torchrl_env.PHEVTorchRLEnv`.
+
+    Example:
+        >>> from phev_marl.envs import make_torchrl_env
+        >>> env = make_torchrl_env("multi", num_envs=4, cycle="udds", seed=0)  # doctest: +SKIP
+        >>> env.reset()["agents", "observation"].shape  # doctest: +SKIP
+        torch.Size([4, 2, 2])
+    """
+    # Imported here on purpose: torch and torchrl are optional (the `train` extra), and this layer
+    # must stay importable without them.
+    from phev_marl.envs.torchrl_env import PHEVTorchRLEnv
+
+    return PHEVTorchRLEnv(system=system, num_envs=num_envs, **env_kwargs)

@@ -19,7 +19,8 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from phev_marl.envs.multimode_phev import PHEVCore, _as_action_array, _finite_number, read_action
+from phev_marl.envs.core import BatchedCore, finite_number
+from phev_marl.envs.multimode_phev import action_array
 from phev_marl.sim.params import Vehicle
 
 __all__ = ["MultiModePHEVJointEnv", "MultiModePHEVSingleEnv"]
@@ -27,38 +28,47 @@ __all__ = ["MultiModePHEVJointEnv", "MultiModePHEVSingleEnv"]
 
 class _GymBase(gymnasium.Env):
     metadata = {"render_modes": ["ansi"], "render_fps": 1}
+    _ACTION_NAMES: tuple[str, str] = ("u_mg1 (action[0])", "u_mg2 (action[1])")
 
     def __init__(self, render_mode: str | None, core_kwargs: dict[str, Any], n_actions: int) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'ansi', got {render_mode!r}.")
         self.render_mode = render_mode
-        self.core = PHEVCore(**core_kwargs)
+        self.core = BatchedCore(1, **core_kwargs)
         self.observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (n_actions,), np.float32)
+        self._u = np.zeros((1, 2))
+
+    @property
+    def cycle(self) -> Any:
+        """The cycle driven this episode (a :class:`~phev_marl.cycles.DriveCycle`; None before reset)."""
+        return self.core.cycle_of(0)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None
               ) -> tuple[np.ndarray, dict[str, float]]:
         """Start an episode. ``seed`` reseeds ``np_random``; ``options`` is accepted and unused."""
         super().reset(seed=seed)
-        self.core.reset(self.np_random)
-        return self.core.observe(), self.core.info(0.0)
+        self.core.reset([0], [self.np_random])
+        return self.core.observe()[0], self.core.info(0)
 
-    def _finish(self, reward: float, r_local: float) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
+    def _drive(self, u: np.ndarray, n_checked: int) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         core = self.core
-        failed = core.failed
-        return core.observe(), reward, failed, core.k >= core.n_steps and not failed, core.info(r_local)
+        u[:, :n_checked] = core.check_actions(u[:, :n_checked], self._ACTION_NAMES[:n_checked])
+        core.advance(u[:, 0], u[:, 1])
+        failed = bool(core.failed[0])
+        return (core.observe()[0], float(core.single_reward()[0]), failed, bool(core.truncated[0]), core.info(0))
 
     def _check_running(self) -> None:
-        if self.core.cycle is None:
+        if not self.core.started[0]:
             raise ValueError("step() called before reset(); call reset() first.")
-        if self.core.done:
+        if self.core.done[0]:
             raise ValueError("step() called after the episode ended (truncated at the end of the cycle); call reset().")
 
     def render(self) -> str | None:
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; create the env with render_mode='ansi'.")
             return None
-        return self.core.status_line()
+        return self.core.status_line(0)
 
 
 class MultiModePHEVSingleEnv(_GymBase):
@@ -94,7 +104,7 @@ class MultiModePHEVSingleEnv(_GymBase):
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
-        self.u_mg2_constant = _finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
+        self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
@@ -104,10 +114,10 @@ class MultiModePHEVSingleEnv(_GymBase):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1 = action[0]`` and ``u_mg2 = u_mg2_constant``."""
         self._check_running()
-        core = self.core
-        u1 = read_action(core, "u_mg1 (action[0])", action)
-        core.advance(u1, self.u_mg2_constant)
-        return self._finish(core.r_global + core.r_local_mg1, core.r_local_mg1)
+        u = self._u
+        u[0, 0] = action_array(self._ACTION_NAMES[0], action, (1,))[0]
+        u[0, 1] = self.u_mg2_constant
+        return self._drive(u, 1)
 
 
 class MultiModePHEVJointEnv(_GymBase):
@@ -148,10 +158,6 @@ class MultiModePHEVJointEnv(_GymBase):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1, u_mg2 = action``."""
         self._check_running()
-        core = self.core
-        if not (type(action) is np.ndarray and action.shape == (2,)):
-            action = _as_action_array("the joint action [u_mg1, u_mg2]", action, (2,))
-        u1 = core.command("u_mg1 (action[0])", float(action[0]))
-        u2 = core.command("u_mg2 (action[1])", float(action[1]))
-        core.advance(u1, u2)
-        return self._finish(core.r_global + core.r_local_mg1, core.r_local_mg1)
+        u = self._u
+        u[0] = action_array("the joint action [u_mg1, u_mg2]", action, (2,))
+        return self._drive(u, 2)

@@ -14,8 +14,8 @@ Terms:
 * single agent (eq. 22): ``r = -alpha * P_loss_kW - beta * |soc_ref - soc|``; the joint (one actor,
   two actions) env uses the same sum.
 
-The functions accept Python floats (the envs' hot path: no numpy call, nothing allocated) or numpy
-arrays (vectorised analysis, e.g. re-scoring a simulated trace).
+The functions accept Python floats or numpy arrays (the batched env core calls
+:func:`step_reward_terms` with one array of N vehicles per term).
 
 Example:
     >>> from phev_marl.envs.rewards import agent_rewards
@@ -38,9 +38,20 @@ __all__ = [
     "engine_loss_term",
     "global_term",
     "single_agent_reward",
+    "soc_deficit",
+    "soc_local_term",
+    "soc_shaping_term",
     "soc_term",
     "soc_weight",
+    "step_reward_terms",
 ]
+
+
+def soc_deficit(soc: Number, soc_ref: Number) -> Number:
+    """``max(0, soc_ref - soc)``: how far the SoC lies below its target (0 at or above it)."""
+    if isinstance(soc, np.ndarray) or isinstance(soc_ref, np.ndarray):
+        return np.where(soc < soc_ref, soc_ref - soc, 0.0)
+    return soc_ref - soc if soc < soc_ref else 0.0
 
 
 def soc_weight(soc: Number, soc_ref: float, beta_low: float) -> Number:
@@ -52,7 +63,7 @@ def soc_weight(soc: Number, soc_ref: float, beta_low: float) -> Number:
 
 def soc_term(soc: Number, soc_ref: float, beta_low: float) -> Number:
     """``-beta * |soc_ref - soc|`` (eq. 22 second term, eq. 26 ``r_local,1``); 0 at or above ``soc_ref``."""
-    return -soc_weight(soc, soc_ref, beta_low) * abs(soc_ref - soc)
+    return -beta_low * soc_deficit(soc, soc_ref)
 
 
 def global_term(p_loss_kw: Number, alpha: float) -> Number:
@@ -65,9 +76,44 @@ def engine_loss_term(loss_eng_kw: Number, alpha: float) -> Number:
     return -alpha * loss_eng_kw
 
 
+def soc_shaping_term(soc_before: Number, soc_after: Number, soc_ref: Number, beta_low: float, gamma: float) -> Number:
+    """Potential-based shaping of the SoC deficit: ``gamma * Phi(soc_after) - Phi(soc_before)`` with
+    ``Phi(soc) = -beta_low / (1 - gamma) * max(0, soc_ref - soc)`` (Ng, Harada and Russell, 1999).
+
+    Example:
+        >>> round(soc_shaping_term(0.27, 0.271, 0.28, 300.0, 0.99), 6)  # charging below the target
+        32.7
+    """
+    return beta_low / (1.0 - gamma) * (soc_deficit(soc_before, soc_ref) - gamma * soc_deficit(soc_after, soc_ref))
+
+
+def soc_local_term(soc_before: Number, soc_after: Number, soc_ref: Number, beta_low: float, shaping: float) -> Number:
+    """The SoC term every view uses: eq. 23 on the SoC after the step, plus the potential-based
+    shaping :func:`soc_shaping_term` with discount ``shaping`` (0 = off, the paper's literal reward)."""
+    term = -beta_low * soc_deficit(soc_after, soc_ref)
+    if shaping > 0.0:
+        term = term + soc_shaping_term(soc_before, soc_after, soc_ref, beta_low, shaping)
+    return term
+
+
+def step_reward_terms(p_loss_kw: Number, loss_eng_kw: Number, soc_before: Number, soc_after: Number,
+                      soc_ref: Number, alpha: float, beta_low: float, shaping: float
+                      ) -> tuple[Number, Number, Number]:
+    """The three reward terms of one step: ``(r_global, r_soc, r_engine)``.
+
+    ``r_global = -alpha * P_loss_kW`` (eq. 25), ``r_soc`` = :func:`soc_local_term` (MG1's local term,
+    eq. 26, and the SoC term of eq. 22), ``r_engine = -alpha * Loss_eng_kW`` (MG2's local term,
+    eq. 26). The two-agent rewards are ``R_rel * r_global + r_soc`` (mg1) and ``R_rel * r_global +
+    r_engine`` (mg2); the single-agent and joint reward is ``r_global + r_soc``. This is the one
+    implementation of the rewards: every env view calls it (arrays of N vehicles, or floats).
+    """
+    return (global_term(p_loss_kw, alpha), soc_local_term(soc_before, soc_after, soc_ref, beta_low, shaping),
+            engine_loss_term(loss_eng_kw, alpha))
+
+
 def agent_rewards(p_loss_kw: Number, loss_eng_kw: Number, soc: Number, soc_ref: float, alpha: float,
                   beta_low: float, relevance_ratio: float) -> tuple[Number, Number, Number]:
-    """Eq. 24-26: ``(r_mg1, r_mg2, r_global)`` with ``r_i = R_rel * r_global + r_local_i``.
+    """Eq. 24-26 without shaping: ``(r_mg1, r_mg2, r_global)`` with ``r_i = R_rel * r_global + r_local_i``.
 
     Args:
         p_loss_kw: power loss of the step, kW (the paper's ``Loss_eng + Loss_batt``, or more).
@@ -78,26 +124,12 @@ def agent_rewards(p_loss_kw: Number, loss_eng_kw: Number, soc: Number, soc_ref: 
         beta_low: SoC weight below ``soc_ref``.
         relevance_ratio: ``R_rel``, the weight of the global term in each agent's reward.
     """
-    r_global = -alpha * p_loss_kw
+    r_global, r_soc, r_eng = step_reward_terms(p_loss_kw, loss_eng_kw, soc, soc, soc_ref, alpha, beta_low, 0.0)
     shared = relevance_ratio * r_global
-    return shared + soc_term(soc, soc_ref, beta_low), shared - alpha * loss_eng_kw, r_global
+    return shared + r_soc, shared + r_eng, r_global
 
 
 def single_agent_reward(p_loss_kw: Number, soc: Number, soc_ref: float, alpha: float, beta_low: float) -> Number:
-    """Eq. 22: ``r = -alpha * P_loss - beta * |soc_ref - soc|`` (also the joint env's reward)."""
-    return -alpha * p_loss_kw + soc_term(soc, soc_ref, beta_low)
-
-
-def soc_shaping_term(soc_before: Number, soc_after: Number, soc_ref: float, beta_low: float, gamma: float) -> Number:
-    """Potential-based shaping of the SoC deficit: ``gamma * Phi(soc_after) - Phi(soc_before)`` with
-    ``Phi(soc) = -beta_low / (1 - gamma) * max(0, soc_ref - soc)`` (Ng, Harada and Russell, 1999).
-
-    Example:
-        >>> round(soc_shaping_term(0.27, 0.271, 0.28, 300.0, 0.99), 6)  # charging below the target
-        32.7
-    """
-    k = beta_low / (1.0 - gamma)
-    before = np.maximum(soc_ref - np.asarray(soc_before, dtype=float), 0.0)
-    after = np.maximum(soc_ref - np.asarray(soc_after, dtype=float), 0.0)
-    out = k * (before - gamma * after)
-    return float(out) if np.ndim(out) == 0 else out
+    """Eq. 22 without shaping: ``r = -alpha * P_loss - beta * |soc_ref - soc|`` (also the joint env's reward)."""
+    r_global, r_soc, _ = step_reward_terms(p_loss_kw, 0.0, soc, soc, soc_ref, alpha, beta_low, 0.0)
+    return r_global + r_soc

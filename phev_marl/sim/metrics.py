@@ -9,6 +9,10 @@ Example:
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from phev_marl.sim.params import Vehicle
 
 
@@ -20,22 +24,30 @@ def fuel_l_per_100km(fuel_g: float, distance_km: float, vehicle: Vehicle) -> flo
     return float(litres / distance_km * 100.0)
 
 
-def battery_energy_change_j(soc_initial: float, soc_end: float, vehicle: Vehicle) -> float:
-    """Chemical energy taken from the cells, OCV x charge: > 0 when the battery was run down."""
+def _float_or_array(x: Any) -> Any:
+    return float(x) if np.ndim(x) == 0 else np.asarray(x, dtype=np.float64)
+
+
+def battery_energy_change_j(soc_initial: Any, soc_end: Any, vehicle: Vehicle) -> Any:
+    """Chemical energy taken from the cells, OCV x charge: > 0 when the battery was run down.
+
+    Floats give a float; arrays (one value per vehicle) give an array."""
     bat = vehicle.battery
-    return float((soc_initial - soc_end) * bat.capacity_c * bat.open_circuit_voltage_v)
+    return _float_or_array((np.asarray(soc_initial) - soc_end) * bat.capacity_c * bat.open_circuit_voltage_v)
 
 
-def corrected_fuel_g(fuel_g: float, soc_initial: float, soc_end: float, vehicle: Vehicle,
-                     efficiency: float | None = None) -> float:
+def corrected_fuel_g(fuel_g: Any, soc_initial: Any, soc_end: Any, vehicle: Vehicle,
+                     efficiency: float | None = None) -> Any:
     """Fuel corrected to zero SoC change.
 
     The battery energy used (or stored) is charged (or credited) as the fuel the model needs to
     put it back at ``efficiency``: by default :attr:`Vehicle.charge_equivalent_efficiency`, the best
-    fuel-to-cell efficiency of series charging on the engine's optimal line.
+    fuel-to-cell efficiency of series charging on the engine's optimal line. Floats give a float;
+    arrays (one value per vehicle, as the batched env core passes) give an array.
     """
     eta = vehicle.charge_equivalent_efficiency if efficiency is None else efficiency
-    return float(fuel_g + battery_energy_change_j(soc_initial, soc_end, vehicle) / (eta * vehicle.engine.fuel_lhv_j_per_g))
+    return _float_or_array(fuel_g + battery_energy_change_j(soc_initial, soc_end, vehicle)
+                           / (eta * vehicle.engine.fuel_lhv_j_per_g))
 
 
 def soc_error_pct(soc_initial: float, soc_end: float) -> float:

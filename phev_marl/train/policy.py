@@ -1,8 +1,9 @@
 """Trained policies as ``phev_marl.sim.simulate`` controllers, and loading them from a run directory.
 
 :class:`PolicyController` drives the simulator with a learner's deterministic actor (no noise). It
-builds each observation with the environment's own :class:`~phev_marl.envs.PHEVCore` (the same
-normalisation table the agents saw in training), so evaluation and training cannot drift apart.
+builds each observation with the environment's own observation builder,
+:class:`~phev_marl.envs.observation.ObservationLayout` (the same features and scaling the agents saw
+in training), so evaluation and training cannot drift apart.
 
 Example:
     >>> from phev_marl.sim import simulate
@@ -19,7 +20,8 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
-from phev_marl.envs.multimode_phev import sim_commands
+from phev_marl.envs.core import sim_commands
+from phev_marl.envs.observation import ObservationLayout
 from phev_marl.sim.simulate import ControllerInput
 
 __all__ = ["PolicyController", "SUMMARY_KEYS", "checkpoint_path", "evaluate_run", "load_controller", "summary_of"]
@@ -76,34 +78,28 @@ class PolicyController:
         self._low = low.detach().float()
         self._high = high.detach().float()
         self._mg2_rule = _single_env_mg2_command()
-        self._core: Any = None
+        self._layout: ObservationLayout | None = None
         self._prev = np.zeros((0, 2))
         self._u1 = self._u2 = np.zeros(0)
 
     def reset(self, n: int, cycle: Any, vehicle: Any) -> None:
-        """Build the observation table of ``cycle`` for ``vehicle`` (called by ``simulate``)."""
-        from phev_marl.envs import PHEVCore
-
-        bat = vehicle.battery
-        mid = 0.5 * (bat.soc_min + bat.soc_max)  # any SoC inside the window: the real one is set per step
-        self._core = PHEVCore(cycle=cycle, initial_soc=mid, vehicle=vehicle, observation=self.observation)
-        self._core.reset(np.random.default_rng(0))
+        """Prepare the observation builder for ``vehicle`` (called by ``simulate``)."""
+        self._layout = ObservationLayout(self.observation, vehicle)
+        self._n_steps = int(cycle.n_steps)
         self._prev = np.zeros((n, 2))
         self._soc_ref = np.zeros(n)
         self._u1, self._u2 = np.zeros(n), np.zeros(n)
+        self._obs = np.zeros((n, self._layout.size), dtype=np.float32)
 
     def observe(self, obs: ControllerInput) -> np.ndarray:
         """The (N, features) observations the env would show before step ``obs.step``."""
-        core = self._core
-        n = obs.soc.size
-        out = np.empty((n, core.obs_size), dtype=np.float32)
         if obs.step == 0:
             # The env's default target: each episode's initial SoC (a fixed env.soc_ref overrides it).
             self._soc_ref[:] = obs.soc if self.soc_ref is None else self.soc_ref
-        for i in range(n):
-            out[i] = core.observation_for(obs.step, float(obs.soc[i]), float(self._soc_ref[i]),
-                                          float(self._prev[i, 0]), float(self._prev[i, 1]))
-        return out
+        out = self._obs
+        self._layout.cycle_features(out, obs.t_dem_nm, obs.speed_mps, obs.accel_mps2, obs.step, self._n_steps)
+        self._layout.state_features(out, obs.soc, self._soc_ref, self._prev)
+        return out.copy()
 
     @torch.no_grad()
     def actions(self, x: np.ndarray) -> np.ndarray:
@@ -131,13 +127,12 @@ class PolicyController:
         return np.clip(out, -1.0, 1.0)
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
-        if self._core is None or self._prev.shape[0] != obs.soc.size:
+        if self._layout is None or self._prev.shape[0] != obs.soc.size:
             raise ValueError("PolicyController.reset(n, cycle, vehicle) must be called before the first step "
                              "(phev_marl.sim.simulate does this).")
         u = self.actions(self.observe(obs))
         self._prev[:] = u
-        for i in range(u.shape[0]):
-            self._u1[i], self._u2[i] = sim_commands(float(u[i, 0]), float(u[i, 1]))
+        self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1])
         return self._u1, self._u2
 
     def __repr__(self) -> str:

@@ -1,0 +1,468 @@
+"""The one env core: N vehicles in one :class:`~phev_marl.sim.Simulator`, with observations, rewards and info.
+
+:class:`BatchedCore` holds everything every view of the env shares: argument validation, the
+cycle's precomputed demand and observation table, the per-vehicle episode state, one kernel call per
+step for all N vehicles, the rewards (:func:`phev_marl.envs.rewards.step_reward_terms`) and the
+info. The PettingZoo env and the Gymnasium envs are its N = 1 views; the batched TorchRL env
+(:mod:`phev_marl.envs.torchrl_env`) and the Gymnasium vector envs its N-vehicle views. No physics
+lives here.
+
+Each vehicle has its own episode: its own learning-cycle phase order (reshuffled at each of its
+resets; all 24 orders have the same 1128 steps, so the demand fits one table per order), its own
+initial SoC (fixed, or uniform in a range) and its own random stream. A batched view seeded with
+``seed`` gives vehicle ``i`` the stream of a single env reset with ``seed=vehicle_seeds(seed, N)[i]``,
+so N separate envs reproduce a batch exactly.
+
+Example:
+    >>> import numpy as np
+    >>> core = BatchedCore(3, cycle="udds")
+    >>> core.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
+    >>> core.advance(np.zeros(3), np.ones(3))
+    >>> core.k.tolist(), bool(np.all(core.soc == core.initial_soc))  # UDDS starts at a standstill
+    ([1, 1, 1], True)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from phev_marl import cycles as _cycles
+from phev_marl.envs.observation import ObservationLayout
+from phev_marl.envs.rewards import step_reward_terms
+from phev_marl.sim import kernel as _k
+from phev_marl.sim.core import Simulator, StepOutput
+from phev_marl.sim.metrics import corrected_fuel_g
+from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
+from phev_marl.sim.vehicle import load_vehicle
+
+__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "BatchedCore", "finite_number", "sim_commands",
+           "vehicle_seeds"]
+
+AGENTS: tuple[str, str] = ("mg1", "mg2")
+"""Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
+
+MG1_ON_THRESHOLD: float = 0.02
+"""Smallest MG1 load fraction that turns the engine on in series mode; below it MG1 is idle."""
+
+INFO_KEYS: tuple[str, ...] = (
+    "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
+    "wheel_power_kw", "shortfall_nm", "eng_speed_rpm", "eng_torque_nm", "mg1_torque_nm", "mg2_torque_nm",
+    "battery_power_kw", "r_global", "r_local", "action_clipped",
+)
+"""Keys of every ``info`` dict, at reset and at every step; every value is a Python float (one vehicle)
+or a float array (a batch)."""
+
+_F = _k.FIELD_INDEX
+# Kernel output rows the info reads directly: info key -> (row, scale).
+_INFO_ROWS: dict[str, tuple[int, float]] = {
+    "loss_batt_kw": (_F["loss_batt_w"], 1e-3),
+    "mode": (_F["mode"], 1.0),
+    "t_dem_nm": (_F["t_dem_nm"], 1.0),
+    "wheel_power_kw": (_F["p_wheel_w"], 1e-3),
+    "shortfall_nm": (_F["shortfall_nm"], 1.0),
+    "eng_speed_rpm": (_F["eng_speed_rad_per_s"], RPM_PER_RAD_PER_S),
+    "eng_torque_nm": (_F["eng_torque_nm"], 1.0),
+    "mg1_torque_nm": (_F["mg1_torque_nm"], 1.0),
+    "mg2_torque_nm": (_F["mg2_torque_nm"], 1.0),
+    "battery_power_kw": (_F["p_batt_w"], 1e-3),
+}
+_I_SOC, _I_FUEL, _I_P_LOSS, _I_LOSS_ENG = _F["soc"], _F["fuel_rate_g_per_s"], _F["p_loss_w"], _F["loss_eng_w"]
+_I_LOSS_MG1, _I_LOSS_MG2, _I_P_BRAKE, _I_MODE = _F["loss_mg1_w"], _F["loss_mg2_w"], _F["p_brake_w"], _F["mode"]
+
+_LEARNING_ORDERS: tuple[tuple[int, ...], ...] = tuple(itertools.permutations(range(len(_cycles.LEARNING_PHASES))))
+"""Every phase order of the learning cycle; a vehicle's cycle variant is its order's index here."""
+_ORDER_INDEX: dict[tuple[int, ...], int] = {o: i for i, o in enumerate(_LEARNING_ORDERS)}
+
+
+def vehicle_seeds(seed: int, n: int) -> list[int]:
+    """The per-vehicle seeds of a batch seeded with ``seed``: vehicle ``i`` draws exactly what a single
+    env reset with ``seed=vehicle_seeds(seed, n)[i]`` draws (independent streams via ``SeedSequence``).
+
+    Example:
+        >>> vehicle_seeds(0, 2) == vehicle_seeds(0, 3)[:2]
+        True
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}.")
+    children = np.random.SeedSequence(int(seed)).spawn(int(n))
+    return [int(c.generate_state(2, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+
+def sim_commands(a_mg1: Any, a_mg2: Any) -> tuple[Any, Any]:
+    """The simulator's commands for the agents' actions (both in [-1, 1]; floats or arrays).
+
+    MG1's action is a load fraction ``g = (a_mg1 + 1) / 2`` in [0, 1]: -1 means MG1 idle (engine off
+    unless the clutch closes), +1 full load (series: full generation; parallel: full MG1 load on the
+    engine). Loads below :data:`MG1_ON_THRESHOLD` are idle, so a saturated actor output is truly EV
+    and not an idling engine. The whole range moves the operating point (no dead half-range, which
+    would give DDPG no gradient). MG2's action is passed through (eq. 21).
+
+    Example:
+        >>> sim_commands(-1.0, 1.0), sim_commands(1.0, 0.5)
+        ((0.0, 1.0), (1.0, 0.5))
+    """
+    if isinstance(a_mg1, np.ndarray):
+        g = 0.5 * (a_mg1 + 1.0)
+        return np.where(g >= MG1_ON_THRESHOLD, g, 0.0), a_mg2
+    g = 0.5 * (a_mg1 + 1.0)
+    return (g if g >= MG1_ON_THRESHOLD else 0.0), a_mg2
+
+
+def finite_number(name: str, value: Any, *, low: float | None = None, high: float | None = None,
+                  low_open: bool = False) -> float:
+    """``value`` as a float, or a ValueError naming ``name``, the bound and the value."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r} ({type(value).__name__}).")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v!r}.")
+    if low is not None and (v <= low if low_open else v < low):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {v!r}.")
+    if high is not None and v > high:
+        raise ValueError(f"{name} must be <= {high}, got {v!r}.")
+    return v
+
+
+def _resolve_vehicle(vehicle: Vehicle | str | None, soc_window: Sequence[float] | None) -> Vehicle:
+    if vehicle is None or isinstance(vehicle, str):
+        veh = load_vehicle(vehicle)  # raises ValueError naming the shipped vehicles
+    elif isinstance(vehicle, Vehicle):
+        veh = vehicle
+    else:
+        raise ValueError(
+            f"vehicle must be None (the reference car), a shipped vehicle name or a phev_marl.sim.Vehicle, "
+            f"got {type(vehicle).__name__}."
+        )
+    if soc_window is None:
+        return veh
+    if isinstance(soc_window, (str, bytes)) or not isinstance(soc_window, Sequence) or len(soc_window) != 2:
+        raise ValueError(f"soc_window must be None or a (soc_min, soc_max) pair, got {soc_window!r}.")
+    lo = finite_number("soc_window[0]", soc_window[0])
+    hi = finite_number("soc_window[1]", soc_window[1])
+    try:
+        battery = dataclasses.replace(veh.battery, soc_min=lo, soc_max=hi)
+    except ValueError as exc:
+        raise ValueError(f"soc_window={tuple(soc_window)!r} is not a valid SoC window: {exc}") from None
+    return dataclasses.replace(veh, battery=battery)
+
+
+def _resolve_initial_soc(initial_soc: Any, soc_min: float, soc_max: float) -> tuple[float, float]:
+    if isinstance(initial_soc, (str, bytes)):
+        raise ValueError(f"initial_soc must be a float or a (low, high) pair, got {initial_soc!r}.")
+    if isinstance(initial_soc, (Sequence, np.ndarray)):
+        if len(initial_soc) != 2:
+            raise ValueError(f"initial_soc as a range must be a (low, high) pair, got {initial_soc!r}.")
+        lo = finite_number("initial_soc[0]", initial_soc[0])
+        hi = finite_number("initial_soc[1]", initial_soc[1])
+        if not lo <= hi:
+            raise ValueError(f"initial_soc range {initial_soc!r} must have low <= high.")
+    else:
+        lo = hi = finite_number("initial_soc", initial_soc)
+    if lo < soc_min or hi > soc_max:
+        raise ValueError(
+            f"initial_soc={initial_soc!r} lies outside the SoC window [{soc_min}, {soc_max}]; pick values inside "
+            "it or widen soc_window."
+        )
+    return lo, hi
+
+
+class BatchedCore:
+    """State, observation, reward and info of N vehicles, shared by every env view.
+
+    The views own the seeding (they pass one generator per resetting vehicle) and the action checks
+    (:meth:`check_actions`); :meth:`advance` takes commands already in [-1, 1]. Arguments are those of
+    :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (see there), validated here, plus
+    ``num_envs``.
+
+    Per-vehicle state (arrays of shape (N,)): ``k`` (steps driven), ``variant`` (index of the cycle
+    variant, i.e. the learning cycle's phase order), ``soc``, ``initial_soc``, ``soc_ref``,
+    ``n_clipped``, ``failed``, ``prev_u`` (N, 2), the last step's reward terms ``r_global``,
+    ``r_soc`` and ``r_engine`` and its ``p_loss_kw`` / ``loss_eng_kw``; ``out`` holds the last kernel
+    outputs.
+    """
+
+    def __init__(self, num_envs: int = 1, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
+                 vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
+                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
+                 relevance_ratio: float = 0.2, soc_ref: float | None = None,
+                 reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
+        self.n = n = int(num_envs)
+        self.vehicle = _resolve_vehicle(vehicle, soc_window)
+        self.soc_shaping = finite_number("soc_shaping", soc_shaping, low=0.0, high=0.999999)
+        bat = self.vehicle.battery
+        self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
+        self.alpha = finite_number("alpha", alpha, low=0.0, low_open=True)
+        self.beta_low = finite_number("beta_low", beta_low, low=0.0)
+        self.relevance_ratio = finite_number("relevance_ratio", relevance_ratio, low=0.0)
+        if not isinstance(reward_includes_motor_losses, (bool, np.bool_)):
+            raise ValueError(
+                f"reward_includes_motor_losses must be True or False, got {reward_includes_motor_losses!r}."
+            )
+        self.reward_includes_motor_losses = bool(reward_includes_motor_losses)
+        if soc_ref is None:
+            self.soc_ref_fixed: float | None = None
+        else:
+            self.soc_ref_fixed = finite_number("soc_ref", soc_ref)
+            if not self.soc_min <= self.soc_ref_fixed <= self.soc_max:
+                raise ValueError(f"soc_ref={soc_ref!r} lies outside the SoC window [{self.soc_min}, {self.soc_max}]; "
+                                 "pick a target inside it or None.")
+        self.initial_soc_range = _resolve_initial_soc(initial_soc, self.soc_min, self.soc_max)
+        self.layout = ObservationLayout(observation, self.vehicle)
+        self.observation = self.layout.names
+        self.obs_size = self.layout.size
+        self.t_ref_nm = self.layout.t_ref_nm
+
+        # Cycle variants: the 24 phase orders of the reshuffled learning cycle, or the one fixed cycle.
+        if isinstance(cycle, str) and cycle.strip().lower() == "learning":
+            self.reshuffled = True
+            self.cycle_spec: str | _cycles.DriveCycle = "learning"
+            template = _cycles.learning_cycle_fixed()
+            n_variants = len(_LEARNING_ORDERS)
+        else:
+            self.reshuffled = False
+            template = _cycles.load(cycle)  # ValueError for an unknown name, a bad file or a wrong type
+            self.cycle_spec = cycle if isinstance(cycle, str) and cycle.strip().lower() in _cycles.LEARNING_NAMES \
+                else template
+            n_variants = 1
+        if abs(template.dt_s - self.vehicle.dt_s) > 1e-12:
+            raise ValueError(f"cycle step {template.dt_s} s differs from the vehicle's dt_s {self.vehicle.dt_s} s.")
+        self.n_steps = steps = int(template.n_steps)
+        self.dt_s = float(self.vehicle.dt_s)
+        self.sim = Simulator(self.vehicle)
+        self.vehicle.charge_equivalent_efficiency  # derive (and cache on the vehicle) before the first step
+        self.cycles: list[_cycles.DriveCycle | None] = [None] * n_variants
+        self.speed_mps = np.zeros((n_variants, steps))
+        self.accel_mps2 = np.zeros((n_variants, steps))
+        self.t_dem_nm = np.zeros((n_variants, steps))
+        self.table = np.zeros((n_variants, steps + 1, self.obs_size), dtype=np.float32)
+        if not self.reshuffled:
+            self._build_variant(0, template)
+
+        # Per-vehicle episode state (set by reset).
+        self.variant = np.zeros(n, dtype=np.int64)
+        self.k = np.zeros(n, dtype=np.int64)
+        self.started = np.zeros(n, dtype=bool)
+        self.soc = np.full(n, self.initial_soc_range[0])
+        self.initial_soc = self.soc.copy()
+        self.soc_ref = self.soc.copy()
+        self.fuel_rate_sum_g_per_s = np.zeros(n)
+        self.n_clipped = np.zeros(n, dtype=np.int64)
+        self.prev_u = np.zeros((n, 2))
+        self.failed = np.zeros(n, dtype=bool)
+        self.stepped = np.zeros(n, dtype=bool)  # has a last step (info shows step quantities)
+        self.r_global = np.zeros(n)
+        self.r_soc = np.zeros(n)
+        self.r_engine = np.zeros(n)
+        self.p_loss_kw = np.zeros(n)
+        self.loss_eng_kw = np.zeros(n)
+        self.out = StepOutput(n)
+        self.out.buffer[:] = 0.0
+        self._v, self._a = np.zeros(n), np.zeros(n)
+
+    # -- cycles ----------------------------------------------------------------------------------
+
+    def _build_variant(self, j: int, cyc: _cycles.DriveCycle) -> None:
+        if cyc.n_steps != self.n_steps:  # never for the learning cycle: every order has the same phases
+            raise ValueError(f"cycle {cyc.name!r} has {cyc.n_steps} steps, expected {self.n_steps}.")
+        speed = np.ascontiguousarray(cyc.step_speed_mps, dtype=np.float64)
+        accel = np.ascontiguousarray(cyc.accel_mps2, dtype=np.float64)
+        t_dem, _ = self.sim.wheel_demand(speed, accel)
+        self.speed_mps[j], self.accel_mps2[j], self.t_dem_nm[j] = speed, accel, t_dem
+        self.table[j] = self.layout.cycle_table(t_dem, speed, accel, float(cyc.speed_mps[-1]))
+        self.cycles[j] = cyc
+
+    def cycle_of(self, i: int) -> _cycles.DriveCycle | None:
+        """The cycle vehicle ``i`` drives this episode (None before its first reset)."""
+        return self.cycles[int(self.variant[i])] if self.started[i] else None
+
+    # -- episodes --------------------------------------------------------------------------------
+
+    def reset(self, indices: np.ndarray | Sequence[int], rngs: Sequence[np.random.Generator]) -> None:
+        """Start a new episode for the vehicles ``indices``, drawing from ``rngs`` (one per index, in order).
+
+        Each draws, in this order, the learning cycle's phase order (``rng.permutation(4)``, as
+        :func:`phev_marl.cycles.learning_cycle`) if the cycle is reshuffled, then the initial SoC
+        (``rng.uniform(low, high)``) if it is a range. The other vehicles are left untouched.
+        """
+        lo, hi = self.initial_soc_range
+        for i, rng in zip(np.asarray(indices, dtype=np.int64).tolist(), rngs):
+            if self.reshuffled:
+                order = tuple(int(x) for x in rng.permutation(len(_cycles.LEARNING_PHASES)))
+                j = _ORDER_INDEX[order]
+                if self.cycles[j] is None:
+                    self._build_variant(j, _cycles.learning_cycle_for_order(order))
+                self.variant[i] = j
+            soc0 = lo if lo == hi else float(rng.uniform(lo, hi))
+            self.initial_soc[i] = self.soc[i] = soc0
+            self.soc_ref[i] = soc0 if self.soc_ref_fixed is None else self.soc_ref_fixed
+        idx = np.asarray(indices, dtype=np.int64)
+        self.k[idx] = 0
+        self.started[idx] = True
+        self.fuel_rate_sum_g_per_s[idx] = 0.0
+        self.n_clipped[idx] = 0
+        self.prev_u[idx] = 0.0
+        self.failed[idx] = False
+        self.stepped[idx] = False
+        for arr in (self.r_global, self.r_soc, self.r_engine, self.p_loss_kw, self.loss_eng_kw):
+            arr[idx] = 0.0
+
+    @property
+    def done(self) -> np.ndarray:
+        """Per vehicle: the last step of the cycle was driven, or the state failed."""
+        return (self.k >= self.n_steps) | self.failed
+
+    @property
+    def truncated(self) -> np.ndarray:
+        """Per vehicle: the cycle ended (a truncation, not a termination)."""
+        return (self.k >= self.n_steps) & ~self.failed
+
+    # -- actions ---------------------------------------------------------------------------------
+
+    def check_actions(self, u: np.ndarray, names: Sequence[str]) -> np.ndarray:
+        """Actions (N, m) float64 clipped to [-1, 1]; values outside count in ``info["action_clipped"]``.
+
+        NaN or inf raises ValueError naming the action (``names[j]`` for column ``j``) and, for a
+        batch, the vehicle; nothing is counted or changed then.
+        """
+        if not np.all(np.isfinite(u)):
+            i, j = (int(x[0]) for x in np.nonzero(~np.isfinite(u)))
+            where = f" (vehicle {i})" if self.n > 1 else ""
+            raise ValueError(
+                f"action for {names[j]}{where} is {float(u[i, j])!r}: NaN or inf is not a valid command; actions "
+                "must be finite values in [-1, 1] (check the policy output for NaNs)."
+            )
+        outside = (u > 1.0) | (u < -1.0)
+        if outside.any():
+            self.n_clipped += outside.sum(axis=1)
+            return np.clip(u, -1.0, 1.0)
+        return u
+
+    def advance(self, u_mg1: np.ndarray, u_mg2: np.ndarray) -> None:
+        """Drive every vehicle's step ``k`` with actions already in [-1, 1] (mapped by :func:`sim_commands`);
+        update SoC, fuel and the reward terms. Every vehicle must be inside its episode."""
+        k = self.k
+        if self.n == 1:
+            if k[0] >= self.n_steps or not self.started[0]:
+                raise ValueError("advance() called outside an episode; reset the vehicle first.")
+        elif np.any(k >= self.n_steps) or not np.all(self.started):
+            raise ValueError("advance() called for a vehicle outside its episode; reset it first.")
+        flat = self.variant * self.n_steps + k
+        np.take(self.speed_mps, flat, out=self._v)
+        np.take(self.accel_mps2, flat, out=self._a)
+        c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64))
+        soc_before = self.soc.copy()
+        self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
+                      soc_before, self.out, check=False)
+        o = self.out.buffer
+        soc = o[_I_SOC]
+        self.fuel_rate_sum_g_per_s += o[_I_FUEL]
+        p_loss_w = o[_I_P_LOSS]
+        if self.reward_includes_motor_losses:
+            p_loss_w = p_loss_w + (o[_I_LOSS_MG1] + o[_I_LOSS_MG2] + o[_I_P_BRAKE])
+        self.p_loss_kw[:] = p_loss_w * 1e-3
+        self.loss_eng_kw[:] = o[_I_LOSS_ENG] * 1e-3
+        self.r_global[:], self.r_soc[:], self.r_engine[:] = step_reward_terms(
+            self.p_loss_kw, self.loss_eng_kw, soc_before, soc, self.soc_ref, self.alpha, self.beta_low,
+            self.soc_shaping)
+        self.prev_u[:, 0] = u_mg1
+        self.prev_u[:, 1] = u_mg2
+        self.k += 1
+        self.stepped[:] = True
+        ok = np.isfinite(soc) & np.isfinite(p_loss_w)
+        if ok.all():
+            self.soc[:] = soc
+        else:  # never in normal operation: the simulator keeps the state finite
+            self.soc[ok] = soc[ok]
+            self.failed |= ~ok
+
+    # -- outputs ---------------------------------------------------------------------------------
+
+    def agent_rewards(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two agents' rewards of the last step (eq. 24): ``R_rel * r_global + r_local``."""
+        shared = self.relevance_ratio * self.r_global
+        return shared + self.r_soc, shared + self.r_engine
+
+    def single_reward(self) -> np.ndarray:
+        """The single-agent and joint reward of the last step (eq. 22): ``r_global + r_soc``."""
+        return self.r_global + self.r_soc
+
+    def observe(self) -> np.ndarray:
+        """Fresh float32 observations (N, obs_size) for the step each vehicle is about to drive."""
+        rows = self.variant * (self.n_steps + 1) + self.k
+        obs = self.table.reshape(-1, self.obs_size)[rows]
+        self.layout.state_features(obs, self.soc, self.soc_ref, self.prev_u)
+        return obs
+
+    @property
+    def fuel_g(self) -> np.ndarray:
+        """Fuel burnt since each vehicle's reset, g."""
+        return self.fuel_rate_sum_g_per_s * self.dt_s
+
+    def info_arrays(self, keys: Sequence[str] = INFO_KEYS) -> dict[str, np.ndarray]:
+        """The info of the last step as float64 arrays (N,), zeros for step quantities after a reset.
+
+        ``r_local`` is MG1's local term (the SoC term); the two-agent views replace it per agent.
+        """
+        o = self.out.buffer
+        live = self.stepped
+        out: dict[str, np.ndarray] = {}
+        for key in keys:
+            if key == "fuel_g":
+                v = self.fuel_g
+            elif key == "fuel_corrected_g":
+                v = corrected_fuel_g(self.fuel_g, self.initial_soc, self.soc, self.vehicle)
+            elif key == "soc":
+                v = self.soc.copy()
+            elif key == "p_loss_kw":
+                v = self.p_loss_kw.copy()
+            elif key == "loss_eng_kw":
+                v = self.loss_eng_kw.copy()
+            elif key == "r_global":
+                v = self.r_global.copy()
+            elif key == "r_local":
+                v = self.r_soc.copy()
+            elif key == "action_clipped":
+                v = self.n_clipped.astype(np.float64)
+            else:
+                row, scale = _INFO_ROWS[key]
+                v = o[row] * scale if scale != 1.0 else o[row].copy()
+                if not live.all():
+                    v[~live] = 0.0
+            out[key] = v
+        return out
+
+    def info(self, i: int = 0) -> dict[str, float]:
+        """The info dict (:data:`INFO_KEYS`, Python floats) of vehicle ``i``'s last step (the N = 1 views)."""
+        fuel_g = float(self.fuel_rate_sum_g_per_s[i]) * self.dt_s
+        soc = float(self.soc[i])
+        fuel_corr = corrected_fuel_g(fuel_g, float(self.initial_soc[i]), soc, self.vehicle)
+        if not self.stepped[i]:
+            info = dict.fromkeys(INFO_KEYS, 0.0)
+            info["soc"] = soc
+            return info
+        o = self.out.buffer[:, i].tolist()
+        info = {"fuel_g": fuel_g, "fuel_corrected_g": fuel_corr, "soc": soc,
+                "p_loss_kw": float(self.p_loss_kw[i]), "loss_eng_kw": float(self.loss_eng_kw[i])}
+        for key, (row, scale) in _INFO_ROWS.items():
+            info[key] = o[row] * scale if scale != 1.0 else o[row]
+        info["r_global"] = float(self.r_global[i])
+        info["r_local"] = float(self.r_soc[i])
+        info["action_clipped"] = float(self.n_clipped[i])
+        return {key: info[key] for key in INFO_KEYS}
+
+    def status_line(self, i: int = 0) -> str:
+        """One line for ``render_mode="ansi"``."""
+        k = int(self.k[i])
+        v_kmh = (float(self.speed_mps[self.variant[i], k - 1]) if k > 0 else 0.0) * 3.6
+        mode = _k.MODE_NAMES[int(self.out.buffer[_I_MODE, i])] if self.stepped[i] else "-"
+        return (f"t={k:5d}/{self.n_steps} s  v={v_kmh:6.1f} km/h  mode={mode:<8}  SoC={float(self.soc[i]):.4f}  "
+                f"fuel={float(self.fuel_g[i]):8.2f} g  P_loss={float(self.p_loss_kw[i]):6.2f} kW  "
+                f"clipped={int(self.n_clipped[i])}")
