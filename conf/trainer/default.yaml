@@ -8,7 +8,8 @@ episodes: 50                  # training episodes, one learning cycle (1128 s) e
 max_episode_steps: null       # truncate episodes after this many steps; null = the whole cycle
 frames_per_batch: 24          # env steps between two rounds of updates (24 divides the 1128-step cycle)
 update_schedule: step         # step: updates after every batch | episode: the paper's outer loop
-updates_per_frame: 0.5        # gradient updates per collected frame, 1
+updates_per_frame: 0.5        # gradient updates per collected frame, 1 (when updates_per_batch is null)
+updates_per_batch: null       # gradient updates per collected batch; null = frames x updates_per_frame
 learning_starts: 1000         # frames collected before the first update
 init_random_frames: 0         # frames of uniformly random actions at the start
 eval_every: 5                 # evaluate the deterministic policy every k episodes (0: only before and after training)

@@ -53,7 +53,7 @@ MG1_ON_THRESHOLD: float = 0.02
 INFO_KEYS: tuple[str, ...] = (
     "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
     "wheel_power_kw", "shortfall_nm", "eng_speed_rpm", "eng_torque_nm", "mg1_torque_nm", "mg2_torque_nm",
-    "battery_power_kw", "r_global", "r_local", "action_clipped",
+    "battery_power_kw", "r_global", "r_local", "action_clipped", "soc_initial",
 )
 """Keys of every ``info`` dict, at reset and at every step; every value is a Python float (one vehicle)
 or a float array (a batch)."""
@@ -81,17 +81,18 @@ _ORDER_INDEX: dict[tuple[int, ...], int] = {o: i for i, o in enumerate(_LEARNING
 
 
 def vehicle_seeds(seed: int, n: int) -> list[int]:
-    """The per-vehicle seeds of a batch seeded with ``seed``: vehicle ``i`` draws exactly what a single
-    env reset with ``seed=vehicle_seeds(seed, n)[i]`` draws (independent streams via ``SeedSequence``).
+    """The per-vehicle seeds of a batch seeded with ``seed``: ``[seed, seed + 1, ..., seed + n - 1]``,
+    Gymnasium's convention for vector envs (``SyncVectorEnv.reset(seed=seed)``). Vehicle ``i`` draws
+    exactly what a single env reset with ``seed=vehicle_seeds(seed, n)[i]`` draws; each seed goes
+    through numpy's ``SeedSequence``, so neighbouring seeds give independent streams.
 
     Example:
-        >>> vehicle_seeds(0, 2) == vehicle_seeds(0, 3)[:2]
-        True
+        >>> vehicle_seeds(7, 3)
+        [7, 8, 9]
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}.")
-    children = np.random.SeedSequence(int(seed)).spawn(int(n))
-    return [int(c.generate_state(2, np.uint64)[0] >> np.uint64(1)) for c in children]
+    return [int(seed) + i for i in range(int(n))]
 
 
 def sim_commands(a_mg1: Any, a_mg2: Any) -> tuple[Any, Any]:
@@ -431,6 +432,8 @@ class BatchedCore:
                 v = self.r_soc.copy()
             elif key == "action_clipped":
                 v = self.n_clipped.astype(np.float64)
+            elif key == "soc_initial":
+                v = self.initial_soc.copy()
             else:
                 row, scale = _INFO_ROWS[key]
                 v = o[row] * scale if scale != 1.0 else o[row].copy()
@@ -447,6 +450,7 @@ class BatchedCore:
         if not self.stepped[i]:
             info = dict.fromkeys(INFO_KEYS, 0.0)
             info["soc"] = soc
+            info["soc_initial"] = float(self.initial_soc[i])
             return info
         o = self.out.buffer[:, i].tolist()
         info = {"fuel_g": fuel_g, "fuel_corrected_g": fuel_corr, "soc": soc,
@@ -456,6 +460,7 @@ class BatchedCore:
         info["r_global"] = float(self.r_global[i])
         info["r_local"] = float(self.r_soc[i])
         info["action_clipped"] = float(self.n_clipped[i])
+        info["soc_initial"] = float(self.initial_soc[i])
         return {key: info[key] for key in INFO_KEYS}
 
     def status_line(self, i: int = 0) -> str:

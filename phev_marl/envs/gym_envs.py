@@ -19,11 +19,16 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
 from phev_marl.envs.core import BatchedCore, finite_number
 from phev_marl.envs.multimode_phev import action_array
 from phev_marl.sim.params import Vehicle
 
-__all__ = ["MultiModePHEVJointEnv", "MultiModePHEVSingleEnv"]
+__all__ = ["MultiModePHEVJointEnv", "MultiModePHEVJointVectorEnv", "MultiModePHEVSingleEnv",
+           "MultiModePHEVSingleVectorEnv"]
 
 
 class _GymBase(gymnasium.Env):
@@ -161,3 +166,159 @@ class MultiModePHEVJointEnv(_GymBase):
         u = self._u
         u[0] = action_array("the joint action [u_mg1, u_mg2]", action, (2,))
         return self._drive(u, 2)
+
+
+class _VectorBase(VectorEnv):
+    """N vehicles of one :class:`~phev_marl.envs.core.BatchedCore`, stepped by one kernel call.
+
+    Gymnasium's vector API with ``AutoresetMode.SAME_STEP`` (declared in ``metadata``; TorchRL's
+    ``GymWrapper`` requires it): a vehicle whose episode ends is reset inside the same ``step``; the
+    returned observation and info are those of the new episode, and ``info["final_obs"]`` /
+    ``info["final_info"]`` (with their ``_``-masks) hold the last ones, exactly as
+    ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)`` over the single envs. ``reset(seed=s)`` seeds
+    vehicle ``i`` with ``s + i`` (Gymnasium's convention); ``options={"reset_mask": mask}`` resets only
+    the marked vehicles.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    _N_ACTIONS = 2
+
+    def __init__(self, num_envs: int, core_kwargs: dict[str, Any]) -> None:
+        self.core = BatchedCore(num_envs, **core_kwargs)
+        self.num_envs = self.core.n
+        self.single_observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)
+        self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self._N_ACTIONS,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.render_mode = None
+        self._rngs: list[np.random.Generator] = []
+        self._u = np.zeros((self.num_envs, 2))
+
+    def _infos(self, idx: np.ndarray | None = None) -> dict[str, Any]:
+        arrays = self.core.info_arrays()
+        out: dict[str, Any] = {}
+        mask = np.ones(self.num_envs, dtype=bool) if idx is None else np.zeros(self.num_envs, dtype=bool)
+        if idx is not None:
+            mask[idx] = True
+        for key, value in arrays.items():
+            if idx is not None:
+                value = np.where(mask, value, 0.0)
+            out[key] = value
+            out[f"_{key}"] = mask.copy()
+        return out
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start every vehicle's episode (or those of ``options["reset_mask"]``)."""
+        n = self.num_envs
+        if seed is not None or not self._rngs:
+            seeds = [seed + i for i in range(n)] if isinstance(seed, int) else (seed or [None] * n)
+            if len(seeds) != n:
+                raise ValueError(f"seed as a list must have num_envs={n} entries, got {len(seeds)}.")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        mask = None if options is None else options.get("reset_mask")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_:
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},), got {mask!r}.")
+            idx = np.flatnonzero(mask)
+        else:
+            idx = np.arange(n)
+        self.core.reset(idx, [self._rngs[i] for i in idx.tolist()])
+        return self.core.observe(), self._infos()
+
+    def _commands(self, actions: Any) -> np.ndarray:
+        raise NotImplementedError
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Drive one step of every vehicle; vehicles whose episode ended are reset (SAME_STEP)."""
+        core = self.core
+        if not core.started.all():
+            raise ValueError("step() called before reset(); call reset() first.")
+        u = self._commands(actions)
+        core.advance(u[:, 0], u[:, 1])
+        obs = core.observe()
+        reward = core.single_reward()
+        terminated = core.failed.copy()
+        truncated = core.truncated
+        infos = self._infos()
+        done = terminated | truncated
+        if done.any():
+            idx = np.flatnonzero(done)
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in idx.tolist():
+                final_obs[i] = obs[i].copy()
+            final_info = self._infos(idx)
+            core.reset(idx, [self._rngs[i] for i in idx.tolist()])
+            obs[idx] = core.observe()[idx]
+            reset_info = core.info_arrays()
+            for key, value in reset_info.items():
+                infos[key][idx] = value[idx]
+            infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
+            infos["final_info"], infos["_final_info"] = final_info, done.copy()
+        return obs, reward, terminated, truncated, infos
+
+
+class MultiModePHEVJointVectorEnv(_VectorBase):
+    """``num_envs`` vehicles of :class:`MultiModePHEVJointEnv` stepped together (``make_vec`` of
+    ``phev_marl/MultiModePHEV-Joint-v0`` with ``vectorization_mode="vector_entry_point"``).
+
+    Arguments: ``num_envs`` and those of :class:`MultiModePHEVJointEnv` (no ``render_mode``).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import numpy as np
+        >>> import phev_marl  # registers the ids
+        >>> envs = gym.make_vec("phev_marl/MultiModePHEV-Joint-v0", num_envs=3, vectorization_mode="vector_entry_point",
+        ...                     cycle="udds")
+        >>> obs, info = envs.reset(seed=0)
+        >>> obs, reward, terminated, truncated, info = envs.step(np.zeros((3, 2), np.float32))
+        >>> obs.shape, reward.shape
+        ((3, 2), (3,))
+    """
+
+    _N_ACTIONS = 2
+
+    def __init__(self, num_envs: int = 1, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
+                 vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
+                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
+                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99
+                 ) -> None:
+        super().__init__(num_envs, dict(
+            cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
+            alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
+            soc_shaping=soc_shaping))
+
+    def _commands(self, actions: Any) -> np.ndarray:
+        n = self.num_envs
+        self._u[:] = action_array("the joint actions [u_mg1, u_mg2] of every vehicle", actions, (n, 2))
+        return self.core.check_actions(self._u, _GymBase._ACTION_NAMES)
+
+
+class MultiModePHEVSingleVectorEnv(_VectorBase):
+    """``num_envs`` vehicles of :class:`MultiModePHEVSingleEnv` stepped together (``make_vec`` of
+    ``phev_marl/MultiModePHEV-Single-v0`` with ``vectorization_mode="vector_entry_point"``).
+
+    Arguments: ``num_envs`` and those of :class:`MultiModePHEVSingleEnv` (no ``render_mode``).
+    """
+
+    _N_ACTIONS = 1
+
+    def __init__(self, num_envs: int = 1, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
+                 vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
+                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
+                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
+                 u_mg2_constant: float = 1.0) -> None:
+        self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
+        super().__init__(num_envs, dict(
+            cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
+            alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
+            soc_shaping=soc_shaping))
+
+    def _commands(self, actions: Any) -> np.ndarray:
+        n = self.num_envs
+        u = self._u
+        u[:, :1] = action_array("the actions [u_mg1] of every vehicle", actions, (n, 1))
+        u[:, 1] = self.u_mg2_constant
+        u[:, :1] = self.core.check_actions(u[:, :1], _GymBase._ACTION_NAMES[:1])
+        return u

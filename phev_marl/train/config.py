@@ -41,6 +41,7 @@ __all__ = [
     "SYSTEMS",
     "CRITICS",
     "UPDATE_SCHEDULES",
+    "BACKENDS",
     "MAX_DEPTH",
 ]
 
@@ -51,6 +52,10 @@ on both machines (``Joint-v0``)."""
 CRITICS: tuple[str, ...] = ("independent", "centralised")
 """Multi-agent critics: IDDPG (each critic sees its own observation and action, the paper) or MADDPG
 (each critic sees every agent's observation and action)."""
+
+BACKENDS: tuple[str, ...] = ("batched", "pettingzoo")
+"""``batched``: ``env.num_envs`` vehicles in one native TorchRL env (:func:`phev_marl.envs.make_torchrl_env`);
+``pettingzoo``: one vehicle through TorchRL's ``PettingZooWrapper`` / ``GymWrapper`` (the reference path)."""
 
 UPDATE_SCHEDULES: tuple[str, ...] = ("step", "episode")
 """``step``: gradient updates after every collected batch; ``episode``: the paper's outer loop, all
@@ -75,6 +80,7 @@ class EnvConfig:
 
     cycle: str = "learning"  # training cycle: learning (reshuffled), learning_fixed, a shipped name or a CSV path
     initial_soc: float = 0.28  # SoC at the start of each training episode, 1
+    initial_soc_range: Optional[list[float]] = None  # [low, high]: each episode's SoC drawn uniformly; overrides initial_soc
     relevance_ratio: float = 0.2  # R_rel of eq. 24, in [0, 1]
     alpha: float = 0.1  # reward scale of power losses, 1/kW
     beta_low: float = 300.0  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
@@ -82,6 +88,8 @@ class EnvConfig:
     observation: list[str] = field(default_factory=lambda: ["t_dem", "soc"])  # features (eq. 18)
     reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
     soc_shaping: float = 0.99  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
+    backend: str = "batched"  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
+    num_envs: int = 64  # vehicles of the batched backend (1 for pettingzoo)
 
 
 @dataclass
@@ -138,7 +146,8 @@ class TrainerConfig:
     max_episode_steps: Optional[int] = None  # truncate episodes after this many steps; null = the whole cycle
     frames_per_batch: int = 24  # env steps collected between two rounds of updates
     update_schedule: str = "step"  # step (updates after every batch) | episode (the paper's outer loop)
-    updates_per_frame: float = 0.5  # gradient updates per collected frame, 1
+    updates_per_frame: float = 0.5  # gradient updates per collected frame, 1 (when updates_per_batch is null)
+    updates_per_batch: Optional[int] = None  # gradient updates per collected batch; null = updates_per_frame
     learning_starts: int = 1000  # frames collected before the first update
     init_random_frames: int = 0  # frames of uniformly random actions at the start
     eval_every: int = 5  # evaluate every k episodes (and always before training and at the end); 0 = only those
@@ -279,6 +288,19 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     _number(cfg, "env.beta_low", low=0.0)
     if _get(cfg, "env.soc_ref") is not None:
         _number(cfg, "env.soc_ref", low=0.0, high=1.0, low_open=True, hint="or null for the initial SoC")
+    rng = _get(cfg, "env.initial_soc_range")
+    if rng is not None:
+        if not isinstance(rng, (list, tuple, ListConfig)) or len(rng) != 2:
+            raise ConfigError(f"env.initial_soc_range must be null or [low, high], got {rng!r}; e.g. "
+                              "env.initial_soc_range=[0.25,0.35].")
+        lo, hi = (_number({"v": x}, "v") for x in rng)
+        if not lo <= hi:
+            raise ConfigError(f"env.initial_soc_range must have low <= high, got {list(rng)}.")
+    backend = _choice(cfg, "env.backend", BACKENDS)
+    num_envs = _integer(cfg, "env.num_envs", low=1, hint="e.g. env.num_envs=64")
+    if backend == "pettingzoo" and num_envs != 1:
+        raise ConfigError(f"env.num_envs={num_envs} needs env.backend=batched (the pettingzoo backend drives one "
+                          "vehicle); set env.num_envs=1 or env.backend=batched.")
     obs = _get(cfg, "env.observation")
     if not isinstance(obs, (list, tuple, ListConfig)) or len(obs) == 0:
         raise ConfigError(f"env.observation must be a non-empty list of features, got {obs!r}; e.g. [t_dem,soc].")
@@ -326,7 +348,13 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     _integer(cfg, "trainer.episodes", low=1)
     if _get(cfg, "trainer.max_episode_steps") is not None:
         _integer(cfg, "trainer.max_episode_steps", low=1, hint="or null for the whole cycle")
-    _integer(cfg, "trainer.frames_per_batch", low=1)
+    fpb = _integer(cfg, "trainer.frames_per_batch", low=1)
+    if fpb % num_envs:
+        raise ConfigError(f"trainer.frames_per_batch ({fpb}) must be a multiple of env.num_envs ({num_envs}): each "
+                          f"batch holds the same number of steps of every vehicle; e.g. "
+                          f"trainer.frames_per_batch={num_envs * max(1, fpb // num_envs)}.")
+    if _get(cfg, "trainer.updates_per_batch") is not None:
+        _integer(cfg, "trainer.updates_per_batch", low=0, hint="or null to use trainer.updates_per_frame")
     _choice(cfg, "trainer.update_schedule", UPDATE_SCHEDULES)
     _number(cfg, "trainer.updates_per_frame", low=0.0)
     _integer(cfg, "trainer.learning_starts", low=0)

@@ -39,6 +39,8 @@ from torchrl.envs import EnvBase, InitTracker, RewardSum, StepCounter, Transform
 from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, ProbabilisticActor, TanhDelta
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
+from phev_marl.envs import make_torchrl_env, multimode_phev_v0
+
 __all__ = ["Learner", "LearnerKeys", "build_env", "build_learner", "env_kwargs"]
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {
@@ -54,7 +56,7 @@ GROUP = "agents"
 """The one TorchRL group holding both agents (``ALL_IN_ONE_GROUP``)."""
 
 
-EPISODE_INFO_KEYS: tuple[str, ...] = ("fuel_g", "fuel_corrected_g", "soc", "action_clipped")
+EPISODE_INFO_KEYS: tuple[str, ...] = ("fuel_g", "fuel_corrected_g", "soc", "soc_initial", "action_clipped")
 """Env info entries the trainer reads (at episode ends) for the Gymnasium systems."""
 
 
@@ -207,8 +209,9 @@ class Learner:
 def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
     """Keyword arguments of the environment constructors from ``cfg.env`` and ``cfg.vehicle``."""
     e = cfg.env
+    soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
     kw: dict[str, Any] = dict(
-        cycle=str(e.cycle), initial_soc=float(e.initial_soc), observation=list(e.observation),
+        cycle=str(e.cycle), initial_soc=soc0, observation=list(e.observation),
         alpha=float(e.alpha), beta_low=float(e.beta_low),
         soc_ref=None if e.soc_ref is None else float(e.soc_ref),
         reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
@@ -227,27 +230,39 @@ def _vehicle(cfg: Any) -> Any:
 
 
 def build_env(cfg: Any, seed: int, vehicle: Any = None) -> tuple[EnvBase, LearnerKeys, tuple[str, ...]]:
-    """The TorchRL env of ``cfg.agent.system`` with its keys and agent names.
+    """The TorchRL env of ``cfg.agent.system`` on ``cfg.env.backend`` with its keys and agent names.
 
-    Transforms: ``InitTracker`` (OU resets at episode starts), ``RewardSum`` (episode return per
-    agent) and, when ``trainer.max_episode_steps`` is set, ``StepCounter`` (truncation).
+    * ``env.backend=batched``: :func:`phev_marl.envs.make_torchrl_env`, ``env.num_envs`` vehicles in
+      one batched env (one kernel call a step); its keys are those of the wrappers below.
+    * ``env.backend=pettingzoo``: the reference path, one vehicle through TorchRL's
+      ``PettingZooWrapper`` (``multi``) or ``GymWrapper`` (``single``, ``joint``).
+
+    Transforms: ``InitTracker`` (OU resets at each vehicle's episode start), ``RewardSum`` (episode
+    return per agent) and, when ``trainer.max_episode_steps`` is set, ``StepCounter`` (truncation).
     """
     system = cfg.agent.system
     vehicle = vehicle if vehicle is not None else _vehicle(cfg)
     kwargs = env_kwargs(cfg, vehicle)
+    backend = str(cfg.env.backend)
     if system == "multi":
+        keys = LearnerKeys(observation=(GROUP, "observation"), action=(GROUP, "action"),
+                           reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
+                           episode_reward=(GROUP, "episode_reward"), info_prefix=(GROUP, "info"))
+    else:
+        keys = LearnerKeys(observation="observation", action="action", reward="reward", done="done",
+                           terminated="terminated", episode_reward="episode_reward", info_prefix=())
+    if backend == "batched":
+        base: EnvBase = make_torchrl_env(system, num_envs=int(cfg.env.num_envs), seed=int(seed),
+                                         info_keys=EPISODE_INFO_KEYS, **kwargs)
+        agents = base.agents
+    elif system == "multi":
         from torchrl.envs.libs.pettingzoo import PettingZooWrapper
         from torchrl.envs.utils import MarlGroupMapType
-
-        from phev_marl.envs import multimode_phev_v0
 
         base = PettingZooWrapper(multimode_phev_v0.parallel_env(**kwargs),
                                  group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, use_mask=False,
                                  categorical_actions=False, done_on_any=False, seed=int(seed))
         agents = tuple(base.group_map[GROUP])
-        keys = LearnerKeys(observation=(GROUP, "observation"), action=(GROUP, "action"),
-                           reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
-                           episode_reward=(GROUP, "episode_reward"), info_prefix=(GROUP, "info"))
     elif system in GYM_IDS:
         import gymnasium
 
@@ -258,8 +273,6 @@ def build_env(cfg: Any, seed: int, vehicle: Any = None) -> tuple[EnvBase, Learne
         base.set_info_dict_reader(_float_info_reader(list(EPISODE_INFO_KEYS)))
         base.set_seed(int(seed))
         agents = ("mg1",) if system == "single" else ("joint",)
-        keys = LearnerKeys(observation="observation", action="action", reward="reward", done="done",
-                           terminated="terminated", episode_reward="episode_reward", info_prefix=())
     else:  # validated earlier
         raise ValueError(f"agent.system must be one of ['multi', 'single', 'joint'], got {system!r}.")
     env = TransformedEnv(base, InitTracker())

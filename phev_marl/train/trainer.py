@@ -32,6 +32,7 @@ Example:
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -41,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -165,6 +167,41 @@ def convergence_episode(rewards: list[float], window: int, band: float) -> int |
     return _ce(rewards, window=window, band=band).episode
 
 
+def set_threads(n: int) -> None:
+    """Use ``n`` CPU threads for torch and for the simulator's numba kernel.
+
+    numba first: launching its OpenMP threading layer resets the OpenMP thread count that torch
+    shares (measured: torch went from 1 to 2 threads, and a 2-thread update on a loaded 2-core machine
+    ran 10-20 times slower than on one thread).
+    """
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+    torch.set_num_threads(n)
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    """Whether the episode count passed a multiple of ``every`` going from ``before`` to ``after``."""
+    return every > 0 and after // every > before // every
+
+
+def _mean_record(records: list[EpisodeRecord]) -> EpisodeRecord:
+    """One record for a group of episodes that ended together: the mean of each number, the last
+    episode's index, frame count and wall time."""
+    last = records[-1]
+    mean = lambda xs: float(np.mean(xs))  # noqa: E731
+    losses_a = [r.loss_actor for r in records if r.loss_actor is not None]
+    losses_c = [r.loss_critic for r in records if r.loss_critic is not None]
+    return EpisodeRecord(
+        episode=last.episode, frames=last.frames, steps=int(round(mean([r.steps for r in records]))),
+        reward={a: mean([r.reward[a] for r in records]) for a in last.reward},
+        reward_total=mean([r.reward_total for r in records]),
+        fuel_l_per_100km=mean([r.fuel_l_per_100km for r in records]),
+        fuel_corrected_l_per_100km=mean([r.fuel_corrected_l_per_100km for r in records]),
+        soc_end=mean([r.soc_end for r in records]), soc_error_pct=mean([r.soc_error_pct for r in records]),
+        loss_actor=mean(losses_a) if losses_a else None, loss_critic=mean(losses_c) if losses_c else None,
+        updates=last.updates, ou_eps=last.ou_eps, frames_per_s=sum(r.frames_per_s for r in records),
+        wall_time_s=last.wall_time_s)
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
@@ -180,11 +217,14 @@ def _atomic_torch_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _raw_env(learner: Any) -> Any:
-    """The Python env under the TorchRL wrappers (owner of the cycle-order RNG)."""
+def _env_rngs(learner: Any) -> list[np.random.Generator]:
+    """The generators that draw the episodes (cycle order, initial SoC): one per vehicle of the batched
+    env, or the one of the Python env under TorchRL's wrappers."""
     base = learner.env.base_env
+    if hasattr(base, "vehicle_rngs"):
+        return base.vehicle_rngs
     env = base._env
-    return getattr(env, "unwrapped", env)
+    return [getattr(env, "unwrapped", env).np_random]
 
 
 class Trainer:
@@ -217,7 +257,7 @@ class Trainer:
         (self.run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
         self._write_config(hydra_cfg)
 
-        torch.set_num_threads(int(t.num_threads))
+        set_threads(int(t.num_threads))
         seed = int(cfg.seed)
         random.seed(seed)
         np.random.seed(seed)
@@ -308,7 +348,7 @@ class Trainer:
         _atomic_write(self.run_dir / METRICS_FILE, json.dumps(self._metrics(), indent=1).encode())
 
     def _save_checkpoint(self) -> None:
-        env_rng = _raw_env(self.learner).np_random.bit_generator.state
+        env_rng = [g.bit_generator.state for g in _env_rngs(self.learner)]
         state = {
             "learner": self.learner.state_dict(),
             "episode": self.episode,
@@ -347,7 +387,9 @@ class Trainer:
         torch.set_rng_state(rng["torch"])
         np.random.set_state(rng["numpy"])
         random.setstate(rng["python"])
-        _raw_env(self.learner).np_random.bit_generator.state = rng["env"]
+        states = rng["env"] if isinstance(rng["env"], list) else [rng["env"]]
+        for g, st in zip(_env_rngs(self.learner), states):
+            g.bit_generator.state = st
         replay = self.run_dir / CHECKPOINT_DIR / REPLAY_NAME
         if self.cfg.trainer.save_replay_buffer and replay.is_file():
             self.buffer.load_state_dict(torch.load(replay, map_location="cpu", weights_only=False))
@@ -384,7 +426,7 @@ class Trainer:
         from phev_marl.sim.metrics import fuel_l_per_100km
 
         keys = self.learner.keys
-        er = nxt.get(keys.episode_reward).reshape(-1).tolist()
+        er = nxt.get(keys.episode_reward).reshape(-1).tolist()  # one value per agent
         reward = {agent: float(er[i]) for i, agent in enumerate(self.learner.agents)}
 
         def info(name: str) -> float:
@@ -394,7 +436,7 @@ class Trainer:
         cyc = self._train_cycle
         distance = cyc.distance_km if steps == cyc.n_steps else cyc.distance_km * steps / cyc.n_steps
         soc_end = info("soc")
-        soc0 = float(self.cfg.env.initial_soc)
+        soc0 = info("soc_initial")
         return EpisodeRecord(
             episode=self.episode,
             frames=frames_total,
@@ -476,61 +518,79 @@ class Trainer:
         if self.episode >= target:
             return self._result()
         fpb = int(t.frames_per_batch)
+        n_envs = int(cfg.env.num_envs) if str(cfg.env.backend) == "batched" else 1
         init_random = max(0, int(t.init_random_frames) - self.frames)
         collector = Collector(learner.env, learner.exploration, frames_per_batch=fpb, total_frames=-1,
                               init_random_frames=init_random if init_random > 0 else None)
+        set_threads(int(t.num_threads))  # again: building the collector ran the kernel
         bar = tqdm(total=target, initial=self.episode, desc="train", unit="ep", disable=not t.progress, dynamic_ncols=True)
         done_key = ("next", "done")
-        episode_frames = 0
+        # Steps and updates of each vehicle's running episode (vehicles run their own episodes).
+        episode_frames = np.zeros(n_envs, dtype=np.int64)
         episode_t0 = time.perf_counter()
         losses: list[tuple[float, float]] = []
         episode_updates = 0
         try:
             for batch in collector:
                 n = batch.numel()
+                batch = batch.reshape(n_envs, -1)  # [vehicles, steps]; the pettingzoo backend has one vehicle
+                steps = batch.shape[1]
                 frames_before = self.frames
                 learner.ou.step(n)
                 self.buffer.extend(batch.select(*keys.replay).reshape(-1))
+                self.frames += n
                 if t.update_schedule == "step":
-                    self._update_credit += n * float(t.updates_per_frame)
-                    k = int(self._update_credit)
-                    self._update_credit -= k
-                    self.frames += n
+                    if t.updates_per_batch is not None:
+                        k = int(t.updates_per_batch)
+                    else:
+                        self._update_credit += n * float(t.updates_per_frame)
+                        k = int(self._update_credit)
+                        self._update_credit -= k
                     episode_updates += self._do_updates(k, losses)
-                else:
-                    self.frames += n
-                dones = batch.get(done_key).reshape(n, -1).any(-1).nonzero().flatten().tolist()
-                start = 0
-                for idx in dones:
-                    episode_frames += idx + 1 - start
-                    start = idx + 1
-                    if t.update_schedule == "episode":
-                        episode_updates += self._do_updates(round(episode_frames * float(t.updates_per_frame)), losses)
-                    self.episode += 1
-                    now = time.perf_counter()
-                    self.computation_time_s = base_time + now - t_start
-                    rec = self._episode_record(batch[idx].get("next"), episode_frames, losses, episode_updates,
-                                               now - episode_t0, frames_before + idx + 1)
-                    self.history.append(rec)
-                    self._log_episode(rec)
+                dones = batch.get(done_key).reshape(n_envs, steps, -1).any(-1)
+                ends = sorted((int(j), int(i)) for i, j in dones.nonzero().tolist())  # (step, vehicle), time order
+                last_end = np.full(n_envs, -1, dtype=np.int64)
+                final = False
+                for j, group in itertools.groupby(ends, key=lambda e: e[0]):
+                    # Episodes that end at the same step (the batched backend's vehicles run in step)
+                    # form one group: one TensorBoard point, one metrics.json write, one checkpoint.
+                    episode_before = self.episode
+                    records = []
+                    for _, i in group:
+                        ep_frames = int(episode_frames[i]) + j - int(last_end[i])
+                        last_end[i] = j
+                        episode_frames[i] = 0
+                        if t.update_schedule == "episode":
+                            episode_updates += self._do_updates(round(ep_frames * float(t.updates_per_frame)), losses)
+                        self.episode += 1
+                        now = time.perf_counter()
+                        self.computation_time_s = base_time + now - t_start
+                        rec = self._episode_record(batch[i, j].get("next"), ep_frames, losses, episode_updates,
+                                                   now - episode_t0, frames_before + (j + 1) * n_envs)
+                        self.history.append(rec)
+                        records.append(rec)
+                        if self.episode >= target:
+                            break
                     final = self.episode >= target
-                    if final or (int(t.eval_every) > 0 and self.episode % int(t.eval_every) == 0):
+                    self._log_episode(records[0] if len(records) == 1 else _mean_record(records))
+                    if final or _crossed(episode_before, self.episode, int(t.eval_every)):
                         self.eval_last = self.evaluate(self.episode)
                         self.computation_time_s = base_time + time.perf_counter() - t_start
                     self.log.flush()
                     self._write_metrics()
-                    if final or self.episode % int(t.checkpoint_every) == 0:
+                    if final or _crossed(episode_before, self.episode, int(t.checkpoint_every)):
                         self._save_checkpoint()
-                    bar.update(1)
+                    bar.update(len(records))
+                    rec = records[-1]
                     bar.set_postfix(reward=f"{rec.reward_total:.0f}", fuel=f"{rec.fuel_corrected_l_per_100km:.2f}",
                                     soc=f"{rec.soc_end:.3f}")
-                    episode_frames, episode_updates, losses = 0, 0, []
+                    losses, episode_updates = [], 0
                     episode_t0 = time.perf_counter()
                     if final:
                         break
-                episode_frames += n - start
-                if self.episode >= target:
+                if final:
                     break
+                episode_frames += steps - 1 - last_end
         finally:
             collector.shutdown()
             bar.close()
