@@ -33,9 +33,14 @@ def _one_thread():
     torch.set_num_threads(1)
 
 
-def tiny_cfg(**over):
-    """A config of a few hundred frames: 3 episodes of 40 steps, eval on UDDS, no figures."""
+def tiny_cfg(backend: str = "pettingzoo", **over):
+    """A config of a few hundred frames: 3 episodes of 40 steps, eval on UDDS, no figures.
+
+    ``backend="pettingzoo"`` (one vehicle through TorchRL's wrappers) or ``"batched"`` (4 vehicles).
+    """
     cfg = OmegaConf.structured(TrainConfig)
+    cfg.env.backend = backend
+    cfg.env.num_envs = 1 if backend == "pettingzoo" else 4
     cfg.trainer.episodes = 3
     cfg.trainer.max_episode_steps = 40
     cfg.trainer.frames_per_batch = 20
@@ -65,12 +70,14 @@ def _scalars(log_dir: Path) -> dict[str, list[tuple[int, float]]]:
 # -- learners --------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("backend", ["pettingzoo", "batched"])
 @pytest.mark.parametrize("system,critic", [("multi", "independent"), ("multi", "centralised"),
                                            ("single", "independent"), ("joint", "independent")])
-def test_tiny_training_trains_and_evaluates(tmp_path, system, critic) -> None:
-    cfg = tiny_cfg(**{"agent.system": system, "agent.critic": critic, "logger.backend": "none"})
+def test_tiny_training_trains_and_evaluates(tmp_path, system, critic, backend) -> None:
+    cfg = tiny_cfg(backend, **{"agent.system": system, "agent.critic": critic, "logger.backend": "none"})
     result = Trainer(cfg, tmp_path / "run").train()
-    assert result.episodes == 3 and result.frames == 120
+    # The batched backend's 4 vehicles end their 40-step episodes together: 160 frames for 3 episodes.
+    assert result.episodes == 3 and result.frames == (120 if backend == "pettingzoo" else 160)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["updates"] > 0
     assert set(metrics["eval"]) == {"udds"} and set(metrics["eval"]["udds"]) == set(SUMMARY_KEYS)
@@ -92,9 +99,8 @@ def test_multi_agent_critic_inputs() -> None:
     torch.manual_seed(0)
     for critic, expected in (("independent", 3), ("centralised", 6)):
         learner = build_learner(tiny_cfg(**{"agent.critic": critic}))
-        first = learner.critic[1].module.params[0]  # the first agent's critic parameters
-        w = [v for k, v in first.flatten_keys().items() if k.endswith("weight")][0]
-        assert w.shape[-1] == expected, critic
+        w = learner.critic[1].module.weight(0)  # [n_agents, in, out] of the first layer
+        assert w.shape[1] == expected, critic
         learner.env.close()
 
 
@@ -171,8 +177,37 @@ def test_ou_noise_independent_across_agents() -> None:
     learner.env.close()
 
 
-def test_same_seed_gives_identical_weights(tmp_path) -> None:
-    cfg = tiny_cfg(**{"trainer.episodes": 2, "logger.backend": "none", "trainer.eval_cycles": ["udds"]})
+def test_ou_noise_per_vehicle_and_agent_resets_at_each_vehicles_episode_start() -> None:
+    """On the batched backend each vehicle and each agent has its own OU process; a vehicle's episode
+    start (``is_init``) restarts only its own processes."""
+    torch.manual_seed(0)
+    learner = build_learner(tiny_cfg("batched", **{"agent.noise.theta": 0.15, "agent.noise.dt": 0.05}))
+    td = learner.policy(learner.env.reset())
+    td.set("is_init", torch.ones_like(td["is_init"]))
+    states = []
+    with torch.no_grad():
+        for _ in range(2000):
+            td = learner.ou(td)
+            states.append(td["_ou_prev_noise"].reshape(-1).clone())
+            td.set("is_init", torch.zeros_like(td["is_init"]))
+        noise = torch.stack(states).numpy()
+        assert noise.shape[1] == 8, "one process per vehicle and agent"
+        corr = np.corrcoef(np.diff(noise, axis=0).T)
+        assert np.max(np.abs(corr - np.eye(8))) < 0.15
+        steps_before = td["_ou_steps"].reshape(4, -1)[:, 0].clone()
+        is_init = torch.zeros_like(td["is_init"])
+        is_init[2] = True
+        td.set("is_init", is_init)
+        td = learner.ou(td)
+    steps_after = td["_ou_steps"].reshape(4, -1)[:, 0]
+    assert steps_after[2] < steps_before[2]
+    assert torch.all(steps_after[[0, 1, 3]] == steps_before[[0, 1, 3]] + 1)
+    learner.env.close()
+
+
+@pytest.mark.parametrize("backend", ["pettingzoo", "batched"])
+def test_same_seed_gives_identical_weights(tmp_path, backend) -> None:
+    cfg = tiny_cfg(backend, **{"trainer.episodes": 2, "logger.backend": "none", "trainer.eval_cycles": ["udds"]})
     states = []
     for name in ("a", "b"):
         Trainer(cfg, tmp_path / name).train()
@@ -181,7 +216,7 @@ def test_same_seed_gives_identical_weights(tmp_path) -> None:
     w0, w1 = states[0]["learner"]["loss"], states[1]["learner"]["loss"]
     assert w0.keys() == w1.keys()
     assert all(torch.equal(w0[k], w1[k]) for k in w0)
-    other = tiny_cfg(**{"trainer.episodes": 2, "logger.backend": "none", "seed": 1})
+    other = tiny_cfg(backend, **{"trainer.episodes": 2, "logger.backend": "none", "seed": 1})
     Trainer(other, tmp_path / "c").train()
     w2 = torch.load(tmp_path / "c" / "checkpoints" / "last.pt", weights_only=False)["learner"]["loss"]
     assert not all(torch.equal(w0[k], w2[k]) for k in w0)
@@ -203,6 +238,7 @@ TRAIN_TAGS = ["train/reward/mg1", "train/reward/mg2", "train/reward/total", "tra
               "train/fuel_corrected_l_per_100km", "train/soc_end", "train/soc_error_pct", "train/loss_actor",
               "train/loss_critic", "train/ou_eps", "train/frames_per_s", "train/wall_time_s"]
 EVAL_TAGS = [f"eval/udds/{k}" for k in SUMMARY_KEYS]
+VAL_TAGS = [f"val/learning_fixed@0.28/{k}" for k in SUMMARY_KEYS] + ["val/fuel_corrected_l_per_100km"]
 
 
 def test_tensorboard_scalars_figures_and_hparams(tmp_path) -> None:
@@ -212,8 +248,11 @@ def test_tensorboard_scalars_figures_and_hparams(tmp_path) -> None:
     for tag in TRAIN_TAGS:
         assert tag in scalars, tag
         assert [s for s, _ in scalars[tag]] == ([2, 3] if "loss" in tag else [1, 2, 3]), tag
-    for tag in EVAL_TAGS:
-        assert [s for s, _ in scalars[tag]] == [0, 2, 3], tag  # before training, every 2 episodes, at the end
+    for tag in EVAL_TAGS:  # the test cycle: before training and at the end (the kept policy)
+        assert [s for s, _ in scalars[tag]] == [0, 3], tag
+        assert [s for s, _ in scalars[tag.replace("eval/", "eval_last/")]] == [3], tag
+    for tag in VAL_TAGS:  # the validation: before training, every 2 episodes, at the end
+        assert [s for s, _ in scalars[tag]] == [0, 2, 3], tag
     assert "eval/udds/soc_and_engine" in tags["images"]
     hparam_runs = [p for p in (tmp_path / "run" / "tb").iterdir() if p.is_dir()]
     assert hparam_runs, "the flattened config is logged as hparams"
@@ -254,7 +293,7 @@ def test_resume_continues_counter_and_logs(tmp_path, monkeypatch) -> None:
         assert [s for s, _ in scalars[tag]] == [1, 2, 3, 4, 5], tag
     metrics = json.loads((run / "metrics.json").read_text())
     assert [h["episode"] for h in metrics["history"]] == [1, 2, 3, 4, 5]
-    assert [e["episode"] for e in metrics["eval_history"]] == [0, 5]
+    assert [e["episode"] for e in metrics["validation_history"]] == [0, 5]
     # Frames continue from the checkpoint (episode 2: 80 frames) with 40 per episode.
     assert [h["frames"] for h in metrics["history"]] == [40, 80, 120, 160, 200]
 

@@ -117,7 +117,7 @@ def train_main(argv: list[str]) -> int:
 
 # -- evaluate ------------------------------------------------------------------------------------
 
-_EVAL_KEYS = ("run_dir", "cycle", "initial_soc", "agent", "out")
+_EVAL_KEYS = ("run_dir", "cycle", "initial_soc", "agent", "policy", "out")
 
 
 def _parse_kv(argv: list[str]) -> dict[str, str]:
@@ -127,9 +127,10 @@ def _parse_kv(argv: list[str]) -> dict[str, str]:
 
 
 def evaluate_main(argv: list[str]) -> int:
-    """Run ``phev-marl evaluate run_dir=DIR [cycle=wltc[,udds]] [initial_soc=0.28] [agent=mg1] [out=FILE]``.
+    """Run ``phev-marl evaluate run_dir=DIR [cycle=wltc[,udds]] [initial_soc=0.28] [agent=mg1] [policy=best|last]
+    [out=FILE]``.
 
-    Loads the run's deterministic policy, drives each cycle through ``phev_marl.sim.simulate`` and
+    Loads the run's deterministic policy (the best-validated one unless ``policy=last``), drives each cycle through ``phev_marl.sim.simulate`` and
     prints the summary table (``out=`` also writes it as JSON).
 
     Returns:
@@ -154,7 +155,8 @@ def evaluate_main(argv: list[str]) -> int:
                 _known_cycle("cycle", c)
             except ConfigError as exc:
                 raise ValueError(str(exc)) from None
-        results = evaluate_run(args["run_dir"], cycles, initial_soc=initial_soc, agent=args.get("agent"))
+        results = evaluate_run(args["run_dir"], cycles, initial_soc=initial_soc, agent=args.get("agent"),
+                               policy=args.get("policy", "best"))
     except ValueError as exc:
         print(f"phev-marl evaluate: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG

@@ -150,8 +150,10 @@ class TrainerConfig:
     updates_per_batch: Optional[int] = None  # gradient updates per collected batch; null = updates_per_frame
     learning_starts: int = 1000  # frames collected before the first update
     init_random_frames: int = 0  # frames of uniformly random actions at the start
-    eval_every: int = 5  # evaluate every k episodes (and always before training and at the end); 0 = only those
-    eval_cycles: list[str] = field(default_factory=lambda: ["udds", "wltc"])  # evaluation cycles
+    eval_every: int = 5  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
+    validation_cycles: list[str] = field(default_factory=lambda: ["learning_fixed"])  # selection cycles (training distribution)
+    validation_socs: list[float] = field(default_factory=lambda: [0.25, 0.28, 0.3])  # initial SoCs of the validation, 1
+    eval_cycles: list[str] = field(default_factory=lambda: ["udds", "wltc"])  # test cycles: before training and at the end
     eval_initial_soc: Optional[float] = None  # SoC at the start of each evaluation, 1; null = env.initial_soc
     checkpoint_every: int = 1  # save a checkpoint every k episodes (and at the end)
     save_replay_buffer: bool = False  # also save the replay buffer (large) so resume keeps it
@@ -360,6 +362,22 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     _integer(cfg, "trainer.learning_starts", low=0)
     _integer(cfg, "trainer.init_random_frames", low=0)
     _integer(cfg, "trainer.eval_every", low=0)
+    vc = _get(cfg, "trainer.validation_cycles")
+    if not isinstance(vc, (list, tuple, ListConfig)) or not vc:
+        raise ConfigError(f"trainer.validation_cycles must be a non-empty list of cycle names, got {vc!r}; e.g. "
+                          "[learning_fixed].")
+    for i, c in enumerate(vc):
+        _known_cycle(f"trainer.validation_cycles[{i}]", c)
+        if str(c).lower() in ("udds", "wltc", "wltc_class3b", "wltp"):
+            raise ConfigError(f"trainer.validation_cycles[{i}]={c!r} is a test cycle of Table 8: selecting the "
+                              "policy on it would report a tuned result; validate on the training distribution "
+                              "(e.g. [learning_fixed]).")
+    vs = _get(cfg, "trainer.validation_socs")
+    if not isinstance(vs, (list, tuple, ListConfig)) or not vs:
+        raise ConfigError(f"trainer.validation_socs must be a non-empty list of SoCs, got {vs!r}; e.g. [0.25,0.28,0.3].")
+    for i, x in enumerate(vs):
+        _number({"v": x}, "v", low=0.0, high=1.0, low_open=True,
+                hint=f"trainer.validation_socs[{i}] is an initial SoC such as 0.28")
     cyc = _get(cfg, "trainer.eval_cycles")
     if not isinstance(cyc, (list, tuple, ListConfig)):
         raise ConfigError(f"trainer.eval_cycles must be a list of cycle names, got {cyc!r}; e.g. [udds,wltc].")

@@ -5,11 +5,13 @@ deterministic actor, the exploration policy (actor + Ornstein-Uhlenbeck noise), 
 ``DDPGLoss`` with its TD(0) value estimator, the soft target updater, the two Adam optimisers and the
 keys of the tensordicts. :func:`build_learner` makes one from a validated config.
 
-* ``agent.system=multi``: ``multimode_phev_v0`` through ``PettingZooWrapper`` with both agents in
-  one group ``"agents"`` (``MarlGroupMapType.ALL_IN_ONE_GROUP``): one ``MultiAgentMLP`` actor with
-  separate parameters per agent (``share_params=False``), one OU module whose noise has one
-  independent process per agent, and one ``MultiAgentMLP`` critic: ``centralized=False`` (IDDPG,
-  each critic sees its own observation and action, the paper) or ``centralized=True`` (MADDPG).
+* ``agent.system=multi``: ``multimode_phev_v0`` (the batched TorchRL env, or ``PettingZooWrapper``)
+  with both agents in one group ``"agents"`` (``MarlGroupMapType.ALL_IN_ONE_GROUP``): one
+  :class:`~phev_marl.train.nets.GroupedMLP` actor with separate parameters per agent (the layout of
+  TorchRL's ``MultiAgentMLP(share_params=False)``, computed with one batched matmul per layer), one
+  OU module whose noise has one independent process per agent (and per vehicle), and one
+  ``GroupedMLP`` critic: ``centralized=False`` (IDDPG, each critic sees its own observation and
+  action, the paper) or ``centralized=True`` (MADDPG).
 * ``agent.system=single``: ``phev_marl/MultiModePHEV-Single-v0`` through ``GymWrapper`` (u_mg1).
 * ``agent.system=joint``: ``phev_marl/MultiModePHEV-Joint-v0`` through ``GymWrapper`` ([u_mg1, u_mg2]).
 
@@ -40,6 +42,7 @@ from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, 
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
 from phev_marl.envs import make_torchrl_env, multimode_phev_v0
+from phev_marl.train.nets import GroupedMLP
 
 __all__ = ["Learner", "LearnerKeys", "build_env", "build_learner", "env_kwargs"]
 
@@ -144,6 +147,8 @@ class Learner:
         import copy
 
         net = self.actor_net
+        if isinstance(net, GroupedMLP):
+            return net.agent_mlps()
         if isinstance(net, MultiAgentMLP):
             copies = []
             for i in range(net.n_agents):
@@ -204,6 +209,19 @@ class Learner:
     def eps(self) -> float:
         """The current OU noise scale."""
         return float(self.ou.eps)
+
+    def anneal_noise(self, frames: int) -> None:
+        """Set the OU noise scale for ``frames`` collected frames: linear from ``eps_init`` to
+        ``eps_end`` over ``annealing_num_steps`` frames, then constant.
+
+        The closed form of ``OrnsteinUhlenbeckProcessModule.step(frames)``, which loops over the
+        frames in Python (24 ms for a 1536-frame batch, measured; 0.4 s for a batch of 1024 vehicles
+        x 24 steps).
+        """
+        ou = self.ou
+        frac = min(1.0, frames / float(ou.annealing_num_steps))
+        eps = float(ou.eps_init) + (float(ou.eps_end) - float(ou.eps_init)) * frac
+        ou.eps.data.fill_(max(float(ou.eps_end), eps) if ou.eps_end <= ou.eps_init else eps)
 
 
 def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
@@ -303,10 +321,12 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
     n_agents = len(agents)
 
     if system == "multi":
-        actor_net: nn.Module = MultiAgentMLP(
+        # GroupedMLP, not torchrl's MultiAgentMLP: the same layout, one baddbmm per layer instead of a
+        # vmap with parameter swapping on every call (2-3x cheaper updates, phev_marl/train/nets.py).
+        actor_net: nn.Module = GroupedMLP(
             n_agent_inputs=obs_dim, n_agent_outputs=act_dim, n_agents=n_agents, centralized=False,
             share_params=False, depth=int(a.actor_depth), num_cells=int(a.actor_cells), activation_class=act)
-        critic_net: nn.Module = MultiAgentMLP(
+        critic_net: nn.Module = GroupedMLP(
             n_agent_inputs=obs_dim + act_dim, n_agent_outputs=1, n_agents=n_agents,
             centralized=(a.critic == "centralised"), share_params=False, depth=int(a.critic_depth),
             num_cells=int(a.critic_cells), activation_class=act)

@@ -167,13 +167,19 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     return cfg, state
 
 
-def load_controller(run_dir: str | Path, agent: str | None = None) -> PolicyController:
+POLICIES: tuple[str, ...] = ("best", "last")
+"""Which policy of a run: ``best`` (the best-validated one, what the trainer keeps) or ``last``."""
+
+
+def load_controller(run_dir: str | Path, agent: str | None = None, policy: str = "best") -> PolicyController:
     """The deterministic policy of a trained run as a ``simulate`` controller (no exploration noise).
 
     Args:
         run_dir: a ``phev-marl train`` run directory (holds ``config.yaml`` and ``checkpoints/last.pt``).
         agent: ``None`` for the whole learned system; for a multi-agent run ``"mg1"`` or ``"mg2"``
             keeps only that agent's actor (see :class:`PolicyController`).
+        policy: ``"best"`` (default: the best-validated policy, see docs/training.md) or ``"last"``.
+            Runs saved before the best policy was kept have only the last one.
 
     Raises:
         ValueError: naming ``run_dir`` if it does not exist or holds no checkpoint or config.
@@ -188,37 +194,52 @@ def load_controller(run_dir: str | Path, agent: str | None = None) -> PolicyCont
     from phev_marl.train.learners import build_learner
     from omegaconf import OmegaConf
 
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
     cfg, state = _load_run(run_dir)
     cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg)
     learner = build_learner(cfg)
     learner.load_state_dict(state["learner"])
     learner.env.close()
-    return controller_from_learner(learner, agent=agent)
+    best = state.get("best")
+    actor_state = best["actor"] if policy == "best" and best is not None else None
+    return controller_from_learner(learner, agent=agent, actor_state=actor_state)
 
 
-def controller_from_learner(learner: Any, agent: str | None = None) -> PolicyController:
-    """A :class:`PolicyController` over a learner's current (deterministic) actor."""
+def controller_from_learner(learner: Any, agent: str | None = None,
+                            actor_state: dict[str, torch.Tensor] | None = None) -> PolicyController:
+    """A :class:`PolicyController` over a learner's current (deterministic) actor, or over the actor
+    weights ``actor_state`` (a ``state_dict`` of ``learner.actor_net``, e.g. the best-validated one)."""
     low, high = learner.action_bounds
-    return PolicyController(learner.actor_copies(), learner.system, learner.observation_features, low, high,
+    if actor_state is None:
+        nets = learner.actor_copies()
+    else:
+        import copy
+
+        saved = copy.deepcopy(learner.actor_net.state_dict())
+        learner.actor_net.load_state_dict(actor_state)
+        nets = learner.actor_copies()
+        learner.actor_net.load_state_dict(saved)
+    return PolicyController(nets, learner.system, learner.observation_features, low, high,
                             agent=agent, soc_ref=learner.soc_ref)
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,
-                 agent: str | None = None) -> dict[str, dict[str, float]]:
+                 agent: str | None = None, policy: str = "best") -> dict[str, dict[str, float]]:
     """Drive each cycle with a run's deterministic policy; the summary metrics per cycle.
 
     Args:
         run_dir: the run directory.
         cycles: cycle names.
         initial_soc: the initial SoC; the run's ``trainer.eval_initial_soc`` / ``env.initial_soc`` if None.
-        agent: as :func:`load_controller`.
+        agent, policy: as :func:`load_controller`.
     """
     from phev_marl.sim import simulate
     from phev_marl.sim.core import Simulator
     from phev_marl.sim.vehicle import load_vehicle
 
     cfg, _ = _load_run(run_dir)
-    ctrl = load_controller(run_dir, agent=agent)
+    ctrl = load_controller(run_dir, agent=agent, policy=policy)
     soc0 = initial_soc
     if soc0 is None:
         soc0 = cfg.trainer.eval_initial_soc if cfg.trainer.get("eval_initial_soc") is not None else cfg.env.initial_soc

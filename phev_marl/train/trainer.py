@@ -47,6 +47,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from phev_marl.sim import simulate
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.logging import RunLogger, eval_figure, summary_table
 from phev_marl.train.policy import CHECKPOINT_DIR, checkpoint_path, controller_from_learner, summary_of
@@ -58,6 +59,12 @@ SOC_ERROR_LIMIT_PCT = 5.0
 METRICS_FILE = "metrics.json"
 CONFIG_FILE = "config.yaml"
 REPLAY_NAME = "replay.pt"
+SELECTION_RULE = (
+    "the kept policy is the best-validated one: validated before training and every trainer.eval_every "
+    "episodes on trainer.validation_cycles x trainer.validation_socs (the training distribution, never "
+    "the test cycles trainer.eval_cycles); charge-sustaining in every case (SoC error <= 5 %) beats not; "
+    "then the lower mean SoC-corrected fuel; else the smaller worst SoC error (trainer.selection_key)"
+)
 CONVERGENCE_CRITERION = (
     "first episode e such that the moving average (window trainer.convergence_window, ending at each "
     "episode) of the total episode reward stays, from e to the last episode, within "
@@ -105,6 +112,8 @@ class TrainResult:
     convergence_episode: int | None
     eval: dict[str, dict[str, float]]
     eval_start: dict[str, dict[str, float]]
+    eval_last: dict[str, dict[str, float]] = field(default_factory=dict)
+    best_episode: int | None = None
     history: list[EpisodeRecord] = field(default_factory=list)
     system: str = "multi"
     eval_initial_soc: float = 0.28
@@ -113,9 +122,13 @@ class TrainResult:
     def table(self) -> str:
         """The learned system's evaluation, before and after training."""
         label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
-        rows = {f"{label} (start)": self.eval_start, label: self.eval}
+        rows = {f"{label} (start)": self.eval_start}
+        if self.eval_last and self.eval_last is not self.eval:
+            rows[f"{label} (last)"] = self.eval_last
+        rows[label] = self.eval
         return (f"Trained {self.episodes} episodes ({self.frames} frames) in {self.computation_time_s:.0f} s; "
-                f"convergence episode: {self.convergence_episode}\n" + summary_table(rows))
+                f"convergence episode: {self.convergence_episode}; kept the policy of episode {self.best_episode} "
+                f"(best on the validation cases, not on these test cycles)\n" + summary_table(rows))
 
     def baseline_table(self) -> str:
         """The learned system beside the rule-based and DP baselines (``phev_marl.control``), if present."""
@@ -165,6 +178,26 @@ def convergence_episode(rewards: list[float], window: int, band: float) -> int |
     from phev_marl.analysis.convergence import convergence_episode as _ce
 
     return _ce(rewards, window=window, band=band).episode
+
+
+def selection_key(cases: dict[str, dict[str, float]]) -> tuple[int, float, float]:
+    """How the trainer ranks policies on the validation cases (smaller is better).
+
+    A policy that is charge-sustaining in every case (SoC error of eq. 28 at most
+    :data:`SOC_ERROR_LIMIT_PCT`) beats one that is not; among charge-sustaining policies the lower
+    mean SoC-corrected fuel wins; among the others the smaller worst SoC error. Returns ``(0,
+    worst SoC error or 0, mean corrected fuel)`` for a sustaining policy, ``(1, worst SoC error,
+    mean corrected fuel)`` otherwise (the last entry is logged either way).
+
+    Example:
+        >>> selection_key({"a": {"soc_error_pct": 1.0, "fuel_corrected_l_per_100km": 5.0}})
+        (0, 0.0, 5.0)
+    """
+    worst = max(m["soc_error_pct"] for m in cases.values())
+    fuel = float(np.mean([m["fuel_corrected_l_per_100km"] for m in cases.values()]))
+    if worst <= SOC_ERROR_LIMIT_PCT:
+        return (0, 0.0, fuel)
+    return (1, float(worst), fuel)
 
 
 def set_threads(n: int) -> None:
@@ -292,6 +325,8 @@ class Trainer:
         self.eval_history: list[dict[str, Any]] = []
         self.eval_start: dict[str, dict[str, float]] = {}
         self.eval_last: dict[str, dict[str, float]] = {}
+        self.eval_best: dict[str, dict[str, float]] = {}
+        self.best: dict[str, Any] | None = None  # the best-validated policy: episode, score, actor weights
         self._update_credit = 0.0
         self._resumed = False
         if t.resume:
@@ -338,9 +373,15 @@ class Trainer:
             "convergence_episode": conv,
             "convergence_criterion": CONVERGENCE_CRITERION,
             "eval_initial_soc": self.eval_soc,
-            "eval": self.eval_last,
+            # The test cycles (never used to select): the kept (best-validated) policy, the last one
+            # and the untrained one. "eval" is the kept policy's.
+            "eval": self.eval_best or self.eval_last,
+            "eval_last": self.eval_last,
             "eval_start": self.eval_start,
-            "eval_history": self.eval_history,
+            "best_episode": None if self.best is None else self.best["episode"],
+            "best_validation": None if self.best is None else self.best["cases"],
+            "selection_rule": SELECTION_RULE,
+            "validation_history": self.eval_history,
             "history": [h.to_dict() for h in self.history],
         }
 
@@ -362,6 +403,8 @@ class Trainer:
             "eval_history": self.eval_history,
             "eval_start": self.eval_start,
             "eval_last": self.eval_last,
+            "eval_best": self.eval_best,
+            "best": self.best,
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
                     "env": env_rng},
         }
@@ -383,6 +426,8 @@ class Trainer:
         self.eval_history = list(state["eval_history"])
         self.eval_start = dict(state["eval_start"])
         self.eval_last = dict(state["eval_last"])
+        self.eval_best = dict(state.get("eval_best") or {})
+        self.best = state.get("best")
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])
         np.random.set_state(rng["numpy"])
@@ -396,28 +441,55 @@ class Trainer:
 
     # -- evaluation ---------------------------------------------------------------------------------
 
-    def evaluate(self, step: int) -> dict[str, dict[str, float]]:
-        """Drive every evaluation cycle with the deterministic policy; log the metrics and figures."""
-        from phev_marl.sim import simulate
+    def _controller(self, actor_state: dict[str, torch.Tensor] | None = None) -> Any:
+        return controller_from_learner(self.learner, actor_state=actor_state)
 
+    def evaluate(self, step: int, actor_state: dict[str, torch.Tensor] | None = None,
+                 tag: str = "eval") -> dict[str, dict[str, float]]:
+        """Drive every test cycle (``trainer.eval_cycles``) with the deterministic policy (the current
+        actor, or ``actor_state``); log the metrics and figures under ``tag``. Never used to select."""
         t0 = time.perf_counter()
-        ctrl = controller_from_learner(self.learner)
+        ctrl = self._controller(actor_state)
         results: dict[str, dict[str, float]] = {}
         scalars: dict[str, float] = {}
+        figures = self.log.enabled and bool(self.cfg.logger.figures)
         for name in self.cfg.trainer.eval_cycles:
             res = simulate(ctrl, str(name), self.eval_soc, simulator=self.simulator)
             m = summary_of(res.summary)
             results[str(name)] = m
             for k, v in m.items():
-                scalars[f"eval/{name}/{k}"] = v
-            if self.log.enabled and self.cfg.logger.figures:
-                self.log.figure(f"eval/{name}/soc_and_engine", eval_figure(
+                scalars[f"{tag}/{name}/{k}"] = v
+            if figures:
+                self.log.figure(f"{tag}/{name}/soc_and_engine", eval_figure(
                     res.trace, self.vehicle, f"{name}, episode {step}: corrected fuel "
                     f"{m['fuel_corrected_l_per_100km']:.3f} L/100km, end SoC {m['soc_end']:.3f}"), step)
         self.log.scalars(scalars, step)
-        self.eval_history.append({"episode": step, **results})
         self.time_eval_s += time.perf_counter() - t0
         return results
+
+    def validate(self, step: int) -> dict[str, dict[str, float]]:
+        """Score the current deterministic policy on the validation cases (the training distribution:
+        ``trainer.validation_cycles`` x ``trainer.validation_socs``, one batched ``simulate`` call per
+        cycle) and keep it if it beats the best so far (:func:`selection_key`)."""
+        t0 = time.perf_counter()
+        ctrl = self._controller()
+        socs = np.array([float(x) for x in self.cfg.trainer.validation_socs])
+        cases: dict[str, dict[str, float]] = {}
+        for name in self.cfg.trainer.validation_cycles:
+            res = simulate(ctrl, str(name), socs, simulator=self.simulator)
+            for soc0, summ in zip(socs.tolist(), res.summary):
+                cases[f"{name}@{soc0:g}"] = summary_of(summ)
+        key = selection_key(cases)
+        scalars = {f"val/{case}/{k}": v for case, m in cases.items() for k, v in m.items()}
+        scalars["val/fuel_corrected_l_per_100km"] = key[2]
+        scalars["val/soc_error_max_pct"] = max(m["soc_error_pct"] for m in cases.values())
+        self.log.scalars(scalars, step)
+        self.eval_history.append({"episode": step, "score": list(key), **cases})
+        if self.best is None or key < tuple(self.best["score"]):
+            actor = {k: v.detach().clone() for k, v in self.learner.actor_net.state_dict().items()}
+            self.best = {"episode": step, "score": list(key), "actor": actor, "cases": cases}
+        self.time_eval_s += time.perf_counter() - t0
+        return cases
 
     # -- training -----------------------------------------------------------------------------------
 
@@ -512,6 +584,7 @@ class Trainer:
         if not self._resumed:
             self.eval_start = self.evaluate(0)
             self.eval_last = self.eval_start
+            self.validate(0)
             self.computation_time_s = base_time + time.perf_counter() - t_start
             self._write_metrics()
             self.log.flush()
@@ -536,9 +609,9 @@ class Trainer:
                 batch = batch.reshape(n_envs, -1)  # [vehicles, steps]; the pettingzoo backend has one vehicle
                 steps = batch.shape[1]
                 frames_before = self.frames
-                learner.ou.step(n)
                 self.buffer.extend(batch.select(*keys.replay).reshape(-1))
                 self.frames += n
+                learner.anneal_noise(self.frames)
                 if t.update_schedule == "step":
                     if t.updates_per_batch is not None:
                         k = int(t.updates_per_batch)
@@ -574,7 +647,10 @@ class Trainer:
                     final = self.episode >= target
                     self._log_episode(records[0] if len(records) == 1 else _mean_record(records))
                     if final or _crossed(episode_before, self.episode, int(t.eval_every)):
-                        self.eval_last = self.evaluate(self.episode)
+                        self.validate(self.episode)
+                        self.computation_time_s = base_time + time.perf_counter() - t_start
+                    if final:
+                        self._final_evaluation()
                         self.computation_time_s = base_time + time.perf_counter() - t_start
                     self.log.flush()
                     self._write_metrics()
@@ -602,10 +678,17 @@ class Trainer:
         self.log.close()
         return self._result()
 
+    def _final_evaluation(self) -> None:
+        """The test cycles for the last policy and for the kept (best-validated) one."""
+        self.eval_last = self.evaluate(self.episode, tag="eval_last")
+        assert self.best is not None  # validate(0) ran before training
+        self.eval_best = self.evaluate(self.episode, actor_state=self.best["actor"], tag="eval")
+
     def _result(self) -> TrainResult:
         m = self._metrics()
         return TrainResult(run_dir=self.run_dir, episodes=self.episode, frames=self.frames,
                            computation_time_s=self.computation_time_s, convergence_episode=m["convergence_episode"],
-                           eval=self.eval_last, eval_start=self.eval_start, history=list(self.history),
+                           eval=self.eval_best or self.eval_last, eval_start=self.eval_start,
+                           eval_last=self.eval_last, best_episode=m["best_episode"], history=list(self.history),
                            system=str(self.cfg.agent.system), eval_initial_soc=self.eval_soc,
                            vehicle_name=str(self.cfg.vehicle.name))
