@@ -10,12 +10,13 @@ Why it exists (``benchmarks/bench_update.py``; 2-core machine shared with other 
 thread, two agents, 3 x 64 ReLU actor and critic, medians of interleaved rounds in a quiet phase):
 ``MultiAgentMLP`` runs its template network under ``vmap`` with a parameter swap on every call, and
 ``DDPGLoss`` makes five such calls per update plus their backward. A whole two-agent DDPG update
-(replay sample, losses, backward, two Adam steps, soft target update) at batch 64 drops from about
-7.3 ms to about 4.2 ms with ``GroupedMLP`` as a pure drop-in (about 2.7 ms with the other changes the
-benchmark calls ``lean``; plain PyTorch: 1.6 ms); at batch 1024 from about 16 ms to about 10.6 ms
-(lean 8.5 ms, plain 7.0 ms), that is from about 64 k to about 97 k (lean 120 k) sampled transitions
-per second. With identical weights it gives the same outputs as ``MultiAgentMLP`` (checked in
-``tests/test_nets.py``).
+(replay sample, losses, backward, two Adam steps, soft target update) at batch 64 drops from 7.4 ms
+to 4.3 ms with ``GroupedMLP`` as a pure drop-in (2.75 ms with the other changes the benchmark calls
+``lean``; plain PyTorch 1.6 ms); at batch 1024 from 14.9 ms to 10.0 ms (lean 8.0 ms, plain 6.6 ms),
+that is from 69 k to 102 k (lean 128 k) sampled transitions per second; lean reaches 153 k at batch
+4096. The actor forward for one env drops from 570 us to 240 us (76 us with ``TanhModule`` instead
+of ``TanhDelta``). With identical weights it gives the same outputs as ``MultiAgentMLP`` (checked
+in ``tests/test_nets.py``).
 
 The parameters are plain :class:`torch.nn.Parameter` attributes (``weight_0``, ``bias_0``, ...), so
 ``TensorDict.from_module`` / ``to_module`` (what ``DDPGLoss``, ``TD3Loss`` and ``SoftUpdate`` use
