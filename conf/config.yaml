@@ -8,6 +8,7 @@ defaults:
   - agent: iddpg
   - trainer: default
   - logger: tensorboard
+  - preset: null              # a whole-run preset over several groups: pettingzoo (the reference path)
   - experiment: null          # a multirun sweep preset: critic_depth | learning_rate | ou_noise | relevance_ratio
 
 seed: 0                       # seeds torch, numpy and the environment (a non-negative integer)

@@ -49,13 +49,31 @@ def test_defaults_compose_and_validate(hydra_conf) -> None:
     cfg = _compose()
     validate(cfg)
     assert cfg.agent.system == "multi" and cfg.agent.critic == "independent"
-    # Paper Table 2 and the best groups.
-    assert cfg.agent.gamma == 0.99 and cfg.agent.batch_size == 64 and cfg.agent.buffer_size == 100_000
+    # The batched default (docs/training.md); the paper's networks, gamma, noise and R_rel.
+    assert cfg.env.backend == "batched" and cfg.env.num_envs == 64 and cfg.trainer.frames_per_batch % 64 == 0
+    assert cfg.agent.gamma == 0.99 and cfg.agent.batch_size == 1024
     assert cfg.agent.weight_decay == 1e-4 and cfg.agent.actor_depth == 3 and cfg.agent.critic_depth == 3
-    assert (cfg.agent.actor_lr, cfg.agent.critic_lr) == (1e-4, 1e-3)
     assert (cfg.agent.noise.theta, cfg.agent.noise.sigma) == (1e-4, 0.2)
     assert cfg.env.relevance_ratio == 0.2 and cfg.env.initial_soc == 0.28 and cfg.env.cycle == "learning"
     assert list(cfg.trainer.eval_cycles) == ["udds", "wltc"]
+    assert list(cfg.trainer.validation_cycles) == ["learning_fixed"]
+
+
+def test_paper_preset_is_the_papers_setup(hydra_conf) -> None:
+    cfg = _compose(["preset=paper"])
+    validate(cfg)
+    # Paper Table 2, Groups 1.2 / 2.3 / 3.1, state of eq. 18, unshaped reward, one vehicle, DDPG.
+    assert cfg.env.backend == "pettingzoo" and cfg.env.num_envs == 1
+    assert list(cfg.env.observation) == ["t_dem", "soc"] and cfg.env.soc_shaping == 0.0
+    assert cfg.agent.algorithm == "ddpg" and cfg.agent.batch_size == 64 and cfg.agent.buffer_size == 100_000
+    assert (cfg.agent.actor_lr, cfg.agent.critic_lr) == (1e-4, 1e-3)
+    assert (cfg.agent.noise.theta, cfg.agent.noise.sigma) == (1e-4, 0.2)
+
+
+def test_pettingzoo_preset_composes_and_validates(hydra_conf) -> None:
+    cfg = _compose(["preset=pettingzoo"])
+    validate(cfg)
+    assert cfg.env.backend == "pettingzoo" and cfg.trainer.updates_per_batch is None
 
 
 def test_schema_defaults_equal_yaml_defaults(hydra_conf) -> None:

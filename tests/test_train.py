@@ -53,6 +53,8 @@ def tiny_cfg(backend: str = "pettingzoo", **over):
     cfg.logger.figures = False
     cfg.agent.actor_cells = cfg.agent.critic_cells = 16
     cfg.agent.buffer_size = 1000
+    cfg.agent.batch_size = 64
+    cfg.trainer.updates_per_batch = None
     for key, value in over.items():
         OmegaConf.update(cfg, key, value, merge=False)
     validate(cfg)
@@ -98,8 +100,8 @@ def test_multi_agent_critic_inputs() -> None:
     """IDDPG critics see one agent's obs+action; MADDPG critics see both agents'."""
     torch.manual_seed(0)
     for critic, expected in (("independent", 3), ("centralised", 6)):
-        learner = build_learner(tiny_cfg(**{"agent.critic": critic}))
-        w = learner.critic[1].module.weight(0)  # [n_agents, in, out] of the first layer
+        learner = build_learner(tiny_cfg(**{"agent.critic": critic, "env.observation": ["t_dem", "soc"]}))
+        w = learner.critic.module.weight(0)  # [n_agents, in, out] of the first layer
         assert w.shape[1] == expected, critic
         learner.env.close()
 
@@ -112,10 +114,10 @@ def test_actor_copies_match_torchrl_policy() -> None:
     for system in ("multi", "single", "joint"):
         learner = build_learner(tiny_cfg(**{"agent.system": system}))
         ctrl = controller_from_learner(learner)
-        x = torch.rand(7, 2) * 2 - 1
+        x = torch.rand(7, 4) * 2 - 1
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             if system == "multi":
-                td = TensorDict({"agents": TensorDict({"observation": x.unsqueeze(1).expand(7, 2, 2)},
+                td = TensorDict({"agents": TensorDict({"observation": x.unsqueeze(1).expand(7, 2, 4)},
                                                       batch_size=[7, 2])}, batch_size=[7])
                 ref = learner.policy(td)["agents", "action"][..., 0]
             else:

@@ -5,19 +5,20 @@ defaults:
   - _self_
 
 system: multi                 # multi | single | joint
+algorithm: ddpg               # ddpg (the paper) | td3 (twin critics, target smoothing, delayed actor)
 critic: independent           # independent (IDDPG) | centralised (MADDPG)
 actor_depth: 3                # hidden layers of each actor
 actor_cells: 64               # units per hidden layer
 critic_depth: 3               # hidden layers of each critic (paper Groups 1.1-1.6: 2..7)
 critic_cells: 64              # units per hidden layer
 activation: relu              # relu | tanh | elu | leaky_relu
-actor_lr: 1.0e-4              # Adam learning rate of the actors, 1
+actor_lr: 3.0e-4              # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
 critic_lr: 1.0e-3             # Adam learning rate of the critics, 1
 weight_decay: 1.0e-4          # L2 regularisation of both networks (Adam weight_decay), 1
 gamma: 0.99                   # discount factor per 1 s step
 tau: 0.005                    # soft target update rate
-batch_size: 64                # minibatch, transitions
-buffer_size: 100000           # replay buffer capacity, transitions
+batch_size: 1024              # minibatch, transitions (paper: 64)
+buffer_size: 1000000          # replay buffer capacity, transitions (paper: 1e5)
 noise:
   theta: 1.0e-4               # OU mean reversion ("beta" of Table 4), 1/s
   sigma: 0.2                  # OU diffusion, 1/sqrt(s)
@@ -25,4 +26,8 @@ noise:
   mu: 0.0                     # OU mean, 1
   eps_init: 1.0               # noise scale at the start of training, 1
   eps_end: 0.1                # noise scale after annealing_frames, 1
-  annealing_frames: 40000     # frames of linear eps annealing
+  annealing_frames: 500000    # frames of linear eps annealing
+td3:                          # used with algorithm=td3 (Fujimoto et al. 2018)
+  policy_noise: 0.2           # std of the target-action noise, action units
+  noise_clip: 0.5             # the target noise is clipped to +-noise_clip
+  policy_delay: 2             # actor and target updates every k critic updates

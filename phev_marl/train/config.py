@@ -85,7 +85,7 @@ class EnvConfig:
     alpha: float = 0.1  # reward scale of power losses, 1/kW
     beta_low: float = 300.0  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
     soc_ref: Optional[float] = None  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
-    observation: list[str] = field(default_factory=lambda: ["t_dem", "soc"])  # features (eq. 18)
+    observation: list[str] = field(default_factory=lambda: ["t_dem", "soc", "speed", "accel"])  # features; paper: [t_dem, soc]
     reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
     soc_shaping: float = 0.99  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
     backend: str = "batched"  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
@@ -114,7 +114,21 @@ class NoiseConfig:
     mu: float = 0.0  # mean the process reverts to, 1
     eps_init: float = 1.0  # noise scale at the start of training, 1
     eps_end: float = 0.1  # noise scale after annealing_frames, 1
-    annealing_frames: int = 40_000  # frames over which eps goes from eps_init to eps_end
+    annealing_frames: int = 500_000  # frames over which eps goes from eps_init to eps_end
+
+
+@dataclass
+class TD3Config:
+    """TD3's three fixes over DDPG (Fujimoto, van Hoof and Meger, 2018), with ``agent.algorithm=td3``:
+    twin critics (the smaller target Q), target policy smoothing and delayed actor updates."""
+
+    policy_noise: float = 0.2  # std of the Gaussian noise on the target action (action units, [-1, 1] scale)
+    noise_clip: float = 0.5  # the target noise is clipped to +-noise_clip
+    policy_delay: int = 2  # actor and target updates every k critic updates
+
+
+ALGORITHMS: tuple[str, ...] = ("ddpg", "td3")
+"""``ddpg``: TorchRL's ``DDPGLoss`` (the paper); ``td3``: ``TD3Loss`` with twin critics."""
 
 
 @dataclass
@@ -122,35 +136,37 @@ class AgentConfig:
     """The learner: DDPG networks, optimisers, targets, replay and noise (paper Table 2)."""
 
     system: str = "multi"  # multi | single | joint
+    algorithm: str = "ddpg"  # ddpg (the paper) | td3 (twin critics, target smoothing, delayed actor)
     critic: str = "independent"  # multi only: independent (IDDPG, the paper) | centralised (MADDPG)
     actor_depth: int = 3  # hidden layers of each actor MLP
     actor_cells: int = 64  # units per hidden layer of each actor
     critic_depth: int = 3  # hidden layers of each critic MLP (paper Group 1.2 = 3)
     critic_cells: int = 64  # units per hidden layer of each critic
     activation: str = "relu"  # relu | tanh | elu | leaky_relu
-    actor_lr: float = 1e-4  # Adam learning rate of the actors (Group 2.3), 1
+    actor_lr: float = 3e-4  # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
     critic_lr: float = 1e-3  # Adam learning rate of the critics (Group 2.3), 1
     weight_decay: float = 1e-4  # L2 regularisation of both networks (Table 2), 1
     gamma: float = 0.99  # discount factor per 1 s step
     tau: float = 0.005  # soft target update: theta' <- tau*theta + (1-tau)*theta'
-    batch_size: int = 64  # minibatch size, transitions
-    buffer_size: int = 100_000  # replay buffer capacity, transitions
+    batch_size: int = 1024  # minibatch size, transitions (paper: 64)
+    buffer_size: int = 1_000_000  # replay buffer capacity, transitions (paper: 1e5)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    td3: TD3Config = field(default_factory=TD3Config)
 
 
 @dataclass
 class TrainerConfig:
     """The training loop: episodes, update schedule, evaluation, checkpoints."""
 
-    episodes: int = 50  # training episodes (one learning cycle each)
+    episodes: int = 640  # training episodes (one learning cycle each; the batched backend runs env.num_envs at once)
     max_episode_steps: Optional[int] = None  # truncate episodes after this many steps; null = the whole cycle
-    frames_per_batch: int = 24  # env steps collected between two rounds of updates
+    frames_per_batch: int = 1536  # frames (vehicles x steps) collected between two rounds of updates
     update_schedule: str = "step"  # step (updates after every batch) | episode (the paper's outer loop)
     updates_per_frame: float = 0.5  # gradient updates per collected frame, 1 (when updates_per_batch is null)
-    updates_per_batch: Optional[int] = None  # gradient updates per collected batch; null = updates_per_frame
-    learning_starts: int = 1000  # frames collected before the first update
+    updates_per_batch: Optional[int] = 24  # gradient updates per collected batch; null = updates_per_frame
+    learning_starts: int = 5000  # frames collected before the first update
     init_random_frames: int = 0  # frames of uniformly random actions at the start
-    eval_every: int = 5  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
+    eval_every: int = 64  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
     validation_cycles: list[str] = field(default_factory=lambda: ["learning_fixed"])  # selection cycles (training distribution)
     validation_socs: list[float] = field(default_factory=lambda: [0.25, 0.28, 0.3])  # initial SoCs of the validation, 1
     eval_cycles: list[str] = field(default_factory=lambda: ["udds", "wltc"])  # test cycles: before training and at the end
@@ -322,6 +338,10 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     # agent
     system = _choice(cfg, "agent.system", SYSTEMS)
     _choice(cfg, "agent.critic", CRITICS)
+    _choice(cfg, "agent.algorithm", ALGORITHMS)
+    _number(cfg, "agent.td3.policy_noise", low=0.0, high=1.0)
+    _number(cfg, "agent.td3.noise_clip", low=0.0, high=1.0)
+    _integer(cfg, "agent.td3.policy_delay", low=1, high=100)
     if system != "multi" and _get(cfg, "agent.critic") == "centralised":
         raise ConfigError(f"agent.critic=centralised needs agent.system=multi (got agent.system={system}); "
                           "a single-agent critic always sees the whole action.")

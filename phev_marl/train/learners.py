@@ -38,11 +38,11 @@ from torch import nn
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.envs import EnvBase, InitTracker, RewardSum, StepCounter, TransformedEnv
-from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, ProbabilisticActor, TanhDelta
-from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
+from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, TanhModule
+from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
 
 from phev_marl.envs import make_torchrl_env, multimode_phev_v0
-from phev_marl.train.nets import GroupedMLP
+from phev_marl.train.nets import ForeachSoftUpdate, GroupedMLP
 
 __all__ = ["Learner", "LearnerKeys", "build_env", "build_learner", "env_kwargs"]
 
@@ -123,11 +123,11 @@ class Learner:
     system: str
     agents: tuple[str, ...]
     env: EnvBase
-    policy: ProbabilisticActor
+    policy: TensorDictSequential
     exploration: TensorDictSequential
     ou: OrnsteinUhlenbeckProcessModule
     critic: TensorDictSequential
-    loss: DDPGLoss
+    loss: DDPGLoss | TD3Loss
     target_updater: SoftUpdate
     actor_optim: torch.optim.Optimizer
     critic_optim: torch.optim.Optimizer
@@ -135,6 +135,9 @@ class Learner:
     observation_features: tuple[str, ...]
     actor_net: nn.Module
     soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
+    algorithm: str = "ddpg"  # ddpg | td3
+    policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
+    _n_updates: int = 0
 
     def actor_copies(self) -> list[nn.Module]:
         """Plain per-agent copies of the actor MLPs (detached), for fast evaluation.
@@ -165,29 +168,37 @@ class Learner:
         return space.low.clone(), space.high.clone()
 
     def update(self, batch: TensorDictBase) -> tuple[float, float]:
-        """One gradient step of actor and critic on ``batch``, then the soft target update.
+        """One gradient step of the critic(s) and (every ``policy_delay`` updates) the actor on
+        ``batch``, then the soft target update.
 
         Backward runs once on the summed losses before either optimiser steps: stepping the critic
         first would change, in place, tensors the actor loss still needs (an autograd error). The
         actor loss reads the critic through detached parameters, so it puts no gradient on the critic.
+        With TD3 (``agent.algorithm=td3``) the actor and the targets move only every
+        ``agent.td3.policy_delay`` updates (Fujimoto et al. 2018, "delayed policy updates").
 
         Returns:
-            ``(loss_actor, loss_value)`` as floats.
+            ``(loss_actor, loss_value)`` as floats (the last actor loss computed).
         """
         losses = self.loss(batch)
-        total = losses["loss_actor"] + losses["loss_value"]
+        value_key = "loss_qvalue" if self.algorithm == "td3" else "loss_value"
+        self._n_updates += 1
+        actor_step = self._n_updates % self.policy_delay == 0
+        total = losses[value_key] + losses["loss_actor"] if actor_step else losses[value_key]
         self.actor_optim.zero_grad(set_to_none=True)
         self.critic_optim.zero_grad(set_to_none=True)
         total.backward()
-        self.actor_optim.step()
+        if actor_step:
+            self.actor_optim.step()
         self.critic_optim.step()
-        self.target_updater.step()
-        return float(losses["loss_actor"].detach()), float(losses["loss_value"].detach())
+        if actor_step:
+            self.target_updater.step()
+        return float(losses["loss_actor"].detach()), float(losses[value_key].detach())
 
-    def make_replay_buffer(self, size: int, batch_size: int) -> TensorDictReplayBuffer:
-        """A uniform replay buffer of ``size`` transitions on CPU memory."""
-        return TensorDictReplayBuffer(storage=LazyTensorStorage(size), sampler=RandomSampler(),
-                                      batch_size=batch_size)
+    def make_replay_buffer(self, size: int) -> TensorDictReplayBuffer:
+        """A uniform replay buffer of ``size`` transitions on CPU memory. It has no fixed batch size:
+        the trainer draws ``k * batch_size`` transitions at once for a round of k updates."""
+        return TensorDictReplayBuffer(storage=LazyTensorStorage(size), sampler=RandomSampler())
 
     def state_dict(self) -> dict[str, Any]:
         """Networks, targets, optimisers and the noise annealing state."""
@@ -196,6 +207,7 @@ class Learner:
             "actor_optim": self.actor_optim.state_dict(),
             "critic_optim": self.critic_optim.state_dict(),
             "ou": self.ou.state_dict(),
+            "n_updates": self._n_updates,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -204,6 +216,7 @@ class Learner:
         self.actor_optim.load_state_dict(state["actor_optim"])
         self.critic_optim.load_state_dict(state["critic_optim"])
         self.ou.load_state_dict(state["ou"])
+        self._n_updates = int(state.get("n_updates", 0))
 
     @property
     def eps(self) -> float:
@@ -322,7 +335,8 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
 
     if system == "multi":
         # GroupedMLP, not torchrl's MultiAgentMLP: the same layout, one baddbmm per layer instead of a
-        # vmap with parameter swapping on every call (2-3x cheaper updates, phev_marl/train/nets.py).
+        # vmap with parameter swapping on every call (1.5-1.8x cheaper updates, 3x cheaper actor
+        # forward; benchmarks/bench_update.py, phev_marl/train/nets.py).
         actor_net: nn.Module = GroupedMLP(
             n_agent_inputs=obs_dim, n_agent_outputs=act_dim, n_agents=n_agents, centralized=False,
             share_params=False, depth=int(a.actor_depth), num_cells=int(a.actor_cells), activation_class=act)
@@ -332,40 +346,51 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
             num_cells=int(a.critic_cells), activation_class=act)
         value_key: Any = (GROUP, "state_action_value")
         param_key: Any = (GROUP, "param")
-        obs_action_key: Any = (GROUP, "obs_action")
     else:
         actor_net = MLP(in_features=obs_dim, out_features=act_dim, depth=int(a.actor_depth),
                         num_cells=int(a.actor_cells), activation_class=act)
         critic_net = MLP(in_features=obs_dim + act_dim, out_features=1, depth=int(a.critic_depth),
                          num_cells=int(a.critic_cells), activation_class=act)
-        value_key, param_key, obs_action_key = "state_action_value", "param", "obs_action"
+        value_key, param_key = "state_action_value", "param"
 
-    policy = ProbabilisticActor(
-        module=TensorDictModule(actor_net, in_keys=[keys.observation], out_keys=[param_key]),
-        spec=action_spec, in_keys=[param_key], out_keys=[keys.action], distribution_class=TanhDelta,
-        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
-        return_log_prob=False)
+    # The deterministic actor: tanh squashed to the action bounds, low + (high - low) * (tanh + 1) / 2
+    # (TorchRL's TanhModule; TanhDelta's distribution wrapper cost 0.7 ms an update and 3x the
+    # collection forward, benchmarks/bench_update.py).
+    policy = TensorDictSequential(
+        TensorDictModule(actor_net, in_keys=[keys.observation], out_keys=[param_key]),
+        TanhModule(in_keys=[param_key], out_keys=[keys.action], spec=action_spec))
     n = a.noise
     ou = OrnsteinUhlenbeckProcessModule(
         spec=env.full_action_spec_unbatched.clone(), eps_init=float(n.eps_init), eps_end=float(n.eps_end),
         annealing_num_steps=int(n.annealing_frames), theta=float(n.theta), mu=float(n.mu),
         sigma=float(n.sigma), dt=float(n.dt), action_key=keys.action, is_init_key="is_init")
     exploration = TensorDictSequential(policy, ou)
-    critic = TensorDictSequential(
-        TensorDictModule(lambda o, u: torch.cat([o, u], dim=-1), in_keys=[keys.observation, keys.action],
-                         out_keys=[obs_action_key]),
-        TensorDictModule(critic_net, in_keys=[obs_action_key], out_keys=[value_key]),
-    )
-    loss = DDPGLoss(actor_network=policy, value_network=critic, delay_actor=True, delay_value=True,
-                    loss_function="l2")
-    loss.set_keys(state_action_value=value_key, reward=keys.reward, done=keys.done, terminated=keys.terminated)
+    # The critic's nets concatenate [observation, action] themselves (MLP and GroupedMLP take several inputs).
+    critic = TensorDictModule(critic_net, in_keys=[keys.observation, keys.action], out_keys=[value_key])
+    algorithm = str(a.algorithm)
+    if algorithm == "td3":
+        loss: DDPGLoss | TD3Loss = TD3Loss(
+            actor_network=policy, qvalue_network=critic, action_spec=action_spec, num_qvalue_nets=2,
+            policy_noise=float(a.td3.policy_noise), noise_clip=float(a.td3.noise_clip), loss_function="l2",
+            delay_actor=True, delay_qvalue=True)
+        loss.set_keys(state_action_value=value_key, reward=keys.reward, done=keys.done, terminated=keys.terminated,
+                      priority=(GROUP, "td_error") if system == "multi" else "td_error")
+        critic_params = loss.qvalue_network_params
+    else:
+        loss = DDPGLoss(actor_network=policy, value_network=critic, delay_actor=True, delay_value=True,
+                        loss_function="l2")
+        loss.set_keys(state_action_value=value_key, reward=keys.reward, done=keys.done, terminated=keys.terminated)
+        critic_params = loss.value_network_params
     loss.make_value_estimator(ValueEstimators.TD0, gamma=float(a.gamma))
-    target_updater = SoftUpdate(loss, tau=float(a.tau))
+    target_updater = ForeachSoftUpdate(loss, tau=float(a.tau))
+    # fused Adam: one kernel for all parameters (0.4-0.6 ms an update less, benchmarks/bench_update.py).
     actor_optim = torch.optim.Adam(list(loss.actor_network_params.flatten_keys().values()), lr=float(a.actor_lr),
-                                   weight_decay=float(a.weight_decay))
-    critic_optim = torch.optim.Adam(list(loss.value_network_params.flatten_keys().values()), lr=float(a.critic_lr),
-                                    weight_decay=float(a.weight_decay))
+                                   weight_decay=float(a.weight_decay), fused=True)
+    critic_optim = torch.optim.Adam(list(critic_params.flatten_keys().values()), lr=float(a.critic_lr),
+                                    weight_decay=float(a.weight_decay), fused=True)
+    policy_delay = int(a.td3.policy_delay) if algorithm == "td3" else 1
     return Learner(system=system, agents=agents, env=env, policy=policy, exploration=exploration, ou=ou,
                    critic=critic, loss=loss, target_updater=target_updater, actor_optim=actor_optim,
                    critic_optim=critic_optim, keys=keys, observation_features=tuple(cfg.env.observation),
-                   actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref))
+                   actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref),
+                   algorithm=algorithm, policy_delay=policy_delay)

@@ -41,8 +41,9 @@ from typing import Any
 
 import torch
 from torch import nn
+from torchrl.objectives import SoftUpdate
 
-__all__ = ["GroupedMLP"]
+__all__ = ["ForeachSoftUpdate", "GroupedMLP"]
 
 _INPLACE: dict[type[nn.Module], str] = {nn.ReLU: "relu", nn.Tanh: "tanh", nn.ELU: "elu", nn.LeakyReLU: "leaky_relu"}
 """Activation classes whose in-place form is autograd-safe (the backward reads the output)."""
@@ -288,3 +289,25 @@ def _stateful_agent_net(mlp: Any, agent: int) -> nn.Module:
     net = copy.deepcopy(mlp._empty_net)
     mlp.params[agent].detach().clone().to_module(net)
     return net
+
+
+class ForeachSoftUpdate(SoftUpdate):
+    """TorchRL's ``SoftUpdate`` whose ``step`` lerps every target in one ``torch._foreach_lerp_`` call
+    (0.1-0.2 ms an update less than one lerp per parameter, benchmarks/bench_update.py); the same
+    arithmetic: ``target <- target + tau * (source - target)``."""
+
+    def step(self) -> None:
+        """Move every target parameter ``tau`` of the way to its source."""
+        if not self.initialized:
+            raise RuntimeError("ForeachSoftUpdate must be initialised (init_()) before step().")
+        for name in self._target_names:
+            getattr(self.loss_module, name)
+        sources, targets = [], []
+        for key, source in self._sources.items(True, True):
+            key = key if isinstance(key, tuple) else (key,)
+            target = self._targets.get(("target_" + key[0], *key[1:]))
+            if target.requires_grad:
+                raise RuntimeError("the target parameter is part of a graph.")
+            sources.append(source.data)
+            targets.append(target.data)
+        torch._foreach_lerp_(targets, sources, 1.0 - self.eps)

@@ -304,7 +304,7 @@ class Trainer:
         self.simulator = Simulator(self.vehicle)
         self.learner = build_learner(cfg, seed=seed, vehicle=self.vehicle)
         a = cfg.agent
-        self.buffer = self.learner.make_replay_buffer(int(a.buffer_size), int(a.batch_size))
+        self.buffer = self.learner.make_replay_buffer(int(a.buffer_size))
         self.eval_soc = float(t.eval_initial_soc if t.eval_initial_soc is not None else cfg.env.initial_soc)
         # Distance of one training episode, for L/100 km (the learning cycle's phases always add up
         # to the same distance; truncated episodes use the mean distance per step of the cycle).
@@ -548,8 +548,12 @@ class Trainer:
         if n <= 0 or self.frames < int(t.learning_starts) or len(self.buffer) < int(self.cfg.agent.batch_size):
             return 0
         t0 = time.perf_counter()
-        for _ in range(n):
-            losses.append(self.learner.update(self.buffer.sample()))
+        # One draw for the round's n minibatches (uniform with replacement, as n draws; 0.1-0.4 ms an
+        # update less, benchmarks/bench_update.py).
+        b = int(self.cfg.agent.batch_size)
+        big = self.buffer.sample(n * b)
+        for i in range(n):
+            losses.append(self.learner.update(big[i * b:(i + 1) * b]))
         self.time_update_s += time.perf_counter() - t0
         self.updates += n
         return n
