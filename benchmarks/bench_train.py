@@ -1,13 +1,22 @@
-"""Where the training time goes, and the wall time of the default training (a benchmark, not a test).
+"""Training throughput: collection, the update, and the default training's wall time (a benchmark, not a test).
 
-    PYTHONPATH=. python benchmarks/bench_train.py            # component costs (about 1 minute)
-    PYTHONPATH=. python benchmarks/bench_train.py --full     # + the default `phev-marl train` run
+    PYTHONPATH=. python benchmarks/bench_train.py                  # collection + update (about 2 minutes)
+    PYTHONPATH=. python benchmarks/bench_train.py --full           # + the README's main job, `phev-marl train`
+    PYTHONPATH=. python benchmarks/bench_train.py --full --baseline  # + the previous default (preset=pettingzoo)
 
-Prints: the raw PettingZoo env step, the step through TorchRL's PettingZooWrapper (+ transforms),
-the exploration policy forward, collector frames/s (no learning), replay-buffer sampling, one DDPG
-update (batch 64, both agents), one evaluation on UDDS + WLTC, and, with ``--full``, the default
-training's wall time, frames/s and final evaluation. Numbers depend on the machine's load: run it on
-an idle machine and report the machine.
+Prints, each beside the old path measured in the same run (medians over ``--repeats``):
+
+* **collection** with the exploration policy (actor + OU noise, no learning) through TorchRL's
+  ``Collector``: the reference path (one vehicle through ``PettingZooWrapper``) and the batched env
+  at ``num_envs`` 64, 256 and 1024 (target: 300 k frames/s at 1024);
+* **the whole two-agent update** (replay draw + ``DDPGLoss`` + backward + both Adam steps + soft
+  target update, as ``Trainer._do_updates`` runs it) at batch 64 (the old default) and 1024-4096,
+  in sampled transitions per second (target: 150 k/s); ``benchmarks/bench_update.py`` breaks it down;
+* with ``--full``: the default training's wall time, frames, updates and final evaluation (target:
+  120 s), and with ``--baseline`` the previous default run the same way.
+
+Numbers depend on the machine's load: run it on an idle machine and report the machine and the load
+average it prints.
 """
 
 from __future__ import annotations
@@ -15,130 +24,118 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import tempfile
 import time
 
-import numpy as np
 import torch
 
 
-def _per_call(fn, n: int) -> float:
-    fn()
-    t = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return (time.perf_counter() - t) / n
-
-
-def components(system: str) -> None:
+def _cfg(**over):
     from omegaconf import OmegaConf
+
+    from phev_marl.train.config import TrainConfig
+
+    cfg = OmegaConf.structured(TrainConfig)
+    for key, value in over.items():
+        OmegaConf.update(cfg, key, value, merge=False)
+    return cfg
+
+
+def collection(repeats: int) -> None:
     from torchrl.collectors import Collector
 
-    from phev_marl.envs import multimode_phev_v0
-    from phev_marl.sim import simulate
-    from phev_marl.train.config import TrainConfig
     from phev_marl.train.learners import build_learner
-    from phev_marl.train.policy import controller_from_learner
+    from phev_marl.train.trainer import set_threads
 
+    print("== collection: exploration policy (actor + OU), no learning; frames/s (median of repeats)")
+    rows = [("pettingzoo (PettingZooWrapper, 1 vehicle)", dict(**{"env.backend": "pettingzoo", "env.num_envs": 1}),
+             24, 48)]
+    for n in (64, 256, 1024):
+        rows.append((f"batched, num_envs={n}", {"env.num_envs": n}, 24 * n, 4))
+    results = {}
+    for name, over, fpb, batches in rows:
+        set_threads(1)
+        torch.manual_seed(0)
+        learner = build_learner(_cfg(**over))
+        collector = Collector(learner.env, learner.exploration, frames_per_batch=fpb, total_frames=-1)
+        set_threads(1)
+        it = iter(collector)
+        next(it)
+        rates = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            frames = sum(next(it).numel() for _ in range(batches))
+            rates.append(frames / (time.perf_counter() - t))
+        collector.shutdown()
+        results[name] = statistics.median(rates)
+        print(f"  {name:<42} {results[name]:>10.0f} frames/s")
+    base = results[rows[0][0]]
+    for name in list(results)[1:]:
+        print(f"  {name:<42} {results[name] / base:>9.0f}x the pettingzoo path")
+
+
+def updates(repeats: int) -> None:
+    from phev_marl.train.learners import build_learner
+    from phev_marl.train.trainer import set_threads
+
+    print("== the whole two-agent update (replay draw + loss + backward + Adam + soft update), 1 thread")
+    set_threads(1)
     torch.manual_seed(0)
-    cfg = OmegaConf.structured(TrainConfig)
-    cfg.agent.system = system
-    learner = build_learner(cfg)
-    print(f"== {system} (agents: {', '.join(learner.agents)}), torch threads {torch.get_num_threads()}")
-
-    if system == "multi":
-        raw = multimode_phev_v0.parallel_env()
-        raw.reset(seed=0)
-        act = {"mg1": np.array([0.2], np.float32), "mg2": np.array([1.0], np.float32)}
-
-        def raw_step():
-            if not raw.agents:
-                raw.reset()
-            raw.step(act)
-
-        print(f"raw ParallelEnv step            {_per_call(raw_step, 2000) * 1e3:7.3f} ms")
-
-    env = learner.env
-    td = env.rand_action(env.reset())
-
-    def wrapped_step():
-        nonlocal td
-        out = env.step(td)
-        td = env.rand_action(env.step_mdp(out))
-
-    print(f"TorchRL wrapper + transforms    {_per_call(wrapped_step, 1000) * 1e3:7.3f} ms / step")
-    td0 = env.reset()
-    with torch.no_grad():
-        fwd = _per_call(lambda: learner.exploration(td0.clone()), 1000)
-    print(f"exploration policy forward      {fwd * 1e3:7.3f} ms")
-
-    collector = Collector(env, learner.exploration, frames_per_batch=int(cfg.trainer.frames_per_batch), total_frames=-1)
-    t = time.perf_counter()
-    frames = 0
-    batches = []
-    for batch in collector:
-        frames += batch.numel()
-        batches.append(batch.select(*learner.keys.replay).reshape(-1))
-        if frames >= 2256:
-            break
-    dt = time.perf_counter() - t
-    collector.shutdown()
-    print(f"collector (no learning)         {frames / dt:7.0f} frames/s  ({dt / frames * 1e3:.3f} ms / frame)")
-
-    rb = learner.make_replay_buffer(100_000, 64)
-    for b in batches:
-        rb.extend(b)
-    sample = _per_call(rb.sample, 500)
-    print(f"replay sample (batch 64)        {sample * 1e3:7.3f} ms")
-    b = rb.sample()
-    upd = _per_call(lambda: learner.update(b), 300)
-    print(f"DDPG update (batch 64)          {upd * 1e3:7.3f} ms  ({1 / upd:.0f} updates/s)")
-    loss_fwd = _per_call(lambda: learner.loss(b), 300)
-    print(f"  of which DDPGLoss forward     {loss_fwd * 1e3:7.3f} ms")
-
-    ctrl = controller_from_learner(learner)
-    t = time.perf_counter()
-    for cycle in ("udds", "wltc"):
-        simulate(ctrl, cycle, 0.28)
-    print(f"evaluation udds + wltc          {time.perf_counter() - t:7.2f} s")
-    per_frame = dt / frames
-    upf = float(cfg.trainer.updates_per_frame)
-    est = per_frame + upf * (upd + sample)
-    eps = int(cfg.trainer.episodes)
-    print(f"estimate at updates_per_frame={upf:g}: {1 / est:.0f} frames/s; {eps} episodes x 1128 frames "
-          f"= {eps * 1128 * est / 60:.1f} min (+ evaluations)")
-    env.close()
+    learner = build_learner(_cfg(**{"env.num_envs": 256}))
+    data = learner.env.rollout(200, learner.exploration, break_when_any_done=False).reshape(-1)
+    rb = learner.make_replay_buffer(100_000)
+    rb.extend(data.select(*learner.keys.replay))
+    base = None
+    for batch in (64, 1024, 2048, 4096):
+        k = 8  # updates per round, one replay draw per round (as the trainer)
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            big = rb.sample(k * batch)
+            for i in range(k):
+                learner.update(big[i * batch:(i + 1) * batch])
+            times.append((time.perf_counter() - t) / k)
+        ms = statistics.median(times)
+        rate = batch / ms
+        base = base or rate
+        print(f"  batch {batch:>5}: {ms * 1e3:7.2f} ms / update, {rate / 1e3:7.1f} k transitions/s "
+              f"({rate / base:4.1f}x batch 64)")
 
 
-def full(overrides: list[str]) -> None:
+def full(overrides: list[str], label: str) -> None:
     from phev_marl.train.cli import train_main
 
     run_dir = tempfile.mkdtemp(prefix="phev_bench_")
     t = time.perf_counter()
-    rc = train_main([f"hydra.run.dir={run_dir}", "trainer.compare_baselines=false", *overrides])
+    rc = train_main([f"hydra.run.dir={run_dir}", "trainer.progress=false", *overrides])
     wall = time.perf_counter() - t
     metrics = json.load(open(os.path.join(run_dir, "metrics.json")))
-    print(f"== default training: exit {rc}, wall time {wall:.0f} s ({wall / 60:.1f} min), "
-          f"training {metrics['computation_time_s']:.0f} s, {metrics['frames']} frames, "
-          f"{metrics['frames_per_s']:.0f} frames/s, {metrics['updates']} updates; run dir {run_dir}")
+    print(f"== {label}: exit {rc}, wall time {wall:.0f} s ({wall / 60:.1f} min) incl. start-up and the baseline "
+          f"table, training {metrics['computation_time_s']:.0f} s (updates {metrics['time_update_s']:.0f} s, "
+          f"validation/evaluation {metrics['time_eval_s']:.0f} s), {metrics['frames']} frames, "
+          f"{metrics['updates']} updates, kept episode {metrics['best_episode']}; run dir {run_dir}")
     for cycle, m in metrics["eval"].items():
-        s = metrics["eval_start"][cycle]
-        print(f"   {cycle}: corrected fuel {s['fuel_corrected_l_per_100km']:.3f} -> {m['fuel_corrected_l_per_100km']:.3f} "
-              f"L/100km, end SoC {m['soc_end']:.3f} ({m['soc_error_pct']:.1f} % error)")
+        print(f"   {cycle}: corrected fuel {m['fuel_corrected_l_per_100km']:.3f} L/100km, end SoC {m['soc_end']:.3f} "
+              f"({m['soc_error_pct']:.1f} % error)")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--full", action="store_true", help="also run the default training")
-    parser.add_argument("--systems", default="multi", help="comma-separated: multi,single,joint")
+    parser.add_argument("--full", action="store_true", help="also run the default training (the README's main job)")
+    parser.add_argument("--baseline", action="store_true", help="with --full: also the previous default "
+                        "(preset=pettingzoo, about 10 min)")
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for --full")
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
-    for system in args.systems.split(","):
-        components(system)
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, torch {torch.__version__}")
+    collection(args.repeats)
+    updates(args.repeats)
     if args.full:
-        full(args.overrides)
+        full(args.overrides, "default training (phev-marl train)")
+        if args.baseline:
+            full(["preset=pettingzoo", *args.overrides], "previous default (preset=pettingzoo)")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

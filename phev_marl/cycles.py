@@ -373,7 +373,8 @@ def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
     Args:
         name_or_path: A shipped name (case-insensitive, see :func:`available`), ``"learning"`` or
             ``"learning_fixed"`` (the learning cycle with its phases in the paper's order: ``load``
-            is deterministic; the reshuffled one is :func:`learning_cycle`), a path to a CSV file
+            is deterministic; the reshuffled one is :func:`learning_cycle`), a learning cycle with a
+            given phase order such as ``"learning[2,0,3,1]"`` (the names the cycles carry), a path to a CSV file
             (``str`` or ``Path``), or a ``DriveCycle`` (returned as is).
 
     Returns:
@@ -393,6 +394,9 @@ def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
     if isinstance(name_or_path, str):
         if name_or_path.strip().lower() in LEARNING_NAMES:
             return learning_cycle_fixed()
+        order = _learning_order(name_or_path)
+        if order is not None:
+            return learning_cycle_for_order(order)
         canonical = _canonical(name_or_path)
         if canonical is not None:
             return _load_shipped(canonical)
@@ -591,6 +595,18 @@ def learning_cycle(rng: np.random.Generator) -> DriveCycle:
             f"{type(rng).__name__}."
         )
     return _learning(rng.permutation(len(LEARNING_PHASES)))
+
+
+def _learning_order(name: str) -> list[int] | None:
+    """The phase order of a name like ``"learning[2,0,3,1]"``, or None for any other name."""
+    text = name.strip().lower().replace(" ", "")
+    if not (text.startswith("learning[") and text.endswith("]")):
+        return None
+    try:
+        return [int(x) for x in text[len("learning["):-1].split(",")]
+    except ValueError:
+        raise ValueError(f"{name!r}: a learning cycle order is written like 'learning[2,0,3,1]' (a permutation "
+                         f"of 0..{len(LEARNING_PHASES) - 1}).") from None
 
 
 def learning_cycle_for_order(order: Sequence[int]) -> DriveCycle:

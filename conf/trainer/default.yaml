@@ -13,7 +13,7 @@ updates_per_batch: 24         # gradient updates per collected batch; null = fra
 learning_starts: 5000         # frames collected before the first update
 init_random_frames: 0         # frames of uniformly random actions at the start
 eval_every: 64                # validate the deterministic policy every k episodes, keep the best (0: only before and after training)
-validation_cycles: [learning_fixed]   # policy selection: the training distribution, never the test cycles
+validation_cycles: [learning_fixed, "learning[3,2,1,0]", "learning[1,3,0,2]"]   # policy selection: three phase orders of the training cycle, never the test cycles
 validation_socs: [0.25, 0.28, 0.3]    # initial SoCs of the validation cases, 1
 eval_cycles: [udds, wltc]     # test cycles: before training and at the end (best and last policy)
 eval_initial_soc: null        # SoC at the start of each evaluation, 1; null = env.initial_soc

@@ -333,27 +333,25 @@ class BatchedCore:
         NaN or inf raises ValueError naming the action (``names[j]`` for column ``j``) and, for a
         batch, the vehicle; nothing is counted or changed then.
         """
-        if not np.all(np.isfinite(u)):
+        peak = np.abs(u).max()
+        if peak <= 1.0:  # the common case, in one reduction (False for NaN)
+            return u
+        if not math.isfinite(peak):
             i, j = (int(x[0]) for x in np.nonzero(~np.isfinite(u)))
             where = f" (vehicle {i})" if self.n > 1 else ""
             raise ValueError(
                 f"action for {names[j]}{where} is {float(u[i, j])!r}: NaN or inf is not a valid command; actions "
                 "must be finite values in [-1, 1] (check the policy output for NaNs)."
             )
-        outside = (u > 1.0) | (u < -1.0)
-        if outside.any():
-            self.n_clipped += outside.sum(axis=1)
-            return np.clip(u, -1.0, 1.0)
-        return u
+        outside = np.abs(u) > 1.0
+        self.n_clipped += outside.sum(axis=1)
+        return np.clip(u, -1.0, 1.0)
 
     def advance(self, u_mg1: np.ndarray, u_mg2: np.ndarray) -> None:
         """Drive every vehicle's step ``k`` with actions already in [-1, 1] (mapped by :func:`sim_commands`);
         update SoC, fuel and the reward terms. Every vehicle must be inside its episode."""
         k = self.k
-        if self.n == 1:
-            if k[0] >= self.n_steps or not self.started[0]:
-                raise ValueError("advance() called outside an episode; reset the vehicle first.")
-        elif np.any(k >= self.n_steps) or not np.all(self.started):
+        if k.max() >= self.n_steps or not self.started.all():
             raise ValueError("advance() called for a vehicle outside its episode; reset it first.")
         flat = self.variant * self.n_steps + k
         np.take(self.speed_mps, flat, out=self._v)
@@ -377,10 +375,10 @@ class BatchedCore:
         self.prev_u[:, 1] = u_mg2
         self.k += 1
         self.stepped[:] = True
-        ok = np.isfinite(soc) & np.isfinite(p_loss_w)
-        if ok.all():
+        if math.isfinite(soc.sum() + p_loss_w.sum()):  # one test for the common case
             self.soc[:] = soc
         else:  # never in normal operation: the simulator keeps the state finite
+            ok = np.isfinite(soc) & np.isfinite(p_loss_w)
             self.soc[ok] = soc[ok]
             self.failed |= ~ok
 

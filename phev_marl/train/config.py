@@ -167,7 +167,8 @@ class TrainerConfig:
     learning_starts: int = 5000  # frames collected before the first update
     init_random_frames: int = 0  # frames of uniformly random actions at the start
     eval_every: int = 64  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
-    validation_cycles: list[str] = field(default_factory=lambda: ["learning_fixed"])  # selection cycles (training distribution)
+    validation_cycles: list[str] = field(default_factory=lambda: [
+        "learning_fixed", "learning[3,2,1,0]", "learning[1,3,0,2]"])  # selection cycles (training distribution)
     validation_socs: list[float] = field(default_factory=lambda: [0.25, 0.28, 0.3])  # initial SoCs of the validation, 1
     eval_cycles: list[str] = field(default_factory=lambda: ["udds", "wltc"])  # test cycles: before training and at the end
     eval_initial_soc: Optional[float] = None  # SoC at the start of each evaluation, 1; null = env.initial_soc

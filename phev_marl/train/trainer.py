@@ -201,7 +201,7 @@ def selection_key(cases: dict[str, dict[str, float]]) -> tuple[int, float, float
 
 
 def set_threads(n: int) -> None:
-    """Use ``n`` CPU threads for torch and for the simulator's numba kernel.
+    """Use ``n`` CPU threads for torch and for the simulator's numba kernel, and flush denormals.
 
     numba first: launching its OpenMP threading layer resets the OpenMP thread count that torch
     shares (measured: torch went from 1 to 2 threads, and a 2-thread update on a loaded 2-core machine
@@ -209,6 +209,10 @@ def set_threads(n: int) -> None:
     """
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
     torch.set_num_threads(n)
+    # Denormal floats appear in the trained networks (Adam's moments, small weights) and slow every
+    # CPU matmul down: one update of a trained two-agent DDPG at batch 1024 took 157-196 ms, 14-17 ms
+    # with denormals flushed to zero (measured on a checkpoint of the default run).
+    torch.set_flush_denormal(True)
 
 
 def _crossed(before: int, after: int, every: int) -> bool:
