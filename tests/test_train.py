@@ -96,6 +96,36 @@ def test_tiny_training_trains_and_evaluates(tmp_path, system, critic, backend) -
     assert a["fuel_corrected_l_per_100km"] == pytest.approx(metrics["eval"]["udds"]["fuel_corrected_l_per_100km"])
 
 
+@pytest.mark.parametrize("system,critic", [("multi", "independent"), ("multi", "centralised"),
+                                           ("single", "independent"), ("joint", "independent")])
+def test_td3_builds_and_trains_on_every_system(tmp_path, system, critic) -> None:
+    cfg = tiny_cfg("batched", **{"agent.system": system, "agent.critic": critic, "agent.algorithm": "td3",
+                                 "logger.backend": "none", "trainer.episodes": 4})
+    Trainer(cfg, tmp_path / "run").train()
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["updates"] > 0 and metrics["status"] == "done"
+    state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=False)["learner"]
+    q_params = [k for k in state["loss"] if k.startswith("qvalue_network_params")]
+    assert q_params and all(state["loss"][k].shape[0] == 2 for k in q_params), "twin critics"
+    assert state["n_updates"] == metrics["updates"]
+
+
+def test_td3_delays_actor_updates() -> None:
+    torch.manual_seed(0)
+    learner = build_learner(tiny_cfg("batched", **{"agent.algorithm": "td3", "agent.td3.policy_delay": 2}))
+    with torch.no_grad():
+        batch = learner.env.rollout(16, learner.exploration, break_when_any_done=False).reshape(-1)
+    batch = batch.select(*learner.keys.replay)
+    actor = [p.detach().clone() for p in learner.loss.actor_network_params.flatten_keys().values()]
+    learner.update(batch)  # update 1: critics only
+    after1 = [p.detach().clone() for p in learner.loss.actor_network_params.flatten_keys().values()]
+    assert all(torch.equal(a, b) for a, b in zip(actor, after1))
+    learner.update(batch)  # update 2: critics and actor
+    after2 = list(learner.loss.actor_network_params.flatten_keys().values())
+    assert any(not torch.equal(a, b) for a, b in zip(after1, after2))
+    learner.env.close()
+
+
 def test_multi_agent_critic_inputs() -> None:
     """IDDPG critics see one agent's obs+action; MADDPG critics see both agents'."""
     torch.manual_seed(0)

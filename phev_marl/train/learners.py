@@ -374,7 +374,7 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
             policy_noise=float(a.td3.policy_noise), noise_clip=float(a.td3.noise_clip), loss_function="l2",
             delay_actor=True, delay_qvalue=True)
         loss.set_keys(state_action_value=value_key, reward=keys.reward, done=keys.done, terminated=keys.terminated,
-                      priority=(GROUP, "td_error") if system == "multi" else "td_error")
+                      action=keys.action, priority=(GROUP, "td_error") if system == "multi" else "td_error")
         critic_params = loss.qvalue_network_params
     else:
         loss = DDPGLoss(actor_network=policy, value_network=critic, delay_actor=True, delay_value=True,
