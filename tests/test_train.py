@@ -126,6 +126,36 @@ def test_td3_delays_actor_updates() -> None:
     learner.env.close()
 
 
+def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None:
+    """The kept policy is chosen on the validation cases only: replacing every test-cycle result
+    (UDDS, WLTC) with random numbers changes nothing about which policy is kept."""
+    over = {"trainer.episodes": 12, "trainer.eval_every": 4, "logger.backend": "none",
+            "trainer.eval_cycles": ["udds", "wltc"], "trainer.validation_cycles": ["learning_fixed"],
+            "trainer.validation_socs": [0.28]}
+    real = Trainer(tiny_cfg("batched", **over), tmp_path / "real").train()
+    rng = np.random.default_rng(0)
+
+    def stub(self, step, actor_state=None, tag="eval"):
+        return {str(c): {k: float(rng.uniform(0.0, 100.0)) for k in SUMMARY_KEYS} for c in self.cfg.trainer.eval_cycles}
+
+    monkeypatch.setattr(Trainer, "evaluate", stub)
+    stubbed = Trainer(tiny_cfg("batched", **over), tmp_path / "stubbed").train()
+    m_real = json.loads((tmp_path / "real" / "metrics.json").read_text())
+    m_stub = json.loads((tmp_path / "stubbed" / "metrics.json").read_text())
+    assert [v["episode"] for v in m_real["validation_history"]] == [0, 4, 8, 12]
+    assert real.best_episode == stubbed.best_episode == m_real["best_episode"]
+    assert m_real["best_validation"] == m_stub["best_validation"]
+    best = [torch.load(tmp_path / d / "checkpoints" / "last.pt", weights_only=False)["best"]["actor"]
+            for d in ("real", "stubbed")]
+    assert all(torch.equal(best[0][k], best[1][k]) for k in best[0])
+    assert m_real["eval"] != m_stub["eval"]  # the test-cycle numbers did differ
+
+
+def test_validation_rejects_test_cycles() -> None:
+    with pytest.raises(Exception, match="test cycle of Table 8"):
+        tiny_cfg(**{"trainer.validation_cycles": ["wltc"]})
+
+
 def test_multi_agent_critic_inputs() -> None:
     """IDDPG critics see one agent's obs+action; MADDPG critics see both agents'."""
     torch.manual_seed(0)

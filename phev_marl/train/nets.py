@@ -232,7 +232,10 @@ class GroupedMLP(nn.Module):
             k = 0 if self.share_params else agent
             layers: list[nn.Module] = []
             for i, (fan_in, fan_out) in enumerate(self.layer_sizes):
-                lin = nn.Linear(fan_in, fan_out, device=self.weight(i).device, dtype=self.weight(i).dtype)
+                # skip_init: no draw from torch's global generator (evaluating a policy must not
+                # change the training run's random stream; tests/test_train.py checks it).
+                lin = nn.utils.skip_init(nn.Linear, fan_in, fan_out, device=self.weight(i).device,
+                                         dtype=self.weight(i).dtype)
                 with torch.no_grad():
                     lin.weight.copy_(self.weight(i)[k].T)
                     lin.bias.copy_(self.bias(i)[k, 0])
