@@ -1,6 +1,6 @@
 """Simulator throughput: vehicle-steps per second of the batched kernel, and of ``Simulator.step``.
 
-    python benchmarks/bench_sim.py [--repeats 7] [--seconds 0.1]
+    python benchmarks/bench_sim.py [--repeats 7] [--seconds 0.1] [--simulate-repeats 5] [--simulate-only]
 
 Prints the median over repeats for N = 1, 64, 4096, 65536 vehicles and three kinds of commands
 (random, typical, and the ECMS/DP candidate grid; the header line says what each is), and a
@@ -12,6 +12,10 @@ field-major buffer (one contiguous row per field) against the package's vehicle-
 The repeats are interleaved: repeat r of every configuration runs before repeat r + 1 of any, so
 that a burst of load from elsewhere on a shared machine spreads over all rows instead of wiping out
 one (each repeat lasts about ``--seconds``).
+
+Last, whole drives: ``simulate()`` of 4096 vehicles on UDDS with a constant controller, recording every
+field (``record="all"``, 1.6 GiB) against accumulating only the summaries (``record="summary"``),
+medians of ``--simulate-repeats`` interleaved runs, and their ratio (``--simulate-only``: just these).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 
 from phev_marl import cycles
 from phev_marl.control.base import action_grid
-from phev_marl.sim import Simulator, StepOutput
+from phev_marl.sim import ConstantController, Simulator, StepOutput, simulate
 from phev_marl.sim import kernel as K
 
 KINDS = ("random", "typical", "grid")
@@ -77,12 +81,44 @@ def _interleaved_medians(jobs: dict, repeats: int, seconds: float) -> dict:
     return {key: statistics.median(r) for key, r in rates.items()}
 
 
+SIMULATE_N = 4096
+RECORDS = ("all", "summary")
+
+
+def _simulate_rates(sim: Simulator, repeats: int) -> dict[str, list[float]]:
+    """record -> vehicle-steps/s of whole simulate() calls, the records alternating run by run."""
+    udds = cycles.load("udds")
+    soc0 = np.linspace(0.2, 0.8, SIMULATE_N)
+    simulate(ConstantController(), udds, soc0[:K.PARALLEL_THRESHOLD], simulator=sim)  # compile: parallel loop, accumulator
+    rates: dict[str, list[float]] = {rec: [] for rec in RECORDS}
+    for _ in range(repeats):
+        for rec in RECORDS:
+            t0 = time.perf_counter()
+            simulate(ConstantController(), udds, soc0, simulator=sim, record=rec)
+            rates[rec].append(SIMULATE_N * udds.n_steps / (time.perf_counter() - t0))
+    return rates
+
+
+def _print_simulate(rates: dict[str, list[float]]) -> None:
+    med = {rec: statistics.median(r) for rec, r in rates.items()}
+    print(f"\nsimulate(ConstantController(), 'udds', N = {SIMULATE_N}) (veh-steps/s, median of "
+          f"{len(rates['all'])} interleaved runs; all runs in brackets)")
+    for rec in RECORDS:
+        print(f"  record={rec!r:>9}: {med[rec]:>12,.0f}  [{', '.join(f'{r / 1e6:.1f} M' for r in rates[rec])}]")
+    print(f"  ratio summary / all: {med['summary'] / med['all']:.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--seconds", type=float, default=0.1, help="approximate length of one repeat")
+    ap.add_argument("--simulate-repeats", type=int, default=5, help="whole simulate() runs per record mode")
+    ap.add_argument("--simulate-only", action="store_true", help="only the simulate() section")
     args = ap.parse_args()
     sim = Simulator()
+    if args.simulate_only:
+        _print_simulate(_simulate_rates(sim, args.simulate_repeats))
+        return
     rng = np.random.default_rng(0)
     wltc = cycles.load("wltc")
     grid = action_grid(21, 21)
@@ -130,6 +166,7 @@ def main() -> None:
     for kind in ("random", "typical"):
         vm, fm = rate["layout", kind, "vehicle-major"], rate["layout", kind, "field-major"]
         print(f"  {kind:>8}: vehicle-major {vm:,.0f}  field-major {fm:,.0f}  ratio {vm / fm:.2f}")
+    _print_simulate(_simulate_rates(sim, args.simulate_repeats))
 
 
 if __name__ == "__main__":

@@ -435,3 +435,123 @@ def test_bad_step_and_simulate_inputs():
         simulate(ConstantController(), "udds", 0.05, simulator=SIM)
     with pytest.raises(ValueError, match="returned NaN"):
         simulate(lambda obs: (np.full(obs.soc.size, np.nan), np.ones(obs.soc.size)), "udds", 0.3, simulator=SIM)
+
+
+# ------------------------------------------------------------------------------- simulate(record=...)
+class LastStepController:
+    """Reads ``obs.last`` (the previous step's outputs), as ECMS-like controllers may: charges in series
+    after a step in EV, drives on MG2 after any other."""
+
+    def __call__(self, obs):
+        n = obs.soc.size
+        if obs.last is None:
+            return np.zeros(n), np.ones(n)
+        return np.where(obs.last.mode == 0, 0.4, 0.0) * (obs.soc < 0.5), np.ones(n)
+
+
+def _same_summaries(a, b) -> None:
+    """Equal bit for bit: repr round-trips floats exactly and tells 1 from 1.0, 0.0 from -0.0."""
+    a, b = ([a] if isinstance(a, dict) else a), ([b] if isinstance(b, dict) else b)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert {k: repr(v) for k, v in x.items()} == {k: repr(v) for k, v in y.items()}
+
+
+SUMMARY_CONTROLLERS = [ConstantController(), ThermostatController(), RandomController(2), LastStepController()]
+
+
+@pytest.mark.parametrize("controller", SUMMARY_CONTROLLERS, ids=["constant", "thermostat", "random", "last"])
+@pytest.mark.parametrize("soc0", [0.3, np.array([0.3]), np.array([0.16, 0.3, 0.55, 0.84])], ids=["1", "1-array", "4"])
+def test_summary_mode_equals_recording_mode_exactly(controller, soc0):
+    from phev_marl.sim.simulate import summarize
+
+    cyc = cycles.load("udds")
+    full = simulate(controller, cyc, soc0, simulator=SIM)
+    quick = simulate(controller, cyc, soc0, simulator=SIM, record="summary")
+    assert quick.trace == {} and quick.single == full.single and quick.n_vehicles == full.n_vehicles
+    _same_summaries(quick.summary, full.summary)
+    socs = np.atleast_1d(soc0)
+    _same_summaries(summarize(full.trace, socs, full.distance_km, VEH, VEH.dt_s), quick.summary)
+
+
+def test_summary_mode_equals_recording_mode_on_the_parallel_kernel():
+    cyc = cycles.load("wltc").segment(0, 300)
+    soc0 = np.linspace(0.16, 0.84, K.PARALLEL_THRESHOLD + 3)
+    for controller in (RandomController(3), LastStepController()):
+        full = simulate(controller, cyc, soc0, simulator=SIM)
+        _same_summaries(simulate(controller, cyc, soc0, simulator=SIM, record="summary").summary, full.summary)
+
+
+def test_summary_is_the_step_order_sum_of_the_trace():
+    """The accumulated summary against its definitions (docs/metrics.md) evaluated on the trace."""
+    from phev_marl.sim.simulate import energy_residual_w, sequential_sum
+
+    soc0 = np.array([0.2, 0.3, 0.6])
+    res = simulate(RandomController(4), "us06", soc0, simulator=SIM, record="summary")
+    tr = simulate(RandomController(4), "us06", soc0, simulator=SIM).trace
+    dt = VEH.dt_s
+    mode, flags = tr["mode"], tr["clamp_flags"].astype(np.int64)
+    on = mode >= 1
+    resid = energy_residual_w(tr)
+    for i, s in enumerate(res.summary):
+        assert s["fuel_g"] == sequential_sum(tr["fuel_rate_g_per_s"][:, i] * dt)
+        assert s["loss_total_j"] == sequential_sum(tr["p_loss_w"][:, i] * dt)
+        assert s["energy_residual_j"] == sequential_sum(resid[:, i]) * dt
+        assert s["energy_residual_max_w"] == np.max(np.abs(resid[:, i]))
+        assert s["shortfall_energy_j"] == sequential_sum(np.maximum(tr["p_dem_w"][:, i] - tr["p_wheel_w"][:, i], 0) * dt)
+        assert s["soc_end"] == tr["soc"][-1, i]
+        assert s["engine_starts"] == on[0, i] + np.sum(on[1:, i] & ~on[:-1, i])
+        for name, m in zip(("ev", "series", "parallel"), range(3)):
+            assert s[f"mode_share_{name}"] == np.mean(mode[:, i] == m)
+        assert s["clamp_count"] == np.count_nonzero(flags[:, i] & ~K.B_MAP)
+        for bit_name, bit in K.CLAMP_BITS.items():
+            assert s[f"clamp_{bit_name}"] == np.count_nonzero(flags[:, i] & bit)
+        assert s["map_range_count"] == s["clamp_map_range"]
+        assert s["shortfall_steps"] == np.count_nonzero(tr["shortfall_nm"][:, i] > 1e-6)
+
+
+def test_record_a_subset_of_fields():
+    soc0 = np.array([0.25, 0.5])
+    full = simulate(RandomController(5), "udds", soc0, simulator=SIM)
+    names = ["fuel_rate_g_per_s", "u_mg2", "soc", "fuel_rate_g_per_s", "soc_start"]
+    part = simulate(RandomController(5), "udds", soc0, simulator=SIM, record=names)
+    assert list(part.trace) == ["fuel_rate_g_per_s", "u_mg2", "soc", "soc_start"]
+    for name in part.trace:
+        assert np.array_equal(part.trace[name], full.trace[name]), name
+    _same_summaries(part.summary, full.summary)
+    one = simulate(ThermostatController(), "udds", 0.3, simulator=SIM, record=("mode",))
+    assert list(one.trace) == ["mode"] and one.trace["mode"].shape == (cycles.load("udds").n_steps,)
+    assert simulate(ThermostatController(), "udds", 0.3, simulator=SIM, record=[]).trace == {}
+
+
+@pytest.mark.parametrize("record, match", [
+    ("everything", "record must be 'all', 'summary' or a sequence of names"),
+    ("soc", "record must be 'all', 'summary'.*got 'soc'"),
+    (["soc", "speed_kmh"], r"record must be .*unknown names \['speed_kmh'\]. Valid names: t_dem_nm"),
+    (3, "record must be 'all', 'summary'.*got a int"),
+    (None, "record must be 'all', 'summary'"),
+])
+def test_bad_record_values_name_the_parameter_and_the_choices(record, match):
+    with pytest.raises(ValueError, match=match):
+        simulate(ConstantController(), "udds", 0.3, simulator=SIM, record=record)
+
+
+def test_summary_mode_stores_nothing_per_step():
+    import tracemalloc
+
+    udds, n = cycles.load("udds"), 512
+    peaks = []
+    for cyc in (udds.segment(0, 100), udds):
+        simulate(ConstantController(), cyc, np.full(n, 0.3), simulator=SIM, record="summary")  # compiled
+        tracemalloc.start()
+        simulate(ConstantController(), cyc, np.full(n, 0.3), simulator=SIM, record="summary")
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    extra_steps = udds.n_steps - 100
+    # The longer cycle's own arrays grow with its length; a quarter of one (T, N) field would not fit.
+    assert peaks[1] - peaks[0] < extra_steps * n * 8 / 4, peaks
+
+
+def test_bad_command_shapes_name_the_controller():
+    with pytest.raises(ValueError, match=r"returned u_mg1 of shape \(3,\) at step 0; expected \(2,\)"):
+        simulate(lambda obs: (np.zeros(3), np.ones(2)), "udds", np.array([0.3, 0.4]), simulator=SIM, record="summary")

@@ -4,22 +4,30 @@ A controller is any callable ``controller(obs) -> (u_mg1, u_mg2)`` where ``obs``
 :class:`ControllerInput` (arrays of shape (N,)) and the two commands are arrays of shape (N,) in
 [-1, 1]. An optional ``controller.reset(n_vehicles, cycle, vehicle)`` is called before the first step.
 
+:func:`simulate` records every output of every step unless asked for less (``record="summary"``:
+only the summaries, accumulated step by step by :class:`SummaryAccumulator`, the same floats).
+
 Example:
     >>> from phev_marl.sim import simulate, ThermostatController
     >>> res = simulate(ThermostatController(), "udds", initial_soc=0.3)
     >>> sorted(k for k in res.summary if k.startswith("fuel"))[:2]
-    ['fuel_corrected_l_per_100km', 'fuel_g']
+    ['fuel_corrected_g', 'fuel_corrected_l_per_100km']
+    >>> simulate(ThermostatController(), "udds", 0.3, record="summary").summary == res.summary
+    True
 """
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+from numba import njit, vectorize
 
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator, StepOutput
+from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km
 from phev_marl.sim.params import Vehicle
 
 Controller = Callable[["ControllerInput"], tuple[np.ndarray, np.ndarray]]
@@ -53,8 +61,10 @@ class SimResult:
 
     Attributes:
         trace: field name -> array (T, N) (or (T,) for a single vehicle) of every kernel output,
-            plus ``u_mg1`` / ``u_mg2`` (the commands as given) and ``soc_start`` (SoC before each step).
-        summary: a dict for a single vehicle, a list of dicts for a batch (see :func:`summarize`).
+            plus ``u_mg1`` / ``u_mg2`` (the commands as given) and ``soc_start`` (SoC before each step);
+            only the names asked for with ``simulate(record=[...])``, and empty with ``record="summary"``.
+        summary: a dict for a single vehicle, a list of dicts for a batch (see :func:`summarize`); the
+            same whatever ``record`` was.
         time_s: start time of each step, shape (T,).
     """
 
@@ -112,65 +122,222 @@ class ThermostatController:
         return self._u1, self._u2
 
 
-def energy_residual_w(fields: dict[str, np.ndarray]) -> np.ndarray:
+def _step_residual_w(p_fuel_w, p_batt_internal_w, p_wheel_w, loss_eng_w, loss_mg1_w, loss_mg2_w, loss_batt_w,
+                     p_brake_w, p_aux_w):
+    """One step's energy balance [W]: the sources minus the sinks, each summed in the order of the tuples."""
+    return (p_fuel_w + p_batt_internal_w) - (p_wheel_w + loss_eng_w + loss_mg1_w + loss_mg2_w + loss_batt_w
+                                             + p_brake_w + p_aux_w)
+
+
+assert tuple(inspect.signature(_step_residual_w).parameters) == ENERGY_SOURCES + ENERGY_SINKS
+# One formula, compiled twice: inlined into the summary's accumulation loop, and as a ufunc over traces.
+_residual_one = njit(inline="always")(_step_residual_w)  # cached as part of _accumulate
+_residual_ufunc = vectorize(cache=True)(_step_residual_w)
+
+
+def energy_residual_w(fields: Mapping[str, np.ndarray]) -> np.ndarray:
     """Per-step energy balance: fuel + battery internal power - (wheel + every loss + brake + aux)."""
-    src = sum(fields[k] for k in ENERGY_SOURCES)
-    return src - sum(fields[k] for k in ENERGY_SINKS)
+    return _residual_ufunc(*(fields[k] for k in ENERGY_SOURCES + ENERGY_SINKS))
 
 
 def sequential_sum(x: np.ndarray) -> np.ndarray:
-    """Sum over steps (axis 0) in step order: the same float result for a batch, a single run or an env
-    that accumulates ``total += value`` every step (numpy's pairwise ``sum`` would differ by round-off)."""
+    """Sum over steps (axis 0) in step order: the same float as a running ``total += value`` over the
+    steps (what :class:`SummaryAccumulator` does; numpy's pairwise ``sum`` would differ by round-off)."""
     return np.cumsum(x, axis=0)[-1]
 
 
-def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km: float, vehicle: Vehicle,
-              dt_s: float) -> list[dict[str, float]]:
-    """Summaries per vehicle from a trace of (T, N) arrays. Definitions: docs/metrics.md."""
-    from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km
+# The kernel outputs the summary reads (the rest of a step's buffer is ignored).
+SUMMARY_FIELDS: tuple[str, ...] = ("fuel_rate_g_per_s", "soc", "clamp_flags", "mode", "shortfall_nm", "p_dem_w",
+                                   "p_loss_w") + ENERGY_SOURCES + ENERGY_SINKS
+# Running totals per vehicle: columns of SummaryAccumulator.sums (float) and .counts (int).
+_SUM_FUEL_G, _SUM_RESIDUAL_W, _SUM_SHORTFALL_J, _SUM_LOSS_J = range(4)
+_CNT_CLAMP, _CNT_SHORTFALL, _CNT_STARTS, _CNT_MODE, _CNT_BIT = 0, 1, 2, 3, 6  # modes 3-5, clamp bits 6-14
+_N_BITS = len(_k.CLAMP_BITS)
+_CNT_MAP = _CNT_BIT + _k.B_MAP.bit_length() - 1  # the map_range bit's count
+assert tuple(_k.CLAMP_BITS.values()) == tuple(1 << j for j in range(_N_BITS)), "bit j of clamp_flags is 1 << j"
+_NOT_MAP = ~_k.B_MAP
+_SHORTFALL_TOL_NM = 1e-6  # docs/metrics.md, shortfall_steps
 
-    fuel_g = sequential_sum(trace["fuel_rate_g_per_s"] * dt_s)
-    soc_end = trace["soc"][-1]
-    resid = energy_residual_w(trace)
-    flags = trace["clamp_flags"].astype(np.int64)
-    mode = trace["mode"]
-    on = mode >= 1
-    starts = on[0].astype(np.int64) + np.sum(on[1:] & ~on[:-1], axis=0)
-    out = []
-    eta = vehicle.charge_equivalent_efficiency
-    for i in range(soc_end.size):
-        corr = corrected_fuel_g(fuel_g[i], initial_soc[i], soc_end[i], vehicle, eta)
-        s = {
-            "fuel_g": float(fuel_g[i]),
-            "distance_km": float(distance_km),
-            "fuel_l_per_100km": fuel_l_per_100km(fuel_g[i], distance_km, vehicle),
-            "fuel_corrected_g": float(corr),
-            "fuel_corrected_l_per_100km": fuel_l_per_100km(corr, distance_km, vehicle),
-            "soc_initial": float(initial_soc[i]),
-            "soc_end": float(soc_end[i]),
-            "soc_error_pct": float(abs(soc_end[i] - initial_soc[i]) / initial_soc[i] * 100.0),
-            "energy_residual_j": float(sequential_sum(resid[:, i]) * dt_s),
-            "energy_residual_max_w": float(np.max(np.abs(resid[:, i]))),
-            "clamp_count": int(np.count_nonzero(flags[:, i] & ~_k.B_MAP)),
-            "map_range_count": int(np.count_nonzero(flags[:, i] & _k.B_MAP)),
-            "shortfall_steps": int(np.count_nonzero(trace["shortfall_nm"][:, i] > 1e-6)),
-            "shortfall_energy_j": float(sequential_sum(np.maximum(trace["p_dem_w"][:, i] - trace["p_wheel_w"][:, i],
-                                                                  0.0) * dt_s)),
-            "engine_starts": int(starts[i]),
-            "mode_share_ev": float(np.mean(mode[:, i] == _k.MODE_EV)),
-            "mode_share_series": float(np.mean(mode[:, i] == _k.MODE_SERIES)),
-            "mode_share_parallel": float(np.mean(mode[:, i] == _k.MODE_PARALLEL)),
-            "loss_total_j": float(sequential_sum(trace["p_loss_w"][:, i] * dt_s)),
-            "charge_equivalent_efficiency": float(eta),
-        }
-        for bit_name, bit in _k.CLAMP_BITS.items():
-            s[f"clamp_{bit_name}"] = int(np.count_nonzero(flags[:, i] & bit))
-        out.append(s)
-    return out
+
+@njit(cache=True)
+def _accumulate(dt_s, b, sums, peak, counts, engine_on, soc_end):
+    """Add one step, the kernel's output buffer ``b`` of shape (N_FIELDS, N), to the totals of N vehicles.
+
+    Sums start at -0.0, so that the first step's addition returns its value unchanged (a ``cumsum``'s
+    first element); every later one is ``total = total + x``, the float :func:`sequential_sum` gives.
+    Reading ``b`` whole is faster than 16 strided rows (22 against 35 us a step at N = 4096).
+    """
+    for i in range(b.shape[1]):
+        sums[i, _SUM_FUEL_G] += b[_k.F_FUEL_RATE_G_PER_S, i] * dt_s
+        r = _residual_one(b[_k.F_P_FUEL_W, i], b[_k.F_P_BATT_INTERNAL_W, i], b[_k.F_P_WHEEL_W, i],
+                          b[_k.F_LOSS_ENG_W, i], b[_k.F_LOSS_MG1_W, i], b[_k.F_LOSS_MG2_W, i],
+                          b[_k.F_LOSS_BATT_W, i], b[_k.F_P_BRAKE_W, i], b[_k.F_P_AUX_W, i])
+        sums[i, _SUM_RESIDUAL_W] += r
+        r = abs(r)
+        if r > peak[i] or r != r:  # as np.max: NaN wins
+            peak[i] = r
+        gap = b[_k.F_P_DEM_W, i] - b[_k.F_P_WHEEL_W, i]
+        if not (gap >= 0.0 or gap != gap):  # as np.maximum(gap, 0.0)
+            gap = 0.0
+        sums[i, _SUM_SHORTFALL_J] += gap * dt_s
+        sums[i, _SUM_LOSS_J] += b[_k.F_P_LOSS_W, i] * dt_s
+        f = np.int64(b[_k.F_CLAMP_FLAGS, i])
+        if f:  # most steps clamp nothing
+            if f & _NOT_MAP:
+                counts[i, _CNT_CLAMP] += 1
+            for j in range(_N_BITS):
+                counts[i, _CNT_BIT + j] += (f >> j) & 1
+        if b[_k.F_SHORTFALL_NM, i] > _SHORTFALL_TOL_NM:
+            counts[i, _CNT_SHORTFALL] += 1
+        m = b[_k.F_MODE, i]
+        on = m >= _k.MODE_SERIES
+        if on and not engine_on[i]:
+            counts[i, _CNT_STARTS] += 1
+        engine_on[i] = on
+        if m == _k.MODE_EV:
+            counts[i, _CNT_MODE + _k.MODE_EV] += 1
+        elif m == _k.MODE_SERIES:
+            counts[i, _CNT_MODE + _k.MODE_SERIES] += 1
+        elif m == _k.MODE_PARALLEL:
+            counts[i, _CNT_MODE + _k.MODE_PARALLEL] += 1
+        soc_end[i] = b[_k.F_SOC, i]
+
+
+class SummaryAccumulator:
+    """The summaries of N vehicles, accumulated one step at a time (definitions: docs/metrics.md).
+
+    :func:`simulate` feeds it every step's output buffer, whatever it records; :func:`summarize`
+    feeds it a recorded trace step by step. Both give the same floats, bit for bit, as a ``cumsum``
+    over the trace would. Nothing is allocated per step.
+
+    Args:
+        n: number of vehicles.
+        dt_s: step length [s].
+
+    Example:
+        >>> from phev_marl.sim import Simulator, load_vehicle
+        >>> from phev_marl.sim.simulate import SummaryAccumulator
+        >>> sim = Simulator()
+        >>> acc = SummaryAccumulator(1, sim.vehicle.dt_s)
+        >>> out = sim.step(10.0, 0.5, [0.0], [1.0], [0.3])
+        >>> acc.add_step(out.buffer); acc.add_step(out.buffer)
+        >>> acc.summaries([0.3], 0.02, sim.vehicle)[0]["mode_share_ev"]
+        1.0
+    """
+
+    def __init__(self, n: int, dt_s: float) -> None:
+        self.n, self.dt_s, self.steps = int(n), float(dt_s), 0
+        self.sums = np.full((self.n, 4), -0.0)
+        self.peak = np.full(self.n, -np.inf)  # max |energy residual| [W]
+        self.counts = np.zeros((self.n, _CNT_BIT + _N_BITS), dtype=np.int64)
+        self.engine_on = np.zeros(self.n, dtype=np.bool_)
+        self.soc_end = np.full(self.n, np.nan)
+
+    def add_step(self, buffer: np.ndarray) -> None:
+        """Add the next step: a kernel output buffer of shape (N_FIELDS, N) (``StepOutput.buffer``)."""
+        if buffer.shape != (_k.N_FIELDS, self.n) or buffer.dtype != np.float64:
+            raise ValueError(f"buffer must be a float64 array of shape ({_k.N_FIELDS}, {self.n}), "
+                             f"got {buffer.dtype} {buffer.shape}.")
+        _accumulate(self.dt_s, buffer, self.sums, self.peak, self.counts, self.engine_on, self.soc_end)
+        self.steps += 1
+
+    def add(self, trace: Mapping[str, np.ndarray]) -> None:
+        """Add the steps of a trace: (at least) :data:`SUMMARY_FIELDS` -> arrays of shape (T, N), or (T,)
+        when N = 1, in step order."""
+        rows = {}
+        for name in SUMMARY_FIELDS:
+            a = np.asarray(trace[name], dtype=np.float64)
+            rows[name] = a.reshape(-1, 1) if a.ndim == 1 and self.n == 1 else a
+            if rows[name].shape != (rows[SUMMARY_FIELDS[0]].shape[0], self.n):
+                raise ValueError(f"trace[{name!r}] has shape {a.shape}; expected (T, {self.n}), T steps of "
+                                 f"{self.n} vehicles, with the T of {SUMMARY_FIELDS[0]!r}.")
+        step = _k.output_buffer(self.n)
+        for k in range(rows[SUMMARY_FIELDS[0]].shape[0]):
+            for name, a in rows.items():
+                step[_k.FIELD_INDEX[name]] = a[k]
+            self.add_step(step)
+
+    def summaries(self, initial_soc, distance_km: float, vehicle: Vehicle) -> list[dict[str, float]]:
+        """One dict per vehicle (docs/metrics.md), from the steps added so far."""
+        if self.steps == 0:
+            raise ValueError("no steps were added; the summary of an empty drive is undefined.")
+        soc0 = np.asarray(initial_soc, dtype=np.float64).reshape(-1).tolist()
+        if len(soc0) != self.n:
+            raise ValueError(f"initial_soc has {len(soc0)} values, expected {self.n} (one per vehicle).")
+        eta = vehicle.charge_equivalent_efficiency
+        dt_s, steps = self.dt_s, self.steps
+        fuel, resid, short, loss = (self.sums[:, j].tolist() for j in range(4))
+        peak, soc_end = self.peak.tolist(), self.soc_end.tolist()
+        bits = tuple(enumerate(_k.CLAMP_BITS, start=_CNT_BIT))
+        out = []
+        for i, c in enumerate(self.counts.tolist()):
+            fuel_g, soc_i, soc_e = fuel[i], soc0[i], soc_end[i]
+            corr = corrected_fuel_g(fuel_g, soc_i, soc_e, vehicle, eta)
+            s = {
+                "fuel_g": fuel_g,
+                "distance_km": float(distance_km),
+                "fuel_l_per_100km": fuel_l_per_100km(fuel_g, distance_km, vehicle),
+                "fuel_corrected_g": corr,
+                "fuel_corrected_l_per_100km": fuel_l_per_100km(corr, distance_km, vehicle),
+                "soc_initial": soc_i,
+                "soc_end": soc_e,
+                "soc_error_pct": abs(soc_e - soc_i) / soc_i * 100.0,
+                "energy_residual_j": resid[i] * dt_s,
+                "energy_residual_max_w": peak[i],
+                "clamp_count": c[_CNT_CLAMP],
+                "map_range_count": c[_CNT_MAP],
+                "shortfall_steps": c[_CNT_SHORTFALL],
+                "shortfall_energy_j": short[i],
+                "engine_starts": c[_CNT_STARTS],
+                "mode_share_ev": c[_CNT_MODE + _k.MODE_EV] / steps,  # = np.mean(mode == EV): count / T
+                "mode_share_series": c[_CNT_MODE + _k.MODE_SERIES] / steps,
+                "mode_share_parallel": c[_CNT_MODE + _k.MODE_PARALLEL] / steps,
+                "loss_total_j": loss[i],
+                "charge_equivalent_efficiency": float(eta),
+            }
+            for col, bit_name in bits:
+                s[f"clamp_{bit_name}"] = c[col]
+            out.append(s)
+        return out
+
+
+def summarize(trace: Mapping[str, np.ndarray], initial_soc: np.ndarray, distance_km: float, vehicle: Vehicle,
+              dt_s: float) -> list[dict[str, float]]:
+    """Summaries per vehicle from a trace of (T, N) arrays ((T,) for one vehicle); docs/metrics.md.
+
+    The same :class:`SummaryAccumulator` as :func:`simulate` uses, fed the trace step by step.
+    """
+    n = np.size(initial_soc)
+    acc = SummaryAccumulator(n, dt_s)
+    acc.add(trace)
+    return acc.summaries(initial_soc, distance_km, vehicle)
+
+
+# Trace names besides the kernel's FIELDS: the commands as given, and the SoC before each step.
+_EXTRA_TRACES = ("u_mg1", "u_mg2", "soc_start")
+
+
+def _recorded_names(record) -> tuple[str, ...]:
+    """The trace names that ``record`` asks for (see :func:`simulate`); a ValueError lists the choices."""
+    valid = _k.FIELDS + _EXTRA_TRACES
+    choices = ("record must be 'all', 'summary' or a sequence of names from phev_marl.sim.FIELDS and "
+               f"{', '.join(map(repr, _EXTRA_TRACES))}")
+    if isinstance(record, str):
+        if record == "all":
+            return valid
+        if record == "summary":
+            return ()
+        raise ValueError(f"{choices}; got {record!r}.")
+    if not isinstance(record, Sequence):
+        raise ValueError(f"{choices}; got a {type(record).__name__}.")
+    bad = [name for name in record if name not in valid]
+    if bad:
+        raise ValueError(f"{choices}; got unknown names {bad}. Valid names: {', '.join(valid)}.")
+    return tuple(dict.fromkeys(record))  # without repeats, in the order given
 
 
 def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None = None,
-             simulator: Simulator | None = None) -> SimResult:
+             simulator: Simulator | None = None, record: str | Sequence[str] = "all") -> SimResult:
     """Drive ``cycle`` with ``controller`` from ``initial_soc`` (a float, or an array of N vehicles).
 
     Args:
@@ -179,9 +346,15 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
         initial_soc: float (one vehicle; the summary is a dict) or array of N values (a list of dicts).
         vehicle: the vehicle; the reference car if None (ignored when ``simulator`` is given).
         simulator: reuse a built :class:`Simulator` (avoids rebuilding the kernel parameters).
+        record: what the trace keeps. ``"all"``: every kernel field and ``u_mg1``, ``u_mg2``,
+            ``soc_start`` (35 + 3 floats a vehicle-step: 1.6 GiB for 4096 vehicles on UDDS).
+            ``"summary"``: nothing (an empty ``trace``), only the summaries, accumulated every step
+            (several times faster: docs/model.md, "Performance"). A sequence of those names: only
+            those. The summaries are the same floats, bit for bit, whatever is recorded.
     """
     from phev_marl import cycles as _cycles
 
+    names = _recorded_names(record)
     cyc = _cycles.load(cycle)
     sim = simulator if simulator is not None else Simulator(vehicle)
     veh = sim.vehicle
@@ -201,45 +374,68 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
     n = soc0.size
     steps = cyc.n_steps
     t_dem, p_dem = sim.wheel_demand(cyc.step_speed_mps, cyc.accel_mps2)
-    trace_buf = np.empty((steps, n, _k.N_FIELDS))  # the output buffer's memory order: a plain copy per step
-    u1_log = np.empty((steps, n))
-    u2_log = np.empty((steps, n))
-    soc_log = np.empty((steps, n))
+    # Everything the loop touches is built here: it allocates no array data.
+    every_field = names[:_k.N_FIELDS] == _k.FIELDS
+    if every_field:  # the output buffer's memory order: one plain copy per step
+        trace_buf = np.empty((steps, n, _k.N_FIELDS))
+        logs = {name: trace_buf[:, :, j] for j, name in enumerate(_k.FIELDS)}
+    else:
+        logs = {name: np.empty((steps, n)) for name in names if name in _k.FIELD_INDEX}
+    copied = [(logs[name], _k.FIELD_INDEX[name]) for name in logs] if not every_field else []
+    for name in _EXTRA_TRACES:
+        if name in names:
+            logs[name] = np.empty((steps, n))
+    u1_log, u2_log, soc_log = (logs.get(name) for name in _EXTRA_TRACES)
+    u1_now, u2_now = np.empty(n), np.empty(n)
     soc = soc0.copy()
     out = StepOutput(n)
+    acc = SummaryAccumulator(n, veh.dt_s)
     v_k = np.empty(1)
     a_k = np.empty(1)
+    time_s, speed, accel = cyc.time_s.tolist(), cyc.step_speed_mps.tolist(), cyc.accel_mps2.tolist()
+    t_dem_l, p_dem_l = t_dem.tolist(), p_dem.tolist()
     obs = ControllerInput(0, 0.0, np.empty(n), np.empty(n), np.empty(n), np.empty(n), soc, 0.0, veh)
     if hasattr(controller, "reset"):
         controller.reset(n, cyc, veh)
     for k in range(steps):
         obs.step = k
-        obs.time_s = float(cyc.time_s[k])
+        obs.time_s = time_s[k]
         obs.progress = k / steps
-        obs.t_dem_nm.fill(t_dem[k])
-        obs.p_dem_w.fill(p_dem[k])
-        obs.speed_mps.fill(cyc.step_speed_mps[k])
-        obs.accel_mps2.fill(cyc.accel_mps2[k])
+        obs.t_dem_nm.fill(t_dem_l[k])
+        obs.p_dem_w.fill(p_dem_l[k])
+        obs.speed_mps.fill(speed[k])
+        obs.accel_mps2.fill(accel[k])
         u1, u2 = controller(obs)
-        u1 = np.broadcast_to(np.asarray(u1, dtype=np.float64), (n,))
-        u2 = np.broadcast_to(np.asarray(u2, dtype=np.float64), (n,))
-        if not (_k.all_finite(np.ascontiguousarray(u1)) and _k.all_finite(np.ascontiguousarray(u2))):
-            raise ValueError(f"controller {controller!r} returned NaN or inf at step {k} (t = {obs.time_s} s).")
-        u1_log[k] = u1
-        u2_log[k] = u2
-        soc_log[k] = soc
-        v_k[0] = cyc.step_speed_mps[k]
-        a_k[0] = cyc.accel_mps2[k]
-        sim.step(v_k, a_k, u1_log[k], u2_log[k], soc, out, check=False)
-        trace_buf[k] = out.buffer.T
+        u1 = _command_into(u1_now if u1_log is None else u1_log[k], u1, "u_mg1", controller, k, obs.time_s)
+        u2 = _command_into(u2_now if u2_log is None else u2_log[k], u2, "u_mg2", controller, k, obs.time_s)
+        if soc_log is not None:
+            soc_log[k] = soc
+        v_k[0] = speed[k]
+        a_k[0] = accel[k]
+        sim.step(v_k, a_k, u1, u2, soc, out, check=False)
+        if every_field:
+            trace_buf[k] = out.buffer.T
+        else:
+            for log, j in copied:
+                log[k] = out.buffer[j]
+        acc.add_step(out.buffer)
         soc[:] = out.buffer[_k.F_SOC]
         obs.last = out
-    trace = {name: trace_buf[:, :, j] for j, name in enumerate(_k.FIELDS)}
-    trace["u_mg1"] = u1_log
-    trace["u_mg2"] = u2_log
-    trace["soc_start"] = soc_log
-    summary = summarize(trace, soc0, cyc.distance_km, veh, veh.dt_s)
+    summary = acc.summaries(soc0, cyc.distance_km, veh)
+    trace = {name: logs[name] for name in names}
     if single:
         trace = {key: val[:, 0] for key, val in trace.items()}
     return SimResult(trace, summary[0] if single else summary, np.asarray(cyc.time_s[:-1]), cyc.name,
                      cyc.distance_km, n, single)
+
+
+def _command_into(dst: np.ndarray, u, name: str, controller, k: int, time_s: float) -> np.ndarray:
+    """Copy a controller's command (shape (N,), (1,) or scalar) into ``dst`` and check it is finite."""
+    u = np.asarray(u, dtype=np.float64)
+    if u.ndim > 1 or u.size not in (1, dst.size):
+        raise ValueError(f"controller {controller!r} returned {name} of shape {u.shape} at step {k}; "
+                         f"expected ({dst.size},) (one command per vehicle) or a scalar.")
+    np.copyto(dst, u)
+    if not _k.all_finite(dst):
+        raise ValueError(f"controller {controller!r} returned NaN or inf at step {k} (t = {time_s} s).")
+    return dst
