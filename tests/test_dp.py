@@ -105,7 +105,7 @@ def test_dp_is_at_or_below_every_controller(sim):
 
 def test_dp_convergence_fast():
     cycle = load("udds").segment(0, 300)
-    conv = convergence_check(cycle, 0.28, DPConfig(soc_step=4e-4, n_u1=11, n_u2=11))
+    conv = convergence_check(cycle, 0.28, DPConfig(soc_step=2e-4, n_u1=11, n_u2=11))
     assert abs(conv["change_grid_pct"]) < conv["threshold_pct"]
     assert abs(conv["change_actions_pct"]) < 2.0  # coarse action set; the benchmark checks 21 -> 41 < 0.5 %
 

@@ -321,7 +321,10 @@ def test_engine_map_scaled_grid_points_match_source_csv():
     torques = [float(t) for t in rows[0][1:]]
     for r in (rows[1], rows[5], rows[-1]):
         rpm = float(r[0])
+        wot = np.interp(rpm / RPM_PER_RAD_PER_S * ss, eng.max_torque.x, eng.max_torque.y)
         for j in (0, 4, 11):
+            if torques[j] * ts > wot * (1 + 1e-9):
+                continue          # above full load: masked (tests/test_model_physics.py)
             got, outside = K.interp2(eng.fuel_map.x, eng.fuel_map.y, eng.fuel_map.z, rpm / RPM_PER_RAD_PER_S * ss,
                                      torques[j] * ts)
             assert not outside

@@ -100,6 +100,8 @@ SCALARS: tuple[str, ...] = (
     "eng_min_speed", "eng_max_speed", "series_max_power_w", "mg1_rated_power_w",
     "ocv_v", "r_ohm", "soc_min", "soc_max",
     "p_dis_max_w", "p_chg_max_w", "p_aux_w",
+    # spin (no-load) loss c1 |w| + c2 w^2 of each machine [W per rad/s, W per (rad/s)^2]
+    "mg1_spin_c1", "mg1_spin_c2", "mg2_spin_c1", "mg2_spin_c2",
     # derived
     "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
     "peak_power_current_a",   # ocv / (2 r): the current of the Rint battery's peak power
@@ -200,6 +202,8 @@ def kernel_params(vehicle) -> KernelParams:
         "soc_min": bat.soc_min, "soc_max": bat.soc_max,
         "p_dis_max_w": bat.max_discharge_power_w, "p_chg_max_w": bat.max_charge_power_w,
         "p_aux_w": bat.aux_power_w,
+        "mg1_spin_c1": vehicle.mg1.spin_loss_coefficients[0], "mg1_spin_c2": vehicle.mg1.spin_loss_coefficients[1],
+        "mg2_spin_c1": vehicle.mg2.spin_loss_coefficients[0], "mg2_spin_c2": vehicle.mg2.spin_loss_coefficients[1],
         "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
         "peak_power_current_a": bat.open_circuit_voltage_v / (2.0 * bat.internal_resistance_ohm),
         # Reciprocals, so that the step multiplies where it would divide.
@@ -331,10 +335,14 @@ def _machine_tmax(tab, idx, c, speed):
 
 
 @_hot_inline
-def _machine_loss(tab, idx, m, speed, torque):
+def _machine_loss(sc, tab, idx, m, s_c1, speed, torque):
+    """Machine loss [W]: the torque-dependent map plus the spin-loss model c1 |w| + c2 w^2 (coefficients
+    at sc[s_c1], sc[s_c1 + 1]); zero at standstill without torque."""
     if speed == 0.0 and torque == 0.0:
         return 0.0, False
-    return _map(tab, idx, m, abs(speed), abs(torque))
+    s = abs(speed)
+    loss, outside = _map(tab, idx, m, s, abs(torque))
+    return loss + s * (sc[s_c1] + sc[s_c1 + 1] * s), outside
 
 
 # ------------------------------------------------------------------------------------------- sub-steps
@@ -476,11 +484,11 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     # MG1 and MG2 (eq. 8-9 as symmetric loss maps): electric = mechanical output + loss.
     w1 = r1 * w_e
     t1 = t1e * sc[S_INV_R1]
-    loss1, outside = _machine_loss(tab, idx, M_MG1_LOSS, w1, t1)
+    loss1, outside = _machine_loss(sc, tab, idx, M_MG1_LOSS, S_MG1_SPIN_C1, w1, t1)
     if outside:
         flags |= B_MAP
     p1e = -t1 * w1 + loss1
-    loss2, outside = _machine_loss(tab, idx, M_MG2_LOSS, w2, t2)
+    loss2, outside = _machine_loss(sc, tab, idx, M_MG2_LOSS, S_MG2_SPIN_C1, w2, t2)
     if outside:
         flags |= B_MAP
     p2e = t2 * w2 + loss2

@@ -177,23 +177,62 @@ class EngineParams:
 
 @dataclass(frozen=True)
 class MachineParams:
-    """An electric machine with inverter: loss map [W] over (rad/s, |N m|) and a max-torque curve.
+    """An electric machine with inverter: torque-dependent loss map [W] over (rad/s, |N m|), a spin-loss
+    model and a max-torque curve.
 
-    Losses are symmetric in torque sign (motoring and generating), the standard quasi-static assumption;
-    electric power = mechanical output power + loss.
+    The loss is ``L(w, T) = loss_map(|w|, |T|) + spin_loss_w(w)``: the map holds the torque-dependent part
+    (zero at zero torque), the no-load (spin) loss is the documented model
+
+        spin_loss_w(w) = P_ref * ((1 - q) |w| / w_ref + q (w / w_ref)^2)
+
+    (iron hysteresis and bearing friction grow with speed, eddy currents and windage about with its
+    square; ``P_ref = spin_loss_at_ref_speed_w`` at ``w_ref = spin_loss_ref_speed_rad_per_s``,
+    ``q = spin_loss_quadratic_fraction``; docs/model.md, "Machine losses"). Losses are symmetric in
+    torque sign (motoring and generating), the standard quasi-static assumption; electric power =
+    mechanical output power + loss.
     """
 
     name: str
     loss_map: Map2D
     max_torque: Curve1D
     rated_power_w: float
+    spin_loss_at_ref_speed_w: float
+    spin_loss_ref_speed_rad_per_s: float
+    spin_loss_quadratic_fraction: float
 
     def __post_init__(self) -> None:
         _positive(self.name, "rated_power_w", self.rated_power_w)
+        _non_negative(self.name, "spin_loss_at_ref_speed_w", self.spin_loss_at_ref_speed_w)
+        _positive(self.name, "spin_loss_ref_speed_rad_per_s", self.spin_loss_ref_speed_rad_per_s)
+        q = self.spin_loss_quadratic_fraction
+        if not (isinstance(q, (int, float)) and 0.0 <= q <= 1.0):
+            raise ValueError(f"{self.name}.spin_loss_quadratic_fraction must lie in [0, 1], got {q!r}.")
         if np.any(self.loss_map.z < 0):
             raise ValueError(f"{self.name}.loss_map has negative losses.")
         if np.any(self.max_torque.y < 0):
             raise ValueError(f"{self.name}.max_torque must be >= 0.")
+
+    @staticmethod
+    def spin_model(p_ref_w: float, w_ref_rad_per_s: float, quadratic_fraction: float, speed_rad_per_s):
+        """The spin-loss model [W] at ``speed_rad_per_s`` (numpy-broadcast); one formula for the loader,
+        the kernel's coefficients and the tests."""
+        x = np.abs(np.asarray(speed_rad_per_s, dtype=np.float64)) / w_ref_rad_per_s
+        return p_ref_w * ((1.0 - quadratic_fraction) * x + quadratic_fraction * x * x)
+
+    @property
+    def spin_loss_coefficients(self) -> tuple[float, float]:
+        """(c1 [W per rad/s], c2 [W per (rad/s)^2]) with spin loss = c1 |w| + c2 w^2."""
+        p, w, q = self.spin_loss_at_ref_speed_w, self.spin_loss_ref_speed_rad_per_s, self.spin_loss_quadratic_fraction
+        return p * (1.0 - q) / w, p * q / (w * w)
+
+    def spin_loss_w(self, speed_rad_per_s):
+        """No-load (zero-torque) loss [W] at a speed (rad/s)."""
+        return self.spin_model(self.spin_loss_at_ref_speed_w, self.spin_loss_ref_speed_rad_per_s,
+                               self.spin_loss_quadratic_fraction, speed_rad_per_s)
+
+    @property
+    def max_speed_rad_per_s(self) -> float:
+        return float(self.max_torque.x[-1])
 
 
 @dataclass(frozen=True)

@@ -76,6 +76,7 @@ def _engine(sec: dict, root: Path, mg1: MachineParams, mg1_ratio: float, prov: d
     c_rpm, c_tmax = _read_curve(root / sec["max_torque_curve"])
     rated_p, rated_t = sec["rated_power_kw"] * 1e3, sec["rated_torque_nm"]
     ts, ss, map_p = _scales(c_rpm, c_tmax, rated_p, rated_t)
+    fuel, n_masked = _mask_above_full_load(rpm, torque, fuel, c_rpm, c_tmax)
     # A zero-torque column by linear (Willans-line) extrapolation of the first two: fuel at zero load.
     f0 = fuel[:, 0] - (fuel[:, 1] - fuel[:, 0]) / (torque[1] - torque[0]) * torque[0]
     fuel = np.column_stack([np.maximum(f0, 0.0), fuel])
@@ -86,8 +87,33 @@ def _engine(sec: dict, root: Path, mg1: MachineParams, mg1_ratio: float, prov: d
     ool = _optimal_line(fuel_map, tmax, mg1, mg1_ratio)
     prov["engine"] = {"torque_scale": ts, "speed_scale": ss, "map_max_power_w": map_p,
                       "min_speed_rpm": float(tmax.x[0] * RPM_PER_RAD_PER_S),
-                      "max_speed_rpm": float(tmax.x[-1] * RPM_PER_RAD_PER_S)}
+                      "max_speed_rpm": float(tmax.x[-1] * RPM_PER_RAD_PER_S),
+                      "nodes_above_full_load_masked": n_masked}
     return EngineParams(fuel_map, tmax, ool, float(sec["fuel_lhv_j_per_g"]), float(sec["fuel_density_kg_per_l"]))
+
+
+def _mask_above_full_load(rpm: np.ndarray, torque: np.ndarray, fuel: np.ndarray, c_rpm: np.ndarray,
+                          c_tmax: np.ndarray) -> tuple[np.ndarray, int]:
+    """Replace every fuel node above the full-load curve at its speed by the fuel rate at the BSFC of the
+    highest node inside the envelope at that speed (docs/model.md, "Masking the maps").
+
+    The source's nodes above full load are flat extrapolations with efficiencies up to 47.5 %; bilinear
+    cells that straddle the full-load curve read them. With constant BSFC above the last valid node, any
+    bilinear blend is a weighted harmonic mean of node efficiencies (T w is bilinear, so it interpolates
+    exactly), hence never above the best node inside the envelope.
+    """
+    fuel = fuel.copy()
+    wot = np.interp(rpm, c_rpm, c_tmax)
+    n_masked = 0
+    for i in range(rpm.size):
+        inside = np.flatnonzero(torque <= wot[i] * (1.0 + 1e-9))
+        if inside.size == 0:
+            raise ValueError(f"engine fuel map: no node at or below full load at {rpm[i]:.0f} rpm.")
+        j = int(inside[-1])
+        above = torque > wot[i] * (1.0 + 1e-9)
+        fuel[i, above] = fuel[i, j] * torque[above] / torque[j]
+        n_masked += int(np.count_nonzero(above))
+    return fuel, n_masked
 
 
 def _optimal_line(fuel_map: Map2D, tmax: Curve1D, mg1: MachineParams, mg1_ratio: float) -> Curve1D:
@@ -110,30 +136,90 @@ def _optimal_line(fuel_map: Map2D, tmax: Curve1D, mg1: MachineParams, mg1_ratio:
     return Curve1D(powers, best, name="engine.optimal_line")
 
 
+_SPIN_KEYS = ("spin_loss_at_ref_speed_w", "spin_loss_ref_speed_rpm", "spin_loss_quadratic_fraction")
+
+
 def _machine(name: str, sec: dict, root: Path, prov: dict) -> MachineParams:
+    """A machine from its efficiency map, with the map's no-load loss replaced by the documented model.
+
+    Preprocessing, in order (docs/model.md, "Machine losses"):
+
+    1. loss ``L = P_mech (1/eta - 1)`` at every node inside the envelope (non-empty cells); the zero-torque
+       column and the zero-speed row (placeholders in the source) by linear extrapolation of the two
+       neighbouring lines, as before;
+    2. the split: ``L(w, T) = L(w, 0) + L_T(w, T)``, ``L_T = max(L - L(w, 0), 0)`` (torque-dependent part);
+       the map's own no-load part ``L(w, 0)`` is dropped and the kernel adds the machine's spin-loss model
+       ``c1 |w| + c2 w^2`` analytically (:attr:`MachineParams.spin_loss_w`), so the loss at zero torque is
+       exactly that model at any speed;
+    3. masking: a node outside the envelope (empty cell) holds the torque-dependent loss that gives the
+       efficiency of the row's last node inside the envelope; a row wholly outside (beyond the speed
+       limit) copies the last valid row's efficiencies. No node outside the envelope is more efficient
+       than one inside, so no bilinear blend is either.
+    """
     rpm, torque, eta = _read_grid(root / sec["loss_source"])
     c_rpm, c_tmax = _read_curve(root / sec["max_torque_curve"])
     rated_p, rated_t = sec["rated_power_kw"] * 1e3, sec["rated_torque_nm"]
+    missing = [k for k in _SPIN_KEYS if k not in sec]
+    if missing:
+        raise KeyError(f"{name}.{missing[0]}")
     ts, ss, map_p = _scales(c_rpm, c_tmax, rated_p, rated_t)
-    # Outside the envelope (empty cells) hold the row's last valid efficiency: those points are never
-    # operated (the torque limit is lower) but the bilinear cell next to the limit reads them.
-    for r in range(eta.shape[0]):
-        valid = np.flatnonzero(np.isfinite(eta[r]))
-        last = eta[r, valid[-1]] if valid.size else 0.9
-        eta[r, ~np.isfinite(eta[r])] = last
+    valid = np.isfinite(eta)
+    valid[:, 0] = True                     # the extrapolated zero-torque column and zero-speed row
+    valid[0, :] = np.any(valid[1:], axis=0) if valid.shape[0] > 1 else True
     w = rpm / RPM_PER_RAD_PER_S
+    p_mech = w[:, None] * torque[None, :]
     with np.errstate(divide="ignore", invalid="ignore"):
-        loss = (w[:, None] * torque[None, :]) * (1.0 / eta - 1.0)
+        loss = p_mech * (1.0 / eta - 1.0)
     # Loss at zero torque (no-load) and zero speed (stall) are extrapolated from the two neighbouring
     # lines: the source rows/columns there are placeholders (efficiency 0 or 0.1 where P_mech = 0).
     loss[:, 0] = 2 * loss[:, 1] - loss[:, 2]
     loss[0, :] = 2 * loss[1, :] - loss[2, :]
-    loss = np.maximum(loss, 0.0)
-    loss_map = Map2D(w * ss, torque * ts, loss * ts * ss, name=f"{name}.loss_map")
+    map_no_load_w = np.maximum(loss[:, 0], 0.0) * ts * ss          # scaled, for the record
+    loss_t = np.maximum(loss - loss[:, [0]], 0.0)
+    loss_t[:, 0] = 0.0
+    # Scale to the rated machine; the spin model is in the scaled machine's speeds.
+    w_s = w * ss
+    t_s = torque * ts
+    loss_t = loss_t * ts * ss
+    spin_ref_w = float(sec["spin_loss_at_ref_speed_w"])
+    spin_ref_speed = float(sec["spin_loss_ref_speed_rpm"]) / RPM_PER_RAD_PER_S
+    spin_q = float(sec["spin_loss_quadratic_fraction"])
+    spin = MachineParams.spin_model(spin_ref_w, spin_ref_speed, spin_q, w_s)
+    p_s = w_s[:, None] * t_s[None, :]
+    n_masked = 0
+    last_row = -1
+    for r in range(loss_t.shape[0]):
+        row_valid = np.flatnonzero(valid[r, 1:]) + 1
+        if row_valid.size == 0 or r == 0:
+            if r == 0:
+                continue
+            # Beyond the envelope in speed: the last valid row's total efficiency at every torque.
+            src = last_row
+            with np.errstate(divide="ignore", invalid="ignore"):
+                eff = np.where(p_s[src] > 0, p_s[src] / (p_s[src] + loss_t[src] + spin[src]), 1.0)
+                loss_t[r, 1:] = np.maximum(p_s[r, 1:] * (1.0 / eff[1:] - 1.0) - spin[r], 0.0)
+            n_masked += loss_t.shape[1] - 1
+            continue
+        last_row = r
+        j = int(row_valid[-1])
+        beyond = ~valid[r]
+        beyond[: j + 1] = False
+        if np.any(beyond):
+            eff_last = p_s[r, j] / (p_s[r, j] + loss_t[r, j] + spin[r])
+            loss_t[r, beyond] = np.maximum(p_s[r, beyond] * (1.0 / eff_last - 1.0) - spin[r], loss_t[r, j])
+            n_masked += int(np.count_nonzero(beyond))
+        holes = ~valid[r]
+        holes[j + 1:] = False
+        if np.any(holes):                  # an empty cell inside the envelope: interpolate along torque
+            loss_t[r, holes] = np.interp(t_s[holes], t_s[~holes & (np.arange(t_s.size) <= j)],
+                                         loss_t[r, ~holes & (np.arange(t_s.size) <= j)])
+    loss_map = Map2D(w_s, t_s, loss_t, name=f"{name}.loss_map")
     tmax = Curve1D(c_rpm / RPM_PER_RAD_PER_S * ss, c_tmax * ts, name=f"{name}.max_torque")
     prov[name] = {"torque_scale": ts, "speed_scale": ss, "map_max_power_w": map_p,
-                  "max_speed_rpm": float(tmax.x[-1] * RPM_PER_RAD_PER_S)}
-    return MachineParams(name, loss_map, tmax, rated_p)
+                  "max_speed_rpm": float(tmax.x[-1] * RPM_PER_RAD_PER_S), "nodes_outside_envelope_masked": n_masked,
+                  "map_no_load_loss_w": {int(rpm_q): float(np.interp(rpm_q / RPM_PER_RAD_PER_S, w_s, map_no_load_w))
+                                         for rpm_q in (0, 5000, 10000)}}
+    return MachineParams(name, loss_map, tmax, rated_p, spin_ref_w, spin_ref_speed, spin_q)
 
 
 def load_vehicle(name_or_path: str | Path | None = None) -> Vehicle:

@@ -1,0 +1,128 @@
+"""Component plausibility (issue 12): masked maps, spin losses, speed range, start cost, auxiliary load.
+
+Properties, not golden values: no reachable operating point is more efficient than its map's best node
+inside the machine's envelope; the zero-torque loss of MG1 and MG2 is exactly the documented spin-loss
+model; the reference car reaches its documented top speed and reports, not extrapolates, beyond it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from phev_marl.sim import Simulator, StepOutput, load_vehicle
+from phev_marl.sim import kernel as K
+
+VEH = load_vehicle()
+SIM = Simulator(VEH)
+# A reachable point's efficiency may exceed the best node's by the interpolation of the spin model
+# (the kernel evaluates c1 w + c2 w^2 exactly, the nodes' chord lies above it): < 1e-7 here.
+ETA_TOL = 1e-6
+
+
+def _engine_peak_inside_envelope() -> float:
+    fm, wot = VEH.engine.fuel_map, VEH.engine.max_torque
+    w, t = np.meshgrid(fm.x, fm.y, indexing="ij")
+    inside = (t > 0) & (t <= np.interp(fm.x, wot.x, wot.y)[:, None] * (1 + 1e-9))
+    eta = np.where(inside, w * t / np.maximum(fm.z * VEH.engine.fuel_lhv_j_per_g, 1e-300), 0.0)
+    return float(eta.max())
+
+
+def _machine_peaks_inside_envelope(m) -> tuple[float, float]:
+    """(best motoring, best generating) efficiency over the map's nodes inside the envelope."""
+    lm = m.loss_map
+    w, t = np.meshgrid(lm.x, lm.y, indexing="ij")
+    inside = (w > 0) & (t > 0) & (t <= np.interp(lm.x, m.max_torque.x, m.max_torque.y)[:, None] * (1 + 1e-9))
+    loss = lm.z + m.spin_loss_w(w)
+    p = w * t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        motoring = np.where(inside, p / (p + loss), 0.0)
+        generating = np.where(inside, (p - loss) / np.where(p > 0, p, 1.0), -np.inf)
+    return float(motoring.max()), float(generating.max())
+
+
+def _random_points(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    v = rng.uniform(0.0, VEH.max_vehicle_speed_mps, n)
+    a = rng.uniform(-3.0, 3.0, n)
+    u1 = rng.uniform(-1.0, 1.0, n)
+    u2 = rng.uniform(-1.0, 1.0, n)
+    bat = VEH.battery
+    soc = rng.uniform(bat.soc_min + 0.01, bat.soc_max - 0.01, n)
+    return v, a, u1, u2, soc
+
+
+def test_engine_map_masked_above_full_load():
+    fm, wot = VEH.engine.fuel_map, VEH.engine.max_torque
+    peak = _engine_peak_inside_envelope()
+    assert peak == pytest.approx(0.385, abs=0.001)           # the source's 38.5 % (data/README.md)
+    w, t = np.meshgrid(fm.x, fm.y, indexing="ij")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        eta_all = np.where(t > 0, w * t / (fm.z * VEH.engine.fuel_lhv_j_per_g), 0.0)
+    assert eta_all.max() <= peak + 1e-12                      # no node, inside or out, beats the envelope's best
+    assert VEH.provenance["engine"]["nodes_above_full_load_masked"] > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_no_reachable_point_beats_the_envelope_peak(seed):
+    """A dense random sample of commands, speeds, accelerations and SoC through the kernel."""
+    n = 100_000
+    v, a, u1, u2, soc = _random_points(n, seed)
+    out = SIM.step(v, a, u1, u2, soc)
+    eng_peak = _engine_peak_inside_envelope()
+    on = out.fuel_rate_g_per_s > 0
+    eta_eng = out.p_eng_w[on] / out.p_fuel_w[on]
+    assert on.sum() > n // 4
+    assert eta_eng.max() <= eng_peak + ETA_TOL
+    for m, speed, torque, p_elec in ((VEH.mg2, out.mg2_speed_rad_per_s, out.mg2_torque_nm, out.p_mg2_elec_w),
+                                     (VEH.mg1, out.mg1_speed_rad_per_s, -out.mg1_torque_nm, out.p_mg1_elec_w)):
+        mot_peak, gen_peak = _machine_peaks_inside_envelope(m)
+        p_mech = speed * torque                 # > 0 motoring (mechanical power out of the machine)
+        motoring = p_mech > 1.0
+        generating = p_mech < -1.0
+        assert motoring.sum() > 100 and generating.sum() > 100, m.name
+        assert (p_mech[motoring] / p_elec[motoring]).max() <= mot_peak + ETA_TOL, m.name
+        assert (p_elec[generating] / p_mech[generating]).max() <= gen_peak + ETA_TOL, m.name
+
+
+def test_machine_maps_hold_only_the_torque_dependent_loss():
+    for m in (VEH.mg1, VEH.mg2):
+        assert np.all(m.loss_map.z[:, 0] == 0.0), m.name
+        assert np.all(m.loss_map.z >= 0.0), m.name
+        prov = VEH.provenance[m.name]
+        assert prov["nodes_outside_envelope_masked"] > 0
+
+
+def test_zero_torque_loss_is_the_documented_spin_model():
+    """Parallel mode with u_mg1 = u_mg2 = 0: both machines spin with exactly zero torque."""
+    v = np.linspace(70.0, 140.0, 36) / 3.6
+    n = v.size
+    out = SIM.step(v, np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 0.5))
+    assert np.all(out.mode == K.MODE_PARALLEL)
+    assert np.all(out.mg1_torque_nm == 0.0) and np.all(out.mg2_torque_nm == 0.0)
+    np.testing.assert_allclose(out.loss_mg2_w, VEH.mg2.spin_loss_w(out.mg2_speed_rad_per_s), rtol=1e-12)
+    np.testing.assert_allclose(out.loss_mg1_w, VEH.mg1.spin_loss_w(out.mg1_speed_rad_per_s), rtol=1e-12)
+
+
+def test_spin_model_documented_values():
+    """The figures in docs/model.md and the vehicle file: 0, 5000 and 10 000 rpm."""
+    rpm = np.array([0.0, 5000.0, 10000.0])
+    w = rpm * 2 * np.pi / 60
+    np.testing.assert_allclose(VEH.mg1.spin_loss_w(w), [0.0, 280.0, 800.0], rtol=1e-12)
+    np.testing.assert_allclose(VEH.mg2.spin_loss_w(w), [0.0, 350.0, 1000.0], rtol=1e-12)
+
+
+def test_spin_parameters_are_checked():
+    import dataclasses
+
+    with pytest.raises(ValueError, match="mg2.spin_loss_quadratic_fraction"):
+        dataclasses.replace(VEH.mg2, spin_loss_quadratic_fraction=1.5)
+    with pytest.raises(ValueError, match="mg1.spin_loss_at_ref_speed_w"):
+        dataclasses.replace(VEH.mg1, spin_loss_at_ref_speed_w=-1.0)
+    with pytest.raises(ValueError, match="mg1.spin_loss_ref_speed_rad_per_s"):
+        dataclasses.replace(VEH.mg1, spin_loss_ref_speed_rad_per_s=0.0)
+
+
+def test_step_output_buffer_still_vehicle_major():
+    out = StepOutput(3)
+    assert out.buffer.shape == (K.N_FIELDS, 3)
