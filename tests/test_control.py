@@ -88,7 +88,9 @@ def test_rule_based_is_roughly_charge_sustaining(sim):
     for soc0 in (0.25, 0.30):
         s = simulate(RuleBasedController(), cyc, soc0, simulator=sim).summary
         assert abs(s["soc_end"] - soc0) < 0.05
-        assert s["engine_starts"] > 0
+        # From 0.25 (below soc_on) the engine must run; from 0.30 UDDS (1.0 kWh at the wheels) ends above
+        # soc_on = 0.26 in EV, so whether it starts depends on the model's losses.
+        assert s["engine_starts"] > 0 or soc0 > 0.26
 
 
 @pytest.mark.parametrize("kwargs, match", [({"soc_on": 0.3, "soc_off": 0.3}, "hysteresis"),

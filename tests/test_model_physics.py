@@ -126,3 +126,53 @@ def test_spin_parameters_are_checked():
 def test_step_output_buffer_still_vehicle_major():
     out = StepOutput(3)
     assert out.buffer.shape == (K.N_FIELDS, 3)
+
+
+# ------------------------------------------------------------------------------------ speed range
+def _constant_speed_cycle(speed_kmh: float, seconds: int = 60):
+    from phev_marl.cycles import DriveCycle
+
+    return DriveCycle(f"const_{speed_kmh:g}kmh", np.arange(seconds + 1.0), np.full(seconds + 1, speed_kmh / 3.6))
+
+
+@pytest.mark.parametrize("controller", ["ev", "rule"])
+def test_reaches_documented_top_speed_within_every_speed_range(controller):
+    from phev_marl.control import RuleBasedController
+    from phev_marl.sim import ConstantController, simulate
+
+    v_top_kmh = VEH.driveline.top_speed_mps * 3.6
+    assert v_top_kmh == pytest.approx(180.0)
+    ctrl = ConstantController(0.0, 1.0) if controller == "ev" else RuleBasedController()
+    res = simulate(ctrl, _constant_speed_cycle(v_top_kmh), 0.6)
+    s, tr = res.summary, res.trace
+    assert s["shortfall_steps"] == 0 and s["shortfall_energy_j"] == 0.0
+    assert s["over_speed_steps"] == 0 and s["map_range_count"] == 0
+    assert tr["mg2_speed_rad_per_s"].max() <= VEH.mg2.max_speed_rad_per_s
+    assert tr["mg1_speed_rad_per_s"].max() <= VEH.mg1.max_speed_rad_per_s
+    assert tr["eng_speed_rad_per_s"].max() <= VEH.engine.max_speed_rad_per_s
+
+
+def test_beyond_top_speed_is_a_reported_shortfall_and_over_speed():
+    from phev_marl.sim import ConstantController, simulate
+
+    cyc = _constant_speed_cycle(VEH.driveline.top_speed_mps * 3.6 + 10.0)
+    for u1, u2 in ((0.0, 1.0), (0.5, 1.0), (0.0, 0.0)):        # EV, series, parallel requests
+        res = simulate(ConstantController(u1, u2), cyc, 0.6)
+        s, tr = res.summary, res.trace
+        assert s["over_speed_steps"] == cyc.n_steps
+        assert s["shortfall_steps"] == cyc.n_steps
+        np.testing.assert_array_equal(tr["shortfall_nm"], tr["t_dem_nm"])   # no traction at all
+        np.testing.assert_array_equal(tr["mg2_torque_nm"], 0.0)
+        np.testing.assert_array_equal(tr["clutch_closed"], 0.0)
+        assert s["shortfall_energy_j"] == pytest.approx(float(np.sum(tr["p_dem_w"])), rel=1e-12)
+        assert np.all(tr["clamp_flags"].astype(int) & K.B_OVERSPEED)
+        assert abs(s["energy_residual_j"]) < 1e-6
+
+
+def test_gearing_below_top_speed_is_rejected():
+    import dataclasses
+
+    from phev_marl.sim import Vehicle  # noqa: F401
+
+    with pytest.raises(ValueError, match="driveline.mg2_to_wheel_ratio"):
+        dataclasses.replace(VEH, driveline=dataclasses.replace(VEH.driveline, mg2_to_wheel_ratio=8.5))

@@ -89,9 +89,10 @@ CLAMP_BITS = {
     "soc_window": 64,       # SoC window would have been left
     "map_range": 128,       # a map was read outside its grid (clamped to the edge)
     "shortfall": 256,       # the cycle was not followed
+    "over_speed": 512,      # MG2 (geared to the wheels) beyond its maximum speed: no traction, a shortfall
 }
-B_MG2, B_CLUTCH, B_ENG, B_MG1, B_SERIES, B_BATT, B_SOC, B_MAP, B_SHORT = (
-    1, 2, 4, 8, 16, 32, 64, 128, 256)
+B_MG2, B_CLUTCH, B_ENG, B_MG1, B_SERIES, B_BATT, B_SOC, B_MAP, B_SHORT, B_OVERSPEED = (
+    1, 2, 4, 8, 16, 32, 64, 128, 256, 512)
 
 # Scalar parameter vector layout: the vehicle's scalars, then quantities derived from them once.
 SCALARS: tuple[str, ...] = (
@@ -374,9 +375,11 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
 
     # MG2 (traction): u2 is a fraction of the speed-dependent torque limit (eq. 21).
     w2 = i2 * w_wheel
-    t2max, beyond = _machine_tmax(tab, idx, C_MG2_TMAX, w2)
-    if beyond:
-        flags |= B_MAP
+    t2max, overspeed = _machine_tmax(tab, idx, C_MG2_TMAX, w2)
+    if overspeed:
+        # The car is asked to go faster than MG2, always geared to the wheels, may spin: the powertrain
+        # gives no traction (MG2 torque 0, the clutch stays open) and the demand becomes a shortfall.
+        flags |= B_OVERSPEED
     # c2 in [-1, 1] is the battery limiter's lever (1 = no limit): MG2 may use max(c2, 0) of its torque
     # limit, and MG1's load on the engine must be at least -c2 of its limit (c2 < 0 forces generation).
     t2lim = max(c2, 0.0) * t2max
@@ -418,7 +421,9 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
         # Eq. 20: what MG2 leaves of the demand must come through the clutch (parallel mode).
         w_clutch = i1 * w_wheel
         deficit = t_gb_wheel
-        if w_clutch >= sc[S_ENG_MIN_SPEED] and w_clutch <= sc[S_ENG_MAX_SPEED]:
+        if overspeed:
+            pass
+        elif w_clutch >= sc[S_ENG_MIN_SPEED] and w_clutch <= sc[S_ENG_MAX_SPEED]:
             mode = MODE_PARALLEL
             clutch = 1.0
             w_e = w_clutch

@@ -129,14 +129,16 @@ class BodyParams:
 
 @dataclass(frozen=True)
 class DrivelineParams:
-    """Fixed ratios: engine->wheel through the clutch (i1), MG2->wheel (i2), MG1 speed / engine speed."""
+    """Fixed ratios: engine->wheel through the clutch (i1), MG2->wheel (i2), MG1 speed / engine speed,
+    and the car's specified top speed, which the ratios must allow (checked by :class:`Vehicle`)."""
 
     engine_to_wheel_ratio: float
     mg2_to_wheel_ratio: float
-    mg1_to_engine_ratio: float = 1.0
+    mg1_to_engine_ratio: float
+    top_speed_mps: float
 
     def __post_init__(self) -> None:
-        for name in ("engine_to_wheel_ratio", "mg2_to_wheel_ratio", "mg1_to_engine_ratio"):
+        for name in ("engine_to_wheel_ratio", "mg2_to_wheel_ratio", "mg1_to_engine_ratio", "top_speed_mps"):
             _positive("driveline", name, getattr(self, name))
 
 
@@ -297,6 +299,14 @@ class Vehicle:
                           ("mg1", MachineParams), ("mg2", MachineParams), ("battery", BatteryParams)):
             if not isinstance(getattr(self, part), cls):
                 raise ValueError(f"vehicle.{part} must be a {cls.__name__}, got {type(getattr(self, part)).__name__}.")
+        v_top = self.driveline.top_speed_mps
+        if self.max_vehicle_speed_mps < v_top * (1.0 - 1e-12):
+            raise ValueError(
+                f"driveline.mg2_to_wheel_ratio ({self.driveline.mg2_to_wheel_ratio}) lets MG2 (max "
+                f"{self.mg2.max_speed_rad_per_s * RPM_PER_RAD_PER_S:.0f} rpm) reach only "
+                f"{self.max_vehicle_speed_mps * 3.6:.1f} km/h, below driveline.top_speed_mps "
+                f"({v_top * 3.6:.1f} km/h); lower the ratio or the top speed."
+            )
 
     @property
     def charge_equivalent_efficiency(self) -> float:
@@ -315,4 +325,6 @@ class Vehicle:
 
     @property
     def max_vehicle_speed_mps(self) -> float:
+        """The highest speed at which MG2 (geared to the wheels) stays in its speed range; at or above
+        ``driveline.top_speed_mps``."""
         return float(self.mg2.max_torque.x[-1]) / self.driveline.mg2_to_wheel_ratio * self.body.wheel_radius_m

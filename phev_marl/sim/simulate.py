@@ -153,6 +153,7 @@ def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km
             "energy_residual_max_w": float(np.max(np.abs(resid[:, i]))),
             "clamp_count": int(np.count_nonzero(flags[:, i] & ~_k.B_MAP)),
             "map_range_count": int(np.count_nonzero(flags[:, i] & _k.B_MAP)),
+            "over_speed_steps": int(np.count_nonzero(flags[:, i] & _k.B_OVERSPEED)),
             "shortfall_steps": int(np.count_nonzero(trace["shortfall_nm"][:, i] > 1e-6)),
             "shortfall_energy_j": float(sequential_sum(np.maximum(trace["p_dem_w"][:, i] - trace["p_wheel_w"][:, i],
                                                                   0.0) * dt_s)),

@@ -252,7 +252,10 @@ def load_vehicle(name_or_path: str | Path | None = None) -> Vehicle:
     prov: dict = {"file": str(path)}
     try:
         body = BodyParams(**spec["body"])
-        driveline = DrivelineParams(**spec["driveline"])
+        drv = dict(spec["driveline"])
+        if "top_speed_kmh" in drv:
+            drv["top_speed_mps"] = drv.pop("top_speed_kmh") / 3.6
+        driveline = DrivelineParams(**drv)
         mg1 = _machine("mg1", spec["mg1"], maps_root, prov)
         mg2 = _machine("mg2", spec["mg2"], maps_root, prov)
         engine = _engine(spec["engine"], maps_root, mg1, driveline.mg1_to_engine_ratio, prov)
