@@ -148,6 +148,12 @@ def test_metric_definitions_on_a_constructed_trajectory():
     assert s["mode_share_series"] == pytest.approx(0.25) and s["mode_share_ev"] == pytest.approx(0.5)
     assert s["shortfall_steps"] == 1
     assert s["clamp_count"] == 2                      # map-range reads are counted apart
+    assert s["intervention_steps"] == 0 and s["adjustment_steps"] == 2   # clamp_change_w is 0 here
+    assert s["map_range_count"] == 1 and s["over_speed_steps"] == 0
+    trace["clamp_change_w"][:, 0] = [0.0, 5.0, 1e3, 1e-9]
+    trace["clamp_flags"][:, 0] = [0, K.B_MG2, K.B_MAP | K.B_OVERSPEED, K.B_MG2 | K.B_ENG]
+    s = summarize(trace, np.array([0.3]), distance_km, veh, 1.0)[0]
+    assert s["intervention_steps"] == 1 and s["adjustment_steps"] == 1 and s["over_speed_steps"] == 1
     group = [{"method": "rule", "fuel_l_per_100km": 5.0, "fuel_corrected_l_per_100km": 5.5},
              {"method": "dp", "fuel_l_per_100km": 4.0, "fuel_corrected_l_per_100km": 4.4},
              {"method": "ecms", "fuel_l_per_100km": 4.5, "fuel_corrected_l_per_100km": 4.62}]

@@ -176,3 +176,34 @@ def test_gearing_below_top_speed_is_rejected():
 
     with pytest.raises(ValueError, match="driveline.mg2_to_wheel_ratio"):
         dataclasses.replace(VEH, driveline=dataclasses.replace(VEH.driveline, mg2_to_wheel_ratio=8.5))
+
+
+# ------------------------------------------------------------------------------- interventions
+def test_battery_limiter_is_an_intervention_of_its_size():
+    """A command that breaks the discharge cap: the limiter moves P_batt to the cap; clamp_change_w says by how much."""
+    v, a = np.array([25.0]), np.array([2.5])
+    free = SIM.step(v, a, [0.0], [1.0], [0.5])
+    p_req = float(free.p_batt_w[0])
+    veh = VEH
+    import dataclasses
+
+    cap = 0.5 * p_req
+    tight = dataclasses.replace(veh, battery=dataclasses.replace(veh.battery, max_discharge_power_w=cap))
+    out = Simulator(tight).step(v, a, [0.0], [1.0], [0.5])
+    assert int(out.clamp_flags[0]) & K.B_BATT
+    assert out.p_batt_w[0] <= cap
+    assert out.clamp_change_w[0] == pytest.approx(p_req - out.p_batt_w[0], rel=1e-12)
+
+
+def test_ecms_and_dp_leave_the_limits_alone_when_they_can():
+    """Tied candidates (u_mg2 = -1 with the clutch blocked reaches the same point as u_mg2 = 1) are broken
+    towards the unclamped one: no interventions on UDDS's first 300 s, where nothing needs limiting."""
+    from phev_marl.control import DPConfig, ECMSController, solve_dp
+    from phev_marl.cycles import load
+    from phev_marl.sim import simulate
+
+    cyc = load("udds").segment(0, 300)
+    s = simulate(ECMSController(2.7), cyc, 0.3).summary
+    assert s["intervention_steps"] == 0 and s["adjustment_steps"] == 0
+    d = solve_dp(cyc, 0.3, DPConfig(soc_step=1e-3, n_u1=11, n_u2=11)).summary
+    assert d["intervention_steps"] == 0

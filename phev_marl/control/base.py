@@ -27,7 +27,7 @@ import numpy as np
 
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator, StepOutput
-from phev_marl.sim.simulate import ControllerInput
+from phev_marl.sim.simulate import INTERVENTION_TOL_W, ControllerInput
 from phev_marl.sim.params import Vehicle
 
 __all__ = ["BaseController", "CandidateEvaluator", "Controller", "OpenLoopController", "action_grid",
@@ -207,6 +207,19 @@ class CandidateEvaluator:
         return self.buffer
 
 
+CLAMP_TIE_BREAK_G_PER_S = 1e-9
+"""Added to the cost of a candidate that a limit would change (``clamp_change_w`` above
+:data:`~phev_marl.sim.simulate.INTERVENTION_TOL_W`), in g/s (about 4e-5 W of fuel): among candidates that
+reach the same point to round-off (e.g. ``u_mg2 = -1`` with the clutch blocked, which MG2 tops up to the
+demand, and ``u_mg2 = 1``), ECMS and DP then pick the one the limits leave alone, so their intervention
+counts mean something. It cannot change a choice by more than that much fuel."""
+
+
+def clamped_mask(buffer: np.ndarray) -> np.ndarray:
+    """Candidates whose commanded point a limit would move by more than the intervention tolerance."""
+    return buffer[_k.F_CLAMP_CHANGE_W] > INTERVENTION_TOL_W
+
+
 def feasible_mask(buffer: np.ndarray, tol_nm: float = 1e-6) -> np.ndarray:
     """Candidates that follow the cycle as well as the best one (least shortfall, within ``tol_nm``)."""
     short = buffer[_k.F_SHORTFALL_NM]
@@ -224,7 +237,8 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
 
     Returns:
         dict of (T, A) arrays: ``fuel_g``, ``dsoc``, ``p_batt_internal_w``, ``feasible`` (bool: the
-        candidate follows the cycle as well as the best candidate of that step).
+        candidate follows the cycle as well as the best candidate of that step), ``clamped`` (bool:
+        a limit would move it by more than the intervention tolerance, :func:`clamped_mask`).
     """
     from phev_marl import cycles as _cycles
 
@@ -237,6 +251,7 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
     dsoc = np.empty((steps, n))
     p_int = np.empty((steps, n))
     feas = np.empty((steps, n), dtype=bool)
+    clamped = np.empty((steps, n), dtype=bool)
     dt = simulator.vehicle.dt_s
     for k in range(steps):
         buf = ev.evaluate(cyc.step_speed_mps[k], cyc.accel_mps2[k], soc_eval)
@@ -244,4 +259,5 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
         dsoc[k] = buf[_k.F_SOC] - soc_eval
         p_int[k] = buf[_k.F_P_BATT_INTERNAL_W]
         feas[k] = feasible_mask(buf)
-    return {"fuel_g": fuel, "dsoc": dsoc, "p_batt_internal_w": p_int, "feasible": feas}
+        clamped[k] = clamped_mask(buf)
+    return {"fuel_g": fuel, "dsoc": dsoc, "p_batt_internal_w": p_int, "feasible": feas, "clamped": clamped}

@@ -47,8 +47,14 @@ COLUMNS = (
     "method", "cycle", "initial_soc", "fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end",
     "soc_error_pct", "saving_pct", "saving_corrected_pct", "gap_to_dp_pct", "rank", "engine_starts",
     "mode_share_ev", "mode_share_series", "mode_share_parallel", "shortfall_steps", "clamp_count",
+    "intervention_steps", "adjustment_steps", "map_range_count", "over_speed_steps", "shortfall_energy_j",
     "fuel_g", "fuel_corrected_g", "distance_km", "wall_time_s", "detail",
 )
+# Summary keys copied into each row (docs/metrics.md defines them).
+_SUMMARY_KEYS = ("fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end", "soc_error_pct", "engine_starts",
+                 "mode_share_ev", "mode_share_series", "mode_share_parallel", "shortfall_steps", "clamp_count",
+                 "intervention_steps", "adjustment_steps", "map_range_count", "over_speed_steps",
+                 "shortfall_energy_j", "fuel_g", "fuel_corrected_g", "distance_km")
 
 
 def resolve_cycle(name: Any):
@@ -187,9 +193,7 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
                 wall = time.perf_counter() - t0
                 s = res.summary
                 row = {"method": m, "cycle": cyc.name, "initial_soc": soc0, "wall_time_s": wall, "detail": detail}
-                for key in ("fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end", "soc_error_pct",
-                            "engine_starts", "mode_share_ev", "mode_share_series", "mode_share_parallel",
-                            "shortfall_steps", "clamp_count", "fuel_g", "fuel_corrected_g", "distance_km"):
+                for key in _SUMMARY_KEYS:
                     row[key] = s[key]
                 group.append(row)
                 traces[(m, cyc.name, soc0)] = {
@@ -255,7 +259,9 @@ def _fmt(x: Any, digits: int = 3) -> str:
 def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) -> None:
     lines = ["# Comparison (paper Table 8 with the DP optimum)", "",
              "Ranked on SoC-corrected fuel (docs/metrics.md). Saving is against rule-based; gap to DP is on "
-             "corrected fuel.", ""]
+             "corrected fuel. Interventions: steps where a limit moved the commanded point by more than "
+             "1 W (`INTERVENTION_TOL_W`; round-off-sized adjustments are not counted); over-speed: steps beyond "
+             "MG2's speed range; shortfall: steps (and kWh) of demand not delivered.", ""]
     for n in notes:
         lines.append(f"- note: {n}")
     if notes:
@@ -264,8 +270,9 @@ def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) ->
     for cyc in cycles:
         lines += [f"## {cyc}", "",
                   "| Initial SoC | Method | End SoC | SoC error (%) | Fuel (L/100 km) | Corrected fuel (L/100 km) "
-                  "| Saving (%) | Corrected saving (%) | Gap to DP (%) | Rank | Engine starts |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| Saving (%) | Corrected saving (%) | Gap to DP (%) | Rank | Engine starts | Interventions "
+                  "| Over-speed | Shortfall (steps / kWh) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             if r["cycle"] != cyc:
                 continue
@@ -273,7 +280,8 @@ def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) ->
                          f"{_fmt(r['soc_error_pct'], 2)} | {_fmt(r['fuel_l_per_100km'])} | "
                          f"{_fmt(r['fuel_corrected_l_per_100km'])} | {_fmt(r['saving_pct'], 2)} | "
                          f"{_fmt(r['saving_corrected_pct'], 2)} | {_fmt(r['gap_to_dp_pct'], 2)} | {r['rank']} | "
-                         f"{r['engine_starts']} |")
+                         f"{r['engine_starts']} | {r['intervention_steps']} | {r['over_speed_steps']} | "
+                         f"{r['shortfall_steps']} / {r['shortfall_energy_j'] / 3.6e6:.3f} |")
         lines.append("")
     path.write_text("\n".join(lines))
 

@@ -42,7 +42,7 @@ from typing import Any, Literal
 import numpy as np
 from numba import njit, prange
 
-from phev_marl.control.base import action_grid, candidate_tables, from_actions
+from phev_marl.control.base import CLAMP_TIE_BREAK_G_PER_S, action_grid, candidate_tables, from_actions
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import battery_energy_change_j
 from phev_marl.sim.params import Vehicle
@@ -349,7 +349,9 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
     d_parts, f_parts, i_parts = [], [], []
     for k in range(steps):
         idx = np.flatnonzero(tables["feasible"][k])
-        d, f = tables["dsoc"][k, idx], tables["fuel_g"][k, idx]
+        # Fuel plus the clamp tie-break (base.CLAMP_TIE_BREAK_G_PER_S x dt, at most 1e-9 g a step).
+        d = tables["dsoc"][k, idx]
+        f = tables["fuel_g"][k, idx] + CLAMP_TIE_BREAK_G_PER_S * veh.dt_s * tables["clamped"][k, idx]
         if cfg.prune_actions:
             d, f, idx = _prune(d, f, idx)
         d_parts.append(d)

@@ -29,7 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from phev_marl.control.base import BaseController, CandidateEvaluator, action_grid, candidate_tables, feasible_mask
+from phev_marl.control.base import (
+    CLAMP_TIE_BREAK_G_PER_S,
+    BaseController,
+    CandidateEvaluator,
+    action_grid,
+    candidate_tables,
+    clamped_mask,
+    feasible_mask,
+)
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.params import Vehicle
@@ -75,6 +83,7 @@ class _ECMSBase(BaseController):
             s = self._factor(obs, i)
             np.multiply(buf[_k.F_P_BATT_INTERNAL_W], s / self._lhv, out=self._cost)
             self._cost += buf[_k.F_FUEL_RATE_G_PER_S]
+            self._cost[clamped_mask(buf)] += CLAMP_TIE_BREAK_G_PER_S
             self._cost[~feasible_mask(buf)] = np.inf
             j = int(np.argmin(self._cost))
             self._u1[i] = self.cand_u1[j]
@@ -203,7 +212,7 @@ class ECMSTuning:
 
 def _table_soc_end(tables: dict[str, np.ndarray], lhv: float, s: float, soc0: float) -> float:
     """End SoC of constant-s ECMS predicted from the step tables (exact away from the SoC window edges)."""
-    cost = tables["fuel_g"] + (s / lhv) * tables["p_batt_internal_w"]
+    cost = tables["fuel_g"] + (s / lhv) * tables["p_batt_internal_w"] + CLAMP_TIE_BREAK_G_PER_S * tables["clamped"]
     cost = np.where(tables["feasible"], cost, np.inf)
     j = np.argmin(cost, axis=1)
     return float(soc0 + tables["dsoc"][np.arange(j.size), j].sum())

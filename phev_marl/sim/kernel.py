@@ -69,6 +69,8 @@ FIELDS: tuple[str, ...] = (
     "u_mg1_applied",          # the MG1 command after feasibility (differs from the action if clamped)
     "mg2_cap",                # battery limiter lever c2 (1 = none; MG2 cap max(c2,0); c2 < 0 forces MG1 load)
     "clamp_flags",            # bit mask, see CLAMP_BITS
+    "clamp_change_w",         # >= 0: the largest power by which one limit moved the commanded point this step
+                              # (MG2, engine, MG1 or series clamp, MG2 top-up, battery limiter, shortfall)
 )
 N_FIELDS = len(FIELDS)
 FIELD_INDEX = {name: k for k, name in enumerate(FIELDS)}
@@ -395,6 +397,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     # brakes, whatever i2 * (t_dem / i2) rounds to (a round-off remainder would otherwise close the
     # clutch and run the engine for 1e-14 N m, or brake with a positive 1e-14 N m).
     covered = False
+    chg = 0.0            # the largest power one limit moved the commanded point by (clamp_change_w)
     if t_dem <= 0.0:
         # Braking or standing: MG2 regenerates up to its limit, friction brakes take the rest.
         t2 = t_dem * sc[S_INV_I2]
@@ -409,10 +412,12 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             t2 = t_dem * sc[S_INV_I2]         # MG2 alone covers the demand: never deliver more than asked
             covered = True
         if t2 > t2lim:
+            chg = max(chg, (t2 - t2lim) * w2)
             t2 = t2lim
             flags |= B_MG2
             covered = False
         elif t2 < -t2lim:
+            chg = max(chg, (-t2lim - t2) * w2)
             t2 = -t2lim
             flags |= B_MG2
         t_gb_wheel = 0.0 if covered else t_dem - i2 * t2
@@ -435,6 +440,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             # takes what keeps the shaft at T_GB (assisting if the engine is short), within its limit.
             t_eng = t_gb + u1 * t1m_e
             if t_eng > temax:
+                chg = max(chg, (t_eng - temax) * w_e)
                 t_eng = temax
                 flags |= B_ENG
             elif t_eng < 0.0:
@@ -442,6 +448,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             t1e = t_eng - t_gb
             load_min = -min(c2, 1.0) * t1m_e
             if t1e < load_min:
+                chg = max(chg, (load_min - t1e) * w_e)
                 t1e = load_min
                 t_eng = max(0.0, min(temax, t_gb + t1e))
                 flags |= B_MG1
@@ -453,9 +460,11 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             # MG2 tops up what the engine path could not give.
             t2_new = min(t2 + deficit * sc[S_INV_I2], t2lim)
             if t2_new > t2:
+                chg = max(chg, (t2_new - t2) * w2)
                 t2 = t2_new
                 flags |= B_MG2
             if t_dem - (i2 * t2 + i1 * shaft) > 1e-9 * max(1.0, t_dem):
+                chg = max(chg, (t_dem - (i2 * t2 + i1 * shaft)) * w_wheel)
                 flags |= B_SHORT
     else:
         t_brake = 0.0 if covered else t_dem - i2 * t2     # < 0: the friction brakes take the rest
@@ -464,6 +473,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
         # Series: MG1 generates u1 x its rated power; the engine runs on its optimal line.
         p_gen = u1 * sc[S_MG1_RATED_POWER_W]
         if p_gen > sc[S_SERIES_MAX_POWER_W]:
+            chg = max(chg, p_gen - sc[S_SERIES_MAX_POWER_W])
             p_gen = sc[S_SERIES_MAX_POWER_W]
             flags |= B_SERIES
         w_e = _curve(tab, idx, C_OOL, p_gen)[0]
@@ -471,6 +481,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
         tcap = min(_curve(tab, idx, C_ENG_TMAX, w_e)[0], r1 * t1m)
         t_eng = p_gen / w_e
         if t_eng > tcap:
+            chg = max(chg, (t_eng - tcap) * w_e)
             t_eng = tcap
             flags |= B_SERIES
         t1e = t_eng
@@ -530,6 +541,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     out[F_U_MG1_APPLIED, i] = u1
     out[F_MG2_CAP, i] = c2
     out[F_CLAMP_FLAGS, i] = flags
+    out[F_CLAMP_CHANGE_W, i] = chg
     return p_batt
 
 
@@ -680,6 +692,9 @@ def _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, sign, limit, flag, o
                          out, i)
         # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
     out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
+    # The limiter moved the battery power from the commanded p to the limit (and the levers' own clamps
+    # at the final point are in the field already).
+    out[F_CLAMP_CHANGE_W, i] = max(out[F_CLAMP_CHANGE_W, i], abs(p - out[F_P_BATT_W, i]))
     return out[F_P_BATT_W, i]
 
 
@@ -749,7 +764,7 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
 def output_buffer(n: int) -> np.ndarray:
     """A zeroed output buffer for ``n`` vehicles: shape (N_FIELDS, n), stored vehicle-major.
 
-    It is the transpose of a C-ordered (n, N_FIELDS) array, so the 35 values one vehicle writes lie in
+    It is the transpose of a C-ordered (n, N_FIELDS) array, so the 36 values one vehicle writes lie in
     five adjacent cache lines. With field-major storage (one contiguous row per field) the kernel runs
     2-2.6x slower at n = 4096, where the rows, 32 KiB apart, also alias in the L1 cache
     (``benchmarks/bench_sim.py`` measures both in the same run). Any (N_FIELDS, n) float64 array works

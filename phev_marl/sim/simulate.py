@@ -27,6 +27,11 @@ Controller = Callable[["ControllerInput"], tuple[np.ndarray, np.ndarray]]
 ENERGY_SINKS = ("p_wheel_w", "loss_eng_w", "loss_mg1_w", "loss_mg2_w", "loss_batt_w", "p_brake_w", "p_aux_w")
 ENERGY_SOURCES = ("p_fuel_w", "p_batt_internal_w")
 
+INTERVENTION_TOL_W = 1.0
+"""A clamped step is an *intervention* when a limit moved the commanded point by more than this
+(``clamp_change_w``), else an *adjustment* (round-off-sized top-ups, ~1e-9 W). docs/metrics.md."""
+_EVENT_BITS = _k.B_MAP | _k.B_OVERSPEED     # map-range and over-speed events are counted apart
+
 
 @dataclass
 class ControllerInput:
@@ -136,6 +141,8 @@ def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km
     mode = trace["mode"]
     on = mode >= 1
     starts = on[0].astype(np.int64) + np.sum(on[1:] & ~on[:-1], axis=0)
+    clamped = (flags & ~_EVENT_BITS) != 0
+    big = trace["clamp_change_w"] > INTERVENTION_TOL_W
     out = []
     eta = vehicle.charge_equivalent_efficiency
     for i in range(soc_end.size):
@@ -152,6 +159,8 @@ def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km
             "energy_residual_j": float(sequential_sum(resid[:, i]) * dt_s),
             "energy_residual_max_w": float(np.max(np.abs(resid[:, i]))),
             "clamp_count": int(np.count_nonzero(flags[:, i] & ~_k.B_MAP)),
+            "intervention_steps": int(np.count_nonzero(clamped[:, i] & big[:, i])),
+            "adjustment_steps": int(np.count_nonzero(clamped[:, i] & ~big[:, i])),
             "map_range_count": int(np.count_nonzero(flags[:, i] & _k.B_MAP)),
             "over_speed_steps": int(np.count_nonzero(flags[:, i] & _k.B_OVERSPEED)),
             "shortfall_steps": int(np.count_nonzero(trace["shortfall_nm"][:, i] > 1e-6)),
