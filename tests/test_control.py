@@ -103,11 +103,13 @@ def test_rule_params_reject_bad_values(kwargs, match):
 
 
 def test_ecms_bisection_reaches_charge_sustaining():
+    # With engine start costs the end SoC moves in steps of one engine run (about 0.01 SoC here), so the
+    # 400 s segment is tuned to 0.01 (the whole cycles reach the default 0.005, docs/baselines.md).
     cyc = load("udds").segment(0, 400)
     for soc0 in (0.25, 0.3):
-        tuning = tune_equivalence_factor(cyc, soc0)
+        tuning = tune_equivalence_factor(cyc, soc0, tol=0.01)
         assert tuning.charge_sustaining
-        assert abs(tuning.result.summary["soc_end"] - soc0) <= 0.005
+        assert abs(tuning.result.summary["soc_end"] - soc0) <= 0.01
         assert tuning.bracket[0] <= tuning.equivalence_factor <= tuning.bracket[1]
 
 
@@ -138,7 +140,11 @@ def test_metric_definitions_on_a_constructed_trajectory():
     distance_km = 0.05
     s = summarize(trace, np.array([0.3]), distance_km, veh, 1.0)[0]
     fuel_g = 3.0
+    assert veh.engine.start_fuel_g == pytest.approx(0.88)
     assert s["fuel_g"] == pytest.approx(fuel_g)
+    assert s["engine_start_fuel_g"] == pytest.approx(0.88)
+    assert s["fuel_total_g"] == pytest.approx(fuel_g + 0.88)      # the map's fuel plus one start
+    assert s["engine_starts_per_km"] == pytest.approx(1 / distance_km)
     assert s["fuel_l_per_100km"] == pytest.approx(fuel_g / 745.0 / distance_km * 100.0)
     e_j = 0.004 * 54.3 * 3600.0 * 350.0            # SoC drop x capacity x OCV
     corrected = fuel_g + e_j / (veh.charge_equivalent_efficiency * 42600.0)

@@ -38,7 +38,7 @@ def _brute_force(cycle, soc0, n_u1, n_u2, sim, soc_end_min, credit):
     for lo in range(0, len(seqs), 1500):
         chunk = seqs[lo:lo + 1500]
         res = simulate(from_actions(u1[chunk].T, u2[chunk].T), cycle, np.full(len(chunk), soc0), simulator=sim)
-        obj = np.array([s["fuel_corrected_g"] if credit else s["fuel_g"] for s in res.summary])
+        obj = np.array([s["fuel_total_corrected_g"] if credit else s["fuel_total_g"] for s in res.summary])
         end = np.array([s["soc_end"] for s in res.summary])
         obj[end < soc_end_min - 1e-12] = np.inf
         k = int(np.argmin(obj))
@@ -88,7 +88,7 @@ def test_dp_is_at_or_below_every_controller(sim):
     cfg = DPConfig(soc_step=2e-4, n_u1=21, n_u2=11)
     dp_corr = solve_dp(cycle, soc0, DPConfig(**{**cfg.__dict__, "credit_surplus": True}), simulator=sim)
     dp_raw = solve_dp(cycle, soc0, cfg, simulator=sim)
-    tuning = tune_equivalence_factor(cycle, soc0)
+    tuning = tune_equivalence_factor(cycle, soc0, tol=0.01)   # start costs: end SoC moves in ~0.01 steps here
     assert tuning.charge_sustaining
     others = {
         "rule": simulate(RuleBasedController(), cycle, soc0, simulator=sim).summary,
@@ -98,9 +98,9 @@ def test_dp_is_at_or_below_every_controller(sim):
     }
     assert dp_corr.constraint_met and dp_raw.constraint_met
     for name, s in others.items():
-        assert dp_corr.summary["fuel_corrected_g"] <= s["fuel_corrected_g"] * (1 + DP_FUEL_TOL), name
+        assert dp_corr.summary["fuel_total_corrected_g"] <= s["fuel_total_corrected_g"] * (1 + DP_FUEL_TOL), name
         if s["soc_end"] >= soc0:
-            assert dp_raw.summary["fuel_g"] <= s["fuel_g"] * (1 + DP_FUEL_TOL), name
+            assert dp_raw.summary["fuel_total_g"] <= s["fuel_total_g"] * (1 + DP_FUEL_TOL), name
 
 
 def test_dp_convergence_fast():

@@ -207,3 +207,40 @@ def test_ecms_and_dp_leave_the_limits_alone_when_they_can():
     assert s["intervention_steps"] == 0 and s["adjustment_steps"] == 0
     d = solve_dp(cyc, 0.3, DPConfig(soc_step=1e-3, n_u1=11, n_u2=11)).summary
     assert d["intervention_steps"] == 0
+
+
+# ------------------------------------------------------------------------------ engine starts
+def test_dp_with_engine_state_prices_starts_exactly():
+    """DP with the engine on/off state minimises map fuel + start fuel: its total is at or below the total
+    of the DP that ignores starts (replayed with them charged), and it starts the engine less often."""
+    import dataclasses
+
+    from phev_marl.control import DPConfig, solve_dp
+    from phev_marl.cycles import load
+
+    cyc = load("wltc").segment(0, 600)
+    cfg = DPConfig(soc_step=5e-4, n_u1=11, n_u2=11)
+    free = dataclasses.replace(VEH, engine=dataclasses.replace(VEH.engine, start_fuel_g=0.0))
+    naive = solve_dp(cyc, 0.3, cfg, vehicle=free)
+    # the naive sequence, replayed on the vehicle with start costs
+    from phev_marl.control import from_actions
+    from phev_marl.sim import simulate
+
+    naive_total = simulate(from_actions(naive.u_mg1, naive.u_mg2), cyc, 0.3, simulator=SIM).summary
+    aware = solve_dp(cyc, 0.3, cfg, simulator=SIM)
+    assert aware.constraint_met
+    assert aware.summary["fuel_total_g"] <= naive_total["fuel_total_g"] + 1e-6
+    assert aware.summary["engine_starts"] <= naive_total["engine_starts"]
+    assert aware.objective_replay_g == aware.summary["fuel_total_g"]
+    assert aware.objective_pred_g == pytest.approx(aware.objective_replay_g, rel=1e-2)   # coarse grid
+
+
+def test_start_fuel_and_aux_load_are_checked_and_documented():
+    import dataclasses
+
+    assert VEH.engine.start_fuel_g == pytest.approx(0.88)
+    assert VEH.battery.aux_power_w == pytest.approx(500.0)
+    with pytest.raises(ValueError, match="engine.start_fuel_g"):
+        dataclasses.replace(VEH.engine, start_fuel_g=-0.1)
+    with pytest.raises(ValueError, match="battery.aux_power_w"):
+        dataclasses.replace(VEH.battery, aux_power_w=float("nan"))

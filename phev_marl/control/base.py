@@ -238,7 +238,8 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
     Returns:
         dict of (T, A) arrays: ``fuel_g``, ``dsoc``, ``p_batt_internal_w``, ``feasible`` (bool: the
         candidate follows the cycle as well as the best candidate of that step), ``clamped`` (bool:
-        a limit would move it by more than the intervention tolerance, :func:`clamped_mask`).
+        a limit would move it by more than the intervention tolerance, :func:`clamped_mask`),
+        ``engine_on`` (bool: series or parallel mode, the engine runs).
     """
     from phev_marl import cycles as _cycles
 
@@ -252,6 +253,7 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
     p_int = np.empty((steps, n))
     feas = np.empty((steps, n), dtype=bool)
     clamped = np.empty((steps, n), dtype=bool)
+    engine_on = np.empty((steps, n), dtype=bool)
     dt = simulator.vehicle.dt_s
     for k in range(steps):
         buf = ev.evaluate(cyc.step_speed_mps[k], cyc.accel_mps2[k], soc_eval)
@@ -260,4 +262,6 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
         p_int[k] = buf[_k.F_P_BATT_INTERNAL_W]
         feas[k] = feasible_mask(buf)
         clamped[k] = clamped_mask(buf)
-    return {"fuel_g": fuel, "dsoc": dsoc, "p_batt_internal_w": p_int, "feasible": feas, "clamped": clamped}
+        engine_on[k] = buf[_k.F_MODE] >= _k.MODE_SERIES
+    return {"fuel_g": fuel, "dsoc": dsoc, "p_batt_internal_w": p_int, "feasible": feas, "clamped": clamped,
+            "engine_on": engine_on}

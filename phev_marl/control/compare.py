@@ -48,13 +48,18 @@ COLUMNS = (
     "soc_error_pct", "saving_pct", "saving_corrected_pct", "gap_to_dp_pct", "rank", "engine_starts",
     "mode_share_ev", "mode_share_series", "mode_share_parallel", "shortfall_steps", "clamp_count",
     "intervention_steps", "adjustment_steps", "map_range_count", "over_speed_steps", "shortfall_energy_j",
-    "fuel_g", "fuel_corrected_g", "distance_km", "wall_time_s", "detail",
+    "fuel_g", "fuel_corrected_g", "fuel_map_g", "engine_start_fuel_g", "engine_starts_per_km", "distance_km",
+    "wall_time_s", "detail",
 )
 # Summary keys copied into each row (docs/metrics.md defines them).
-_SUMMARY_KEYS = ("fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end", "soc_error_pct", "engine_starts",
+_SUMMARY_KEYS = ("soc_end", "soc_error_pct", "engine_starts", "engine_starts_per_km", "engine_start_fuel_g",
                  "mode_share_ev", "mode_share_series", "mode_share_parallel", "shortfall_steps", "clamp_count",
                  "intervention_steps", "adjustment_steps", "map_range_count", "over_speed_steps",
-                 "shortfall_energy_j", "fuel_g", "fuel_corrected_g", "distance_km")
+                 "shortfall_energy_j", "distance_km")
+# The fuel columns of the table include the engine starts' fuel (summary "fuel_total_*"); fuel_map_g is the
+# map's fuel alone (summary "fuel_g", what the environments' info reports).
+_FUEL_KEYS = {"fuel_l_per_100km": "fuel_total_l_per_100km", "fuel_corrected_l_per_100km": "fuel_total_corrected_l_per_100km",
+              "fuel_g": "fuel_total_g", "fuel_corrected_g": "fuel_total_corrected_g", "fuel_map_g": "fuel_g"}
 
 
 def resolve_cycle(name: Any):
@@ -195,6 +200,8 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
                 row = {"method": m, "cycle": cyc.name, "initial_soc": soc0, "wall_time_s": wall, "detail": detail}
                 for key in _SUMMARY_KEYS:
                     row[key] = s[key]
+                for key, src in _FUEL_KEYS.items():
+                    row[key] = s[src]
                 group.append(row)
                 traces[(m, cyc.name, soc0)] = {
                     "soc": np.concatenate([[soc0], res.trace["soc"]]),
@@ -258,6 +265,7 @@ def _fmt(x: Any, digits: int = 3) -> str:
 
 def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) -> None:
     lines = ["# Comparison (paper Table 8 with the DP optimum)", "",
+             "Fuel includes the engine starts' fuel (`engine.start_fuel_g` per start). "
              "Ranked on SoC-corrected fuel (docs/metrics.md). Saving is against rule-based; gap to DP is on "
              "corrected fuel. Interventions: steps where a limit moved the commanded point by more than "
              "1 W (`INTERVENTION_TOL_W`; round-off-sized adjustments are not counted); over-speed: steps beyond "

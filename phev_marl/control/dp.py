@@ -165,8 +165,10 @@ class DPResult:
             "pruned": self.config.prune_actions, "mean_kept_actions": self.mean_kept_actions,
             "credit_surplus": self.config.credit_surplus,
             "objective_pred_g": self.objective_pred_g, "objective_replay_g": self.objective_replay_g,
-            "fuel_g": s["fuel_g"], "fuel_l_per_100km": s["fuel_l_per_100km"],
-            "fuel_corrected_g": s["fuel_corrected_g"], "fuel_corrected_l_per_100km": s["fuel_corrected_l_per_100km"],
+            "fuel_g": s["fuel_total_g"], "fuel_l_per_100km": s["fuel_total_l_per_100km"],
+            "fuel_corrected_g": s["fuel_total_corrected_g"],
+            "fuel_corrected_l_per_100km": s["fuel_total_corrected_l_per_100km"],
+            "fuel_map_g": s["fuel_g"], "engine_start_fuel_g": s["engine_start_fuel_g"],
             "engine_starts": s["engine_starts"], "shortfall_steps": s["shortfall_steps"],
             "clamp_count": s["clamp_count"], "soc_marginal_price_g": self.soc_marginal_price_g,
             "soc_metric_price_g": self.soc_metric_price_g, **{f"time_{k}_s": v for k, v in self.wall_time_s.items()},
@@ -256,35 +258,50 @@ def _backward_step_serial(nxt, cur, q, w, fuel):
         _block(nxt, cur, 0, m, q[a], w[a], fuel[a])
 
 
-def _backward(J, h, offsets, dsoc, fuel, parallel):
-    """J[k] from J[k+1] for k = T-1 .. 0 (J[T] holds the terminal cost)."""
+def _backward(J, h, offsets, split, dsoc, fuel, start_g, parallel):
+    """J[k, e] from J[k+1, :] for k = T-1 .. 0 (J[T] holds the terminal cost); e = 1 if the engine ran in
+    the step before. Step k's actions are ``offsets[k] .. split[k]`` (engine off) and
+    ``split[k] .. offsets[k+1]`` (engine on, landing in state 1):
+
+        J_k(s, e) = min( min_off f_a + J_{k+1}(s + d_a, 0),  min_on f_a + start_g (1 - e) + J_{k+1}(s + d_a, 1) )
+    """
     q = np.empty(dsoc.size, dtype=np.int64)
     w = np.empty(dsoc.size)
     _shifts(dsoc, h, q, w)
     step = _backward_step_parallel if parallel else _backward_step_serial
+    best_on = np.empty(J.shape[2])
     for k in range(offsets.size - 2, -1, -1):
-        a0, a1 = offsets[k], offsets[k + 1]
-        step(J[k + 1], J[k], q[a0:a1], w[a0:a1], fuel[a0:a1])
+        a0, a_mid, a1 = offsets[k], split[k], offsets[k + 1]
+        step(J[k + 1, 0], J[k, 0], q[a0:a_mid], w[a0:a_mid], fuel[a0:a_mid])      # best engine-off action
+        step(J[k + 1, 1], best_on, q[a_mid:a1], w[a_mid:a1], fuel[a_mid:a1])      # best engine-on action
+        np.minimum(J[k, 0], best_on, out=J[k, 1])
+        np.minimum(J[k, 0], best_on + start_g, out=J[k, 0])
 
 
 @njit(cache=True)
-def _forward(J, g0, h, offsets, dsoc, fuel, soc0, chosen, soc_path):
-    """Greedy on the cost-to-go from the exact initial SoC; returns False if no finite path exists."""
+def _forward(J, g0, h, offsets, split, dsoc, fuel, start_g, soc0, chosen, soc_path):
+    """Greedy on the cost-to-go from the exact initial SoC and the engine off; returns False if no finite
+    path exists."""
     n_steps = offsets.size - 1
-    m = J.shape[1]
+    m = J.shape[2]
     s = soc0
+    e = 0
     for k in range(n_steps):
         soc_path[k] = s
         best = np.inf
         best_a = -1
         for a in range(offsets[k], offsets[k + 1]):
-            c = fuel[a] + _interp(J[k + 1], g0, h, m, s + dsoc[a])
+            on = 1 if a >= split[k] else 0
+            c = fuel[a] + _interp(J[k + 1, on], g0, h, m, s + dsoc[a])
+            if on == 1 and e == 0:
+                c += start_g
             if c < best:
                 best = c
                 best_a = a
         if best_a < 0:
             return False
         chosen[k] = best_a
+        e = 1 if best_a >= split[k] else 0
         s = s + dsoc[best_a]
     soc_path[n_steps] = s
     return True
@@ -346,18 +363,25 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
     t_tables = time.perf_counter()
     steps = cyc.n_steps
     offsets = np.zeros(steps + 1, dtype=np.int64)
+    split = np.zeros(steps, dtype=np.int64)
     d_parts, f_parts, i_parts = [], [], []
     for k in range(steps):
-        idx = np.flatnonzero(tables["feasible"][k])
-        # Fuel plus the clamp tie-break (base.CLAMP_TIE_BREAK_G_PER_S x dt, at most 1e-9 g a step).
-        d = tables["dsoc"][k, idx]
-        f = tables["fuel_g"][k, idx] + CLAMP_TIE_BREAK_G_PER_S * veh.dt_s * tables["clamped"][k, idx]
-        if cfg.prune_actions:
-            d, f, idx = _prune(d, f, idx)
-        d_parts.append(d)
-        f_parts.append(f)
-        i_parts.append(idx)
-        offsets[k + 1] = offsets[k] + idx.size
+        # Engine-off actions first, then engine-on ones (they land in different engine states, so each
+        # group is pruned on its own: within a group the next state is the same).
+        split[k] = offsets[k]
+        for on in (False, True):
+            idx = np.flatnonzero(tables["feasible"][k] & (tables["engine_on"][k] == on))
+            # Fuel plus the clamp tie-break (base.CLAMP_TIE_BREAK_G_PER_S x dt, at most 1e-9 g a step).
+            d = tables["dsoc"][k, idx]
+            f = tables["fuel_g"][k, idx] + CLAMP_TIE_BREAK_G_PER_S * veh.dt_s * tables["clamped"][k, idx]
+            if cfg.prune_actions:
+                d, f, idx = _prune(d, f, idx)
+            d_parts.append(d)
+            f_parts.append(f)
+            i_parts.append(idx)
+            if not on:
+                split[k] = offsets[k] + idx.size
+        offsets[k + 1] = split[k] + i_parts[-1].size
     dsoc = np.ascontiguousarray(np.concatenate(d_parts))
     fuel = np.ascontiguousarray(np.concatenate(f_parts))
     act = np.concatenate(i_parts)
@@ -371,26 +395,27 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
     if not ok.any():
         raise ValueError(f"no grid point satisfies the end-SoC constraint (terminal={cfg.terminal!r}, "
                          f"soc_tol={cfg.soc_tol}); widen soc_tol or the grid.")
-    J = np.empty((steps + 1, m))
-    J[steps] = np.where(ok, price * (soc0 - grid) if cfg.credit_surplus else 0.0, np.inf)
+    start_g = veh.engine.start_fuel_g
+    J = np.empty((steps + 1, 2, m))
+    J[steps, :] = np.where(ok, price * (soc0 - grid) if cfg.credit_surplus else 0.0, np.inf)
     soc_end_min = float(grid[np.flatnonzero(ok)[0]])
     soc_end_max = float(grid[np.flatnonzero(ok)[-1]])
 
     # 3. Backward recursion.
-    _backward(J, h, offsets, dsoc, fuel, cfg.parallel)
+    _backward(J, h, offsets, split, dsoc, fuel, start_g, cfg.parallel)
     t_back = time.perf_counter()
 
     # 4. Forward pass from the exact initial SoC, then replay.
     chosen = np.zeros(steps, dtype=np.int64)
     soc_path = np.zeros(steps + 1)
-    if not _forward(J, lo, h, offsets, dsoc, fuel, soc0, chosen, soc_path):
+    if not _forward(J, lo, h, offsets, split, dsoc, fuel, start_g, soc0, chosen, soc_path):
         raise ValueError(f"DP found no action sequence on {cyc.name!r} from SoC {soc0} that ends with SoC in "
                          f"[{soc_end_min:.4f}, {soc_end_max:.4f}] inside [{lo:.4f}, {hi:.4f}]; loosen soc_tol or "
                          "widen soc_bounds.")
-    pred = float(_interp_py(J[0], lo, h, soc0))
+    pred = float(_interp_py(J[0, 0], lo, h, soc0))
     # Marginal value of initial SoC at the optimum (g of fuel per unit SoC), by a central difference.
     delta = 5 * h
-    j_up, j_dn = _interp_py(J[0], lo, h, soc0 + delta), _interp_py(J[0], lo, h, soc0 - delta)
+    j_up, j_dn = _interp_py(J[0, 0], lo, h, soc0 + delta), _interp_py(J[0, 0], lo, h, soc0 - delta)
     marginal = float((j_dn - j_up) / (2 * delta)) if math.isfinite(j_up) and math.isfinite(j_dn) else float("nan")
     t_fwd = time.perf_counter()
     a_idx = act[chosen]
@@ -399,7 +424,7 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
     t_rep = time.perf_counter()
     summ = res.summary
     soc_end = summ["soc_end"]
-    replay_obj = summ["fuel_corrected_g"] if cfg.credit_surplus else summ["fuel_g"]
+    replay_obj = summ["fuel_total_corrected_g"] if cfg.credit_surplus else summ["fuel_total_g"]
     # Tolerance for round-off between the summed table deltas and the replayed SoC.
     eps = 1e-9
     met = soc_end >= soc0 - cfg.soc_tol - eps

@@ -3,13 +3,18 @@
 Every step, the controller evaluates a grid of candidate commands ``(u_mg1, u_mg2)`` with ONE batched
 kernel call at the current SoC and picks the candidate of least equivalent fuel rate
 
-    m_eq = fuel_rate_g_per_s + s * p_batt_internal_w / LHV            [g/s]
+    m_eq = fuel_rate_g_per_s + s * p_batt_internal_w / LHV + start_fuel_g / START_HOLD_S * [starts]   [g/s]
 
 where ``p_batt_internal_w`` is the chemical power leaving the cells (> 0 discharging; OCV x current)
 and ``LHV`` the fuel's lower heating value [J/g]. ``s`` (dimensionless) prices one joule of battery
 energy in joules of fuel; ``1 / vehicle.charge_equivalent_efficiency`` (about 2.76) is the price the
-SoC-corrected fuel metric uses. Candidates that do not follow the cycle as well as the best one
-(shortfall) are excluded. Definitions: docs/baselines.md.
+SoC-corrected fuel metric uses. A candidate that runs the engine when it was off in the step before
+(``[starts]``) is charged the vehicle's fuel per start (``engine.start_fuel_g``, the cost the summary
+books) spread over ``START_HOLD_S`` = 30 s, and a started engine is then held on for that long (the
+candidates that stop it are excluded while any that keeps it running is feasible): charged all in one
+step, a myopic controller never starts (or, at a higher factor, never stops) and no factor sustains
+the charge. Candidates that do not follow the cycle as well as the best one (shortfall) are excluded.
+Definitions: docs/baselines.md.
 
 Example:
     >>> from phev_marl.control.ecms import ECMSController
@@ -45,6 +50,9 @@ from phev_marl.sim.simulate import ControllerInput, SimResult, simulate
 
 __all__ = ["AdaptiveECMSController", "ECMSController", "ECMSTuning", "tune_equivalence_factor"]
 
+START_HOLD_S = 30.0
+"""Seconds over which ECMS spreads a start's fuel and for which it then keeps the engine on (the rule-based
+controller's ``min_on_s``; FASTSim's 2016 Prius ``minFcTimeOn`` is 30.3 s)."""
 DEFAULT_N_U1 = 21
 DEFAULT_N_U2 = 11
 CHARGE_SUSTAIN_TOL = 0.005
@@ -66,6 +74,9 @@ class _ECMSBase(BaseController):
         if self._ev is None or self._ev.sim.vehicle is not vehicle:
             self._ev = CandidateEvaluator(Simulator(vehicle), self.cand_u1, self.cand_u2)
         self._lhv = vehicle.engine.fuel_lhv_j_per_g
+        self._start_g_per_s = vehicle.engine.start_fuel_g / START_HOLD_S
+        self._dt = vehicle.dt_s
+        self._on_s = np.zeros(n)
 
     @abc.abstractmethod
     def _factor(self, obs: ControllerInput, i: int) -> float:
@@ -84,8 +95,14 @@ class _ECMSBase(BaseController):
             np.multiply(buf[_k.F_P_BATT_INTERNAL_W], s / self._lhv, out=self._cost)
             self._cost += buf[_k.F_FUEL_RATE_G_PER_S]
             self._cost[clamped_mask(buf)] += CLAMP_TIE_BREAK_G_PER_S
+            on = buf[_k.F_MODE] != _k.MODE_EV
+            if obs.last is None or obs.last.mode[i] == _k.MODE_EV:
+                self._cost[on] += self._start_g_per_s          # this candidate starts the engine
             self._cost[~feasible_mask(buf)] = np.inf
+            if 0.0 < self._on_s[i] < START_HOLD_S and np.isfinite(np.min(np.where(on, self._cost, np.inf))):
+                self._cost[~on] = np.inf                       # hold a started engine on
             j = int(np.argmin(self._cost))
+            self._on_s[i] = self._on_s[i] + self._dt if on[j] else 0.0
             self._u1[i] = self.cand_u1[j]
             self._u2[i] = self.cand_u2[j]
         self._after_step(obs)
@@ -210,12 +227,29 @@ class ECMSTuning:
     result: SimResult
 
 
-def _table_soc_end(tables: dict[str, np.ndarray], lhv: float, s: float, soc0: float) -> float:
-    """End SoC of constant-s ECMS predicted from the step tables (exact away from the SoC window edges)."""
+def _table_soc_end(tables: dict[str, np.ndarray], lhv: float, s: float, soc0: float, start_g: float = 0.0) -> float:
+    """End SoC of constant-s ECMS predicted from the step tables (exact away from the SoC window edges),
+    following the engine state for the start charge as the controller does."""
     cost = tables["fuel_g"] + (s / lhv) * tables["p_batt_internal_w"] + CLAMP_TIE_BREAK_G_PER_S * tables["clamped"]
     cost = np.where(tables["feasible"], cost, np.inf)
-    j = np.argmin(cost, axis=1)
-    return float(soc0 + tables["dsoc"][np.arange(j.size), j].sum())
+    if start_g == 0.0:
+        j = np.argmin(cost, axis=1)
+        return float(soc0 + tables["dsoc"][np.arange(j.size), j].sum())
+    on = tables["engine_on"]
+    started = cost + (start_g / START_HOLD_S) * on
+    held = np.where(on, cost, np.inf)
+    was_on = False
+    on_s = 0.0
+    total = 0.0
+    for k in range(cost.shape[0]):
+        row = cost[k] if was_on else started[k]
+        if 0.0 < on_s < START_HOLD_S and np.isfinite(held[k].min()):
+            row = held[k]
+        j = int(np.argmin(row))
+        was_on = bool(on[k, j])
+        on_s = on_s + 1.0 if was_on else 0.0
+        total += tables["dsoc"][k, j]
+    return float(soc0 + total)
 
 
 def tune_equivalence_factor(cycle: Any, initial_soc: float, vehicle: Vehicle | None = None,
@@ -277,7 +311,9 @@ def tune_equivalence_factor(cycle: Any, initial_soc: float, vehicle: Vehicle | N
                 break
         return best_s, lo, hi, it
 
-    s, b_lo, b_hi, iters = bisect(lambda s: _table_soc_end(tables, lhv, s, initial_soc) - initial_soc, lo, hi, max_iter)
+    start_g = veh.engine.start_fuel_g
+    s, b_lo, b_hi, iters = bisect(lambda s: _table_soc_end(tables, lhv, s, initial_soc, start_g) - initial_soc,
+                                  lo, hi, max_iter)
     res = run(s)
     soc_end = res.summary["soc_end"]
     if abs(soc_end - initial_soc) > tol:

@@ -5,6 +5,8 @@ Rules, evaluated every step (docs/baselines.md, "Rule-based"):
 1. **Engine on/off (hysteresis).** The engine is requested ON when ``soc < soc_on`` or the demanded
    wheel power exceeds ``p_on_w``; it is released OFF when ``soc > soc_off`` and the demand is below
    ``p_off_w``. In between, the previous state holds.
+   Once started, the engine runs at least ``min_on_s`` (a start costs the vehicle's
+   ``engine.start_fuel_g``; short runs would pay it for little).
 2. **Engine off -> EV:** ``u_mg1 = 0``, ``u_mg2 = 1`` (MG2 covers the demand, regenerates when braking;
    the simulator closes the clutch only if MG2 is saturated).
 3. **Engine on, speed >= v_parallel_mps and demand >= p_parallel_w -> parallel:** ``u_mg2 = 0`` so
@@ -52,6 +54,8 @@ class RuleParams:
         p_charge_w: series charging power on top of the demand while below soc_target [W].
         p_gen_min_w: least series generation when the engine runs [W].
         u_load: MG1 charging load in parallel mode while below soc_target (fraction of its torque limit).
+        min_on_s: least engine run time once started [s] (FASTSim's 2016 Prius ``minFcTimeOn``, 30.3 s,
+            rounded), so that the fuel of a start buys more than a few seconds of running.
     """
 
     soc_on: float = 0.26
@@ -64,6 +68,7 @@ class RuleParams:
     p_charge_w: float = 10e3
     p_gen_min_w: float = 15e3
     u_load: float = 0.15
+    min_on_s: float = 30.0
 
     def __post_init__(self) -> None:
         for name in ("soc_on", "soc_off", "soc_target"):
@@ -75,7 +80,7 @@ class RuleParams:
                              "the hysteresis band needs a width.")
         if not self.p_off_w < self.p_on_w:
             raise ValueError(f"RuleParams.p_off_w ({self.p_off_w}) must be below p_on_w ({self.p_on_w}).")
-        for name in ("p_on_w", "p_off_w", "v_parallel_mps", "p_parallel_w", "p_charge_w", "p_gen_min_w"):
+        for name in ("p_on_w", "p_off_w", "v_parallel_mps", "p_parallel_w", "p_charge_w", "p_gen_min_w", "min_on_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"RuleParams.{name} must be a finite number >= 0, got {v!r}.")
@@ -105,7 +110,9 @@ class RuleBasedController(BaseController):
     def reset(self, n: int, cycle: Any, vehicle: Vehicle) -> None:
         super().reset(n, cycle, vehicle)
         self._on = np.zeros(n, dtype=bool)
+        self._on_s = np.zeros(n)
         self._p_mg1 = vehicle.mg1.rated_power_w
+        self._dt = vehicle.dt_s
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
         if self._on.size != obs.soc.size:
@@ -114,9 +121,13 @@ class RuleBasedController(BaseController):
         for i in range(obs.soc.size):
             soc, p_dem, v = obs.soc[i], obs.p_dem_w[i], obs.speed_mps[i]
             if soc < p.soc_on or p_dem > p.p_on_w:
+                if not self._on[i]:
+                    self._on_s[i] = 0.0
                 self._on[i] = True
-            elif soc > p.soc_off and p_dem < p.p_off_w:
+            elif soc > p.soc_off and p_dem < p.p_off_w and self._on_s[i] >= p.min_on_s:
                 self._on[i] = False
+            if self._on[i]:
+                self._on_s[i] += self._dt
             charging = soc < p.soc_target
             if not self._on[i] or p_dem < 0.0 and not charging:
                 self._u1[i], self._u2[i] = 0.0, 1.0                     # EV (regeneration when braking)

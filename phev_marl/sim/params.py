@@ -148,6 +148,8 @@ class EngineParams:
 
     ``optimal_line`` maps mechanical power [W] to the speed [rad/s] of least fuel rate for that power,
     within the engine torque limit and MG1's torque limit (series mode runs on it).
+    ``start_fuel_g`` is the fuel one engine start costs on top of the map (cranking enrichment and the
+    run-up), charged per start by :func:`phev_marl.sim.summarize` (docs/model.md, "Engine starts").
     """
 
     fuel_map: Map2D
@@ -155,10 +157,12 @@ class EngineParams:
     optimal_line: Curve1D
     fuel_lhv_j_per_g: float
     fuel_density_kg_per_l: float
+    start_fuel_g: float
 
     def __post_init__(self) -> None:
         _positive("engine", "fuel_lhv_j_per_g", self.fuel_lhv_j_per_g)
         _positive("engine", "fuel_density_kg_per_l", self.fuel_density_kg_per_l)
+        _non_negative("engine", "start_fuel_g", self.start_fuel_g)
         if np.any(self.fuel_map.z < 0):
             raise ValueError("engine.fuel_map has negative fuel rates.")
         if np.any(self.max_torque.y <= 0):

@@ -134,19 +134,22 @@ def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km
     """Summaries per vehicle from a trace of (T, N) arrays. Definitions: docs/metrics.md."""
     from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km
 
-    fuel_g = sequential_sum(trace["fuel_rate_g_per_s"] * dt_s)
+    fuel_g = sequential_sum(trace["fuel_rate_g_per_s"] * dt_s)     # the map's fuel (the env's info["fuel_g"])
     soc_end = trace["soc"][-1]
     resid = energy_residual_w(trace)
     flags = trace["clamp_flags"].astype(np.int64)
     mode = trace["mode"]
     on = mode >= 1
     starts = on[0].astype(np.int64) + np.sum(on[1:] & ~on[:-1], axis=0)
+    start_fuel_g = starts * vehicle.engine.start_fuel_g      # one charge per start (docs/model.md)
+    total_g = fuel_g + start_fuel_g
     clamped = (flags & ~_EVENT_BITS) != 0
     big = trace["clamp_change_w"] > INTERVENTION_TOL_W
     out = []
     eta = vehicle.charge_equivalent_efficiency
     for i in range(soc_end.size):
         corr = corrected_fuel_g(fuel_g[i], initial_soc[i], soc_end[i], vehicle, eta)
+        corr_total = corrected_fuel_g(total_g[i], initial_soc[i], soc_end[i], vehicle, eta)
         s = {
             "fuel_g": float(fuel_g[i]),
             "distance_km": float(distance_km),
@@ -167,6 +170,13 @@ def summarize(trace: dict[str, np.ndarray], initial_soc: np.ndarray, distance_km
             "shortfall_energy_j": float(sequential_sum(np.maximum(trace["p_dem_w"][:, i] - trace["p_wheel_w"][:, i],
                                                                   0.0) * dt_s)),
             "engine_starts": int(starts[i]),
+            "engine_starts_per_km": float(starts[i] / distance_km) if distance_km > 0 else float("nan"),
+            "engine_start_fuel_g": float(start_fuel_g[i]),
+            # With the engine starts' fuel: what the controllers are ranked on (docs/metrics.md).
+            "fuel_total_g": float(total_g[i]),
+            "fuel_total_l_per_100km": fuel_l_per_100km(total_g[i], distance_km, vehicle),
+            "fuel_total_corrected_g": float(corr_total),
+            "fuel_total_corrected_l_per_100km": fuel_l_per_100km(corr_total, distance_km, vehicle),
             "mode_share_ev": float(np.mean(mode[:, i] == _k.MODE_EV)),
             "mode_share_series": float(np.mean(mode[:, i] == _k.MODE_SERIES)),
             "mode_share_parallel": float(np.mean(mode[:, i] == _k.MODE_PARALLEL)),

@@ -89,7 +89,8 @@ def _engine(sec: dict, root: Path, mg1: MachineParams, mg1_ratio: float, prov: d
                       "min_speed_rpm": float(tmax.x[0] * RPM_PER_RAD_PER_S),
                       "max_speed_rpm": float(tmax.x[-1] * RPM_PER_RAD_PER_S),
                       "nodes_above_full_load_masked": n_masked}
-    return EngineParams(fuel_map, tmax, ool, float(sec["fuel_lhv_j_per_g"]), float(sec["fuel_density_kg_per_l"]))
+    return EngineParams(fuel_map, tmax, ool, float(sec["fuel_lhv_j_per_g"]), float(sec["fuel_density_kg_per_l"]),
+                        float(sec["start_fuel_g"]))
 
 
 def _mask_above_full_load(rpm: np.ndarray, torque: np.ndarray, fuel: np.ndarray, c_rpm: np.ndarray,
