@@ -244,3 +244,59 @@ def test_start_fuel_and_aux_load_are_checked_and_documented():
         dataclasses.replace(VEH.engine, start_fuel_g=-0.1)
     with pytest.raises(ValueError, match="battery.aux_power_w"):
         dataclasses.replace(VEH.battery, aux_power_w=float("nan"))
+
+
+# ---------------------------------------------------------------------------- SoC-dependent OCV
+def test_ocv_option_closes_energy_and_holds_the_window():
+    from phev_marl.sim import ThermostatController, simulate
+    from phev_marl.sim.simulate import energy_residual_w
+
+    veh = load_vehicle("immd_phev_ocv")
+    bat = veh.battery
+    cell = np.genfromtxt(__import__("phev_marl._data", fromlist=["x"]).data_root() / "components"
+                         / "ocv_lg_m50_nmc811_chen2020.csv", delimiter=",", skip_header=1)
+    np.testing.assert_allclose(bat.ocv_v(cell[:, 0]), 95 * cell[:, 1], rtol=1e-12)
+    assert bat.energy_kwh == pytest.approx(19.05, abs=0.01)
+    for cyc, soc0 in (("us06", 0.2), ("udds", 0.6)):
+        res = simulate(ThermostatController(), cyc, soc0, vehicle=veh)
+        tr = res.trace
+        resid = energy_residual_w(tr)
+        assert np.max(np.abs(resid)) < 1e-6 * np.max(np.abs(tr["p_fuel_w"]) + 1.0)
+        # the cells' power is OCV(SoC at the step's start) x current
+        np.testing.assert_allclose(tr["p_batt_internal_w"], bat.ocv_v(tr["soc_start"]) * tr["batt_current_a"],
+                                   rtol=1e-12, atol=1e-9)
+        assert tr["soc"].min() >= bat.soc_min and tr["soc"].max() <= bat.soc_max
+
+
+def test_ocv_energy_change_integrates_the_curve():
+    from phev_marl.sim.metrics import battery_energy_change_j
+
+    veh = load_vehicle("immd_phev_ocv")
+    bat = veh.battery
+    s = np.linspace(0.25, 0.30, 20001)
+    numeric = np.sum(0.5 * (bat.ocv_v(s[1:]) + bat.ocv_v(s[:-1])) * np.diff(s)) * bat.capacity_c
+    assert battery_energy_change_j(0.30, 0.25, veh) == pytest.approx(numeric, rel=1e-9)
+    assert battery_energy_change_j(0.25, 0.25, veh) == 0.0
+    assert battery_energy_change_j(0.3, 0.29, VEH) == pytest.approx(0.01 * VEH.battery.capacity_c * 350.0)
+
+
+def test_paper_preset_is_the_papers_battery():
+    paper = load_vehicle("immd_phev_paper")
+    assert paper.battery.open_circuit_voltage_curve is None
+    assert paper.battery.open_circuit_voltage_v == 350.0
+    assert paper.battery.aux_power_w == 0.0 and paper.engine.start_fuel_g == 0.0
+    assert VEH.battery.open_circuit_voltage_curve is None     # the default vehicle: constant OCV (docs/model.md)
+
+
+def test_ocv_curve_and_constant_are_exclusive(tmp_path):
+    from phev_marl._data import data_root
+
+    src = (data_root() / "vehicles" / "immd_phev_ocv.toml").read_text()
+    (tmp_path / "components").mkdir()
+    for f in (data_root() / "components").iterdir():
+        (tmp_path / "components" / f.name).write_bytes(f.read_bytes())
+    (tmp_path / "vehicles").mkdir()
+    bad = tmp_path / "vehicles" / "both.toml"
+    bad.write_text(src.replace("cells_in_series = 95", "cells_in_series = 95\nopen_circuit_voltage_v = 350.0"))
+    with pytest.raises(ValueError, match="both given"):
+        load_vehicle(bad)

@@ -163,7 +163,7 @@ def _check_limited_steps(v, a, u1, u2, soc):
     n_tol = 0
     for i in limited:
         t_dem, w = out.t_dem_nm[i], out.wheel_speed_rad_per_s[i]
-        p_dis, p_chg, _, _ = K._power_limits(sc, soc[i])
+        p_dis, p_chg, _, _ = K._power_limits(sc, float(VEH.battery.ocv_v(soc[i])), soc[i])
         u1c, u2c = min(1.0, max(-1.0, u1[i])), min(1.0, max(-1.0, u2[i]))
         p_cmd = K._operating_point(sc, tab, idx, t_dem, w, u1c, u2c, 1.0, col, z)
         sign, limit = (1.0, p_dis) if p_cmd > p_dis else (-1.0, p_chg)

@@ -107,7 +107,6 @@ SCALARS: tuple[str, ...] = (
     "mg1_spin_c1", "mg1_spin_c2", "mg2_spin_c1", "mg2_spin_c2",
     # derived
     "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
-    "peak_power_current_a",   # ocv / (2 r): the current of the Rint battery's peak power
     "inv_i1", "inv_i2", "inv_r1", "inv_wheel_radius_per_m", "inv_2r_per_ohm",
     "soc_per_a",              # dt_s / capacity_c: the SoC one ampere moves in one step
 )
@@ -119,7 +118,7 @@ for _k, _name in enumerate(SCALARS):
 # tab[a+1 : a+1+n] = x, tab[a+1+n : a+2n] = 1 / (x[j+1] - x[j]) (the cells' inverse widths).
 # A curve's descriptor in idx is (a_x, n, a_y); a map's is (a_x, nx, a_y, ny, a_z) with
 # z[i, j] = tab[a_z + i * ny + j].  One flat pair of arrays instead of 18 keeps every call cheap.
-CURVES: tuple[str, ...] = ("eng_tmax", "ool", "mg1_tmax", "mg2_tmax")
+CURVES: tuple[str, ...] = ("eng_tmax", "ool", "mg1_tmax", "mg2_tmax", "ocv")   # ocv: pack OCV [V] over SoC
 MAPS: tuple[str, ...] = ("eng_fuel", "mg1_loss", "mg2_loss")
 for _k, _name in enumerate(CURVES):
     globals()["C_" + _name.upper()] = 3 * _k
@@ -208,7 +207,6 @@ def kernel_params(vehicle) -> KernelParams:
         "mg1_spin_c1": vehicle.mg1.spin_loss_coefficients[0], "mg1_spin_c2": vehicle.mg1.spin_loss_coefficients[1],
         "mg2_spin_c1": vehicle.mg2.spin_loss_coefficients[0], "mg2_spin_c2": vehicle.mg2.spin_loss_coefficients[1],
         "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
-        "peak_power_current_a": bat.open_circuit_voltage_v / (2.0 * bat.internal_resistance_ohm),
         # Reciprocals, so that the step multiplies where it would divide.
         "inv_i1": 1.0 / d.engine_to_wheel_ratio, "inv_i2": 1.0 / d.mg2_to_wheel_ratio,
         "inv_r1": 1.0 / d.mg1_to_engine_ratio, "inv_wheel_radius_per_m": 1.0 / b.wheel_radius_m,
@@ -219,6 +217,8 @@ def kernel_params(vehicle) -> KernelParams:
     pk = _Packer()
     for curve in (e.max_torque, e.optimal_line, m1.max_torque, m2.max_torque):  # order of CURVES
         pk.curve(curve.x, curve.y)
+    ocv_soc, ocv_v = bat.ocv_points
+    pk.curve(ocv_soc, ocv_v)
     for m in (e.fuel_map, m1.loss_map, m2.loss_map):  # order of MAPS
         pk.map(m.x, m.y, m.z)
     tab, idx = pk.arrays()
@@ -546,20 +546,20 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
 
 
 @_hot_inline
-def _rint_power(sc, current_a):
-    """Terminal power [W] of the Rint battery at a current (> 0 discharging)."""
-    return sc[S_OCV_V] * current_a - sc[S_R_OHM] * current_a * current_a
+def _rint_power(sc, ocv, current_a):
+    """Terminal power [W] of the Rint battery at a current (> 0 discharging) and open-circuit voltage."""
+    return ocv * current_a - sc[S_R_OHM] * current_a * current_a
 
 
 @_hot_inline
-def _power_limits(sc, soc):
+def _power_limits(sc, ocv, soc):
     """(max discharge, max charge) terminal power [W], from the caps and the SoC window, and whether the
     SoC window (not the cap) binds each."""
     q = sc[S_CURRENT_PER_SOC_A]
     i_dis = max(0.0, (soc - sc[S_SOC_MIN]) * q - _SOC_MARGIN * q)
     i_chg = max(0.0, (sc[S_SOC_MAX] - soc) * q - _SOC_MARGIN * q)
-    p_dis_soc = _rint_power(sc, min(i_dis, sc[S_PEAK_POWER_CURRENT_A]))
-    p_chg_soc = -_rint_power(sc, -i_chg)
+    p_dis_soc = _rint_power(sc, ocv, min(i_dis, ocv * sc[S_INV_2R_PER_OHM]))   # peak power at I = U / 2R
+    p_chg_soc = -_rint_power(sc, ocv, -i_chg)
     return (min(sc[S_P_DIS_MAX_W], p_dis_soc), min(sc[S_P_CHG_MAX_W], p_chg_soc),
             p_dis_soc < sc[S_P_DIS_MAX_W], p_chg_soc < sc[S_P_CHG_MAX_W])
 
@@ -643,14 +643,14 @@ def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi
 
 
 @_hot_inline
-def _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i):
+def _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, ocv, soc, out, i):
     """Keep the battery inside its power caps and SoC window; the engine or the brakes take over.
 
     The commanded point is computed here; only a step that breaks a limit goes on to
     :func:`_enforce_limit`.
     """
     p = _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, 1.0, out, i)
-    p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(sc, soc)
+    p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(sc, ocv, soc)
     if p > p_dis:
         return _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, 1.0, p_dis,
                               B_SOC if soc_bound_dis else B_BATT, out, i)
@@ -699,9 +699,10 @@ def _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, sign, limit, flag, o
 
 
 @_hot_inline
-def _battery(sc, p_batt, soc, out, i):
-    """Rint battery (eq. 10): current, internal power, ohmic loss and the next SoC."""
-    u = sc[S_OCV_V]
+def _battery(sc, ocv, p_batt, soc, out, i):
+    """Rint battery (eq. 10): current, internal power, ohmic loss and the next SoC, at the open-circuit
+    voltage of the SoC at the start of the step."""
+    u = ocv
     r = sc[S_R_OHM]
     disc = u * u - 4.0 * r * p_batt
     current = (u - math.sqrt(max(disc, 0.0))) * sc[S_INV_2R_PER_OHM]
@@ -719,8 +720,9 @@ def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
     w_wheel = speed_mps * sc[S_INV_WHEEL_RADIUS_PER_M]
     u1 = min(1.0, max(-1.0, u1))
     u2 = min(1.0, max(-1.0, u2))
-    p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i)
-    _battery(sc, p_batt, soc, out, i)
+    ocv = _curve(tab, idx, C_OCV, soc)[0]        # constant for the paper's battery (a flat curve)
+    p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, ocv, soc, out, i)
+    _battery(sc, ocv, p_batt, soc, out, i)
 
 
 @_hot

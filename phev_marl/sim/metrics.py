@@ -21,9 +21,10 @@ def fuel_l_per_100km(fuel_g: float, distance_km: float, vehicle: Vehicle) -> flo
 
 
 def battery_energy_change_j(soc_initial: float, soc_end: float, vehicle: Vehicle) -> float:
-    """Chemical energy taken from the cells, OCV x charge: > 0 when the battery was run down."""
+    """Chemical energy taken from the cells, the integral of OCV over the charge: > 0 when the battery was
+    run down (OCV x charge for the constant-voltage battery)."""
     bat = vehicle.battery
-    return float((soc_initial - soc_end) * bat.capacity_c * bat.open_circuit_voltage_v)
+    return float((soc_initial - soc_end) * bat.capacity_c * bat.ocv_integral_v(soc_end, soc_initial))
 
 
 def corrected_fuel_g(fuel_g: float, soc_initial: float, soc_end: float, vehicle: Vehicle,

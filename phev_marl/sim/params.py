@@ -243,7 +243,13 @@ class MachineParams:
 
 @dataclass(frozen=True)
 class BatteryParams:
-    """Rint battery (paper eq. 10) with a usable SoC window and power caps."""
+    """Rint battery (paper eq. 10) with a usable SoC window and power caps.
+
+    The open-circuit voltage is the constant ``open_circuit_voltage_v`` (the paper's 350 V), or, with
+    ``open_circuit_voltage_curve`` (pack OCV [V] over SoC, piecewise linear), that curve read at the SoC
+    at the start of each step; ``open_circuit_voltage_v`` is then the curve's mean over SoC 0-1 (the
+    nominal voltage: ``energy_kwh`` = capacity x it).
+    """
 
     open_circuit_voltage_v: float
     internal_resistance_ohm: float
@@ -253,8 +259,20 @@ class BatteryParams:
     max_discharge_power_w: float
     max_charge_power_w: float
     aux_power_w: float = 0.0
+    open_circuit_voltage_curve: Curve1D | None = None
 
     def __post_init__(self) -> None:
+        c = self.open_circuit_voltage_curve
+        if c is not None:
+            if not isinstance(c, Curve1D):
+                raise ValueError(f"battery.open_circuit_voltage_curve must be a Curve1D or None, got {type(c).__name__}.")
+            if c.x[0] > 0.0 or c.x[-1] < 1.0 or np.any(c.y <= 0):
+                raise ValueError("battery.open_circuit_voltage_curve must cover SoC 0..1 with positive voltages, got "
+                                 f"SoC {c.x[0]}..{c.x[-1]}, V {c.y.min():.1f}..{c.y.max():.1f}.")
+            mean = self.ocv_integral_v(0.0, 1.0)
+            if not math.isclose(self.open_circuit_voltage_v, mean, rel_tol=1e-9):
+                raise ValueError(f"battery.open_circuit_voltage_v ({self.open_circuit_voltage_v!r}) must be the "
+                                 f"curve's mean over SoC 0-1 ({mean:.6f} V) when open_circuit_voltage_curve is given.")
         for name in ("open_circuit_voltage_v", "internal_resistance_ohm", "capacity_ah",
                      "max_discharge_power_w", "max_charge_power_w"):
             _positive("battery", name, getattr(self, name))
@@ -271,8 +289,36 @@ class BatteryParams:
             )
 
     @property
+    def ocv_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """(SoC, V) of the OCV curve the kernel reads: the curve, or two points of the constant."""
+        c = self.open_circuit_voltage_curve
+        if c is None:
+            u = self.open_circuit_voltage_v
+            return np.array([0.0, 1.0]), np.array([u, u])
+        return c.x, c.y
+
+    def ocv_v(self, soc):
+        """Open-circuit voltage [V] at ``soc`` (numpy-broadcast)."""
+        x, y = self.ocv_points
+        return np.interp(soc, x, y)
+
+    def ocv_integral_v(self, soc_a: float, soc_b: float) -> float:
+        """Mean-value integral: (1 / (b - a)) * integral of OCV over SoC from a to b (exact for the
+        piecewise-linear curve); OCV(a) when a == b."""
+        if soc_a == soc_b:
+            return float(self.ocv_v(soc_a))
+        lo, hi = min(soc_a, soc_b), max(soc_a, soc_b)
+        x, y = self.ocv_points
+        inner = x[(x > lo) & (x < hi)]
+        pts = np.concatenate([[lo], inner, [hi]])
+        vals = np.interp(pts, x, y)
+        return float(np.sum(0.5 * (vals[1:] + vals[:-1]) * np.diff(pts)) / (hi - lo))
+
+    @property
     def rint_max_power_w(self) -> float:
-        return self.open_circuit_voltage_v**2 / (4.0 * self.internal_resistance_ohm)
+        """The Rint battery's peak power U^2/(4R) at the lowest open-circuit voltage of the SoC window."""
+        u = float(np.min(self.ocv_v(np.linspace(self.soc_min, self.soc_max, 2001))))
+        return u**2 / (4.0 * self.internal_resistance_ohm)
 
     @property
     def capacity_c(self) -> float:

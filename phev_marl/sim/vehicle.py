@@ -223,6 +223,26 @@ def _machine(name: str, sec: dict, root: Path, prov: dict) -> MachineParams:
     return MachineParams(name, loss_map, tmax, rated_p, spin_ref_w, spin_ref_speed, spin_q)
 
 
+def _ocv_curve(bat: dict, root: Path, path: Path) -> None:
+    """``ocv_curve`` (a cell OCV CSV: soc, cell_ocv_v) times ``cells_in_series`` -> the pack's OCV curve;
+    ``open_circuit_voltage_v`` then becomes the curve's mean over SoC 0-1 and must not be given too."""
+    if "ocv_curve" not in bat:
+        if "cells_in_series" in bat:
+            raise ValueError(f"{path}: battery.cells_in_series is given without battery.ocv_curve.")
+        return
+    if "open_circuit_voltage_v" in bat:
+        raise ValueError(f"{path}: battery.open_circuit_voltage_v and battery.ocv_curve are both given; the "
+                         "constant OCV or the curve, not both.")
+    n = bat.pop("cells_in_series", None)
+    if not (isinstance(n, int) and n > 0):
+        raise ValueError(f"{path}: battery.cells_in_series must be a positive integer with ocv_curve, got {n!r}.")
+    soc, cell_v = _read_curve(root / bat.pop("ocv_curve"))
+    curve = Curve1D(soc, cell_v * n, name="battery.open_circuit_voltage_curve")
+    mean = float(np.sum(0.5 * (curve.y[1:] + curve.y[:-1]) * np.diff(curve.x)) / (curve.x[-1] - curve.x[0]))
+    bat["open_circuit_voltage_curve"] = curve
+    bat["open_circuit_voltage_v"] = mean
+
+
 def load_vehicle(name_or_path: str | Path | None = None) -> Vehicle:
     """Load a vehicle by shipped name (default ``"immd_phev"``) or from a TOML file path.
 
@@ -264,6 +284,7 @@ def load_vehicle(name_or_path: str | Path | None = None) -> Vehicle:
         for key in ("max_discharge_power_kw", "max_charge_power_kw"):
             if key in bat:
                 bat[key.replace("_kw", "_w")] = bat.pop(key) * 1e3
+        _ocv_curve(bat, maps_root, path)
         battery = BatteryParams(**bat)
     except TypeError as exc:
         raise ValueError(f"{path}: {exc}; check the key names against envs/vehicles/immd_phev.toml.") from None
