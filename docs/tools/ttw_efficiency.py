@@ -69,8 +69,9 @@ def main() -> None:
 
     e_wheel_pos = kwh(np.maximum(tr["p_wheel_w"], 0.0))
     e_wheel_neg = kwh(np.minimum(tr["p_wheel_w"], 0.0))
-    e_fuel = s["fuel_g"] * lhv / 3.6e6
-    e_fuel_corr = s["fuel_corrected_g"] * lhv / 3.6e6
+    # With the engine starts' fuel where the model has it (issue 12; older commits have no start cost).
+    e_fuel = s.get("fuel_total_g", s["fuel_g"]) * lhv / 3.6e6
+    e_fuel_corr = s.get("fuel_total_corrected_g", s["fuel_corrected_g"]) * lhv / 3.6e6
     ttw = e_wheel_pos / e_fuel_corr if e_fuel_corr > 0 else float("nan")
     spin2 = _zero_torque_loss_w(sim, tr["mg2_speed_rad_per_s"], "mg2")
     spin1 = _zero_torque_loss_w(sim, tr["mg1_speed_rad_per_s"], "mg1")
@@ -84,7 +85,7 @@ def main() -> None:
     print(f"  end SoC {s['soc_end']:.4f}; fuel {s['fuel_l_per_100km']:.3f} L/100 km raw, "
           f"{s['fuel_corrected_l_per_100km']:.3f} corrected; engine starts {s['engine_starts']}")
     print(f"  positive wheel energy {e_wheel_pos:.3f} kWh (negative {e_wheel_neg:.3f} kWh)")
-    print(f"  fuel energy {e_fuel:.3f} kWh raw, {e_fuel_corr:.3f} kWh corrected")
+    print(f"  fuel energy {e_fuel:.3f} kWh raw, {e_fuel_corr:.3f} kWh corrected (engine starts included)")
     print(f"  TANK-TO-WHEEL EFFICIENCY (positive wheel / corrected fuel): {100 * ttw:.1f} %  "
           f"(range for this class on HWFET, docs/model.md: {100 * TTW_RANGE_HWFET[0]:.0f}-"
           f"{100 * TTW_RANGE_HWFET[1]:.0f} %)")
@@ -97,8 +98,8 @@ def main() -> None:
             ("battery (R I^2)", kwh(tr["loss_batt_w"])),
             ("friction brakes", kwh(tr["p_brake_w"])),
             ("auxiliary load", kwh(tr["p_aux_w"]))]
-    if "p_start_fuel_w" in tr:
-        rows.append(("engine starts (fuel)", kwh(tr["p_start_fuel_w"])))
+    if "engine_start_fuel_g" in s:
+        rows.append(("engine starts (fuel)", s["engine_start_fuel_g"] * lhv / 3.6e6))
     for name, val in rows:
         print(f"    {name:<40s} {val:8.3f}  ({100 * val / e_fuel_corr:5.1f} %)")
     print(f"  engine: mean efficiency while on {100 * eta_eng:.1f} % (max step {100 * eta_steps.max():.1f} %), "
