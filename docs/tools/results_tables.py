@@ -3,7 +3,9 @@
     python docs/tools/results_tables.py docs/figures/table8/compare.csv > /tmp/tables.md
 
 Ours come from the ``compare.csv`` that ``phev-marl compare`` writes; the paper's columns are copied
-from Table 8 of Hua et al. (2023) (raw fuel; its saving is against its rule-based controller).
+from Table 8 of Hua et al. (2023) (raw fuel; its saving is against its rule-based controller). Rows whose
+``detail`` starts with ``OLD MODEL`` (learned policies trained before issue 12, kept until they are
+retrained) are printed with "(old model)" after the method and without savings, gap or rank.
 """
 
 from __future__ import annotations
@@ -45,8 +47,12 @@ def _fmt(x, digits: int = 3) -> str:
     return "–" if x in (None, "", "nan") else f"{float(x):.{digits}f}"
 
 
+def _old(r: dict) -> bool:
+    return str(r.get("detail", "")).startswith("OLD MODEL")
+
+
 def tables(rows: list[dict]) -> str:
-    n_methods = len({r["method"] for r in rows})
+    n_methods = len({r["method"] for r in rows if not _old(r)})
     out = []
     for cyc in ("learning", "udds", "wltc"):
         out += [f"### {TITLE[cyc]}", "", HEADER, "|" + "---|" * 14]
@@ -57,11 +63,13 @@ def tables(rows: list[dict]) -> str:
                     continue
                 p = paper.get(r["method"])
                 pe = (_fmt(p[0]), _fmt(p[1], 2), _fmt(p[2]), _fmt(p[3], 2)) if p else ("(not in paper)", "", "", "")
-                out.append(f"| {soc:.2f} | {LABEL[r['method']]} | {' | '.join(pe)} | {_fmt(r['soc_end'])} "
+                label = LABEL[r["method"]] + (" (old model)" if _old(r) else "")
+                rank = "–" if _old(r) else f"{r['rank']} (of {n_methods})"
+                out.append(f"| {soc:.2f} | {label} | {' | '.join(pe)} | {_fmt(r['soc_end'])} "
                            f"| {_fmt(r['soc_error_pct'], 2)} | {_fmt(r['fuel_l_per_100km'])} "
                            f"| {_fmt(r['fuel_corrected_l_per_100km'])} | {_fmt(r['saving_pct'], 2)} "
                            f"| {_fmt(r['saving_corrected_pct'], 2)} | {_fmt(r['gap_to_dp_pct'], 2)} "
-                           f"| {r['rank']} (of {n_methods}) |")
+                           f"| {rank} |")
         out.append("")
     return "\n".join(out)
 
