@@ -56,7 +56,7 @@ def main() -> None:
     solve_dp(warm, args.soc, DPConfig(soc_step=1e-3, n_u1=5, n_u2=5), simulator=sim)
     simulate(ECMSController(2.7), warm, args.soc, simulator=sim)
 
-    cfg = DPConfig(soc_step=1e-4, n_u1=21, n_u2=21)
+    cfg = DPConfig(soc_step=1e-4, n_u1=41, n_u2=21)
     t0 = time.perf_counter()
     dp = solve_dp(wltc, args.soc, cfg, simulator=sim)
     t_dp = time.perf_counter() - t0
@@ -85,7 +85,7 @@ def main() -> None:
     if args.convergence:
         conv = convergence_check(wltc, args.soc, cfg)
         print(f"DP convergence on WLTC: grid 1e-4 -> 5e-5 changes fuel by {conv['change_grid_pct']:+.3f} %, "
-              f"actions 21x21 -> 41x41 by {conv['change_actions_pct']:+.3f} % (threshold {conv['threshold_pct']} %): "
+              f"actions {cfg.n_u1}x{cfg.n_u2} -> {2 * cfg.n_u1 - 1}x{2 * cfg.n_u2 - 1} by {conv['change_actions_pct']:+.3f} % (threshold {conv['threshold_pct']} %): "
               f"converged={conv['converged']}")
 
 

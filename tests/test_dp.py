@@ -112,7 +112,7 @@ def test_dp_convergence_fast():
 
 @pytest.mark.slow
 def test_dp_convergence_wltc():
-    conv = convergence_check("wltc", 0.28, DPConfig(soc_step=1e-4, n_u1=21, n_u2=21))
+    conv = convergence_check("wltc", 0.28, DPConfig(soc_step=1e-4, n_u1=41, n_u2=21))
     assert conv["converged"], conv
 
 

@@ -60,7 +60,9 @@ class DPConfig:
 
     Attributes:
         soc_step: SoC grid resolution (1e-4 for the benchmark; 1e-3 is fine for tests).
-        n_u1, n_u2: points per command of the action tensor grid on [-1, 1] (21 x 21 = 441 actions).
+        n_u1, n_u2: points per command of the action tensor grid on [-1, 1] (41 x 21 = 861 actions: with
+            engine start costs the MG1 command needs the finer axis, 21 x 21 moved the fuel by 0.65 % when
+            refined, 41 x 21 by 0.29 %; docs/baselines.md).
         terminal: ``"ge"``: end SoC >= initial - soc_tol; ``"eq"``: |end - initial| <= soc_tol.
         soc_tol: the end-SoC tolerance (SoC units). ``"eq"`` needs ``soc_tol >= soc_step``; give it
             more than ``T * soc_step`` (T = steps): the conservative interpolation (a cell next to an
@@ -79,7 +81,7 @@ class DPConfig:
     """
 
     soc_step: float = 1e-4
-    n_u1: int = 21
+    n_u1: int = 41
     n_u2: int = 21
     terminal: Literal["ge", "eq"] = "ge"
     soc_tol: float = 0.0
