@@ -105,6 +105,7 @@ SCALARS: tuple[str, ...] = (
     "p_dis_max_w", "p_chg_max_w", "p_aux_w",
     # spin (no-load) loss c1 |w| + c2 w^2 of each machine [W per rad/s, W per (rad/s)^2]
     "mg1_spin_c1", "mg1_spin_c2", "mg2_spin_c1", "mg2_spin_c2",
+    "ocv_varies",             # 1.0 if the OCV follows a curve over SoC, 0.0 for the constant ocv_v
     # derived
     "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
     "inv_i1", "inv_i2", "inv_r1", "inv_wheel_radius_per_m", "inv_2r_per_ohm",
@@ -206,6 +207,7 @@ def kernel_params(vehicle) -> KernelParams:
         "p_aux_w": bat.aux_power_w,
         "mg1_spin_c1": vehicle.mg1.spin_loss_coefficients[0], "mg1_spin_c2": vehicle.mg1.spin_loss_coefficients[1],
         "mg2_spin_c1": vehicle.mg2.spin_loss_coefficients[0], "mg2_spin_c2": vehicle.mg2.spin_loss_coefficients[1],
+        "ocv_varies": 0.0 if bat.open_circuit_voltage_curve is None else 1.0,
         "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
         # Reciprocals, so that the step multiplies where it would divide.
         "inv_i1": 1.0 / d.engine_to_wheel_ratio, "inv_i2": 1.0 / d.mg2_to_wheel_ratio,
@@ -720,7 +722,8 @@ def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
     w_wheel = speed_mps * sc[S_INV_WHEEL_RADIUS_PER_M]
     u1 = min(1.0, max(-1.0, u1))
     u2 = min(1.0, max(-1.0, u2))
-    ocv = _curve(tab, idx, C_OCV, soc)[0]        # constant for the paper's battery (a flat curve)
+    # The paper's battery skips the lookup (its curve is flat anyway: the same value either way).
+    ocv = _curve(tab, idx, C_OCV, soc)[0] if sc[S_OCV_VARIES] != 0.0 else sc[S_OCV_V]
     p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, ocv, soc, out, i)
     _battery(sc, ocv, p_batt, soc, out, i)
 
