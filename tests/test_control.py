@@ -88,7 +88,9 @@ def test_rule_based_is_roughly_charge_sustaining(sim):
     for soc0 in (0.25, 0.30):
         s = simulate(RuleBasedController(), cyc, soc0, simulator=sim).summary
         assert abs(s["soc_end"] - soc0) < 0.05
-        assert s["engine_starts"] > 0
+        # From 0.25 (below soc_on) the engine must run; from 0.30 UDDS (1.0 kWh at the wheels) ends above
+        # soc_on = 0.26 in EV, so whether it starts depends on the model's losses.
+        assert s["engine_starts"] > 0 or soc0 > 0.26
 
 
 @pytest.mark.parametrize("kwargs, match", [({"soc_on": 0.3, "soc_off": 0.3}, "hysteresis"),
@@ -101,11 +103,13 @@ def test_rule_params_reject_bad_values(kwargs, match):
 
 
 def test_ecms_bisection_reaches_charge_sustaining():
+    # With engine start costs the end SoC moves in steps of one engine run (about 0.01 SoC here), so the
+    # 400 s segment is tuned to 0.01 (the whole cycles reach the default 0.005, docs/baselines.md).
     cyc = load("udds").segment(0, 400)
     for soc0 in (0.25, 0.3):
-        tuning = tune_equivalence_factor(cyc, soc0)
+        tuning = tune_equivalence_factor(cyc, soc0, tol=0.01)
         assert tuning.charge_sustaining
-        assert abs(tuning.result.summary["soc_end"] - soc0) <= 0.005
+        assert abs(tuning.result.summary["soc_end"] - soc0) <= 0.01
         assert tuning.bracket[0] <= tuning.equivalence_factor <= tuning.bracket[1]
 
 
@@ -136,7 +140,11 @@ def test_metric_definitions_on_a_constructed_trajectory():
     distance_km = 0.05
     s = summarize(trace, np.array([0.3]), distance_km, veh, 1.0)[0]
     fuel_g = 3.0
+    assert veh.engine.start_fuel_g == pytest.approx(0.88)
     assert s["fuel_g"] == pytest.approx(fuel_g)
+    assert s["engine_start_fuel_g"] == pytest.approx(0.88)
+    assert s["fuel_total_g"] == pytest.approx(fuel_g + 0.88)      # the map's fuel plus one start
+    assert s["engine_starts_per_km"] == pytest.approx(1 / distance_km)
     assert s["fuel_l_per_100km"] == pytest.approx(fuel_g / 745.0 / distance_km * 100.0)
     e_j = 0.004 * 54.3 * 3600.0 * 350.0            # SoC drop x capacity x OCV
     corrected = fuel_g + e_j / (veh.charge_equivalent_efficiency * 42600.0)
@@ -146,6 +154,12 @@ def test_metric_definitions_on_a_constructed_trajectory():
     assert s["mode_share_series"] == pytest.approx(0.25) and s["mode_share_ev"] == pytest.approx(0.5)
     assert s["shortfall_steps"] == 1
     assert s["clamp_count"] == 2                      # map-range reads are counted apart
+    assert s["intervention_steps"] == 0 and s["adjustment_steps"] == 2   # clamp_change_w is 0 here
+    assert s["map_range_count"] == 1 and s["over_speed_steps"] == 0
+    trace["clamp_change_w"][:, 0] = [0.0, 5.0, 1e3, 1e-9]
+    trace["clamp_flags"][:, 0] = [0, K.B_MG2, K.B_MAP | K.B_OVERSPEED, K.B_MG2 | K.B_ENG]
+    s = summarize(trace, np.array([0.3]), distance_km, veh, 1.0)[0]
+    assert s["intervention_steps"] == 1 and s["adjustment_steps"] == 1 and s["over_speed_steps"] == 1
     group = [{"method": "rule", "fuel_l_per_100km": 5.0, "fuel_corrected_l_per_100km": 5.5},
              {"method": "dp", "fuel_l_per_100km": 4.0, "fuel_corrected_l_per_100km": 4.4},
              {"method": "ecms", "fuel_l_per_100km": 4.5, "fuel_corrected_l_per_100km": 4.62}]

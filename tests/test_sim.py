@@ -163,7 +163,7 @@ def _check_limited_steps(v, a, u1, u2, soc):
     n_tol = 0
     for i in limited:
         t_dem, w = out.t_dem_nm[i], out.wheel_speed_rad_per_s[i]
-        p_dis, p_chg, _, _ = K._power_limits(sc, soc[i])
+        p_dis, p_chg, _, _ = K._power_limits(sc, float(VEH.battery.ocv_v(soc[i])), soc[i])
         u1c, u2c = min(1.0, max(-1.0, u1[i])), min(1.0, max(-1.0, u2[i]))
         p_cmd = K._operating_point(sc, tab, idx, t_dem, w, u1c, u2c, 1.0, col, z)
         sign, limit = (1.0, p_dis) if p_cmd > p_dis else (-1.0, p_chg)
@@ -321,7 +321,10 @@ def test_engine_map_scaled_grid_points_match_source_csv():
     torques = [float(t) for t in rows[0][1:]]
     for r in (rows[1], rows[5], rows[-1]):
         rpm = float(r[0])
+        wot = np.interp(rpm / RPM_PER_RAD_PER_S * ss, eng.max_torque.x, eng.max_torque.y)
         for j in (0, 4, 11):
+            if torques[j] * ts > wot * (1 + 1e-9):
+                continue          # above full load: masked (tests/test_model_physics.py)
             got, outside = K.interp2(eng.fuel_map.x, eng.fuel_map.y, eng.fuel_map.z, rpm / RPM_PER_RAD_PER_S * ss,
                                      torques[j] * ts)
             assert not outside

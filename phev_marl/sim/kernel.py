@@ -69,6 +69,8 @@ FIELDS: tuple[str, ...] = (
     "u_mg1_applied",          # the MG1 command after feasibility (differs from the action if clamped)
     "mg2_cap",                # battery limiter lever c2 (1 = none; MG2 cap max(c2,0); c2 < 0 forces MG1 load)
     "clamp_flags",            # bit mask, see CLAMP_BITS
+    "clamp_change_w",         # >= 0: the largest power by which one limit moved the commanded point this step
+                              # (MG2, engine, MG1 or series clamp, MG2 top-up, battery limiter, shortfall)
 )
 N_FIELDS = len(FIELDS)
 FIELD_INDEX = {name: k for k, name in enumerate(FIELDS)}
@@ -89,9 +91,10 @@ CLAMP_BITS = {
     "soc_window": 64,       # SoC window would have been left
     "map_range": 128,       # a map was read outside its grid (clamped to the edge)
     "shortfall": 256,       # the cycle was not followed
+    "over_speed": 512,      # MG2 (geared to the wheels) beyond its maximum speed: no traction, a shortfall
 }
-B_MG2, B_CLUTCH, B_ENG, B_MG1, B_SERIES, B_BATT, B_SOC, B_MAP, B_SHORT = (
-    1, 2, 4, 8, 16, 32, 64, 128, 256)
+B_MG2, B_CLUTCH, B_ENG, B_MG1, B_SERIES, B_BATT, B_SOC, B_MAP, B_SHORT, B_OVERSPEED = (
+    1, 2, 4, 8, 16, 32, 64, 128, 256, 512)
 
 # Scalar parameter vector layout: the vehicle's scalars, then quantities derived from them once.
 SCALARS: tuple[str, ...] = (
@@ -100,9 +103,11 @@ SCALARS: tuple[str, ...] = (
     "eng_min_speed", "eng_max_speed", "series_max_power_w", "mg1_rated_power_w",
     "ocv_v", "r_ohm", "soc_min", "soc_max",
     "p_dis_max_w", "p_chg_max_w", "p_aux_w",
+    # spin (no-load) loss c1 |w| + c2 w^2 of each machine [W per rad/s, W per (rad/s)^2]
+    "mg1_spin_c1", "mg1_spin_c2", "mg2_spin_c1", "mg2_spin_c2",
+    "ocv_varies",             # 1.0 if the OCV follows a curve over SoC, 0.0 for the constant ocv_v
     # derived
     "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
-    "peak_power_current_a",   # ocv / (2 r): the current of the Rint battery's peak power
     "inv_i1", "inv_i2", "inv_r1", "inv_wheel_radius_per_m", "inv_2r_per_ohm",
     "soc_per_a",              # dt_s / capacity_c: the SoC one ampere moves in one step
 )
@@ -114,7 +119,7 @@ for _k, _name in enumerate(SCALARS):
 # tab[a+1 : a+1+n] = x, tab[a+1+n : a+2n] = 1 / (x[j+1] - x[j]) (the cells' inverse widths).
 # A curve's descriptor in idx is (a_x, n, a_y); a map's is (a_x, nx, a_y, ny, a_z) with
 # z[i, j] = tab[a_z + i * ny + j].  One flat pair of arrays instead of 18 keeps every call cheap.
-CURVES: tuple[str, ...] = ("eng_tmax", "ool", "mg1_tmax", "mg2_tmax")
+CURVES: tuple[str, ...] = ("eng_tmax", "ool", "mg1_tmax", "mg2_tmax", "ocv")   # ocv: pack OCV [V] over SoC
 MAPS: tuple[str, ...] = ("eng_fuel", "mg1_loss", "mg2_loss")
 for _k, _name in enumerate(CURVES):
     globals()["C_" + _name.upper()] = 3 * _k
@@ -200,8 +205,10 @@ def kernel_params(vehicle) -> KernelParams:
         "soc_min": bat.soc_min, "soc_max": bat.soc_max,
         "p_dis_max_w": bat.max_discharge_power_w, "p_chg_max_w": bat.max_charge_power_w,
         "p_aux_w": bat.aux_power_w,
+        "mg1_spin_c1": vehicle.mg1.spin_loss_coefficients[0], "mg1_spin_c2": vehicle.mg1.spin_loss_coefficients[1],
+        "mg2_spin_c1": vehicle.mg2.spin_loss_coefficients[0], "mg2_spin_c2": vehicle.mg2.spin_loss_coefficients[1],
+        "ocv_varies": 0.0 if bat.open_circuit_voltage_curve is None else 1.0,
         "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
-        "peak_power_current_a": bat.open_circuit_voltage_v / (2.0 * bat.internal_resistance_ohm),
         # Reciprocals, so that the step multiplies where it would divide.
         "inv_i1": 1.0 / d.engine_to_wheel_ratio, "inv_i2": 1.0 / d.mg2_to_wheel_ratio,
         "inv_r1": 1.0 / d.mg1_to_engine_ratio, "inv_wheel_radius_per_m": 1.0 / b.wheel_radius_m,
@@ -212,6 +219,8 @@ def kernel_params(vehicle) -> KernelParams:
     pk = _Packer()
     for curve in (e.max_torque, e.optimal_line, m1.max_torque, m2.max_torque):  # order of CURVES
         pk.curve(curve.x, curve.y)
+    ocv_soc, ocv_v = bat.ocv_points
+    pk.curve(ocv_soc, ocv_v)
     for m in (e.fuel_map, m1.loss_map, m2.loss_map):  # order of MAPS
         pk.map(m.x, m.y, m.z)
     tab, idx = pk.arrays()
@@ -331,10 +340,14 @@ def _machine_tmax(tab, idx, c, speed):
 
 
 @_hot_inline
-def _machine_loss(tab, idx, m, speed, torque):
+def _machine_loss(sc, tab, idx, m, s_c1, speed, torque):
+    """Machine loss [W]: the torque-dependent map plus the spin-loss model c1 |w| + c2 w^2 (coefficients
+    at sc[s_c1], sc[s_c1 + 1]); zero at standstill without torque."""
     if speed == 0.0 and torque == 0.0:
         return 0.0, False
-    return _map(tab, idx, m, abs(speed), abs(torque))
+    s = abs(speed)
+    loss, outside = _map(tab, idx, m, s, abs(torque))
+    return loss + s * (sc[s_c1] + sc[s_c1 + 1] * s), outside
 
 
 # ------------------------------------------------------------------------------------------- sub-steps
@@ -366,9 +379,11 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
 
     # MG2 (traction): u2 is a fraction of the speed-dependent torque limit (eq. 21).
     w2 = i2 * w_wheel
-    t2max, beyond = _machine_tmax(tab, idx, C_MG2_TMAX, w2)
-    if beyond:
-        flags |= B_MAP
+    t2max, overspeed = _machine_tmax(tab, idx, C_MG2_TMAX, w2)
+    if overspeed:
+        # The car is asked to go faster than MG2, always geared to the wheels, may spin: the powertrain
+        # gives no traction (MG2 torque 0, the clutch stays open) and the demand becomes a shortfall.
+        flags |= B_OVERSPEED
     # c2 in [-1, 1] is the battery limiter's lever (1 = no limit): MG2 may use max(c2, 0) of its torque
     # limit, and MG1's load on the engine must be at least -c2 of its limit (c2 < 0 forces generation).
     t2lim = max(c2, 0.0) * t2max
@@ -384,6 +399,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     # brakes, whatever i2 * (t_dem / i2) rounds to (a round-off remainder would otherwise close the
     # clutch and run the engine for 1e-14 N m, or brake with a positive 1e-14 N m).
     covered = False
+    chg = 0.0            # the largest power one limit moved the commanded point by (clamp_change_w)
     if t_dem <= 0.0:
         # Braking or standing: MG2 regenerates up to its limit, friction brakes take the rest.
         t2 = t_dem * sc[S_INV_I2]
@@ -398,10 +414,12 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             t2 = t_dem * sc[S_INV_I2]         # MG2 alone covers the demand: never deliver more than asked
             covered = True
         if t2 > t2lim:
+            chg = max(chg, (t2 - t2lim) * w2)
             t2 = t2lim
             flags |= B_MG2
             covered = False
         elif t2 < -t2lim:
+            chg = max(chg, (-t2lim - t2) * w2)
             t2 = -t2lim
             flags |= B_MG2
         t_gb_wheel = 0.0 if covered else t_dem - i2 * t2
@@ -410,7 +428,9 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
         # Eq. 20: what MG2 leaves of the demand must come through the clutch (parallel mode).
         w_clutch = i1 * w_wheel
         deficit = t_gb_wheel
-        if w_clutch >= sc[S_ENG_MIN_SPEED] and w_clutch <= sc[S_ENG_MAX_SPEED]:
+        if overspeed:
+            pass
+        elif w_clutch >= sc[S_ENG_MIN_SPEED] and w_clutch <= sc[S_ENG_MAX_SPEED]:
             mode = MODE_PARALLEL
             clutch = 1.0
             w_e = w_clutch
@@ -422,6 +442,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             # takes what keeps the shaft at T_GB (assisting if the engine is short), within its limit.
             t_eng = t_gb + u1 * t1m_e
             if t_eng > temax:
+                chg = max(chg, (t_eng - temax) * w_e)
                 t_eng = temax
                 flags |= B_ENG
             elif t_eng < 0.0:
@@ -429,6 +450,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             t1e = t_eng - t_gb
             load_min = -min(c2, 1.0) * t1m_e
             if t1e < load_min:
+                chg = max(chg, (load_min - t1e) * w_e)
                 t1e = load_min
                 t_eng = max(0.0, min(temax, t_gb + t1e))
                 flags |= B_MG1
@@ -440,9 +462,11 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
             # MG2 tops up what the engine path could not give.
             t2_new = min(t2 + deficit * sc[S_INV_I2], t2lim)
             if t2_new > t2:
+                chg = max(chg, (t2_new - t2) * w2)
                 t2 = t2_new
                 flags |= B_MG2
             if t_dem - (i2 * t2 + i1 * shaft) > 1e-9 * max(1.0, t_dem):
+                chg = max(chg, (t_dem - (i2 * t2 + i1 * shaft)) * w_wheel)
                 flags |= B_SHORT
     else:
         t_brake = 0.0 if covered else t_dem - i2 * t2     # < 0: the friction brakes take the rest
@@ -451,6 +475,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
         # Series: MG1 generates u1 x its rated power; the engine runs on its optimal line.
         p_gen = u1 * sc[S_MG1_RATED_POWER_W]
         if p_gen > sc[S_SERIES_MAX_POWER_W]:
+            chg = max(chg, p_gen - sc[S_SERIES_MAX_POWER_W])
             p_gen = sc[S_SERIES_MAX_POWER_W]
             flags |= B_SERIES
         w_e = _curve(tab, idx, C_OOL, p_gen)[0]
@@ -458,6 +483,7 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
         tcap = min(_curve(tab, idx, C_ENG_TMAX, w_e)[0], r1 * t1m)
         t_eng = p_gen / w_e
         if t_eng > tcap:
+            chg = max(chg, (t_eng - tcap) * w_e)
             t_eng = tcap
             flags |= B_SERIES
         t1e = t_eng
@@ -476,11 +502,11 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     # MG1 and MG2 (eq. 8-9 as symmetric loss maps): electric = mechanical output + loss.
     w1 = r1 * w_e
     t1 = t1e * sc[S_INV_R1]
-    loss1, outside = _machine_loss(tab, idx, M_MG1_LOSS, w1, t1)
+    loss1, outside = _machine_loss(sc, tab, idx, M_MG1_LOSS, S_MG1_SPIN_C1, w1, t1)
     if outside:
         flags |= B_MAP
     p1e = -t1 * w1 + loss1
-    loss2, outside = _machine_loss(tab, idx, M_MG2_LOSS, w2, t2)
+    loss2, outside = _machine_loss(sc, tab, idx, M_MG2_LOSS, S_MG2_SPIN_C1, w2, t2)
     if outside:
         flags |= B_MAP
     p2e = t2 * w2 + loss2
@@ -517,24 +543,25 @@ def _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, c2, out, i):
     out[F_U_MG1_APPLIED, i] = u1
     out[F_MG2_CAP, i] = c2
     out[F_CLAMP_FLAGS, i] = flags
+    out[F_CLAMP_CHANGE_W, i] = chg
     return p_batt
 
 
 @_hot_inline
-def _rint_power(sc, current_a):
-    """Terminal power [W] of the Rint battery at a current (> 0 discharging)."""
-    return sc[S_OCV_V] * current_a - sc[S_R_OHM] * current_a * current_a
+def _rint_power(sc, ocv, current_a):
+    """Terminal power [W] of the Rint battery at a current (> 0 discharging) and open-circuit voltage."""
+    return ocv * current_a - sc[S_R_OHM] * current_a * current_a
 
 
 @_hot_inline
-def _power_limits(sc, soc):
+def _power_limits(sc, ocv, soc):
     """(max discharge, max charge) terminal power [W], from the caps and the SoC window, and whether the
     SoC window (not the cap) binds each."""
     q = sc[S_CURRENT_PER_SOC_A]
     i_dis = max(0.0, (soc - sc[S_SOC_MIN]) * q - _SOC_MARGIN * q)
     i_chg = max(0.0, (sc[S_SOC_MAX] - soc) * q - _SOC_MARGIN * q)
-    p_dis_soc = _rint_power(sc, min(i_dis, sc[S_PEAK_POWER_CURRENT_A]))
-    p_chg_soc = -_rint_power(sc, -i_chg)
+    p_dis_soc = _rint_power(sc, ocv, min(i_dis, ocv * sc[S_INV_2R_PER_OHM]))   # peak power at I = U / 2R
+    p_chg_soc = -_rint_power(sc, ocv, -i_chg)
     return (min(sc[S_P_DIS_MAX_W], p_dis_soc), min(sc[S_P_CHG_MAX_W], p_chg_soc),
             p_dis_soc < sc[S_P_DIS_MAX_W], p_chg_soc < sc[S_P_CHG_MAX_W])
 
@@ -618,14 +645,14 @@ def _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, lever_is_u1, lo, f_lo, hi
 
 
 @_hot_inline
-def _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i):
+def _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, ocv, soc, out, i):
     """Keep the battery inside its power caps and SoC window; the engine or the brakes take over.
 
     The commanded point is computed here; only a step that breaks a limit goes on to
     :func:`_enforce_limit`.
     """
     p = _operating_point(sc, tab, idx, t_dem, w_wheel, u1, u2, 1.0, out, i)
-    p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(sc, soc)
+    p_dis, p_chg, soc_bound_dis, soc_bound_chg = _power_limits(sc, ocv, soc)
     if p > p_dis:
         return _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, 1.0, p_dis,
                               B_SOC if soc_bound_dis else B_BATT, out, i)
@@ -667,13 +694,17 @@ def _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, sign, limit, flag, o
                          out, i)
         # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
     out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
+    # The limiter moved the battery power from the commanded p to the limit (and the levers' own clamps
+    # at the final point are in the field already).
+    out[F_CLAMP_CHANGE_W, i] = max(out[F_CLAMP_CHANGE_W, i], abs(p - out[F_P_BATT_W, i]))
     return out[F_P_BATT_W, i]
 
 
 @_hot_inline
-def _battery(sc, p_batt, soc, out, i):
-    """Rint battery (eq. 10): current, internal power, ohmic loss and the next SoC."""
-    u = sc[S_OCV_V]
+def _battery(sc, ocv, p_batt, soc, out, i):
+    """Rint battery (eq. 10): current, internal power, ohmic loss and the next SoC, at the open-circuit
+    voltage of the SoC at the start of the step."""
+    u = ocv
     r = sc[S_R_OHM]
     disc = u * u - 4.0 * r * p_batt
     current = (u - math.sqrt(max(disc, 0.0))) * sc[S_INV_2R_PER_OHM]
@@ -691,8 +722,10 @@ def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
     w_wheel = speed_mps * sc[S_INV_WHEEL_RADIUS_PER_M]
     u1 = min(1.0, max(-1.0, u1))
     u2 = min(1.0, max(-1.0, u2))
-    p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, soc, out, i)
-    _battery(sc, p_batt, soc, out, i)
+    # The paper's battery skips the lookup (its curve is flat anyway: the same value either way).
+    ocv = _curve(tab, idx, C_OCV, soc)[0] if sc[S_OCV_VARIES] != 0.0 else sc[S_OCV_V]
+    p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, ocv, soc, out, i)
+    _battery(sc, ocv, p_batt, soc, out, i)
 
 
 @_hot
@@ -736,7 +769,7 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
 def output_buffer(n: int) -> np.ndarray:
     """A zeroed output buffer for ``n`` vehicles: shape (N_FIELDS, n), stored vehicle-major.
 
-    It is the transpose of a C-ordered (n, N_FIELDS) array, so the 35 values one vehicle writes lie in
+    It is the transpose of a C-ordered (n, N_FIELDS) array, so the 36 values one vehicle writes lie in
     five adjacent cache lines. With field-major storage (one contiguous row per field) the kernel runs
     2-2.6x slower at n = 4096, where the rows, 32 KiB apart, also alias in the L1 cache
     (``benchmarks/bench_sim.py`` measures both in the same run). Any (N_FIELDS, n) float64 array works

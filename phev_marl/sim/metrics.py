@@ -29,11 +29,19 @@ def _float_or_array(x: Any) -> Any:
 
 
 def battery_energy_change_j(soc_initial: Any, soc_end: Any, vehicle: Vehicle) -> Any:
-    """Chemical energy taken from the cells, OCV x charge: > 0 when the battery was run down.
+    """Chemical energy taken from the cells, the integral of OCV over the charge: > 0 when the battery was
+    run down (OCV x charge for the constant-voltage battery).
 
-    Floats give a float; arrays (one value per vehicle) give an array."""
+    Floats give a float; arrays (one value per vehicle, as the batched env core passes) give an array,
+    element by element the same formula."""
     bat = vehicle.battery
-    return _float_or_array((np.asarray(soc_initial) - soc_end) * bat.capacity_c * bat.open_circuit_voltage_v)
+    if np.ndim(soc_initial) == 0 and np.ndim(soc_end) == 0:
+        return float((soc_initial - soc_end) * bat.capacity_c * bat.ocv_integral_v(soc_end, soc_initial))
+    s0, s1 = np.broadcast_arrays(np.asarray(soc_initial, dtype=np.float64), np.asarray(soc_end, dtype=np.float64))
+    if bat.open_circuit_voltage_curve is None:  # constant OCV: the mean value is the constant
+        return (s0 - s1) * bat.capacity_c * bat.open_circuit_voltage_v
+    mean_v = np.array([bat.ocv_integral_v(float(b), float(a)) for a, b in zip(s0.ravel(), s1.ravel())])
+    return (s0 - s1) * bat.capacity_c * mean_v.reshape(s0.shape)
 
 
 def corrected_fuel_g(fuel_g: Any, soc_initial: Any, soc_end: Any, vehicle: Vehicle,

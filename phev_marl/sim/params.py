@@ -129,14 +129,16 @@ class BodyParams:
 
 @dataclass(frozen=True)
 class DrivelineParams:
-    """Fixed ratios: engine->wheel through the clutch (i1), MG2->wheel (i2), MG1 speed / engine speed."""
+    """Fixed ratios: engine->wheel through the clutch (i1), MG2->wheel (i2), MG1 speed / engine speed,
+    and the car's specified top speed, which the ratios must allow (checked by :class:`Vehicle`)."""
 
     engine_to_wheel_ratio: float
     mg2_to_wheel_ratio: float
-    mg1_to_engine_ratio: float = 1.0
+    mg1_to_engine_ratio: float
+    top_speed_mps: float
 
     def __post_init__(self) -> None:
-        for name in ("engine_to_wheel_ratio", "mg2_to_wheel_ratio", "mg1_to_engine_ratio"):
+        for name in ("engine_to_wheel_ratio", "mg2_to_wheel_ratio", "mg1_to_engine_ratio", "top_speed_mps"):
             _positive("driveline", name, getattr(self, name))
 
 
@@ -146,6 +148,8 @@ class EngineParams:
 
     ``optimal_line`` maps mechanical power [W] to the speed [rad/s] of least fuel rate for that power,
     within the engine torque limit and MG1's torque limit (series mode runs on it).
+    ``start_fuel_g`` is the fuel one engine start costs on top of the map (cranking enrichment and the
+    run-up), charged per start by :func:`phev_marl.sim.summarize` (docs/model.md, "Engine starts").
     """
 
     fuel_map: Map2D
@@ -153,10 +157,12 @@ class EngineParams:
     optimal_line: Curve1D
     fuel_lhv_j_per_g: float
     fuel_density_kg_per_l: float
+    start_fuel_g: float
 
     def __post_init__(self) -> None:
         _positive("engine", "fuel_lhv_j_per_g", self.fuel_lhv_j_per_g)
         _positive("engine", "fuel_density_kg_per_l", self.fuel_density_kg_per_l)
+        _non_negative("engine", "start_fuel_g", self.start_fuel_g)
         if np.any(self.fuel_map.z < 0):
             raise ValueError("engine.fuel_map has negative fuel rates.")
         if np.any(self.max_torque.y <= 0):
@@ -177,28 +183,73 @@ class EngineParams:
 
 @dataclass(frozen=True)
 class MachineParams:
-    """An electric machine with inverter: loss map [W] over (rad/s, |N m|) and a max-torque curve.
+    """An electric machine with inverter: torque-dependent loss map [W] over (rad/s, |N m|), a spin-loss
+    model and a max-torque curve.
 
-    Losses are symmetric in torque sign (motoring and generating), the standard quasi-static assumption;
-    electric power = mechanical output power + loss.
+    The loss is ``L(w, T) = loss_map(|w|, |T|) + spin_loss_w(w)``: the map holds the torque-dependent part
+    (zero at zero torque), the no-load (spin) loss is the documented model
+
+        spin_loss_w(w) = P_ref * ((1 - q) |w| / w_ref + q (w / w_ref)^2)
+
+    (iron hysteresis and bearing friction grow with speed, eddy currents and windage about with its
+    square; ``P_ref = spin_loss_at_ref_speed_w`` at ``w_ref = spin_loss_ref_speed_rad_per_s``,
+    ``q = spin_loss_quadratic_fraction``; docs/model.md, "Machine losses"). Losses are symmetric in
+    torque sign (motoring and generating), the standard quasi-static assumption; electric power =
+    mechanical output power + loss.
     """
 
     name: str
     loss_map: Map2D
     max_torque: Curve1D
     rated_power_w: float
+    spin_loss_at_ref_speed_w: float
+    spin_loss_ref_speed_rad_per_s: float
+    spin_loss_quadratic_fraction: float
 
     def __post_init__(self) -> None:
         _positive(self.name, "rated_power_w", self.rated_power_w)
+        _non_negative(self.name, "spin_loss_at_ref_speed_w", self.spin_loss_at_ref_speed_w)
+        _positive(self.name, "spin_loss_ref_speed_rad_per_s", self.spin_loss_ref_speed_rad_per_s)
+        q = self.spin_loss_quadratic_fraction
+        if not (isinstance(q, (int, float)) and 0.0 <= q <= 1.0):
+            raise ValueError(f"{self.name}.spin_loss_quadratic_fraction must lie in [0, 1], got {q!r}.")
         if np.any(self.loss_map.z < 0):
             raise ValueError(f"{self.name}.loss_map has negative losses.")
         if np.any(self.max_torque.y < 0):
             raise ValueError(f"{self.name}.max_torque must be >= 0.")
 
+    @staticmethod
+    def spin_model(p_ref_w: float, w_ref_rad_per_s: float, quadratic_fraction: float, speed_rad_per_s):
+        """The spin-loss model [W] at ``speed_rad_per_s`` (numpy-broadcast); one formula for the loader,
+        the kernel's coefficients and the tests."""
+        x = np.abs(np.asarray(speed_rad_per_s, dtype=np.float64)) / w_ref_rad_per_s
+        return p_ref_w * ((1.0 - quadratic_fraction) * x + quadratic_fraction * x * x)
+
+    @property
+    def spin_loss_coefficients(self) -> tuple[float, float]:
+        """(c1 [W per rad/s], c2 [W per (rad/s)^2]) with spin loss = c1 |w| + c2 w^2."""
+        p, w, q = self.spin_loss_at_ref_speed_w, self.spin_loss_ref_speed_rad_per_s, self.spin_loss_quadratic_fraction
+        return p * (1.0 - q) / w, p * q / (w * w)
+
+    def spin_loss_w(self, speed_rad_per_s):
+        """No-load (zero-torque) loss [W] at a speed (rad/s)."""
+        return self.spin_model(self.spin_loss_at_ref_speed_w, self.spin_loss_ref_speed_rad_per_s,
+                               self.spin_loss_quadratic_fraction, speed_rad_per_s)
+
+    @property
+    def max_speed_rad_per_s(self) -> float:
+        return float(self.max_torque.x[-1])
+
 
 @dataclass(frozen=True)
 class BatteryParams:
-    """Rint battery (paper eq. 10) with a usable SoC window and power caps."""
+    """Rint battery (paper eq. 10) with a usable SoC window and power caps.
+
+    The open-circuit voltage is the constant ``open_circuit_voltage_v`` (the paper's 350 V), or, with
+    ``open_circuit_voltage_curve`` (pack OCV [V] over SoC, piecewise linear), that curve read at the SoC
+    at the start of each step; ``open_circuit_voltage_v`` is then the curve's mean over SoC 0-1 (the
+    nominal voltage: ``energy_kwh`` = capacity x it).
+    """
 
     open_circuit_voltage_v: float
     internal_resistance_ohm: float
@@ -208,8 +259,20 @@ class BatteryParams:
     max_discharge_power_w: float
     max_charge_power_w: float
     aux_power_w: float = 0.0
+    open_circuit_voltage_curve: Curve1D | None = None
 
     def __post_init__(self) -> None:
+        c = self.open_circuit_voltage_curve
+        if c is not None:
+            if not isinstance(c, Curve1D):
+                raise ValueError(f"battery.open_circuit_voltage_curve must be a Curve1D or None, got {type(c).__name__}.")
+            if c.x[0] > 0.0 or c.x[-1] < 1.0 or np.any(c.y <= 0):
+                raise ValueError("battery.open_circuit_voltage_curve must cover SoC 0..1 with positive voltages, got "
+                                 f"SoC {c.x[0]}..{c.x[-1]}, V {c.y.min():.1f}..{c.y.max():.1f}.")
+            mean = self.ocv_integral_v(0.0, 1.0)
+            if not math.isclose(self.open_circuit_voltage_v, mean, rel_tol=1e-9):
+                raise ValueError(f"battery.open_circuit_voltage_v ({self.open_circuit_voltage_v!r}) must be the "
+                                 f"curve's mean over SoC 0-1 ({mean:.6f} V) when open_circuit_voltage_curve is given.")
         for name in ("open_circuit_voltage_v", "internal_resistance_ohm", "capacity_ah",
                      "max_discharge_power_w", "max_charge_power_w"):
             _positive("battery", name, getattr(self, name))
@@ -226,8 +289,36 @@ class BatteryParams:
             )
 
     @property
+    def ocv_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """(SoC, V) of the OCV curve the kernel reads: the curve, or two points of the constant."""
+        c = self.open_circuit_voltage_curve
+        if c is None:
+            u = self.open_circuit_voltage_v
+            return np.array([0.0, 1.0]), np.array([u, u])
+        return c.x, c.y
+
+    def ocv_v(self, soc):
+        """Open-circuit voltage [V] at ``soc`` (numpy-broadcast)."""
+        x, y = self.ocv_points
+        return np.interp(soc, x, y)
+
+    def ocv_integral_v(self, soc_a: float, soc_b: float) -> float:
+        """Mean-value integral: (1 / (b - a)) * integral of OCV over SoC from a to b (exact for the
+        piecewise-linear curve); OCV(a) when a == b."""
+        if soc_a == soc_b:
+            return float(self.ocv_v(soc_a))
+        lo, hi = min(soc_a, soc_b), max(soc_a, soc_b)
+        x, y = self.ocv_points
+        inner = x[(x > lo) & (x < hi)]
+        pts = np.concatenate([[lo], inner, [hi]])
+        vals = np.interp(pts, x, y)
+        return float(np.sum(0.5 * (vals[1:] + vals[:-1]) * np.diff(pts)) / (hi - lo))
+
+    @property
     def rint_max_power_w(self) -> float:
-        return self.open_circuit_voltage_v**2 / (4.0 * self.internal_resistance_ohm)
+        """The Rint battery's peak power U^2/(4R) at the lowest open-circuit voltage of the SoC window."""
+        u = float(np.min(self.ocv_v(np.linspace(self.soc_min, self.soc_max, 2001))))
+        return u**2 / (4.0 * self.internal_resistance_ohm)
 
     @property
     def capacity_c(self) -> float:
@@ -258,6 +349,14 @@ class Vehicle:
                           ("mg1", MachineParams), ("mg2", MachineParams), ("battery", BatteryParams)):
             if not isinstance(getattr(self, part), cls):
                 raise ValueError(f"vehicle.{part} must be a {cls.__name__}, got {type(getattr(self, part)).__name__}.")
+        v_top = self.driveline.top_speed_mps
+        if self.max_vehicle_speed_mps < v_top * (1.0 - 1e-12):
+            raise ValueError(
+                f"driveline.mg2_to_wheel_ratio ({self.driveline.mg2_to_wheel_ratio}) lets MG2 (max "
+                f"{self.mg2.max_speed_rad_per_s * RPM_PER_RAD_PER_S:.0f} rpm) reach only "
+                f"{self.max_vehicle_speed_mps * 3.6:.1f} km/h, below driveline.top_speed_mps "
+                f"({v_top * 3.6:.1f} km/h); lower the ratio or the top speed."
+            )
 
     @property
     def charge_equivalent_efficiency(self) -> float:
@@ -276,4 +375,6 @@ class Vehicle:
 
     @property
     def max_vehicle_speed_mps(self) -> float:
+        """The highest speed at which MG2 (geared to the wheels) stays in its speed range; at or above
+        ``driveline.top_speed_mps``."""
         return float(self.mg2.max_torque.x[-1]) / self.driveline.mg2_to_wheel_ratio * self.body.wheel_radius_m

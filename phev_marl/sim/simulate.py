@@ -35,6 +35,11 @@ Controller = Callable[["ControllerInput"], tuple[np.ndarray, np.ndarray]]
 ENERGY_SINKS = ("p_wheel_w", "loss_eng_w", "loss_mg1_w", "loss_mg2_w", "loss_batt_w", "p_brake_w", "p_aux_w")
 ENERGY_SOURCES = ("p_fuel_w", "p_batt_internal_w")
 
+INTERVENTION_TOL_W = 1.0
+"""A clamped step is an *intervention* when a limit moved the commanded point by more than this
+(``clamp_change_w``), else an *adjustment* (round-off-sized top-ups, ~1e-9 W). docs/metrics.md."""
+_EVENT_BITS = _k.B_MAP | _k.B_OVERSPEED     # map-range and over-speed events are counted apart
+
 
 @dataclass
 class ControllerInput:
@@ -147,15 +152,18 @@ def sequential_sum(x: np.ndarray) -> np.ndarray:
 
 
 # The kernel outputs the summary reads (the rest of a step's buffer is ignored).
-SUMMARY_FIELDS: tuple[str, ...] = ("fuel_rate_g_per_s", "soc", "clamp_flags", "mode", "shortfall_nm", "p_dem_w",
-                                   "p_loss_w") + ENERGY_SOURCES + ENERGY_SINKS
+SUMMARY_FIELDS: tuple[str, ...] = ("fuel_rate_g_per_s", "soc", "clamp_flags", "clamp_change_w", "mode",
+                                   "shortfall_nm", "p_dem_w", "p_loss_w") + ENERGY_SOURCES + ENERGY_SINKS
 # Running totals per vehicle: columns of SummaryAccumulator.sums (float) and .counts (int).
 _SUM_FUEL_G, _SUM_RESIDUAL_W, _SUM_SHORTFALL_J, _SUM_LOSS_J = range(4)
-_CNT_CLAMP, _CNT_SHORTFALL, _CNT_STARTS, _CNT_MODE, _CNT_BIT = 0, 1, 2, 3, 6  # modes 3-5, clamp bits 6-14
+_CNT_CLAMP, _CNT_SHORTFALL, _CNT_STARTS, _CNT_MODE, _CNT_INTERVENTION, _CNT_ADJUSTMENT, _CNT_BIT = 0, 1, 2, 3, 6, 7, 8
+# (modes in columns 3-5, clamp bits from column 8)
 _N_BITS = len(_k.CLAMP_BITS)
 _CNT_MAP = _CNT_BIT + _k.B_MAP.bit_length() - 1  # the map_range bit's count
 assert tuple(_k.CLAMP_BITS.values()) == tuple(1 << j for j in range(_N_BITS)), "bit j of clamp_flags is 1 << j"
 _NOT_MAP = ~_k.B_MAP
+_NOT_EVENT = ~_EVENT_BITS
+_CNT_OVERSPEED = _CNT_BIT + _k.B_OVERSPEED.bit_length() - 1  # the over_speed bit's count
 _SHORTFALL_TOL_NM = 1e-6  # docs/metrics.md, shortfall_steps
 
 
@@ -185,6 +193,11 @@ def _accumulate(dt_s, b, sums, peak, counts, engine_on, soc_end):
         if f:  # most steps clamp nothing
             if f & _NOT_MAP:
                 counts[i, _CNT_CLAMP] += 1
+            if f & _NOT_EVENT:  # a limit changed the commanded point: by more than the tolerance, or round-off
+                if b[_k.F_CLAMP_CHANGE_W, i] > INTERVENTION_TOL_W:
+                    counts[i, _CNT_INTERVENTION] += 1
+                else:
+                    counts[i, _CNT_ADJUSTMENT] += 1
             for j in range(_N_BITS):
                 counts[i, _CNT_BIT + j] += (f >> j) & 1
         if b[_k.F_SHORTFALL_NM, i] > _SHORTFALL_TOL_NM:
@@ -271,8 +284,12 @@ class SummaryAccumulator:
         bits = tuple(enumerate(_k.CLAMP_BITS, start=_CNT_BIT))
         out = []
         for i, c in enumerate(self.counts.tolist()):
-            fuel_g, soc_i, soc_e = fuel[i], soc0[i], soc_end[i]
+            fuel_g, soc_i, soc_e = fuel[i], soc0[i], soc_end[i]  # fuel_g: the map's fuel (the env's info["fuel_g"])
             corr = corrected_fuel_g(fuel_g, soc_i, soc_e, vehicle, eta)
+            starts = c[_CNT_STARTS]
+            start_fuel_g = float(starts * vehicle.engine.start_fuel_g)  # one charge per start (docs/model.md)
+            total_g = fuel_g + start_fuel_g
+            corr_total = corrected_fuel_g(total_g, soc_i, soc_e, vehicle, eta)
             s = {
                 "fuel_g": fuel_g,
                 "distance_km": float(distance_km),
@@ -285,10 +302,20 @@ class SummaryAccumulator:
                 "energy_residual_j": resid[i] * dt_s,
                 "energy_residual_max_w": peak[i],
                 "clamp_count": c[_CNT_CLAMP],
+                "intervention_steps": c[_CNT_INTERVENTION],
+                "adjustment_steps": c[_CNT_ADJUSTMENT],
                 "map_range_count": c[_CNT_MAP],
+                "over_speed_steps": c[_CNT_OVERSPEED],
                 "shortfall_steps": c[_CNT_SHORTFALL],
                 "shortfall_energy_j": short[i],
-                "engine_starts": c[_CNT_STARTS],
+                "engine_starts": starts,
+                "engine_starts_per_km": float(starts / distance_km) if distance_km > 0 else float("nan"),
+                "engine_start_fuel_g": start_fuel_g,
+                # With the engine starts' fuel: what the controllers are ranked on (docs/metrics.md).
+                "fuel_total_g": total_g,
+                "fuel_total_l_per_100km": fuel_l_per_100km(total_g, distance_km, vehicle),
+                "fuel_total_corrected_g": corr_total,
+                "fuel_total_corrected_l_per_100km": fuel_l_per_100km(corr_total, distance_km, vehicle),
                 "mode_share_ev": c[_CNT_MODE + _k.MODE_EV] / steps,  # = np.mean(mode == EV): count / T
                 "mode_share_series": c[_CNT_MODE + _k.MODE_SERIES] / steps,
                 "mode_share_parallel": c[_CNT_MODE + _k.MODE_PARALLEL] / steps,
