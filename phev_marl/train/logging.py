@@ -141,7 +141,8 @@ def eval_figure(trace: Mapping[str, np.ndarray], vehicle: Any, title: str) -> An
 
 
 def summary_table(results: Mapping[str, Mapping[str, Mapping[str, float]]]) -> str:
-    """A fixed-width table of ``{method: {cycle: {metric: value}}}``.
+    """A fixed-width table of ``{method: {cycle: {metric: value}}}``: fuel with the engine starts'
+    fuel (``fuel_total_*`` when present, else the map's fuel), SoC-corrected, and the SoC.
 
     Example:
         >>> print(summary_table({"rule": {"udds": {"fuel_l_per_100km": 3.2, "fuel_corrected_l_per_100km": 3.4,
@@ -153,6 +154,8 @@ def summary_table(results: Mapping[str, Mapping[str, Mapping[str, float]]]) -> s
     lines = [head]
     for method, per_cycle in results.items():
         for cycle, m in per_cycle.items():
-            lines.append(f"{method:<21} {cycle:<10} {m['fuel_l_per_100km']:>14.3f}  {m['fuel_corrected_l_per_100km']:>19.3f}"
+            fuel = m.get("fuel_total_l_per_100km", m["fuel_l_per_100km"])
+            corr = m.get("fuel_total_corrected_l_per_100km", m["fuel_corrected_l_per_100km"])
+            lines.append(f"{method:<21} {cycle:<10} {fuel:>14.3f}  {corr:>19.3f}"
                          f"  {m['soc_end']:>7.3f}  {m['soc_error_pct']:>13.2f}")
     return "\n".join(lines)

@@ -26,8 +26,11 @@ from phev_marl.sim.simulate import ControllerInput
 
 __all__ = ["PolicyController", "SUMMARY_KEYS", "checkpoint_path", "evaluate_run", "load_controller", "summary_of"]
 
-SUMMARY_KEYS: tuple[str, ...] = ("fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end", "soc_error_pct")
-"""The evaluation metrics recorded per cycle (``metrics.json`` ``eval``)."""
+SUMMARY_KEYS: tuple[str, ...] = ("fuel_l_per_100km", "fuel_corrected_l_per_100km", "fuel_total_l_per_100km",
+                                 "fuel_total_corrected_l_per_100km", "engine_starts_per_km", "soc_end", "soc_error_pct")
+"""The evaluation metrics recorded per cycle (``metrics.json`` ``eval``): the map's fuel (what the env's
+reward and info see), the fuel with the engine starts' fuel (``fuel_total_*``, what ``compare`` ranks
+on; docs/metrics.md), both also SoC-corrected, starts per km and the SoC."""
 
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"

@@ -141,7 +141,7 @@ class TrainResult:
                 {label: self.eval})
         rows.update(baselines)
         rows[label] = self.eval
-        text = "Comparison (SoC-corrected fuel, docs/metrics.md):\n" + summary_table(rows)
+        text = "Comparison (fuel with engine starts, and SoC-corrected; docs/metrics.md):\n" + summary_table(rows)
         over = [c for c, m in self.eval.items() if m["soc_error_pct"] > SOC_ERROR_LIMIT_PCT]
         if over:
             text += (f"\nnote: the {label} SoC error exceeds {SOC_ERROR_LIMIT_PCT:g} % on {', '.join(over)}: it is not "
@@ -187,14 +187,16 @@ def selection_key(cases: dict[str, dict[str, float]]) -> tuple[int, float, float
     :data:`SOC_ERROR_LIMIT_PCT`) beats one that is not; among charge-sustaining policies the lower
     mean SoC-corrected fuel wins; among the others the smaller worst SoC error. Returns ``(0,
     worst SoC error or 0, mean corrected fuel)`` for a sustaining policy, ``(1, worst SoC error,
-    mean corrected fuel)`` otherwise (the last entry is logged either way).
+    mean corrected fuel)`` otherwise (the last entry is logged either way). The fuel includes the
+    engine starts' fuel (``fuel_total_corrected_l_per_100km``) where the summary has it.
 
     Example:
         >>> selection_key({"a": {"soc_error_pct": 1.0, "fuel_corrected_l_per_100km": 5.0}})
         (0, 0.0, 5.0)
     """
     worst = max(m["soc_error_pct"] for m in cases.values())
-    fuel = float(np.mean([m["fuel_corrected_l_per_100km"] for m in cases.values()]))
+    key = "fuel_total_corrected_l_per_100km"  # with the engine starts' fuel, when the summary has it
+    fuel = float(np.mean([m.get(key, m["fuel_corrected_l_per_100km"]) for m in cases.values()]))
     if worst <= SOC_ERROR_LIMIT_PCT:
         return (0, 0.0, fuel)
     return (1, float(worst), fuel)
