@@ -554,3 +554,30 @@ def test_cycle_argument_forms(tmp_path) -> None:
     wltc = multimode_phev_v0.parallel_env(cycle="WLTP")
     wltc.reset(seed=0)
     assert wltc.cycle.name == "wltc"
+
+
+def test_engine_starts_are_priced_in_the_reward_and_counted_in_the_info() -> None:
+    """A start burns start_fuel_g for no work: an engine loss of that energy in its step (P_loss and
+    Loss_eng), and the info's start count and fuel_total_g equal the simulator's summary."""
+    veh = load_vehicle()
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, soc_shaping=0.0)
+    env.reset(seed=0)
+    rng = np.random.default_rng(2)
+    raw = np.clip(_random_actions(rng, MEDIUM.n_steps, scale=1.0), -1, 1)
+    raw[::7, 0] = -1.0  # MG1 idle now and then: the engine stops and restarts
+    start_energy_kw = veh.engine.start_fuel_g * veh.engine.fuel_lhv_j_per_g / veh.dt_s * 1e-3
+    infos, prev_on, starts = None, False, 0
+    for u in raw:
+        _, _, _, _, infos = env.step(_act(*u))
+        info = infos["mg1"]
+        on = info["mode"] >= 1
+        out = env.core.out.as_dict(0)
+        expected = out["loss_eng_w"] * 1e-3 + (start_energy_kw if on and not prev_on else 0.0)
+        assert info["loss_eng_kw"] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        starts += on and not prev_on
+        prev_on = on
+    assert starts > 3
+    applied = np.array([sim_commands(a1, a2) for a1, a2 in raw.astype(np.float64)])
+    res = simulate(ReplayController(applied), MEDIUM, initial_soc=0.3)
+    assert infos["mg1"]["engine_starts"] == res.summary["engine_starts"] == starts
+    assert math.isclose(infos["mg1"]["fuel_total_g"], res.summary["fuel_total_g"], rel_tol=1e-12, abs_tol=1e-9)

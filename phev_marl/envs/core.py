@@ -53,7 +53,7 @@ MG1_ON_THRESHOLD: float = 0.02
 INFO_KEYS: tuple[str, ...] = (
     "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
     "wheel_power_kw", "shortfall_nm", "eng_speed_rpm", "eng_torque_nm", "mg1_torque_nm", "mg2_torque_nm",
-    "battery_power_kw", "r_global", "r_local", "action_clipped", "soc_initial",
+    "battery_power_kw", "r_global", "r_local", "action_clipped", "soc_initial", "engine_starts", "fuel_total_g",
 )
 """Keys of every ``info`` dict, at reset and at every step; every value is a Python float (one vehicle)
 or a float array (a batch)."""
@@ -259,6 +259,10 @@ class BatchedCore:
         self.prev_u = np.zeros((n, 2))
         self.failed = np.zeros(n, dtype=bool)
         self.stepped = np.zeros(n, dtype=bool)  # has a last step (info shows step quantities)
+        self.engine_on = np.zeros(n, dtype=bool)  # the engine ran in the last step
+        self.engine_starts = np.zeros(n, dtype=np.int64)
+        eng = self.vehicle.engine
+        self._start_loss_w = float(eng.start_fuel_g * eng.fuel_lhv_j_per_g / self.vehicle.dt_s)
         self.r_global = np.zeros(n)
         self.r_soc = np.zeros(n)
         self.r_engine = np.zeros(n)
@@ -312,6 +316,8 @@ class BatchedCore:
         self.prev_u[idx] = 0.0
         self.failed[idx] = False
         self.stepped[idx] = False
+        self.engine_on[idx] = False
+        self.engine_starts[idx] = 0
         for arr in (self.r_global, self.r_soc, self.r_engine, self.p_loss_kw, self.loss_eng_kw):
             arr[idx] = 0.0
 
@@ -366,8 +372,16 @@ class BatchedCore:
         p_loss_w = o[_I_P_LOSS]
         if self.reward_includes_motor_losses:
             p_loss_w = p_loss_w + (o[_I_LOSS_MG1] + o[_I_LOSS_MG2] + o[_I_P_BRAKE])
-        self.p_loss_kw[:] = p_loss_w * 1e-3
-        self.loss_eng_kw[:] = o[_I_LOSS_ENG] * 1e-3
+        # An engine start (off before, on in this step; the first step counts, as in the simulator's
+        # summary) burns start_fuel_g on top of the map, for no work: an engine loss of that fuel's
+        # energy in this step, in P_loss and Loss_eng (docs/env.md, "Rewards").
+        on = o[_I_MODE] >= _k.MODE_SERIES
+        start = on & ~self.engine_on
+        self.engine_on[:] = on
+        self.engine_starts += start
+        start_loss_w = start * self._start_loss_w
+        self.p_loss_kw[:] = (p_loss_w + start_loss_w) * 1e-3
+        self.loss_eng_kw[:] = (o[_I_LOSS_ENG] + start_loss_w) * 1e-3
         self.r_global[:], self.r_soc[:], self.r_engine[:] = step_reward_terms(
             self.p_loss_kw, self.loss_eng_kw, soc_before, soc, self.soc_ref, self.alpha, self.beta_low,
             self.soc_shaping)
@@ -432,6 +446,10 @@ class BatchedCore:
                 v = self.n_clipped.astype(np.float64)
             elif key == "soc_initial":
                 v = self.initial_soc.copy()
+            elif key == "engine_starts":
+                v = self.engine_starts.astype(np.float64)
+            elif key == "fuel_total_g":
+                v = self.fuel_g + self.engine_starts * self.vehicle.engine.start_fuel_g
             else:
                 row, scale = _INFO_ROWS[key]
                 v = o[row] * scale if scale != 1.0 else o[row].copy()
@@ -459,6 +477,9 @@ class BatchedCore:
         info["r_local"] = float(self.r_soc[i])
         info["action_clipped"] = float(self.n_clipped[i])
         info["soc_initial"] = float(self.initial_soc[i])
+        starts = int(self.engine_starts[i])
+        info["engine_starts"] = float(starts)
+        info["fuel_total_g"] = fuel_g + float(starts * self.vehicle.engine.start_fuel_g)
         return {key: info[key] for key in INFO_KEYS}
 
     def status_line(self, i: int = 0) -> str:
