@@ -107,7 +107,8 @@ class MultiModePHEVEnv(ParallelEnv):
     **Rewards** (kW; eq. 24-26, :mod:`phev_marl.envs.rewards`), with ``soc`` the SoC *after* the step:
 
     * ``r_global = -alpha * P_loss_kW`` with ``P_loss = Loss_eng + Loss_batt`` (eq. 6; plus MG1, MG2
-      and friction-brake losses when ``reward_includes_motor_losses``);
+      and friction-brake losses when ``reward_includes_motor_losses``); in a step where the engine
+      starts, the start's fuel energy (``engine.start_fuel_g * LHV / dt``) is part of ``Loss_eng``;
     * ``r_local_mg1 = -beta * |soc_ref - soc|``, ``beta = 0`` if ``soc >= soc_ref`` else ``beta_low``;
     * ``r_local_mg2 = -alpha * Loss_eng_kW``;
     * ``r_mg1 = R_rel * r_global + r_local_mg1``, ``r_mg2 = R_rel * r_global + r_local_mg2``;
@@ -138,7 +139,8 @@ class MultiModePHEVEnv(ParallelEnv):
     step), ``p_loss_kw`` (the reward's P_loss), ``loss_eng_kw``, ``loss_batt_kw``, ``mode`` (0 EV,
     1 series, 2 parallel), ``t_dem_nm``, ``wheel_power_kw``, ``shortfall_nm``, ``eng_speed_rpm``,
     ``eng_torque_nm``, ``mg1_torque_nm``, ``mg2_torque_nm``, ``battery_power_kw``, ``r_global``,
-    ``r_local`` (the agent's own local term) and ``action_clipped`` (values clipped this episode).
+    ``r_local`` (the agent's own local term), ``action_clipped`` (values clipped this episode),
+    ``soc_initial``, ``engine_starts`` (this episode) and ``fuel_total_g`` (``fuel_g`` plus the starts' fuel).
     At reset the step quantities are 0.
 
     Args:
