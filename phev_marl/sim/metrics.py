@@ -36,6 +36,8 @@ def battery_energy_change_j(soc_initial: Any, soc_end: Any, vehicle: Vehicle) ->
     element by element the same formula."""
     bat = vehicle.battery
     if np.ndim(soc_initial) == 0 and np.ndim(soc_end) == 0:
+        if bat.open_circuit_voltage_curve is None:  # constant OCV: its mean value is the constant
+            return float((soc_initial - soc_end) * bat.capacity_c * bat.open_circuit_voltage_v)
         return float((soc_initial - soc_end) * bat.capacity_c * bat.ocv_integral_v(soc_end, soc_initial))
     s0, s1 = np.broadcast_arrays(np.asarray(soc_initial, dtype=np.float64), np.asarray(soc_end, dtype=np.float64))
     if bat.open_circuit_voltage_curve is None:  # constant OCV: the mean value is the constant
