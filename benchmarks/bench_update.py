@@ -62,7 +62,7 @@ from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhDelta, TanhModule
 from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
-from phev_marl.train.nets import GroupedMLP
+from phev_marl.train.nets import ForeachSoftUpdate, GroupedMLP
 
 G = "agents"
 OBS, ACT, REW = (G, "observation"), (G, "action"), (G, "reward")
@@ -97,24 +97,7 @@ ABLATION = {
 }
 
 
-class ForeachSoftUpdate(SoftUpdate):
-    """``SoftUpdate`` whose ``step`` lerps every target in one ``torch._foreach_lerp_`` call."""
-
-    def step(self) -> None:
-        """``target <- target + tau * (source - target)`` for all parameters at once."""
-        if not self.initialized:
-            raise RuntimeError("ForeachSoftUpdate must be initialised (init_()) before step().")
-        for name in self._target_names:
-            getattr(self.loss_module, name)
-        sources, targets = [], []
-        for key, source in self._sources.items(True, True):
-            key = key if isinstance(key, tuple) else (key,)
-            target = self._targets.get(("target_" + key[0], *key[1:]))
-            if target.requires_grad:
-                raise RuntimeError("the target parameter is part of a graph.")
-            sources.append(source.data)
-            targets.append(target.data)
-        torch._foreach_lerp_(targets, sources, 1.0 - self.eps)
+# ForeachSoftUpdate: one torch._foreach_lerp_ for all targets (the trainer's, phev_marl/train/nets.py).
 
 
 def synthetic_data(n: int, n_agents: int, obs: int) -> TensorDict:
