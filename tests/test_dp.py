@@ -140,3 +140,41 @@ def test_dp_rejects_bad_problem(sim):
         solve_dp(cycle, 0.3, DPConfig(soc_step=1e-3, n_u1=3, n_u2=3, soc_bounds=(0.1, 0.5)), simulator=sim)
     with pytest.raises(ValueError, match="outside the DP grid"):
         solve_dp(cycle, 0.3, DPConfig(soc_step=1e-3, n_u1=3, n_u2=3, soc_bounds=(0.4, 0.5)), simulator=sim)
+
+
+def test_dp_with_a_terminal_soc(sim):
+    """DP from SoC0 to (at least) SoC_end: the default terminal is SoC0 (the same answer), the fuel is
+    non-increasing as SoC_end falls, and the end SoC meets each target."""
+    cycle = load("udds").segment(0, 300)
+    cfg = DPConfig(soc_step=5e-4, n_u1=11, n_u2=6)
+    base = solve_dp(cycle, 0.28, cfg, simulator=sim)
+    same = solve_dp(cycle, 0.28, cfg, simulator=sim, terminal_soc=0.28)
+    assert same.summary == base.summary and same.objective_replay_g == base.objective_replay_g
+    fuels = []
+    for target in (0.30, 0.29, 0.28, 0.27, 0.26):
+        r = solve_dp(cycle, 0.28, cfg, simulator=sim, terminal_soc=target)
+        assert r.constraint_met and r.summary["soc_end"] >= target - 1e-9, target
+        fuels.append(r.summary["fuel_total_g"])
+    assert all(a >= b - 1e-9 for a, b in zip(fuels, fuels[1:])), fuels
+    assert fuels[0] > fuels[-1]  # ending higher costs fuel
+    with pytest.raises(ValueError, match="terminal_soc"):
+        solve_dp(cycle, 0.28, cfg, simulator=sim, terminal_soc=0.95)
+
+
+def test_same_soc_gap_is_never_negative_beyond_the_dp_tolerance(tmp_path):
+    """In compare, every method's raw fuel is at or above the DP's from the same initial SoC to the
+    method's own end SoC (within DP_FUEL_TOL); the DP row itself is at zero."""
+    import math
+
+    from phev_marl.control.compare import compare
+
+    cycle = load("udds").segment(0, 300)
+    rows = compare(["rule", "ecms", "aecms", "dp"], [cycle], [0.28], tmp_path, plots=False,
+                   dp_config=DPConfig(soc_step=1e-4, n_u1=41, n_u2=21))
+    for r in rows:
+        assert math.isfinite(r["gap_to_dp_same_soc_pct"]), r["method"]
+        assert r["gap_to_dp_same_soc_pct"] >= -100 * DP_FUEL_TOL, (r["method"], r["gap_to_dp_same_soc_pct"])
+    dp = [r for r in rows if r["method"] == "dp"][0]
+    assert abs(dp["gap_to_dp_same_soc_pct"]) <= 100 * DP_FUEL_TOL
+    assert sorted(r["rank"] for r in rows) == [1, 2, 3, 4]
+    assert "Same-SoC gap to DP" in (tmp_path / "compare.md").read_text()

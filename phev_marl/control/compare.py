@@ -45,7 +45,8 @@ LABELS = {"rule": "Rule-based", "ecms": "ECMS", "aecms": "Adaptive ECMS", "dp": 
 
 COLUMNS = (
     "method", "cycle", "initial_soc", "fuel_l_per_100km", "fuel_corrected_l_per_100km", "soc_end",
-    "soc_error_pct", "saving_pct", "saving_corrected_pct", "gap_to_dp_pct", "rank", "engine_starts",
+    "soc_error_pct", "gap_to_dp_same_soc_pct", "fuel_dp_same_soc_l_per_100km", "saving_pct", "saving_corrected_pct",
+    "gap_to_dp_pct", "rank", "engine_starts",
     "mode_share_ev", "mode_share_series", "mode_share_parallel", "shortfall_steps", "clamp_count",
     "intervention_steps", "adjustment_steps", "map_range_count", "over_speed_steps", "shortfall_energy_j",
     "fuel_g", "fuel_corrected_g", "fuel_map_g", "engine_start_fuel_g", "engine_starts_per_km", "distance_km",
@@ -212,6 +213,8 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
                 if verbose:
                     print(f"  {cyc.name:>20s} soc0={soc0:.3f} {m:>6s}: corrected {row['fuel_corrected_l_per_100km']:.3f} "
                           f"L/100km, end SoC {row['soc_end']:.4f} ({wall:.1f} s)")
+            if "dp" in active:
+                _same_soc_gaps(group, cyc, soc0, sim, dp_cfg)
             _relative_metrics(group)
             rows.extend(group)
 
@@ -234,8 +237,30 @@ def _relative(fn, value: float, base: dict[str, Any] | None, key: str) -> float:
     return fn(value, base[key])
 
 
+def _same_soc_gaps(group: list[dict[str, Any]], cyc: Any, soc0: float, sim: Simulator, dp_cfg: DPConfig) -> None:
+    """For each row, the DP's raw fuel (with starts) from the same initial SoC to (at least) the row's own
+    end SoC, and the row's raw fuel against it: a gap that needs no price for SoC (docs/metrics.md)."""
+    for r in group:
+        res = solve_dp(cyc, soc0, dp_cfg, simulator=sim, terminal_soc=_on_dp_grid(r["soc_end"], sim, dp_cfg))
+        dp_fuel = res.summary["fuel_total_l_per_100km"]
+        r["fuel_dp_same_soc_l_per_100km"] = dp_fuel
+        r["gap_to_dp_same_soc_pct"] = gap_to_optimum_pct(r["fuel_l_per_100km"], dp_fuel) if dp_fuel > 0 else math.nan
+
+
+def _on_dp_grid(soc_end: float, sim: Simulator, dp_cfg: DPConfig) -> float:
+    """``soc_end`` limited to the DP grid (the window less its edge margin, or ``soc_bounds``)."""
+    from phev_marl.control.dp import _EDGE_MARGIN
+
+    bat = sim.vehicle.battery
+    lo, hi = bat.soc_min + _EDGE_MARGIN, bat.soc_max - _EDGE_MARGIN
+    if dp_cfg.soc_bounds is not None:
+        lo, hi = max(lo, float(dp_cfg.soc_bounds[0])), min(hi, float(dp_cfg.soc_bounds[1]))
+    return min(max(float(soc_end), lo), hi)
+
+
 def _relative_metrics(group: list[dict[str, Any]]) -> None:
-    """Saving vs rule-based (raw and corrected), gap to DP (corrected) and rank on corrected fuel."""
+    """Saving vs rule-based (raw and corrected), gap to DP (corrected) and rank: on the same-SoC gap
+    where it was computed (``dp`` among the methods), else on corrected fuel."""
     by = {r["method"]: r for r in group}
     rule, dp = by.get("rule"), by.get("dp")
     for r in group:
@@ -244,7 +269,8 @@ def _relative_metrics(group: list[dict[str, Any]]) -> None:
                                               "fuel_corrected_l_per_100km")
         r["gap_to_dp_pct"] = _relative(gap_to_optimum_pct, r["fuel_corrected_l_per_100km"], dp,
                                        "fuel_corrected_l_per_100km")
-    order = sorted(group, key=lambda r: r["fuel_corrected_l_per_100km"])
+    same_soc = all(math.isfinite(r.get("gap_to_dp_same_soc_pct", math.nan)) for r in group)
+    order = sorted(group, key=lambda r: r["gap_to_dp_same_soc_pct"] if same_soc else r["fuel_corrected_l_per_100km"])
     for k, r in enumerate(order, start=1):
         r["rank"] = k
 
@@ -266,8 +292,9 @@ def _fmt(x: Any, digits: int = 3) -> str:
 def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) -> None:
     lines = ["# Comparison (paper Table 8 with the DP optimum)", "",
              "Fuel includes the engine starts' fuel (`engine.start_fuel_g` per start). "
-             "Ranked on SoC-corrected fuel (docs/metrics.md). Saving is against rule-based; gap to DP is on "
-             "corrected fuel. Interventions: steps where a limit moved the commanded point by more than "
+             "Ranked on the same-SoC gap to DP: the method's raw fuel against the DP optimum from the same "
+             "initial SoC to (at least) the method's own end SoC, which needs no price for SoC (docs/metrics.md); "
+             "corrected fuel and its gap to DP follow. Saving is against rule-based. Interventions: steps where a limit moved the commanded point by more than "
              "1 W (`INTERVENTION_TOL_W`; round-off-sized adjustments are not counted); over-speed: steps beyond "
              "MG2's speed range; shortfall: steps (and kWh) of demand not delivered.", ""]
     for n in notes:
@@ -277,15 +304,18 @@ def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) ->
     cycles = list(dict.fromkeys(r["cycle"] for r in rows))
     for cyc in cycles:
         lines += [f"## {cyc}", "",
-                  "| Initial SoC | Method | End SoC | SoC error (%) | Fuel (L/100 km) | Corrected fuel (L/100 km) "
-                  "| Saving (%) | Corrected saving (%) | Gap to DP (%) | Rank | Engine starts | Interventions "
+                  "| Initial SoC | Method | End SoC | SoC error (%) | Fuel (L/100 km) | DP, same end SoC (L/100 km) "
+                  "| Same-SoC gap to DP (%) | Corrected fuel (L/100 km) "
+                  "| Saving (%) | Corrected saving (%) | Corrected gap to DP (%) | Rank | Engine starts | Interventions "
                   "| Over-speed | Shortfall (steps / kWh) |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             if r["cycle"] != cyc:
                 continue
             lines.append(f"| {r['initial_soc']:.2f} | {LABELS.get(r['method'], r['method'])} | {r['soc_end']:.3f} | "
                          f"{_fmt(r['soc_error_pct'], 2)} | {_fmt(r['fuel_l_per_100km'])} | "
+                         f"{_fmt(r.get('fuel_dp_same_soc_l_per_100km', math.nan))} | "
+                         f"{_fmt(r.get('gap_to_dp_same_soc_pct', math.nan), 2)} | "
                          f"{_fmt(r['fuel_corrected_l_per_100km'])} | {_fmt(r['saving_pct'], 2)} | "
                          f"{_fmt(r['saving_corrected_pct'], 2)} | {_fmt(r['gap_to_dp_pct'], 2)} | {r['rank']} | "
                          f"{r['engine_starts']} | {r['intervention_steps']} | {r['over_speed_steps']} | "

@@ -321,12 +321,16 @@ def _prune(d: np.ndarray, f: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, n
 
 
 def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, vehicle: Vehicle | None = None,
-             simulator: Simulator | None = None) -> DPResult:
+             simulator: Simulator | None = None, terminal_soc: float | None = None) -> DPResult:
     """Solve the DP on ``cycle`` from ``initial_soc`` and replay the optimum through ``simulate``.
 
     Args:
         cycle: a :class:`~phev_marl.cycles.DriveCycle`, a shipped name or a CSV path.
         initial_soc: the initial SoC, inside the battery window (and inside ``config.soc_bounds``).
+        terminal_soc: the end SoC the constraint refers to (``config.terminal``, ``config.soc_tol``):
+            None = ``initial_soc`` (charge-sustaining). Any SoC inside the DP grid: "start at SoC0, end
+            at (at least) SoC_end", the optimum a method that ended at SoC_end is measured against
+            (``phev-marl compare``'s same-SoC gap); the fuel is non-increasing as it falls (tested).
         config: grid, action set and constraint (defaults: :class:`DPConfig`).
         vehicle, simulator: the vehicle (reference car by default) or a built simulator.
 
@@ -356,6 +360,10 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
         lo, hi = max(lo, b_lo), min(hi, b_hi)
     if not lo <= soc0 <= hi:
         raise ValueError(f"initial_soc {soc0} lies outside the DP grid [{lo}, {hi}]; widen DPConfig.soc_bounds.")
+    target = soc0 if terminal_soc is None else float(terminal_soc)
+    if not (math.isfinite(target) and lo <= target <= hi):
+        raise ValueError(f"terminal_soc {terminal_soc!r} lies outside the DP grid [{lo}, {hi}]; pick an end SoC "
+                         "inside it (or widen DPConfig.soc_bounds).")
     m = int(round((hi - lo) / cfg.soc_step)) + 1
     h = (hi - lo) / (m - 1)
 
@@ -391,9 +399,9 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
     # Terminal cost on the grid.
     grid = lo + h * np.arange(m)
     price = battery_energy_change_j(1.0, 0.0, veh) / (veh.charge_equivalent_efficiency * veh.engine.fuel_lhv_j_per_g)
-    ok = grid >= soc0 - cfg.soc_tol - 1e-12
+    ok = grid >= target - cfg.soc_tol - 1e-12
     if cfg.terminal == "eq":
-        ok &= grid <= soc0 + cfg.soc_tol + 1e-12
+        ok &= grid <= target + cfg.soc_tol + 1e-12
     if not ok.any():
         raise ValueError(f"no grid point satisfies the end-SoC constraint (terminal={cfg.terminal!r}, "
                          f"soc_tol={cfg.soc_tol}); widen soc_tol or the grid.")
@@ -429,9 +437,9 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
     replay_obj = summ["fuel_total_corrected_g"] if cfg.credit_surplus else summ["fuel_total_g"]
     # Tolerance for round-off between the summed table deltas and the replayed SoC.
     eps = 1e-9
-    met = soc_end >= soc0 - cfg.soc_tol - eps
+    met = soc_end >= target - cfg.soc_tol - eps
     if cfg.terminal == "eq":
-        met = met and soc_end <= soc0 + cfg.soc_tol + eps
+        met = met and soc_end <= target + cfg.soc_tol + eps
     if cfg.soc_bounds is not None:
         met = met and bool(np.all(res.trace["soc"] >= lo - eps) and np.all(res.trace["soc"] <= hi + eps))
     timings = {"tables": t_tables - t_start, "backward": t_back - t_tables, "forward": t_fwd - t_back,

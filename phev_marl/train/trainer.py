@@ -136,12 +136,17 @@ class TrainResult:
         rows: dict[str, dict[str, dict[str, float]]] = {}
         try:
             baselines = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name)
+            gaps = _same_soc_gaps({"rule-based": baselines["rule-based"], label: self.eval}, self.eval_initial_soc,
+                                  self.vehicle_name)
         except (ImportError, AttributeError) as exc:
             return f"(baselines are not available: {exc}; showing the learned results only)\n" + summary_table(
                 {label: self.eval})
         rows.update(baselines)
         rows[label] = self.eval
-        text = "Comparison (fuel with engine starts, and SoC-corrected; docs/metrics.md):\n" + summary_table(rows)
+        text = ("Same-SoC gap to DP (raw fuel with starts against the DP optimum from the same initial SoC to the "
+                "same end SoC; no price for SoC, docs/metrics.md):\n"
+                + "\n".join(f"  {m:<20} " + "  ".join(f"{c} {g:+.1f} %" for c, g in per.items()) for m, per in gaps.items())
+                + "\nComparison (fuel with engine starts, and SoC-corrected; docs/metrics.md):\n" + summary_table(rows))
         over = [c for c, m in self.eval.items() if m["soc_error_pct"] > SOC_ERROR_LIMIT_PCT]
         if over:
             text += (f"\nnote: the {label} SoC error exceeds {SOC_ERROR_LIMIT_PCT:g} % on {', '.join(over)}: it is not "
@@ -164,6 +169,26 @@ def _baselines(cycles: list[str], soc0: float, vehicle_name: str) -> dict[str, d
     for c in cycles:
         out["rule-based"][c] = summary_of(simulate(rule(), c, soc0, simulator=sim).summary)
         out["DP optimum"][c] = summary_of(solve_dp(c, soc0, simulator=sim).result.summary)
+    return out
+
+
+def _same_soc_gaps(methods: dict[str, dict[str, dict[str, float]]], soc0: float, vehicle_name: str
+                   ) -> dict[str, dict[str, float]]:
+    """Per method and cycle: raw fuel (with starts) against the DP from ``soc0`` to the method's end SoC, %."""
+    import phev_marl.control as control  # lazy: another layer, maybe not installed
+
+    from phev_marl.sim.core import Simulator
+    from phev_marl.sim.vehicle import load_vehicle
+
+    sim = Simulator(load_vehicle(vehicle_name))
+    bat = sim.vehicle.battery
+    out: dict[str, dict[str, float]] = {}
+    for method, per_cycle in methods.items():
+        out[method] = {}
+        for c, m in per_cycle.items():
+            target = min(max(m["soc_end"], bat.soc_min + 1e-6), bat.soc_max - 1e-6)
+            dp = control.solve_dp(c, soc0, simulator=sim, terminal_soc=target).summary["fuel_total_l_per_100km"]
+            out[method][c] = (m["fuel_total_l_per_100km"] - dp) / dp * 100.0
     return out
 
 
@@ -460,7 +485,8 @@ class Trainer:
         scalars: dict[str, float] = {}
         figures = self.log.enabled and bool(self.cfg.logger.figures)
         for name in self.cfg.trainer.eval_cycles:
-            res = simulate(ctrl, str(name), self.eval_soc, simulator=self.simulator)
+            res = simulate(ctrl, str(name), self.eval_soc, simulator=self.simulator,
+                           record="all" if figures else "summary")
             m = summary_of(res.summary)
             results[str(name)] = m
             for k, v in m.items():
@@ -482,7 +508,7 @@ class Trainer:
         socs = np.array([float(x) for x in self.cfg.trainer.validation_socs])
         cases: dict[str, dict[str, float]] = {}
         for name in self.cfg.trainer.validation_cycles:
-            res = simulate(ctrl, str(name), socs, simulator=self.simulator)
+            res = simulate(ctrl, str(name), socs, simulator=self.simulator, record="summary")
             for soc0, summ in zip(socs.tolist(), res.summary):
                 cases[f"{name}@{soc0:g}"] = summary_of(summ)
         key = selection_key(cases)
