@@ -39,8 +39,9 @@ LABEL = {"rule": "Rule-based", "ecms": "ECMS (bisection-tuned s)", "aecms": "Ada
 TITLE = {"learning": "(a) Learning cycle (phases in the fixed order 1, 2, 3, 4: `learning[0,1,2,3]`)",
          "udds": "(b) UDDS", "wltc": "(c) WLTC (class 3b)"}
 HEADER = ("| Initial SoC | Method | Paper: end SoC | Paper: SoC error (%) | Paper: fuel (L/100 km) | Paper: saving (%) "
-          "| Ours: end SoC | Ours: SoC error (%) | Ours: fuel (L/100 km) | Ours: corrected fuel (L/100 km) "
-          "| Ours: saving (%) | Ours: corrected saving (%) | Ours: gap to DP (%) | Ours: rank |")
+          "| Ours: end SoC | Ours: SoC error (%) | Ours: fuel (L/100 km) | Ours: DP to the same end SoC (L/100 km) "
+          "| Ours: same-SoC gap to DP (%) | Ours: corrected fuel (L/100 km) "
+          "| Ours: saving (%) | Ours: corrected saving (%) | Ours: corrected gap to DP (%) | Ours: rank |")
 
 
 def _fmt(x, digits: int = 3) -> str:
@@ -55,7 +56,7 @@ def tables(rows: list[dict]) -> str:
     n_methods = len({r["method"] for r in rows if not _old(r)})
     out = []
     for cyc in ("learning", "udds", "wltc"):
-        out += [f"### {TITLE[cyc]}", "", HEADER, "|" + "---|" * 14]
+        out += [f"### {TITLE[cyc]}", "", HEADER, "|" + "---|" * 16]
         for soc in (0.25, 0.28, 0.30):
             paper = PAPER[(cyc, soc)]
             for r in rows:
@@ -67,6 +68,7 @@ def tables(rows: list[dict]) -> str:
                 rank = "–" if _old(r) else f"{r['rank']} (of {n_methods})"
                 out.append(f"| {soc:.2f} | {label} | {' | '.join(pe)} | {_fmt(r['soc_end'])} "
                            f"| {_fmt(r['soc_error_pct'], 2)} | {_fmt(r['fuel_l_per_100km'])} "
+                           f"| {_fmt(r.get('fuel_dp_same_soc_l_per_100km'))} | {_fmt(r.get('gap_to_dp_same_soc_pct'), 2)} "
                            f"| {_fmt(r['fuel_corrected_l_per_100km'])} | {_fmt(r['saving_pct'], 2)} "
                            f"| {_fmt(r['saving_corrected_pct'], 2)} | {_fmt(r['gap_to_dp_pct'], 2)} "
                            f"| {rank} |")
