@@ -418,3 +418,42 @@ def test_submitit_local_sweep(tmp_path) -> None:
         assert metrics["episodes"] == 1
     seeds = [OmegaConf.load(sweep / job / "config.yaml").seed for job in ("0", "1")]
     assert seeds == [0, 1]
+
+
+def test_policy_controller_sees_exactly_the_env_observation() -> None:
+    """Evaluation (PolicyController through simulate) builds the same observations as the env, for every
+    feature, including the SoC, the previous actions and the engine's on/off state."""
+    from phev_marl import cycles
+    from phev_marl.envs import multimode_phev_v0
+    from phev_marl.envs.core import sim_commands
+    from phev_marl.train.policy import PolicyController
+
+    features = ["t_dem", "soc", "speed", "accel", "prev_actions", "progress", "engine_on"]
+    cyc = cycles.load("udds").segment(0, 150)
+    rng = np.random.default_rng(4)
+    commands = rng.uniform(-1, 1, size=(cyc.n_steps, 2))
+    commands[::5, 0] = -1.0  # the engine stops now and then
+    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, observation=features)
+    obs, _ = env.reset(seed=0)
+    seen_env = []
+    for u in commands:
+        seen_env.append(obs["mg1"].copy())
+        obs, *_ = env.step({"mg1": np.array([u[0]], np.float32), "mg2": np.array([u[1]], np.float32)})
+
+    class Probe(PolicyController):
+        def __init__(self) -> None:
+            super().__init__([torch.nn.Identity(), torch.nn.Identity()], "multi", features, torch.tensor(-1.0),
+                             torch.tensor(1.0))
+            self.seen: list[np.ndarray] = []
+
+        def __call__(self, o):
+            self.seen.append(self.observe(o)[0].copy())
+            u = commands[o.step].astype(np.float32).astype(np.float64)  # the env sees float32 actions
+            self._prev[0] = u
+            c1, c2 = sim_commands(u[0], u[1])
+            return np.array([c1]), np.array([c2])
+
+    probe = Probe()
+    simulate(probe, cyc, 0.3)
+    np.testing.assert_array_equal(np.array(probe.seen), np.array(seen_env))
+    assert {-1.0, 1.0} <= set(np.array(seen_env)[:, -1].tolist())

@@ -411,7 +411,7 @@ class BatchedCore:
         """Fresh float32 observations (N, obs_size) for the step each vehicle is about to drive."""
         rows = self.variant * (self.n_steps + 1) + self.k
         obs = self.table.reshape(-1, self.obs_size)[rows]
-        self.layout.state_features(obs, self.soc, self.soc_ref, self.prev_u)
+        self.layout.state_features(obs, self.soc, self.soc_ref, self.prev_u, self.engine_on)
         return obs
 
     @property

@@ -99,6 +99,8 @@ class MultiModePHEVEnv(ParallelEnv):
     ``prev_actions``  2     last applied (clipped)       -      as is (0 at reset)
                             ``u_mg1``, ``u_mg2``
     ``progress``      1     step index k of T            -      ``2 k / T - 1``
+    ``engine_on``     1     the engine ran in the last   -      +1 on, -1 off (-1 at reset); a start costs
+                            step                                fuel (see Rewards)
     ================  ====  ===========================  =====  ============================================
 
     The default is the paper's state (eq. 18), ``["t_dem", "soc"]``. After the last step the

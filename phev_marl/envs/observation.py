@@ -29,7 +29,7 @@ __all__ = ["ACCEL_REF_MPS2", "DEFAULT_OBSERVATION", "OBSERVATION_FEATURES", "SOC
            "resolve_observation"]
 
 OBSERVATION_FEATURES: dict[str, int] = {
-    "t_dem": 1, "soc": 1, "speed": 1, "accel": 1, "prev_actions": 2, "progress": 1,
+    "t_dem": 1, "soc": 1, "speed": 1, "accel": 1, "prev_actions": 2, "progress": 1, "engine_on": 1,
 }
 """Observation feature name -> number of entries it adds."""
 
@@ -91,6 +91,7 @@ class ObservationLayout:
         self.v_ref_mps = float(vehicle.max_vehicle_speed_mps)
         self._i_soc = self.index.get("soc", -1)
         self._i_prev = self.index.get("prev_actions", -1)
+        self._i_engine = self.index.get("engine_on", -1)
 
     def cycle_features(self, out: np.ndarray, t_dem_nm: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
                        k: np.ndarray | int, n_steps: int) -> None:
@@ -123,11 +124,15 @@ class ObservationLayout:
         self.cycle_features(last, np.zeros(1), np.array([final_speed_mps]), np.zeros(1), steps, steps)
         return table
 
-    def state_features(self, out: np.ndarray, soc: np.ndarray, soc_ref: np.ndarray, prev_u: np.ndarray) -> None:
-        """Write the state features into ``out`` (rows, :attr:`size`): SoC relative to its target and the
-        last applied commands ``prev_u`` (rows, 2)."""
+    def state_features(self, out: np.ndarray, soc: np.ndarray, soc_ref: np.ndarray, prev_u: np.ndarray,
+                       engine_on: np.ndarray | None = None) -> None:
+        """Write the state features into ``out`` (rows, :attr:`size`): SoC relative to its target, the
+        last applied commands ``prev_u`` (rows, 2) and whether the engine ran in the last step
+        (``engine_on``, bool per row: +1 on, -1 off; a start costs fuel, docs/env.md)."""
         if self._i_soc >= 0:
             # NaN only after a failure (np.clip keeps it).
             out[:, self._i_soc] = np.clip((soc - soc_ref) / SOC_OBS_SCALE, -1.0, 1.0)
         if self._i_prev >= 0:
             out[:, self._i_prev:self._i_prev + 2] = prev_u
+        if self._i_engine >= 0:
+            out[:, self._i_engine] = np.where(engine_on, 1.0, -1.0) if engine_on is not None else -1.0

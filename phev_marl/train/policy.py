@@ -93,6 +93,7 @@ class PolicyController:
         self._soc_ref = np.zeros(n)
         self._u1, self._u2 = np.zeros(n), np.zeros(n)
         self._obs = np.zeros((n, self._layout.size), dtype=np.float32)
+        self._engine_on = np.zeros(n, dtype=bool)
 
     def observe(self, obs: ControllerInput) -> np.ndarray:
         """The (N, features) observations the env would show before step ``obs.step``."""
@@ -101,7 +102,11 @@ class PolicyController:
             self._soc_ref[:] = obs.soc if self.soc_ref is None else self.soc_ref
         out = self._obs
         self._layout.cycle_features(out, obs.t_dem_nm, obs.speed_mps, obs.accel_mps2, obs.step, self._n_steps)
-        self._layout.state_features(out, obs.soc, self._soc_ref, self._prev)
+        if obs.last is None or obs.step == 0:
+            self._engine_on[:] = False
+        else:  # the engine ran in the last step (the env's engine_on feature)
+            self._engine_on[:] = obs.last.mode >= 1
+        self._layout.state_features(out, obs.soc, self._soc_ref, self._prev, self._engine_on)
         return out.copy()
 
     @torch.no_grad()
