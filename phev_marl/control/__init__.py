@@ -20,7 +20,7 @@ from phev_marl.control.base import (
     from_actions,
 )
 from phev_marl.control.compare import METHODS, check_run_dir, compare
-from phev_marl.control.dp import DPConfig, DPResult, convergence_check, solve_dp
+from phev_marl.control.dp import DPConfig, DPResult, convergence_check, dp_fuel_to_end_soc, solve_dp
 from phev_marl.control.ecms import AdaptiveECMSController, ECMSController, ECMSTuning, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController, RuleParams
 
@@ -28,5 +28,5 @@ __all__ = [
     "AdaptiveECMSController", "BaseController", "CandidateEvaluator", "Controller", "DPConfig", "DPResult",
     "ECMSController", "ECMSTuning", "METHODS", "OpenLoopController", "RuleBasedController", "RuleParams",
     "action_grid", "candidate_tables", "check_run_dir", "compare", "convergence_check", "from_actions",
-    "solve_dp", "tune_equivalence_factor",
+    "dp_fuel_to_end_soc", "solve_dp", "tune_equivalence_factor",
 ]

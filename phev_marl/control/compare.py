@@ -25,7 +25,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from phev_marl.control.dp import DPConfig, solve_dp
+from phev_marl.control.dp import DPConfig, dp_fuel_to_end_soc, solve_dp
 from phev_marl.control.ecms import AdaptiveECMSController, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController
 from phev_marl.sim.core import Simulator
@@ -238,24 +238,12 @@ def _relative(fn, value: float, base: dict[str, Any] | None, key: str) -> float:
 
 
 def _same_soc_gaps(group: list[dict[str, Any]], cyc: Any, soc0: float, sim: Simulator, dp_cfg: DPConfig) -> None:
-    """For each row, the DP's raw fuel (with starts) from the same initial SoC to (at least) the row's own
-    end SoC, and the row's raw fuel against it: a gap that needs no price for SoC (docs/metrics.md)."""
+    """For each row, the DP's raw fuel from the same initial SoC to the row's own end SoC
+    (:func:`~phev_marl.control.dp.dp_fuel_to_end_soc`) and the row's raw fuel against it."""
     for r in group:
-        res = solve_dp(cyc, soc0, dp_cfg, simulator=sim, terminal_soc=_on_dp_grid(r["soc_end"], sim, dp_cfg))
-        dp_fuel = res.summary["fuel_total_l_per_100km"]
+        dp_fuel = dp_fuel_to_end_soc(cyc, soc0, r["soc_end"], dp_cfg, simulator=sim)
         r["fuel_dp_same_soc_l_per_100km"] = dp_fuel
-        r["gap_to_dp_same_soc_pct"] = gap_to_optimum_pct(r["fuel_l_per_100km"], dp_fuel) if dp_fuel > 0 else math.nan
-
-
-def _on_dp_grid(soc_end: float, sim: Simulator, dp_cfg: DPConfig) -> float:
-    """``soc_end`` limited to the DP grid (the window less its edge margin, or ``soc_bounds``)."""
-    from phev_marl.control.dp import _EDGE_MARGIN
-
-    bat = sim.vehicle.battery
-    lo, hi = bat.soc_min + _EDGE_MARGIN, bat.soc_max - _EDGE_MARGIN
-    if dp_cfg.soc_bounds is not None:
-        lo, hi = max(lo, float(dp_cfg.soc_bounds[0])), min(hi, float(dp_cfg.soc_bounds[1]))
-    return min(max(float(soc_end), lo), hi)
+        r["gap_to_dp_same_soc_pct"] = gap_to_optimum_pct(r["fuel_l_per_100km"], dp_fuel)
 
 
 def _relative_metrics(group: list[dict[str, Any]]) -> None:

@@ -449,6 +449,21 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
                     int(u1.size), float(offsets[-1] / steps), soc_path, timings, marginal, float(price))
 
 
+def dp_fuel_to_end_soc(cycle: Any, initial_soc: float, soc_end: float, config: DPConfig | None = None,
+                       simulator: Simulator | None = None) -> float:
+    """The DP optimum's raw fuel (with starts, L/100 km) from ``initial_soc`` to (at least) ``soc_end``,
+    the end SoC limited to the DP grid: what a method that ended at ``soc_end`` is measured against
+    (the same-SoC gap of ``compare`` and of the trainer's end-of-run table; docs/metrics.md)."""
+    cfg = config if config is not None else DPConfig()
+    sim = simulator if simulator is not None else Simulator()
+    bat = sim.vehicle.battery
+    lo, hi = bat.soc_min + _EDGE_MARGIN, bat.soc_max - _EDGE_MARGIN
+    if cfg.soc_bounds is not None:
+        lo, hi = max(lo, float(cfg.soc_bounds[0])), min(hi, float(cfg.soc_bounds[1]))
+    target = min(max(float(soc_end), lo), hi)
+    return float(solve_dp(cycle, initial_soc, cfg, simulator=sim, terminal_soc=target).summary["fuel_total_l_per_100km"])
+
+
 def _interp_py(J: np.ndarray, g0: float, h: float, t: float) -> float:
     return float(_interp(J, g0, h, J.size, t))
 

@@ -41,8 +41,8 @@ from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "BatchedCore", "finite_number", "sim_commands",
-           "vehicle_seeds"]
+__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "BatchedCore", "action_array", "finite_number",
+           "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
 """Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
@@ -258,7 +258,6 @@ class BatchedCore:
         self.n_clipped = np.zeros(n, dtype=np.int64)
         self.prev_u = np.zeros((n, 2))
         self.failed = np.zeros(n, dtype=bool)
-        self.stepped = np.zeros(n, dtype=bool)  # has a last step (info shows step quantities)
         self.engine_on = np.zeros(n, dtype=bool)  # the engine ran in the last step
         self.engine_starts = np.zeros(n, dtype=np.int64)
         eng = self.vehicle.engine
@@ -315,7 +314,6 @@ class BatchedCore:
         self.n_clipped[idx] = 0
         self.prev_u[idx] = 0.0
         self.failed[idx] = False
-        self.stepped[idx] = False
         self.engine_on[idx] = False
         self.engine_starts[idx] = 0
         for arr in (self.r_global, self.r_soc, self.r_engine, self.p_loss_kw, self.loss_eng_kw):
@@ -325,6 +323,11 @@ class BatchedCore:
     def done(self) -> np.ndarray:
         """Per vehicle: the last step of the cycle was driven, or the state failed."""
         return (self.k >= self.n_steps) | self.failed
+
+    @property
+    def stepped(self) -> np.ndarray:
+        """Per vehicle: it drove a step this episode (the info then shows step quantities)."""
+        return self.k > 0
 
     @property
     def truncated(self) -> np.ndarray:
@@ -363,7 +366,7 @@ class BatchedCore:
         np.take(self.speed_mps, flat, out=self._v)
         np.take(self.accel_mps2, flat, out=self._a)
         c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64))
-        soc_before = self.soc.copy()
+        soc_before = self.soc  # read by the kernel and the SoC term, then updated last
         self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
                       soc_before, self.out, check=False)
         o = self.out.buffer
@@ -388,7 +391,6 @@ class BatchedCore:
         self.prev_u[:, 0] = u_mg1
         self.prev_u[:, 1] = u_mg2
         self.k += 1
-        self.stepped[:] = True
         if math.isfinite(soc.sum() + p_loss_w.sum()):  # one test for the common case
             self.soc[:] = soc
         else:  # never in normal operation: the simulator keeps the state finite
@@ -459,28 +461,9 @@ class BatchedCore:
         return out
 
     def info(self, i: int = 0) -> dict[str, float]:
-        """The info dict (:data:`INFO_KEYS`, Python floats) of vehicle ``i``'s last step (the N = 1 views)."""
-        fuel_g = float(self.fuel_rate_sum_g_per_s[i]) * self.dt_s
-        soc = float(self.soc[i])
-        fuel_corr = corrected_fuel_g(fuel_g, float(self.initial_soc[i]), soc, self.vehicle)
-        if not self.stepped[i]:
-            info = dict.fromkeys(INFO_KEYS, 0.0)
-            info["soc"] = soc
-            info["soc_initial"] = float(self.initial_soc[i])
-            return info
-        o = self.out.buffer[:, i].tolist()
-        info = {"fuel_g": fuel_g, "fuel_corrected_g": fuel_corr, "soc": soc,
-                "p_loss_kw": float(self.p_loss_kw[i]), "loss_eng_kw": float(self.loss_eng_kw[i])}
-        for key, (row, scale) in _INFO_ROWS.items():
-            info[key] = o[row] * scale if scale != 1.0 else o[row]
-        info["r_global"] = float(self.r_global[i])
-        info["r_local"] = float(self.r_soc[i])
-        info["action_clipped"] = float(self.n_clipped[i])
-        info["soc_initial"] = float(self.initial_soc[i])
-        starts = int(self.engine_starts[i])
-        info["engine_starts"] = float(starts)
-        info["fuel_total_g"] = fuel_g + float(starts * self.vehicle.engine.start_fuel_g)
-        return {key: info[key] for key in INFO_KEYS}
+        """The info dict (:data:`INFO_KEYS`, Python floats) of vehicle ``i``'s last step (the N = 1 views):
+        :meth:`info_arrays` read at ``i``."""
+        return {key: float(v[i]) for key, v in self.info_arrays().items()}
 
     def status_line(self, i: int = 0) -> str:
         """One line for ``render_mode="ansi"``."""
@@ -490,3 +473,41 @@ class BatchedCore:
         return (f"t={k:5d}/{self.n_steps} s  v={v_kmh:6.1f} km/h  mode={mode:<8}  SoC={float(self.soc[i]):.4f}  "
                 f"fuel={float(self.fuel_g[i]):8.2f} g  P_loss={float(self.p_loss_kw[i]):6.2f} kW  "
                 f"clipped={int(self.n_clipped[i])}")
+
+
+def action_array(who: str, action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """An action as a float64 array of ``shape``, or a ValueError naming ``who``, the shape and the dtype.
+
+    Only real numbers are accepted (bool, complex, strings and objects are rejected)."""
+    if type(action) is np.ndarray and action.shape == shape and action.dtype.kind == "f":
+        return action.astype(np.float64, copy=False)
+    arr = np.asarray(action)
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(
+            f"action for {who} must be a numeric array (real dtype) of shape {shape}, got {type(action).__name__} "
+            f"{action!r} (dtype {arr.dtype}); pass e.g. np.zeros({shape}, dtype=np.float32) with values in [-1, 1]."
+        )
+    if arr.shape != shape:
+        raise ValueError(
+            f"action for {who}: expected shape {shape}, got {arr.shape}; pass e.g. "
+            f"np.zeros({shape}, dtype=np.float32) with values in [-1, 1]."
+        )
+    return arr.astype(np.float64)
+
+
+def joint_commands(core: BatchedCore, u: np.ndarray, action: Any, shape: tuple[int, ...], who: str,
+                   names: Sequence[str]) -> np.ndarray:
+    """The two commands of every vehicle in ``u`` (N, 2) from ``action`` (of ``shape``), checked and clipped
+    (``names`` name the two columns in errors); the joint env, its vector env and the batched views."""
+    u[:] = action_array(who, action, shape).reshape(u.shape)
+    return core.check_actions(u, names)
+
+
+def single_commands(core: BatchedCore, u: np.ndarray, action: Any, shape: tuple[int, ...], who: str,
+                    u_mg2: float, name: str) -> np.ndarray:
+    """``u_mg1`` of every vehicle from ``action`` (checked and clipped; ``name`` in errors) with MG2's fixed
+    command ``u_mg2``, in ``u`` (N, 2): the single-agent env, its vector env and the batched view."""
+    u[:, 0] = action_array(who, action, shape).reshape(-1)
+    u[:, 1] = u_mg2
+    u[:, :1] = core.check_actions(u[:, :1], (name,))
+    return u

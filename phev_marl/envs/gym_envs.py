@@ -23,17 +23,27 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from phev_marl.envs.core import BatchedCore, finite_number
-from phev_marl.envs.multimode_phev import action_array
+from phev_marl.envs.core import BatchedCore, finite_number, joint_commands, single_commands
 from phev_marl.sim.params import Vehicle
 
 __all__ = ["MultiModePHEVJointEnv", "MultiModePHEVJointVectorEnv", "MultiModePHEVSingleEnv",
            "MultiModePHEVSingleVectorEnv"]
 
 
+_ACTION_NAMES: tuple[str, str] = ("u_mg1 (action[0])", "u_mg2 (action[1])")
+
+
+def _vector_core_kwargs(kind: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The vector envs take their single env's arguments (validated by the core); those that do not
+    apply are rejected here, naming the argument."""
+    for name in ("relevance_ratio", "render_mode"):
+        if name in env_kwargs:
+            raise ValueError(f"{name} is not an argument of the {kind} vector env (see MultiModePHEV{kind}Env).")
+    return env_kwargs
+
+
 class _GymBase(gymnasium.Env):
     metadata = {"render_modes": ["ansi"], "render_fps": 1}
-    _ACTION_NAMES: tuple[str, str] = ("u_mg1 (action[0])", "u_mg2 (action[1])")
 
     def __init__(self, render_mode: str | None, core_kwargs: dict[str, Any], n_actions: int) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -56,9 +66,8 @@ class _GymBase(gymnasium.Env):
         self.core.reset([0], [self.np_random])
         return self.core.observe()[0], self.core.info(0)
 
-    def _drive(self, u: np.ndarray, n_checked: int) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
+    def _drive(self, u: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         core = self.core
-        u[:, :n_checked] = core.check_actions(u[:, :n_checked], self._ACTION_NAMES[:n_checked])
         core.advance(u[:, 0], u[:, 1])
         failed = bool(core.failed[0])
         return (core.observe()[0], float(core.single_reward()[0]), failed, bool(core.truncated[0]), core.info(0))
@@ -119,10 +128,8 @@ class MultiModePHEVSingleEnv(_GymBase):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1 = action[0]`` and ``u_mg2 = u_mg2_constant``."""
         self._check_running()
-        u = self._u
-        u[0, 0] = action_array(self._ACTION_NAMES[0], action, (1,))[0]
-        u[0, 1] = self.u_mg2_constant
-        return self._drive(u, 1)
+        return self._drive(single_commands(self.core, self._u, action, (1,), _ACTION_NAMES[0], self.u_mg2_constant,
+                                           _ACTION_NAMES[0]))
 
 
 class MultiModePHEVJointEnv(_GymBase):
@@ -163,9 +170,8 @@ class MultiModePHEVJointEnv(_GymBase):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1, u_mg2 = action``."""
         self._check_running()
-        u = self._u
-        u[0] = action_array("the joint action [u_mg1, u_mg2]", action, (2,))
-        return self._drive(u, 2)
+        return self._drive(joint_commands(self.core, self._u, action, (2,), "the joint action [u_mg1, u_mg2]",
+                                          _ACTION_NAMES))
 
 
 class _VectorBase(VectorEnv):
@@ -227,15 +233,17 @@ class _VectorBase(VectorEnv):
         self.core.reset(idx, [self._rngs[i] for i in idx.tolist()])
         return self.core.observe(), self._infos()
 
-    def _commands(self, actions: Any) -> np.ndarray:
-        raise NotImplementedError
-
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Drive one step of every vehicle; vehicles whose episode ended are reset (SAME_STEP)."""
         core = self.core
         if not core.started.all():
             raise ValueError("step() called before reset(); call reset() first.")
-        u = self._commands(actions)
+        if self.u_mg2_constant is None:
+            u = joint_commands(core, self._u, actions, (self.num_envs, 2),
+                               "the joint actions [u_mg1, u_mg2] of every vehicle", _ACTION_NAMES)
+        else:
+            u = single_commands(core, self._u, actions, (self.num_envs, 1), "the actions [u_mg1] of every vehicle",
+                                self.u_mg2_constant, _ACTION_NAMES[0])
         core.advance(u[:, 0], u[:, 1])
         obs = core.observe()
         reward = core.single_reward()
@@ -263,7 +271,8 @@ class MultiModePHEVJointVectorEnv(_VectorBase):
     """``num_envs`` vehicles of :class:`MultiModePHEVJointEnv` stepped together (``make_vec`` of
     ``phev_marl/MultiModePHEV-Joint-v0`` with ``vectorization_mode="vector_entry_point"``).
 
-    Arguments: ``num_envs`` and those of :class:`MultiModePHEVJointEnv` (no ``render_mode``).
+    Arguments: ``num_envs`` and those of :class:`MultiModePHEVJointEnv` (no ``render_mode``), checked by
+    the core.
 
     Example:
         >>> import gymnasium as gym
@@ -279,46 +288,21 @@ class MultiModePHEVJointVectorEnv(_VectorBase):
 
     _N_ACTIONS = 2
 
-    def __init__(self, num_envs: int = 1, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
-                 vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99
-                 ) -> None:
-        super().__init__(num_envs, dict(
-            cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
-            alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
-            soc_shaping=soc_shaping))
-
-    def _commands(self, actions: Any) -> np.ndarray:
-        n = self.num_envs
-        self._u[:] = action_array("the joint actions [u_mg1, u_mg2] of every vehicle", actions, (n, 2))
-        return self.core.check_actions(self._u, _GymBase._ACTION_NAMES)
+    def __init__(self, num_envs: int = 1, **env_kwargs: Any) -> None:
+        self.u_mg2_constant: float | None = None
+        super().__init__(num_envs, _vector_core_kwargs("Joint", env_kwargs))
 
 
 class MultiModePHEVSingleVectorEnv(_VectorBase):
     """``num_envs`` vehicles of :class:`MultiModePHEVSingleEnv` stepped together (``make_vec`` of
     ``phev_marl/MultiModePHEV-Single-v0`` with ``vectorization_mode="vector_entry_point"``).
 
-    Arguments: ``num_envs`` and those of :class:`MultiModePHEVSingleEnv` (no ``render_mode``).
+    Arguments: ``num_envs`` and those of :class:`MultiModePHEVSingleEnv` (no ``render_mode``), checked by
+    the core.
     """
 
     _N_ACTIONS = 1
 
-    def __init__(self, num_envs: int = 1, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
-                 vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 u_mg2_constant: float = 1.0) -> None:
+    def __init__(self, num_envs: int = 1, u_mg2_constant: float = 1.0, **env_kwargs: Any) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
-        super().__init__(num_envs, dict(
-            cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
-            alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
-            soc_shaping=soc_shaping))
-
-    def _commands(self, actions: Any) -> np.ndarray:
-        n = self.num_envs
-        u = self._u
-        u[:, :1] = action_array("the actions [u_mg1] of every vehicle", actions, (n, 1))
-        u[:, 1] = self.u_mg2_constant
-        u[:, :1] = self.core.check_actions(u[:, :1], _GymBase._ACTION_NAMES[:1])
-        return u
+        super().__init__(num_envs, _vector_core_kwargs("Single", env_kwargs))

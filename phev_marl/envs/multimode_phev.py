@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo.utils.env import ParallelEnv
 
-from phev_marl.envs.core import AGENTS, INFO_KEYS, MG1_ON_THRESHOLD, BatchedCore, sim_commands
+from phev_marl.envs.core import AGENTS, INFO_KEYS, MG1_ON_THRESHOLD, BatchedCore, action_array, sim_commands
 from phev_marl.envs.observation import ACCEL_REF_MPS2, DEFAULT_OBSERVATION, OBSERVATION_FEATURES, SOC_OBS_SCALE
 from phev_marl.sim.params import Vehicle
 
@@ -33,26 +33,6 @@ __all__ = [
     "action_array",
     "sim_commands",
 ]
-
-
-def action_array(who: str, action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """An action as a float64 array of ``shape``, or a ValueError naming ``who``, the shape and the dtype.
-
-    Only real numbers are accepted (bool, complex, strings and objects are rejected)."""
-    if type(action) is np.ndarray and action.shape == shape and action.dtype.kind == "f":
-        return action.astype(np.float64, copy=False)
-    arr = np.asarray(action)
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(
-            f"action for {who} must be a numeric array (real dtype) of shape {shape}, got {type(action).__name__} "
-            f"{action!r} (dtype {arr.dtype}); pass e.g. np.zeros({shape}, dtype=np.float32) with values in [-1, 1]."
-        )
-    if arr.shape != shape:
-        raise ValueError(
-            f"action for {who}: expected shape {shape}, got {arr.shape}; pass e.g. "
-            f"np.zeros({shape}, dtype=np.float32) with values in [-1, 1]."
-        )
-    return arr.astype(np.float64)
 
 
 class MultiModePHEVEnv(ParallelEnv):

@@ -42,7 +42,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore, finite_number, vehicle_seeds
+from phev_marl.envs.core import (AGENTS, INFO_KEYS, BatchedCore, finite_number, joint_commands, single_commands,
+                                 vehicle_seeds)
 
 __all__ = ["GROUP", "SYSTEMS", "PHEVTorchRLEnv"]
 
@@ -174,22 +175,19 @@ class PHEVTorchRLEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         core = self.core
-        u = self._u
-        if self.system == "multi":
-            act = tensordict.get((GROUP, "action"))
-            u[:] = act.detach().reshape(core.n, 2).cpu().numpy()
-            names = _ACTION_NAMES["multi"]
-            u = core.check_actions(u, names)
-        elif self.system == "single":
-            u[:, 0] = tensordict.get("action").detach().reshape(core.n).cpu().numpy()
-            u[:, 1] = self.u_mg2_constant
-            u[:, :1] = core.check_actions(u[:, :1], _ACTION_NAMES["single"][:1])
-        else:
-            u[:] = tensordict.get("action").detach().reshape(core.n, 2).cpu().numpy()
-            u = core.check_actions(u, _ACTION_NAMES["joint"])
-        if np.any(core.done):
+        if np.any(core.done):  # before the actions are read: a rejected step changes no counter
             raise ValueError("step() reached a vehicle whose episode has ended; reset it first (pass a '_reset' mask, "
                              "or use a collector or rollout, which do this).")
+        n, names = core.n, _ACTION_NAMES[self.system]
+        if self.system == "multi":
+            act = tensordict.get((GROUP, "action")).detach().cpu().numpy().reshape(n, 2)
+            u = joint_commands(core, self._u, act, (n, 2), "the agents", names)
+        elif self.system == "single":
+            act = tensordict.get("action").detach().cpu().numpy()
+            u = single_commands(core, self._u, act, (n, 1), "action", self.u_mg2_constant, names[0])
+        else:
+            act = tensordict.get("action").detach().cpu().numpy()
+            u = joint_commands(core, self._u, act, (n, 2), "action", names)
         core.advance(u[:, 0], u[:, 1])
         return self._output(with_reward=True)
 

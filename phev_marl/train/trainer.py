@@ -135,9 +135,7 @@ class TrainResult:
         label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
         rows: dict[str, dict[str, dict[str, float]]] = {}
         try:
-            baselines = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name)
-            gaps = _same_soc_gaps({"rule-based": baselines["rule-based"], label: self.eval}, self.eval_initial_soc,
-                                  self.vehicle_name)
+            baselines, gaps = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name, self.eval, label)
         except (ImportError, AttributeError) as exc:
             return f"(baselines are not available: {exc}; showing the learned results only)\n" + summary_table(
                 {label: self.eval})
@@ -155,41 +153,26 @@ class TrainResult:
         return text
 
 
-def _baselines(cycles: list[str], soc0: float, vehicle_name: str) -> dict[str, dict[str, dict[str, float]]]:
+def _baselines(cycles: list[str], soc0: float, vehicle_name: str, learned: dict[str, dict[str, float]],
+               label: str) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
+    """Rule-based and DP on the test cycles, and the same-SoC gap to DP of rule-based and the learned
+    policy (per cycle, %)."""
     import phev_marl.control as control  # lazy: another layer, maybe not installed
 
-    from phev_marl.sim import simulate
     from phev_marl.sim.core import Simulator
+    from phev_marl.sim.metrics import gap_to_optimum_pct
     from phev_marl.sim.vehicle import load_vehicle
 
     sim = Simulator(load_vehicle(vehicle_name))
-    rule = getattr(control, "RuleBasedController")
-    solve_dp = getattr(control, "solve_dp")
     out: dict[str, dict[str, dict[str, float]]] = {"rule-based": {}, "DP optimum": {}}
     for c in cycles:
-        out["rule-based"][c] = summary_of(simulate(rule(), c, soc0, simulator=sim).summary)
-        out["DP optimum"][c] = summary_of(solve_dp(c, soc0, simulator=sim).result.summary)
-    return out
-
-
-def _same_soc_gaps(methods: dict[str, dict[str, dict[str, float]]], soc0: float, vehicle_name: str
-                   ) -> dict[str, dict[str, float]]:
-    """Per method and cycle: raw fuel (with starts) against the DP from ``soc0`` to the method's end SoC, %."""
-    import phev_marl.control as control  # lazy: another layer, maybe not installed
-
-    from phev_marl.sim.core import Simulator
-    from phev_marl.sim.vehicle import load_vehicle
-
-    sim = Simulator(load_vehicle(vehicle_name))
-    bat = sim.vehicle.battery
-    out: dict[str, dict[str, float]] = {}
-    for method, per_cycle in methods.items():
-        out[method] = {}
-        for c, m in per_cycle.items():
-            target = min(max(m["soc_end"], bat.soc_min + 1e-6), bat.soc_max - 1e-6)
-            dp = control.solve_dp(c, soc0, simulator=sim, terminal_soc=target).summary["fuel_total_l_per_100km"]
-            out[method][c] = (m["fuel_total_l_per_100km"] - dp) / dp * 100.0
-    return out
+        out["rule-based"][c] = summary_of(simulate(control.RuleBasedController(), c, soc0, simulator=sim).summary)
+        out["DP optimum"][c] = summary_of(control.solve_dp(c, soc0, simulator=sim).result.summary)
+    gaps: dict[str, dict[str, float]] = {}
+    for method, per_cycle in (("rule-based", out["rule-based"]), (label, learned)):
+        gaps[method] = {c: gap_to_optimum_pct(m["fuel_total_l_per_100km"], control.dp_fuel_to_end_soc(
+            c, soc0, m["soc_end"], simulator=sim)) for c, m in per_cycle.items()}
+    return out, gaps
 
 
 def convergence_episode(rewards: list[float], window: int, band: float) -> int | None:
