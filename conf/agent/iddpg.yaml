@@ -12,7 +12,7 @@ actor_cells: 64               # units per hidden layer
 critic_depth: 3               # hidden layers of each critic (paper Groups 1.1-1.6: 2..7)
 critic_cells: 64              # units per hidden layer
 activation: relu              # relu | tanh | elu | leaky_relu
-actor_lr: 1.0e-4              # Adam learning rate of the actors, 1 (paper Group 2.3)
+actor_lr: 3.0e-4              # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
 critic_lr: 1.0e-3             # Adam learning rate of the critics, 1
 weight_decay: 1.0e-4          # L2 regularisation of both networks (Adam weight_decay), 1
 gamma: 0.99                   # discount factor per 1 s step

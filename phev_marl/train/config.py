@@ -85,7 +85,7 @@ class EnvConfig:
     alpha: float = 0.1  # reward scale of power losses, 1/kW
     beta_low: float = 300.0  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
     soc_ref: Optional[float] = None  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
-    observation: list[str] = field(default_factory=lambda: ["t_dem", "soc"])  # features (eq. 18)
+    observation: list[str] = field(default_factory=lambda: ["t_dem", "soc", "speed", "accel"])  # features; paper: [t_dem, soc]
     reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
     soc_shaping: float = 0.99  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
     backend: str = "batched"  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
@@ -143,7 +143,7 @@ class AgentConfig:
     critic_depth: int = 3  # hidden layers of each critic MLP (paper Group 1.2 = 3)
     critic_cells: int = 64  # units per hidden layer of each critic
     activation: str = "relu"  # relu | tanh | elu | leaky_relu
-    actor_lr: float = 1e-4  # Adam learning rate of the actors (Group 2.3), 1
+    actor_lr: float = 3e-4  # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
     critic_lr: float = 1e-3  # Adam learning rate of the critics (Group 2.3), 1
     weight_decay: float = 1e-4  # L2 regularisation of both networks (Table 2), 1
     gamma: float = 0.99  # discount factor per 1 s step
