@@ -173,7 +173,7 @@ def test_config_error_is_value_error() -> None:
     assert issubclass(ConfigError, ValueError)
     cfg = OmegaConf.structured(TrainConfig)
     cfg.env.relevance_ratio = math.inf
-    with pytest.raises(ValueError, match=r"env.relevance_ratio must be a finite number in \[0, 1\]"):
+    with pytest.raises(ValueError, match=r"env.relevance_ratio: relevance_ratio must be finite"):
         validate(cfg)
 
 

@@ -41,7 +41,8 @@ from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "BatchedCore", "action_array", "finite_number",
+__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "BatchedCore", "EnvArgumentError", "EnvArguments",
+           "action_array", "check_env_arguments", "finite_number",
            "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
@@ -153,7 +154,7 @@ def _resolve_vehicle(vehicle: Vehicle | str | None, soc_window: Sequence[float] 
     return dataclasses.replace(veh, battery=battery)
 
 
-def _resolve_initial_soc(initial_soc: Any, soc_min: float, soc_max: float) -> tuple[float, float]:
+def _resolve_initial_soc(initial_soc: Any, battery: Any) -> tuple[float, float]:
     if isinstance(initial_soc, (str, bytes)):
         raise ValueError(f"initial_soc must be a float or a (low, high) pair, got {initial_soc!r}.")
     if isinstance(initial_soc, (Sequence, np.ndarray)):
@@ -163,14 +164,73 @@ def _resolve_initial_soc(initial_soc: Any, soc_min: float, soc_max: float) -> tu
         hi = finite_number("initial_soc[1]", initial_soc[1])
         if not lo <= hi:
             raise ValueError(f"initial_soc range {initial_soc!r} must have low <= high.")
+        battery.check_soc("initial_soc", [lo, hi])
     else:
         lo = hi = finite_number("initial_soc", initial_soc)
-    if lo < soc_min or hi > soc_max:
-        raise ValueError(
-            f"initial_soc={initial_soc!r} lies outside the SoC window [{soc_min}, {soc_max}]; pick values inside "
-            "it or widen soc_window."
-        )
+        battery.check_soc("initial_soc", lo)
     return lo, hi
+
+
+class EnvArgumentError(ValueError):
+    """An env argument is wrong; ``argument`` names it (the config layer maps it to ``env.<argument>``)."""
+
+    def __init__(self, argument: str, message: str) -> None:
+        super().__init__(message)
+        self.argument = argument
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvArguments:
+    """The validated arguments of the env (what :func:`check_env_arguments` returns)."""
+
+    vehicle: Vehicle
+    initial_soc_range: tuple[float, float]
+    soc_ref: float | None
+    soc_shaping: float
+    alpha: float
+    beta_low: float
+    relevance_ratio: float
+    reward_includes_motor_losses: bool
+    layout: ObservationLayout
+
+
+def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
+                        initial_soc: float | Sequence[float] = 0.28, observation: Sequence[str] | None = None,
+                        alpha: float = 0.1, beta_low: float = 300.0, relevance_ratio: float = 0.2,
+                        soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
+                        soc_shaping: float = 0.99) -> EnvArguments:
+    """The one check of the env's arguments (everything but the cycle), used by every env view and by
+    the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
+
+    Raises:
+        EnvArgumentError: (a ``ValueError``) naming the argument, what was expected and the fix.
+    """
+    def arg(name: str, fn: Any, *a: Any, **kw: Any) -> Any:
+        try:
+            return fn(*a, **kw)
+        except EnvArgumentError:
+            raise
+        except ValueError as exc:
+            raise EnvArgumentError(name, str(exc)) from None
+
+    veh = arg("vehicle", _resolve_vehicle, vehicle, soc_window)
+    bat = veh.battery
+    shaping = arg("soc_shaping", finite_number, "soc_shaping", soc_shaping, low=0.0, high=0.999999)
+    alpha_ = arg("alpha", finite_number, "alpha", alpha, low=0.0, low_open=True)
+    beta = arg("beta_low", finite_number, "beta_low", beta_low, low=0.0)
+    rel = arg("relevance_ratio", finite_number, "relevance_ratio", relevance_ratio, low=0.0, high=1.0)
+    if not isinstance(reward_includes_motor_losses, (bool, np.bool_)):
+        raise EnvArgumentError("reward_includes_motor_losses", "reward_includes_motor_losses must be True or False, "
+                               f"got {reward_includes_motor_losses!r}.")
+    ref: float | None = None
+    if soc_ref is not None:
+        ref = arg("soc_ref", finite_number, "soc_ref", soc_ref)
+        arg("soc_ref", bat.check_soc, "soc_ref", ref)
+    soc_range = arg("initial_soc", _resolve_initial_soc, initial_soc, bat)
+    layout = arg("observation", ObservationLayout, observation, veh)
+    return EnvArguments(vehicle=veh, initial_soc_range=soc_range, soc_ref=ref, soc_shaping=shaping, alpha=alpha_,
+                        beta_low=beta, relevance_ratio=rel,
+                        reward_includes_motor_losses=bool(reward_includes_motor_losses), layout=layout)
 
 
 class BatchedCore:
@@ -196,27 +256,20 @@ class BatchedCore:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
-        self.vehicle = _resolve_vehicle(vehicle, soc_window)
-        self.soc_shaping = finite_number("soc_shaping", soc_shaping, low=0.0, high=0.999999)
+        args = check_env_arguments(vehicle=vehicle, soc_window=soc_window, initial_soc=initial_soc,
+                                   observation=observation, alpha=alpha, beta_low=beta_low,
+                                   relevance_ratio=relevance_ratio, soc_ref=soc_ref,
+                                   reward_includes_motor_losses=reward_includes_motor_losses,
+                                   soc_shaping=soc_shaping)
+        self.vehicle = args.vehicle
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
-        self.alpha = finite_number("alpha", alpha, low=0.0, low_open=True)
-        self.beta_low = finite_number("beta_low", beta_low, low=0.0)
-        self.relevance_ratio = finite_number("relevance_ratio", relevance_ratio, low=0.0)
-        if not isinstance(reward_includes_motor_losses, (bool, np.bool_)):
-            raise ValueError(
-                f"reward_includes_motor_losses must be True or False, got {reward_includes_motor_losses!r}."
-            )
-        self.reward_includes_motor_losses = bool(reward_includes_motor_losses)
-        if soc_ref is None:
-            self.soc_ref_fixed: float | None = None
-        else:
-            self.soc_ref_fixed = finite_number("soc_ref", soc_ref)
-            if not self.soc_min <= self.soc_ref_fixed <= self.soc_max:
-                raise ValueError(f"soc_ref={soc_ref!r} lies outside the SoC window [{self.soc_min}, {self.soc_max}]; "
-                                 "pick a target inside it or None.")
-        self.initial_soc_range = _resolve_initial_soc(initial_soc, self.soc_min, self.soc_max)
-        self.layout = ObservationLayout(observation, self.vehicle)
+        self.soc_shaping, self.alpha, self.beta_low = args.soc_shaping, args.alpha, args.beta_low
+        self.relevance_ratio = args.relevance_ratio
+        self.reward_includes_motor_losses = args.reward_includes_motor_losses
+        self.soc_ref_fixed: float | None = args.soc_ref
+        self.initial_soc_range = args.initial_soc_range
+        self.layout = args.layout
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
@@ -260,6 +313,9 @@ class BatchedCore:
         self.failed = np.zeros(n, dtype=bool)
         self.engine_on = np.zeros(n, dtype=bool)  # the engine ran in the last step
         self.engine_starts = np.zeros(n, dtype=np.int64)
+        # Each vehicle's generator state just before its latest reset drew from it: a trainer that
+        # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
+        self.rng_state_at_reset: list[dict[str, Any] | None] = [None] * n
         eng = self.vehicle.engine
         self._start_loss_w = float(eng.start_fuel_g * eng.fuel_lhv_j_per_g / self.vehicle.dt_s)
         self.r_global = np.zeros(n)
@@ -298,6 +354,7 @@ class BatchedCore:
         """
         lo, hi = self.initial_soc_range
         for i, rng in zip(np.asarray(indices, dtype=np.int64).tolist(), rngs):
+            self.rng_state_at_reset[i] = rng.bit_generator.state  # to replay this reset (exact resume)
             if self.reshuffled:
                 order = tuple(int(x) for x in rng.permutation(len(_cycles.LEARNING_PHASES)))
                 j = _ORDER_INDEX[order]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -287,6 +287,33 @@ class BatteryParams:
                 f"battery.max_discharge_power_w ({self.max_discharge_power_w:.0f} W) must be below the Rint "
                 f"limit U^2/(4R) = {self.rint_max_power_w:.0f} W."
             )
+
+    def check_soc(self, name: str, soc: Any) -> np.ndarray:
+        """The one rule for a SoC a user gives (an initial SoC, a SoC target, a validation SoC):
+        finite and inside the window ``[soc_min, soc_max]``. Returns it as a float64 array (a
+        scalar gives shape ``()``); raises ValueError naming ``name``, the window and the fix.
+
+        Example:
+            >>> from phev_marl.sim import load_vehicle
+            >>> load_vehicle().battery.check_soc("initial_soc", 0.9)
+            Traceback (most recent call last):
+            ...
+            ValueError: initial_soc=0.9 lies outside the SoC window [0.15, 0.85] of the vehicle; pick a value inside it or change the vehicle's battery.soc_min/soc_max.
+        """
+        if isinstance(soc, (str, bytes, bool)) or (isinstance(soc, np.ndarray) and soc.dtype.kind not in "iuf"):
+            raise ValueError(f"{name} must be a number (a SoC in [{self.soc_min}, {self.soc_max}]), got {soc!r}.")
+        try:
+            arr = np.asarray(soc, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a number (a SoC in [{self.soc_min}, {self.soc_max}]), got {soc!r}.") from None
+        bad = ~np.isfinite(arr) | (arr < self.soc_min) | (arr > self.soc_max)
+        if np.any(bad):
+            shown = arr if arr.ndim == 0 else arr[bad][:3]
+            raise ValueError(
+                f"{name}={shown.tolist()!r} lies outside the SoC window [{self.soc_min}, {self.soc_max}] of the vehicle; "
+                "pick a value inside it or change the vehicle's battery.soc_min/soc_max."
+            )
+        return arr
 
     @property
     def ocv_points(self) -> tuple[np.ndarray, np.ndarray]:

@@ -391,13 +391,7 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
     soc0 = np.atleast_1d(np.asarray(initial_soc, dtype=np.float64)).copy()
     if soc0.ndim != 1 or soc0.size == 0:
         raise ValueError(f"initial_soc must be a float or a 1-D array, got shape {np.shape(initial_soc)}.")
-    bat = veh.battery
-    bad = (soc0 < bat.soc_min) | (soc0 > bat.soc_max) | ~np.isfinite(soc0)
-    if np.any(bad):
-        raise ValueError(
-            f"initial_soc {soc0[bad][:3]} lies outside the SoC window [{bat.soc_min}, {bat.soc_max}]; "
-            "pick a value inside it or change the vehicle's battery.soc_min/soc_max."
-        )
+    veh.battery.check_soc("initial_soc", soc0)
     n = soc0.size
     steps = cyc.n_steps
     t_dem, p_dem = sim.wheel_demand(cyc.step_speed_mps, cyc.accel_mps2)

@@ -53,15 +53,16 @@ def _task(cfg: Any) -> None:
     # In a multirun a rejected job must fail alone (an exception), not end the sweep (SystemExit).
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     try:
-        validate(cfg)
+        validate(cfg, overrides=list(hydra_cfg.overrides.task))
     except ConfigError as exc:
-        print(f"phev-marl train: invalid config: {exc}", file=sys.stderr)
         _remove_if_empty(run_dir)
         if multirun:
-            raise
+            _reject_job(hydra_cfg, exc)
+            return
+        print(f"phev-marl train: invalid config: {exc}", file=sys.stderr)
         raise _Exit(EXIT_BAD_CONFIG) from None
 
-    from phev_marl.train.trainer import Trainer, TrainerError
+    from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError, TrainingInterrupted
 
     try:
         trainer = Trainer(cfg, run_dir, hydra_cfg=HydraConfig.get())
@@ -71,11 +72,40 @@ def _task(cfg: Any) -> None:
         if multirun:
             raise
         raise _Exit(EXIT_BAD_CONFIG) from None
-    result = trainer.train()
+    try:
+        result = trainer.train()
+    except TrainingInterrupted as exc:
+        print(f"phev-marl train: interrupted: {exc}", file=sys.stderr)
+        raise _Exit(exc.exit_code) from None
+    except NonFiniteError as exc:
+        print(f"phev-marl train: stopped: {exc}", file=sys.stderr)
+        raise _Exit(1) from None
     print(result.table())
     if cfg.trainer.compare_baselines:
         print(result.baseline_table())
     print(f"run dir: {run_dir}")
+
+
+REJECTED_FILE = "rejected.json"
+"""The sweep dir's list of jobs whose config was rejected before any work (no run dir is left)."""
+_rejected_in_process: list[dict[str, Any]] = []
+
+
+def _reject_job(hydra_cfg: Any, exc: Exception) -> None:
+    """A sweep job with an invalid config: report it as *rejected* (not failed), record it in
+    ``<sweep dir>/rejected.json`` and leave no run dir; the other jobs go on."""
+    entry = {"job": int(hydra_cfg.job.num), "overrides": list(hydra_cfg.overrides.task), "error": str(exc)}
+    print(f"phev-marl train: sweep job {entry['job']} rejected (invalid config, nothing run): {exc}", file=sys.stderr)
+    _rejected_in_process.append(entry)
+    path = Path(hydra_cfg.sweep.dir) / REJECTED_FILE
+    try:
+        old = json.loads(path.read_text()) if path.is_file() else []
+    except (OSError, ValueError):
+        old = []
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{entry['job']}.tmp")
+    tmp.write_text(json.dumps([*old, entry], indent=1))
+    tmp.replace(path)
 
 
 def _remove_if_empty(path: Path) -> None:
@@ -103,6 +133,7 @@ def train_main(argv: list[str]) -> int:
     main = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(_task)
     saved = sys.argv
     sys.argv = ["phev-marl train", *argv]
+    _rejected_in_process.clear()
     try:
         main()
     except SystemExit as exc:
@@ -112,6 +143,10 @@ def train_main(argv: list[str]) -> int:
         return code if isinstance(code, int) else 1
     finally:
         sys.argv = saved
+    if _rejected_in_process:
+        print(f"phev-marl train: {len(_rejected_in_process)} sweep job(s) rejected, see {REJECTED_FILE} in the sweep dir",
+              file=sys.stderr)
+        return EXIT_BAD_CONFIG
     return 0
 
 

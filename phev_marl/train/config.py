@@ -64,6 +64,9 @@ updates of an episode once it ends."""
 ACTIVATIONS: tuple[str, ...] = ("relu", "tanh", "elu", "leaky_relu")
 """Hidden-layer activations of the actor and critic MLPs."""
 
+MAX_LR: float = 1.0
+"""Largest learning rate accepted (Adam steps of that size already destroy a network)."""
+
 MAX_DEPTH: int = 7
 """Largest actor or critic depth accepted (the paper studies critic depths 2-7)."""
 
@@ -289,37 +292,78 @@ def _known_cycle(key: str, name: Any) -> None:
                           f"valid CSV file ({exc}).") from None
 
 
-def validate(cfg: DictConfig | TrainConfig) -> None:
+def _soc(battery: Any, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{key} must be a number (a SoC), got {value!r}; e.g. {key}=0.28.")
+    try:
+        return float(battery.check_soc(key, value))  # the one SoC rule (phev_marl.sim.params)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
+    """Keyword arguments of the environment constructors from ``cfg.env`` and ``cfg.vehicle`` (the one
+    mapping from the config to the env; ``relevance_ratio`` only for ``agent.system=multi``)."""
+    e = cfg.env
+    soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
+    kw: dict[str, Any] = dict(
+        cycle=str(e.cycle), initial_soc=soc0, observation=list(e.observation),
+        alpha=float(e.alpha), beta_low=float(e.beta_low),
+        soc_ref=None if e.soc_ref is None else float(e.soc_ref),
+        reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
+        soc_shaping=float(e.soc_shaping),
+        vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
+    )
+    if cfg.agent.system == "multi":
+        kw["relevance_ratio"] = float(e.relevance_ratio)
+    return kw
+
+
+MULTI_ONLY_KEYS: tuple[str, ...] = ("env.relevance_ratio", "agent.critic")
+"""Keys that only the two-agent system reads; overriding them for another system is an error."""
+TD3_ONLY_PREFIX = "agent.td3."
+
+
+def check_overrides(cfg: Any, overrides: Any) -> None:
+    """Reject command-line overrides of keys the chosen system or algorithm does not read (they would
+    be dropped without a word): ``env.relevance_ratio`` / ``agent.critic`` unless ``agent.system=multi``,
+    ``agent.td3.*`` unless ``agent.algorithm=td3``."""
+    system, algorithm = _get(cfg, "agent.system"), _get(cfg, "agent.algorithm")
+    for ov in overrides or ():
+        key = str(ov).split("=", 1)[0].lstrip("+~")
+        if key in MULTI_ONLY_KEYS and system != "multi":
+            raise ConfigError(f"{key} applies only to agent.system=multi (the two agents' hand-shaking); "
+                              f"agent.system={system} does not read it: drop {key} or set agent.system=multi.")
+        if key.startswith(TD3_ONLY_PREFIX) and algorithm != "td3":
+            raise ConfigError(f"{key} applies only to agent.algorithm=td3, got agent.algorithm={algorithm}: drop "
+                              f"{key} or set agent.algorithm=td3.")
+
+
+def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     """Check every value of a composed training config before any work starts.
 
     Args:
         cfg: The composed config (a ``DictConfig`` of :class:`TrainConfig`, or the dataclass).
 
+        overrides: the command line's overrides (Hydra's ``overrides.task``), to reject keys the
+            chosen system does not read (:func:`check_overrides`).
+
     Raises:
         ConfigError: (a ``ValueError``) for the first bad value; the message starts with the dotted
             key, says what was expected and how to fix it.
     """
-    # env
+    check_overrides(cfg, overrides)
+    # env: types here, values by the env's own check (phev_marl.envs.core.check_env_arguments), the one rule
     _known_cycle("env.cycle", _get(cfg, "env.cycle"))
-    _number(cfg, "env.initial_soc", low=0.0, high=1.0, low_open=True, hint="e.g. env.initial_soc=0.28")
-    _number(cfg, "env.relevance_ratio", low=0.0, high=1.0, hint="the paper sweeps 0, 0.2, ..., 0.8")
-    _number(cfg, "env.alpha", low=0.0, low_open=True)
-    _number(cfg, "env.beta_low", low=0.0)
-    if _get(cfg, "env.soc_ref") is not None:
-        _number(cfg, "env.soc_ref", low=0.0, high=1.0, low_open=True, hint="or null for the initial SoC")
-    rng = _get(cfg, "env.initial_soc_range")
-    if rng is not None:
-        if not isinstance(rng, (list, tuple, ListConfig)) or len(rng) != 2:
-            raise ConfigError(f"env.initial_soc_range must be null or [low, high], got {rng!r}; e.g. "
-                              "env.initial_soc_range=[0.25,0.35].")
-        lo, hi = (_number({"v": x}, "v") for x in rng)
-        if not lo <= hi:
-            raise ConfigError(f"env.initial_soc_range must have low <= high, got {list(rng)}.")
     backend = _choice(cfg, "env.backend", BACKENDS)
     num_envs = _integer(cfg, "env.num_envs", low=1, hint="e.g. env.num_envs=64")
     if backend == "pettingzoo" and num_envs != 1:
         raise ConfigError(f"env.num_envs={num_envs} needs env.backend=batched (the pettingzoo backend drives one "
                           "vehicle); set env.num_envs=1 or env.backend=batched.")
+    rng = _get(cfg, "env.initial_soc_range")
+    if rng is not None and (not isinstance(rng, (list, tuple, ListConfig)) or len(rng) != 2):
+        raise ConfigError(f"env.initial_soc_range must be null or [low, high], got {rng!r}; e.g. "
+                          "env.initial_soc_range=[0.25,0.35].")
     obs = _get(cfg, "env.observation")
     if not isinstance(obs, (list, tuple, ListConfig)) or len(obs) == 0:
         raise ConfigError(f"env.observation must be a non-empty list of features, got {obs!r}; e.g. [t_dem,soc].")
@@ -336,6 +380,18 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
         if name not in available_vehicles():
             raise ConfigError(f"vehicle.name: unknown vehicle {name!r}; choose one of {available_vehicles()} "
                               "or give the path of a .toml file.")
+    from phev_marl.envs.core import EnvArgumentError, check_env_arguments
+
+    kw = env_kwargs(cfg)
+    kw.pop("cycle")
+    kw["relevance_ratio"] = _get(cfg, "env.relevance_ratio")  # checked for every system
+    try:
+        env_args = check_env_arguments(**kw)
+    except EnvArgumentError as exc:
+        key = {"initial_soc": "env.initial_soc_range" if rng is not None else "env.initial_soc",
+               "vehicle": "vehicle.name"}.get(exc.argument, f"env.{exc.argument}")
+        raise ConfigError(f"{key}: {str(exc).rstrip('.')} (the override {key}=...).") from None
+    battery = env_args.vehicle.battery
     # agent
     system = _choice(cfg, "agent.system", SYSTEMS)
     _choice(cfg, "agent.critic", CRITICS)
@@ -351,8 +407,10 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     _integer(cfg, "agent.actor_cells", low=1)
     _integer(cfg, "agent.critic_cells", low=1)
     _choice(cfg, "agent.activation", ACTIVATIONS)
-    _number(cfg, "agent.actor_lr", low=0.0, low_open=True, hint="e.g. agent.actor_lr=1e-4")
-    _number(cfg, "agent.critic_lr", low=0.0, low_open=True, hint="e.g. agent.critic_lr=1e-3")
+    _number(cfg, "agent.actor_lr", low=0.0, high=MAX_LR, low_open=True,
+            hint="Adam learning rates above 1 diverge at once; e.g. agent.actor_lr=1e-4")
+    _number(cfg, "agent.critic_lr", low=0.0, high=MAX_LR, low_open=True,
+            hint="Adam learning rates above 1 diverge at once; e.g. agent.critic_lr=1e-3")
     _number(cfg, "agent.weight_decay", low=0.0)
     _number(cfg, "agent.gamma", low=0.0, high=1.0)
     _number(cfg, "agent.tau", low=0.0, high=1.0, low_open=True)
@@ -397,15 +455,14 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     if not isinstance(vs, (list, tuple, ListConfig)) or not vs:
         raise ConfigError(f"trainer.validation_socs must be a non-empty list of SoCs, got {vs!r}; e.g. [0.25,0.28,0.3].")
     for i, x in enumerate(vs):
-        _number({"v": x}, "v", low=0.0, high=1.0, low_open=True,
-                hint=f"trainer.validation_socs[{i}] is an initial SoC such as 0.28")
+        _soc(battery, f"trainer.validation_socs[{i}]", x)
     cyc = _get(cfg, "trainer.eval_cycles")
     if not isinstance(cyc, (list, tuple, ListConfig)):
         raise ConfigError(f"trainer.eval_cycles must be a list of cycle names, got {cyc!r}; e.g. [udds,wltc].")
     for i, c in enumerate(cyc):
         _known_cycle(f"trainer.eval_cycles[{i}]", c)
     if _get(cfg, "trainer.eval_initial_soc") is not None:
-        _number(cfg, "trainer.eval_initial_soc", low=0.0, high=1.0, low_open=True)
+        _soc(battery, "trainer.eval_initial_soc", _get(cfg, "trainer.eval_initial_soc"))
     _integer(cfg, "trainer.checkpoint_every", low=1)
     _integer(cfg, "trainer.num_threads", low=1)
     _integer(cfg, "trainer.convergence_window", low=1)

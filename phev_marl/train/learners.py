@@ -42,9 +42,10 @@ from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, 
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
 
 from phev_marl.envs import make_torchrl_env, multimode_phev_v0
+from phev_marl.train.config import env_kwargs
 from phev_marl.train.nets import ForeachSoftUpdate, GroupedMLP
 
-__all__ = ["Learner", "LearnerKeys", "build_env", "build_learner", "env_kwargs"]
+__all__ = ["Learner", "LearnerKeys", "build_env", "build_learner"]
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {
     "relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU,
@@ -235,23 +236,6 @@ class Learner:
         frac = min(1.0, frames / float(ou.annealing_num_steps))
         eps = float(ou.eps_init) + (float(ou.eps_end) - float(ou.eps_init)) * frac
         ou.eps.data.fill_(max(float(ou.eps_end), eps) if ou.eps_end <= ou.eps_init else eps)
-
-
-def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
-    """Keyword arguments of the environment constructors from ``cfg.env`` and ``cfg.vehicle``."""
-    e = cfg.env
-    soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
-    kw: dict[str, Any] = dict(
-        cycle=str(e.cycle), initial_soc=soc0, observation=list(e.observation),
-        alpha=float(e.alpha), beta_low=float(e.beta_low),
-        soc_ref=None if e.soc_ref is None else float(e.soc_ref),
-        reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
-        soc_shaping=float(e.soc_shaping),
-        vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
-    )
-    if cfg.agent.system == "multi":
-        kw["relevance_ratio"] = float(e.relevance_ratio)
-    return kw
 
 
 def _vehicle(cfg: Any) -> Any:

@@ -24,7 +24,8 @@ from phev_marl.envs.core import sim_commands
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.sim.simulate import ControllerInput
 
-__all__ = ["PolicyController", "SUMMARY_KEYS", "checkpoint_path", "evaluate_run", "load_controller", "summary_of"]
+__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "CheckpointError", "PolicyController", "SUMMARY_KEYS",
+           "checkpoint_path", "evaluate_run", "load_controller", "read_checkpoint", "summary_of"]
 
 SUMMARY_KEYS: tuple[str, ...] = ("fuel_l_per_100km", "fuel_corrected_l_per_100km", "fuel_total_l_per_100km",
                                  "fuel_total_corrected_l_per_100km", "engine_starts_per_km", "soc_end", "soc_error_pct")
@@ -157,6 +158,62 @@ def checkpoint_path(run_dir: str | Path) -> Path:
     return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINT_NAME
 
 
+CHECKPOINT_FORMAT = "phev-marl/checkpoint"
+"""The ``format`` entry of every checkpoint this package writes."""
+CHECKPOINT_VERSION = 2
+"""The checkpoint layout's version (2: format, version and system inside; plain types and tensors only,
+loadable with ``torch.load(weights_only=True)``). Version 1 (no ``format`` entry) is not read."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be used: missing, truncated, foreign, from another format version, or not
+    matching the run's config; the message names the file."""
+
+
+def read_checkpoint(path: str | Path, system: str | None = None) -> dict[str, Any]:
+    """Load a checkpoint safely and check that it is one of ours.
+
+    Loads with ``torch.load(..., weights_only=True)``: only tensors and plain Python types are
+    unpickled, so a checkpoint from someone else cannot run code on load.
+
+    Args:
+        path: the checkpoint file (``<run>/checkpoints/last.pt``).
+        system: if given, the ``agent.system`` the checkpoint must hold.
+
+    Raises:
+        CheckpointError: naming ``path``: missing, unreadable or truncated, unsafe (objects other than
+            tensors and plain types), foreign (no phev-marl format entry), another format version,
+            or another system.
+    """
+    import pickle
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist.")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise CheckpointError(f"checkpoint {str(path)!r} holds objects other than tensors and plain Python types, "
+                              f"so it was not loaded (it could run code): {str(exc).splitlines()[0]}. Only load "
+                              "checkpoints written by phev-marl.") from None
+    except (EOFError, RuntimeError, OSError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        raise CheckpointError(f"checkpoint {str(path)!r} is unreadable or truncated ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else 'no detail'}); restore it or retrain.") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"checkpoint {str(path)!r} was not written by phev-marl (no format entry "
+                              f"{CHECKPOINT_FORMAT!r}); pass the checkpoint of a `phev-marl train` run.")
+    version = state.get("version")
+    if version != CHECKPOINT_VERSION:
+        raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r}; this phev-marl reads version "
+                              f"{CHECKPOINT_VERSION}. Retrain with this version.")
+    missing = [k for k in ("system", "learner", "episode") if k not in state]
+    if missing:
+        raise CheckpointError(f"checkpoint {str(path)!r} lacks {missing}; it is damaged. Restore it or retrain.")
+    if system is not None and state["system"] != system:
+        raise CheckpointError(f"checkpoint {str(path)!r} holds an agent.system={state['system']} run, not {system}.")
+    return state
+
+
 def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     from omegaconf import OmegaConf
 
@@ -171,7 +228,7 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     if not cfg_file.is_file():
         raise ValueError(f"run dir {str(path)!r} has no config.yaml; it was not written by `phev-marl train`.")
     cfg = OmegaConf.load(cfg_file)
-    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    state = read_checkpoint(ckpt, system=str(cfg.agent.system))
     return cfg, state
 
 

@@ -37,7 +37,10 @@ import json
 import math
 import os
 import random
+import signal
+import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,9 +53,11 @@ from omegaconf import DictConfig, OmegaConf
 from phev_marl.sim import simulate
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.logging import RunLogger, eval_figure, summary_table
-from phev_marl.train.policy import CHECKPOINT_DIR, checkpoint_path, controller_from_learner, summary_of
+from phev_marl.train.policy import (CHECKPOINT_DIR, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
+                                    checkpoint_path, controller_from_learner, read_checkpoint, summary_of)
 
-__all__ = ["EpisodeRecord", "TrainResult", "Trainer", "TrainerError", "convergence_episode"]
+__all__ = ["EpisodeRecord", "NonFiniteError", "TrainResult", "Trainer", "TrainerError", "TrainingInterrupted",
+           "convergence_episode"]
 
 SOC_ERROR_LIMIT_PCT = 5.0
 """The charge-sustaining threshold of the paper (and of most test regulations), %."""
@@ -75,6 +80,32 @@ CONVERGENCE_CRITERION = (
 
 class TrainerError(ValueError):
     """The run cannot start (e.g. ``trainer.resume=true`` without a checkpoint); names what to fix."""
+
+
+class NonFiniteError(RuntimeError):
+    """A loss, an action or a network parameter became NaN or infinite; the run stops there and the
+    last checkpoint (written before it) stays as it was."""
+
+
+class TrainingInterrupted(Exception):
+    """SIGINT (Ctrl-C) or SIGTERM stopped training; a checkpoint and ``metrics.json`` (``status:
+    interrupted``) were written. ``exit_code`` is 128 + the signal number (130, 143)."""
+
+    def __init__(self, signum: int, run_dir: Path, episode: int) -> None:
+        self.signum, self.run_dir, self.episode = signum, run_dir, episode
+        self.exit_code = 128 + int(signum)
+        name = signal.Signals(signum).name
+        super().__init__(f"{name} after episode {episode}: checkpoint and metrics.json (status: interrupted) written "
+                         f"in {run_dir}; continue with the same command plus trainer.resume=true "
+                         f"hydra.run.dir={run_dir}")
+
+
+RESUME_FREE_KEYS: tuple[str, ...] = (
+    "trainer.episodes", "trainer.resume", "trainer.progress", "trainer.num_threads", "trainer.checkpoint_every",
+    "trainer.compare_baselines", "trainer.save_replay_buffer", "run_name",
+)
+"""Config keys a resumed run may change (``logger.*`` too); every other key must equal the run's, so
+that the continued run is the one that was started."""
 
 
 @dataclass
@@ -264,6 +295,11 @@ def _atomic_torch_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _as_tuple(x: Any) -> Any:
+    """``random.getstate()`` after a round trip through a checkpoint (nested lists back to tuples)."""
+    return tuple(_as_tuple(v) for v in x) if isinstance(x, (list, tuple)) else x
+
+
 def _env_rngs(learner: Any) -> list[np.random.Generator]:
     """The generators that draw the episodes (cycle order, initial SoC): one per vehicle of the batched
     env, or the one of the Python env under TorchRL's wrappers."""
@@ -300,6 +336,8 @@ class Trainer:
         if not t.resume and ckpt.is_file():
             raise TrainerError(f"{self.run_dir} already holds a run ({ckpt}); continue it with trainer.resume=true "
                                "or pick a new hydra.run.dir.")
+        # Everything is checked before anything is written: a rejected resume leaves the run untouched.
+        saved = self._check_resume(ckpt) if t.resume else None
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
         self._write_config(hydra_cfg)
@@ -343,8 +381,10 @@ class Trainer:
         self.best: dict[str, Any] | None = None  # the best-validated policy: episode, score, actor weights
         self._update_credit = 0.0
         self._resumed = False
-        if t.resume:
-            self._load_checkpoint(ckpt)
+        self._saved_rng: dict[str, Any] | None = None
+        self._stop_signal: int | None = None
+        if saved is not None:
+            self._load_checkpoint(saved)
             self._resumed = True
         enabled = cfg.logger.backend == "tensorboard"
         self.log = RunLogger(self.run_dir, str(cfg.logger.log_dir), purge_step=self.episode + 1 if self._resumed else None,
@@ -402,9 +442,50 @@ class Trainer:
     def _write_metrics(self) -> None:
         _atomic_write(self.run_dir / METRICS_FILE, json.dumps(self._metrics(), indent=1).encode())
 
+    def _check_resume(self, ckpt: Path) -> dict[str, Any]:
+        """Read the checkpoint and check it against this config (before anything is written).
+
+        Raises:
+            TrainerError: naming the file: unreadable, foreign or another version, another system, a
+                config that differs in a key other than :data:`RESUME_FREE_KEYS` / ``logger.*``, or
+                fewer ``trainer.episodes`` than already trained.
+        """
+        try:
+            state = read_checkpoint(ckpt, system=str(self.cfg.agent.system))
+        except CheckpointError as exc:
+            raise TrainerError(f"cannot resume: {exc}") from None
+        old = flatten(state.get("config") or {})
+        new = flatten(to_container(self.cfg))
+        free = lambda k: k in RESUME_FREE_KEYS or k.startswith("logger.")  # noqa: E731
+        diff = sorted(k for k in set(old) | set(new) if not free(k) and old.get(k, "<absent>") != new.get(k, "<absent>"))
+        if diff:
+            shown = ", ".join(f"{k}: run {old.get(k, '<absent>')!r} vs now {new.get(k, '<absent>')!r}" for k in diff[:6])
+            raise TrainerError(f"cannot resume {ckpt}: the config differs from the run's in {len(diff)} key(s) ({shown}"
+                               f"{', ...' if len(diff) > 6 else ''}); resume with the run's own config (its "
+                               "config.yaml) or start a new run dir. Nothing was written.")
+        done = int(state["episode"])
+        if int(self.cfg.trainer.episodes) < done:
+            raise TrainerError(f"cannot resume {ckpt}: the run already trained {done} episodes, more than "
+                               f"trainer.episodes={int(self.cfg.trainer.episodes)}; set trainer.episodes >= {done}. "
+                               "Nothing was written.")
+        return state
+
+    def _env_core(self) -> Any:
+        """The env core of the learner's env (the batched TorchRL env's, or the wrapped Python env's)."""
+        base = self.learner.env.base_env
+        if hasattr(base, "core"):
+            return base.core
+        env = base._env  # TorchRL's PettingZooWrapper / GymWrapper hold the Python env here
+        return getattr(env, "unwrapped", env).core
+
     def _save_checkpoint(self) -> None:
-        env_rng = [g.bit_generator.state for g in _env_rngs(self.learner)]
+        core = self._env_core()
+        np_state = np.random.get_state()
         state = {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "system": str(self.cfg.agent.system),
+            "config": to_container(self.cfg),
             "learner": self.learner.state_dict(),
             "episode": self.episode,
             "frames": self.frames,
@@ -419,15 +500,24 @@ class Trainer:
             "eval_last": self.eval_last,
             "eval_best": self.eval_best,
             "best": self.best,
-            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-                    "env": env_rng},
+            # Every vehicle sits at the start of an episode: a resume replays that reset and continues
+            # bit for bit (with the replay buffer saved). Otherwise the running episodes restart.
+            "exact_resume": bool(np.all(core.k == 0)) and bool(self.cfg.trainer.save_replay_buffer),
+            "rng": {"torch": torch.get_rng_state(),
+                    "numpy": {"kind": np_state[0], "keys": torch.from_numpy(np_state[1].astype(np.int64)),
+                              "pos": int(np_state[2]), "has_gauss": int(np_state[3]),
+                              "cached_gaussian": float(np_state[4])},
+                    "python": random.getstate(),
+                    "env": [g.bit_generator.state for g in _env_rngs(self.learner)],
+                    "env_at_reset": list(core.rng_state_at_reset)},
         }
-        _atomic_torch_save(state, checkpoint_path(self.run_dir))
-        if self.cfg.trainer.save_replay_buffer:
+        if self.cfg.trainer.save_replay_buffer:  # the buffer first: a checkpoint never points past its buffer
             _atomic_torch_save(self.buffer.state_dict(), self.run_dir / CHECKPOINT_DIR / REPLAY_NAME)
+        _atomic_torch_save(state, checkpoint_path(self.run_dir))
 
-    def _load_checkpoint(self, path: Path) -> None:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+    def _load_checkpoint(self, state: dict[str, Any]) -> None:
+        """Counters, networks, history and the replay buffer from a checked checkpoint. The random
+        states are restored later (:meth:`_restore_rng`), once everything that draws has been built."""
         self.learner.load_state_dict(state["learner"])
         self.episode = int(state["episode"])
         self.frames = int(state["frames"])
@@ -442,16 +532,42 @@ class Trainer:
         self.eval_last = dict(state["eval_last"])
         self.eval_best = dict(state.get("eval_best") or {})
         self.best = state.get("best")
-        rng = state["rng"]
-        torch.set_rng_state(rng["torch"])
-        np.random.set_state(rng["numpy"])
-        random.setstate(rng["python"])
-        states = rng["env"] if isinstance(rng["env"], list) else [rng["env"]]
-        for g, st in zip(_env_rngs(self.learner), states):
-            g.bit_generator.state = st
+        self._saved_rng = state["rng"]
         replay = self.run_dir / CHECKPOINT_DIR / REPLAY_NAME
+        exact = bool(state.get("exact_resume", False))
         if self.cfg.trainer.save_replay_buffer and replay.is_file():
-            self.buffer.load_state_dict(torch.load(replay, map_location="cpu", weights_only=False))
+            try:
+                self.buffer.load_state_dict(torch.load(replay, map_location="cpu", weights_only=True))
+            except Exception as exc:  # noqa: BLE001 - any failure to read it is a damaged file
+                raise TrainerError(f"cannot resume: the replay buffer {replay} is unreadable ({type(exc).__name__}: "
+                                   f"{str(exc).splitlines()[0] if str(exc) else ''}); delete it to resume with an "
+                                   "empty buffer, or restore it.") from None
+        else:
+            exact = False
+        if not exact:
+            warnings.warn(f"resuming {self.run_dir} from episode {self.episode}: the checkpoint was taken in the middle "
+                          "of episodes or without the replay buffer (trainer.save_replay_buffer=false), so the run "
+                          "continues from its networks but not bit for bit as an uninterrupted run would.",
+                          stacklevel=2)
+
+    def _restore_rng(self, collector: Any) -> None:
+        """Restore the random states of a resumed run after the collector was built (building it resets
+        the env and runs the policy), then replay the env's last reset so every vehicle starts the
+        episode the uninterrupted run would have driven."""
+        rng = self._saved_rng
+        if rng is None:
+            return
+        torch.set_rng_state(rng["torch"])
+        n = rng["numpy"]
+        np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+                             n["cached_gaussian"]))
+        random.setstate(_as_tuple(rng["python"]))
+        gens = _env_rngs(self.learner)
+        at_reset = rng.get("env_at_reset") or []
+        for g, st, st0 in zip(gens, rng["env"], at_reset + [None] * (len(gens) - len(at_reset))):
+            g.bit_generator.state = st0 if st0 is not None else st
+        collector.reset()
+        self._saved_rng = None
 
     # -- evaluation ---------------------------------------------------------------------------------
 
@@ -581,14 +697,66 @@ class Trainer:
         (with ``error``) if it raised; a killed run stays ``running``.
         """
         self.status, self.error = "running", None
+        handlers = self._install_signal_handlers()
         try:
             return self._train()
+        except TrainingInterrupted:
+            raise
         except BaseException as exc:
             self.status, self.error = "failed", f"{type(exc).__name__}: {exc}"
             try:
                 self._write_metrics()
             finally:
                 raise
+        finally:
+            for signum, handler in handlers.items():
+                signal.signal(signum, handler)
+
+    def _install_signal_handlers(self) -> dict[int, Any]:
+        """SIGINT and SIGTERM only set a flag; the loop stops at the end of the current round of
+        updates, writes a checkpoint and ``metrics.json`` and raises :class:`TrainingInterrupted`. A
+        second signal stops at once (the files on disk are written atomically, so they stay whole)."""
+        def handler(signum: int, frame: Any) -> None:  # noqa: ARG001
+            if self._stop_signal is not None:
+                raise KeyboardInterrupt
+            self._stop_signal = signum
+            print(f"\nphev-marl train: {signal.Signals(signum).name} received; stopping after this round of updates "
+                  "(again to stop at once)", file=sys.stderr, flush=True)
+
+        old: dict[int, Any] = {}
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            try:
+                old[signum] = signal.signal(signum, handler)
+            except ValueError:  # not the main thread: signals stay with the caller
+                pass
+        return old
+
+    def _interrupt(self) -> None:
+        """Write the checkpoint and metrics of an interrupted run, then raise TrainingInterrupted."""
+        signum = int(self._stop_signal)  # type: ignore[arg-type]
+        self.status, self.error = "interrupted", f"{signal.Signals(signum).name} after episode {self.episode}"
+        self._save_checkpoint()
+        self._write_metrics()
+        self.log.flush()
+        raise TrainingInterrupted(signum, self.run_dir, self.episode)
+
+    def _check_finite(self, batch: Any, losses: list[tuple[float, float]], n_new: int) -> None:
+        """Stop with :class:`NonFiniteError` if this round's losses, the collected actions or any network
+        parameter is NaN or infinite (before any checkpoint of this round is written)."""
+        where = f"episode {self.episode + 1}, frame {self.frames}, update {self.updates}"
+        for actor_loss, critic_loss in losses[len(losses) - n_new:]:
+            if not (math.isfinite(actor_loss) and math.isfinite(critic_loss)):
+                raise NonFiniteError(f"non-finite loss at {where}: actor {actor_loss}, critic {critic_loss}; the "
+                                     "learning rates may be too large. The last checkpoint is kept as it was.")
+        action = batch.get(self.learner.keys.action)
+        if not bool(torch.isfinite(action).all()):
+            raise NonFiniteError(f"non-finite action at {where}: the actor's output is NaN or infinite. The last "
+                                 "checkpoint is kept as it was.")
+        if n_new:
+            for name, p in self.learner.loss.named_parameters():
+                if not bool(torch.isfinite(p).all()):
+                    raise NonFiniteError(f"non-finite parameter {name} at {where} (a NaN or infinite gradient "
+                                         "reached it). The last checkpoint is kept as it was.")
 
     def _train(self) -> TrainResult:
         from torchrl.collectors import Collector
@@ -614,6 +782,7 @@ class Trainer:
         init_random = max(0, int(t.init_random_frames) - self.frames)
         collector = Collector(learner.env, learner.exploration, frames_per_batch=fpb, total_frames=-1,
                               init_random_frames=init_random if init_random > 0 else None)
+        self._restore_rng(collector)  # a resumed run: after everything that draws was built
         set_threads(int(t.num_threads))  # again: building the collector ran the kernel
         bar = tqdm(total=target, initial=self.episode, desc="train", unit="ep", disable=not t.progress, dynamic_ncols=True)
         done_key = ("next", "done")
@@ -638,7 +807,9 @@ class Trainer:
                         self._update_credit += n * float(t.updates_per_frame)
                         k = int(self._update_credit)
                         self._update_credit -= k
-                    episode_updates += self._do_updates(k, losses)
+                    n_done = self._do_updates(k, losses)
+                    episode_updates += n_done
+                    self._check_finite(batch, losses, n_done)
                 dones = batch.get(done_key).reshape(n_envs, steps, -1).any(-1)
                 ends = sorted((int(j), int(i)) for i, j in dones.nonzero().tolist())  # (step, vehicle), time order
                 last_end = np.full(n_envs, -1, dtype=np.int64)
@@ -653,7 +824,9 @@ class Trainer:
                         last_end[i] = j
                         episode_frames[i] = 0
                         if t.update_schedule == "episode":
-                            episode_updates += self._do_updates(round(ep_frames * float(t.updates_per_frame)), losses)
+                            n_done = self._do_updates(round(ep_frames * float(t.updates_per_frame)), losses)
+                            episode_updates += n_done
+                            self._check_finite(batch, losses, n_done)
                         self.episode += 1
                         now = time.perf_counter()
                         self.computation_time_s = base_time + now - t_start
@@ -686,6 +859,8 @@ class Trainer:
                 if final:
                     break
                 episode_frames += steps - 1 - last_end
+                if self._stop_signal is not None:
+                    self._interrupt()
         finally:
             collector.shutdown()
             bar.close()
