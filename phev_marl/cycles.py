@@ -36,6 +36,8 @@ __all__ = [
     "LEARNING_NAMES",
     "LEARNING_PHASES",
     "KMH_PER_MPS",
+    "MAX_ACCEL_MPS2",
+    "MAX_SPEED_KMH",
     "available",
     "concatenate",
     "learning_cycle",
@@ -48,6 +50,15 @@ KMH_PER_MPS: float = 3.6
 """km/h per m/s (exact)."""
 
 _DT_S: float = 1.0
+
+MAX_SPEED_KMH: float = 250.0
+"""Highest speed a cycle file may hold, km/h (the reference car tops out at 180 km/h; the fastest
+regulatory cycles reach 131 km/h). ``load(path, max_speed_kmh=...)`` raises it explicitly."""
+
+MAX_ACCEL_MPS2: float = 6.0
+"""Largest acceleration or deceleration between two 1 Hz samples of a cycle file, m/s^2 (US06, the
+harshest regulatory cycle, reaches 3.8 m/s^2; 6 m/s^2 is about the grip limit of a road car).
+``load(path, max_accel_mps2=...)`` raises it explicitly."""
 """The only time step the simulator runs at, s."""
 
 _STEP_TOL_S: float = 1e-6
@@ -360,7 +371,8 @@ def _load_shipped(canonical: str) -> DriveCycle:
     return _parse_csv(resource.read_text(encoding="utf-8"), str(resource), canonical)
 
 
-def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
+def load(name_or_path: str | Path | DriveCycle, *, max_speed_kmh: float = MAX_SPEED_KMH,
+         max_accel_mps2: float = MAX_ACCEL_MPS2) -> DriveCycle:
     """Load a shipped cycle by name, or a user cycle from a CSV file.
 
     A user CSV has one header row naming a ``time_s`` column and a ``speed_kmh`` or
@@ -371,6 +383,9 @@ def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
     second, with a ``UserWarning``.
 
     Args:
+        max_speed_kmh, max_accel_mps2: plausibility limits of a CSV file (:data:`MAX_SPEED_KMH`,
+            :data:`MAX_ACCEL_MPS2`); a file beyond them is an error naming the line. Raise them
+            explicitly for an unusual cycle.
         name_or_path: A shipped name (case-insensitive, see :func:`available`), ``"learning"`` or
             ``"learning_fixed"`` (the learning cycle with its phases in the paper's order: ``load``
             is deterministic; the reshuffled one is :func:`learning_cycle`), a learning cycle with a
@@ -382,8 +397,10 @@ def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
 
     Raises:
         ValueError: For an unknown name (the message lists the shipped names), a missing or
-            empty file, missing columns, a non-numeric, NaN/inf or negative value, or a time
-            that does not increase. Messages name the file and the 1-based line.
+            empty file, missing columns, a row with more fields than the header, a non-numeric,
+            NaN/inf or negative value, a time that does not increase, a speed or acceleration
+            beyond the limits, or a cycle that covers no distance. Messages name the file and the
+            1-based line.
 
     Example:
         >>> load("WLTP").name
@@ -432,10 +449,11 @@ def load(name_or_path: str | Path | DriveCycle) -> DriveCycle:
             f"Drive cycle file '{path}' could not be read as UTF-8 text ({exc}); save it as a "
             "plain UTF-8 CSV."
         ) from exc
-    return _parse_csv(text, str(path), path.stem)
+    return _parse_csv(text, str(path), path.stem, max_speed_kmh=max_speed_kmh, max_accel_mps2=max_accel_mps2)
 
 
-def _parse_csv(text: str, source: str, name: str) -> DriveCycle:
+def _parse_csv(text: str, source: str, name: str, *, max_speed_kmh: float = MAX_SPEED_KMH,
+               max_accel_mps2: float = MAX_ACCEL_MPS2) -> DriveCycle:
     """Parse ``time_s`` + ``speed_kmh``/``speed_mps`` CSV text; errors name ``source`` and line."""
     fix_header = "The first line must be a header such as 'time_s,speed_kmh' or 'time_s,speed_mps'."
     rows = csv.reader(text.splitlines())
@@ -469,12 +487,24 @@ def _parse_csv(text: str, source: str, name: str) -> DriveCycle:
     for line_no, row in enumerate(rows, start=header_line + 1):
         if not any(cell.strip() for cell in row):
             continue
+        if len(row) > len(header):
+            raise ValueError(
+                f"{source}, line {line_no}: the row has {len(row)} fields but the header has {len(header)} "
+                f"({header}); a decimal comma (e.g. '1,5' for 1.5) splits a number in two. Use '.' as the "
+                "decimal point, or quote the field."
+            )
         t = _cell(row, i_t, "time_s", source, line_no)
         v = _cell(row, i_v, speed_col, source, line_no)
         if v < 0.0:
             raise ValueError(
                 f"{source}, line {line_no}: {speed_col} = {v:g} is negative; speeds must be "
                 ">= 0. Fix or remove the row."
+            )
+        if v * to_mps * KMH_PER_MPS > max_speed_kmh:
+            raise ValueError(
+                f"{source}, line {line_no}: {speed_col} = {v:g} is {v * to_mps * KMH_PER_MPS:.1f} km/h, above the "
+                f"limit of {max_speed_kmh:g} km/h (phev_marl.cycles.MAX_SPEED_KMH); check the unit of the column "
+                "(speed_kmh or speed_mps), or raise it with load(path, max_speed_kmh=...)."
             )
         if times and t <= times[-1]:
             raise ValueError(
@@ -499,7 +529,22 @@ def _parse_csv(text: str, source: str, name: str) -> DriveCycle:
     steps = np.diff(time_s)
     if np.any(np.abs(steps - _DT_S) > _STEP_TOL_S):
         time_s, speed_mps = _resample_1hz(time_s, speed_mps, steps, source)
-    return DriveCycle(name, time_s, speed_mps, _DT_S)
+    accel = np.diff(speed_mps) / _DT_S
+    if accel.size and np.max(np.abs(accel)) > max_accel_mps2:
+        k = int(np.argmax(np.abs(accel)))
+        near = lines[int(np.searchsorted(np.asarray(times), time_s[k + 1]).clip(0, len(lines) - 1))]
+        raise ValueError(
+            f"{source}, near line {near}: the speed changes by {accel[k]:+.2f} m/s^2 between t = {time_s[k]:g} s and "
+            f"{time_s[k + 1]:g} s, beyond the limit of {max_accel_mps2:g} m/s^2 (phev_marl.cycles.MAX_ACCEL_MPS2); "
+            "check the time and speed columns, or raise it with load(path, max_accel_mps2=...)."
+        )
+    cycle = DriveCycle(name, time_s, speed_mps, _DT_S)
+    if not cycle.distance_km > 0.0:
+        raise ValueError(
+            f"{source}: the cycle covers no distance (every speed is 0), so no fuel per distance exists; give a "
+            "cycle that moves."
+        )
+    return cycle
 
 
 def _cell(row: list[str], index: int, column: str, source: str, line_no: int) -> float:

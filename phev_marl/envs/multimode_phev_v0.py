@@ -3,7 +3,8 @@
 * ``parallel_env(**kwargs)``: the PettingZoo ParallelEnv (native form; use this one for training);
 * ``raw_env(**kwargs)``: the AEC form, ``parallel_to_aec_wrapper`` over the ParallelEnv, unwrapped;
 * ``env(**kwargs)``: the AEC form with the standard wrapper (``OrderEnforcingWrapper``, what
-  ``pettingzoo.utils.parallel_to_aec`` applies). ``ClipOutOfBoundsWrapper`` is deliberately not used:
+  ``pettingzoo.utils.parallel_to_aec`` applies), made strict: ``step`` after the episode ended raises
+  ``ValueError`` (PettingZoo's wrapper only logs a warning and ignores the call). ``ClipOutOfBoundsWrapper`` is deliberately not used:
   the env clips out-of-range actions itself and counts them in ``info["action_clipped"]``.
 
 Keyword arguments are those of :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`.
@@ -20,8 +21,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.env import AECEnv
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from phev_marl.envs.multimode_phev import MultiModePHEVEnv
 
@@ -38,6 +40,17 @@ def raw_env(**kwargs: Any) -> AECEnv:
     return parallel_to_aec_wrapper(MultiModePHEVEnv(**kwargs))
 
 
+class _StrictOrderEnforcingWrapper(OrderEnforcingWrapper):
+    """PettingZoo's ``OrderEnforcingWrapper`` that raises on a step after the episode ended (the
+    ParallelEnv raises there too) instead of warning and ignoring it."""
+
+    def step(self, action: Any) -> None:
+        if self._has_reset and not self.agents:
+            raise ValueError("step() called after the episode ended (every agent is truncated or terminated); "
+                             "call reset() first.")
+        super().step(action)
+
+
 def env(**kwargs: Any) -> AECEnv:
-    """The AEC form with PettingZoo's standard ``OrderEnforcingWrapper``."""
-    return parallel_to_aec(MultiModePHEVEnv(**kwargs))
+    """The AEC form with PettingZoo's standard ``OrderEnforcingWrapper`` (strict at the episode end)."""
+    return _StrictOrderEnforcingWrapper(parallel_to_aec_wrapper(MultiModePHEVEnv(**kwargs)))
