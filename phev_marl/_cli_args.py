@@ -1,12 +1,123 @@
-"""``key=value`` arguments of the plain (non-Hydra) sub-commands: one parser for all of them."""
+"""``key=value`` arguments of the plain (non-Hydra) sub-commands: their definitions, one parser and
+the ``--help`` text generated from those same definitions.
+
+Each sub-command's keys are an :class:`Arg` table in :data:`COMMAND_ARGS`; the command's parser
+accepts exactly those keys (:func:`keys`) and takes its defaults from them (:func:`default`), and
+``phev-marl <command> --help`` prints them (:func:`help_text`). ``phev-marl train`` is Hydra's
+(``phev-marl train --help`` lists its config groups and keys).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass
 from typing import Any
 
+__all__ = ["Arg", "COMMAND_ARGS", "default", "help_text", "keys", "parse_overrides", "wants_help"]
 
-def parse_overrides(argv: list[str], allowed: Collection[str] | None = None, example: str = "") -> dict[str, Any]:
+
+@dataclass(frozen=True)
+class Arg:
+    """One ``key=value`` argument: its name, type, default (None: required or unset) and meaning."""
+
+    name: str
+    type: str
+    default: str | None
+    help: str
+
+
+def _table(*args: Arg) -> dict[str, Arg]:
+    return {a.name: a for a in args}
+
+
+COMMAND_ARGS: dict[str, dict[str, Arg]] = {
+    "simulate": _table(
+        Arg("cycle", "str", "wltc", "a shipped cycle name, learning[_fixed], or a CSV path (docs/cycles.md)"),
+        Arg("initial_soc", "float", "0.28", "SoC at the start, inside the vehicle's SoC window"),
+        Arg("controller", "str", "thermostat", "thermostat | ev (MG2 only)"),
+        Arg("vehicle", "str", "immd_phev", "a shipped vehicle name or a TOML path"),
+    ),
+    "evaluate": _table(
+        Arg("run_dir", "path", None, "a `phev-marl train` run directory (required)"),
+        Arg("cycle", "list[str]", "wltc", "comma-separated cycles, e.g. udds,wltc"),
+        Arg("initial_soc", "float", None, "SoC at the start; default: the run's trainer.eval_initial_soc or env.initial_soc"),
+        Arg("agent", "str", None, "mg1 | mg2: only that agent's actor of a multi-agent run (the other at its fixed command)"),
+        Arg("policy", "str", "best", "best (the best-validated policy) | last"),
+        Arg("out", "path", None, "also write the results as JSON to this file"),
+        Arg("allow_unfinished", "bool", "false", "accept a run whose metrics.json status is not done"),
+    ),
+    "compare": _table(
+        Arg("methods", "list[str]", "rule,ecms,aecms,dp,single,joint,multi", "methods to compare (learned ones need runs.<method>)"),
+        Arg("cycles", "list[str]", "learning,udds,wltc", "cycles of the comparison (paper Table 8)"),
+        Arg("initial_socs", "list[float]", "0.25,0.28,0.30", "initial SoCs"),
+        Arg("out", "path", "compare_out", "output folder: compare.csv, compare.md, plots"),
+        Arg("runs", "group", None, "runs.multi_agent=DIR runs.single_agent=DIR runs.joint=DIR ... (trained run dirs)"),
+        Arg("dp", "group", None, "DP settings: dp.soc_step, dp.n_u1, dp.n_u2, dp.terminal, dp.soc_tol, dp.credit_surplus, dp.prune"),
+        Arg("plots", "bool", "true", "write the SoC and fuel plots"),
+        Arg("verbose", "bool", "true", "print progress"),
+        Arg("allow_unfinished", "bool", "false", "accept runs whose metrics.json status is not done"),
+    ),
+    "dp": _table(
+        Arg("cycle", "str", None, "the cycle (required)"),
+        Arg("initial_soc", "float", None, "SoC at the start (required)"),
+        Arg("soc_step", "float", "1e-4", "SoC grid step"),
+        Arg("n_u1", "int", "41", "MG1 action grid points"),
+        Arg("n_u2", "int", "21", "MG2 action grid points"),
+        Arg("terminal", "str", "ge", "terminal SoC rule: ge (end SoC >= initial) | eq"),
+        Arg("soc_tol", "float", "0", "tolerance of the terminal SoC rule"),
+        Arg("credit_surplus", "bool", "false", "credit an end SoC above the initial one at the charging price"),
+        Arg("prune", "bool", None, "prune unreachable SoC states (default: the solver's choice)"),
+        Arg("convergence", "bool", "false", "also check grid convergence (a finer grid)"),
+        Arg("out", "path", "dp_<cycle>_<initial_soc>", "output folder: trajectory.npz/.csv, dp.json"),
+    ),
+    "report": _table(
+        Arg("sweep_dir", "list[path]", None, "one or more Hydra multirun dirs, comma-separated (required)"),
+        Arg("out", "path", None, "output folder (default: <sweep_dir>/report)"),
+        Arg("fe_cycle", "str", None, "the cycle of the fuel-economy column (default: each sweep's evaluation cycle)"),
+        Arg("ce_window", "int", None, "convergence moving-average window, episodes (default: the runs' own)"),
+        Arg("ce_band", "float", None, "convergence band, relative (default: the runs' own)"),
+        Arg("level", "float", "0.95", "confidence level of the intervals, in (0, 1)"),
+        Arg("std_from", "float", None, "first episode of the reward std (Table 7)"),
+        Arg("figures", "bool", "true", "write the figures"),
+    ),
+}
+"""Every plain sub-command's arguments (the ``--help`` text and the parsers' key sets come from here)."""
+
+
+def keys(command: str) -> set[str]:
+    """The keys ``command`` accepts."""
+    return set(COMMAND_ARGS[command])
+
+
+def default(command: str, key: str) -> str | None:
+    """The default of ``key`` of ``command`` (a string, as on the command line; None if it has none)."""
+    return COMMAND_ARGS[command][key].default
+
+
+def wants_help(argv: list[str]) -> bool:
+    """Whether the arguments ask for help (``-h``, ``--help`` or ``help``)."""
+    return any(a in ("-h", "--help") for a in argv) or argv[:1] == ["help"]
+
+
+def help_text(command: str, summary: str = "") -> str:
+    """The ``--help`` text of ``command``: usage, then each key with its type, default and meaning."""
+    args = COMMAND_ARGS[command]
+    required = [a.name for a in args.values() if a.default is None and "required" in a.help]
+    usage = f"usage: phev-marl {command} " + " ".join(f"{k}=..." for k in required) + " [key=value ...]"
+    lines = [usage.rstrip()]
+    if summary:
+        lines += ["", summary]
+    lines += ["", "keys:"]
+    width = max(len(a.name) for a in args.values())
+    twidth = max(len(a.type) for a in args.values())
+    for a in args.values():
+        dflt = "" if a.default is None else f" (default: {a.default})"
+        lines.append(f"  {a.name:<{width}}  {a.type:<{twidth}}  {a.help}{dflt}")
+    return "\n".join(lines)
+
+
+def parse_overrides(argv: list[str], allowed: Collection[str] | Mapping[str, Any] | None = None,
+                    example: str = "") -> dict[str, Any]:
     """``["a=1", "b.c=x"]`` -> ``{"a": "1", "b": {"c": "x"}}`` (values stay strings; a leading ``+``
     is dropped).
 
@@ -23,8 +134,8 @@ def parse_overrides(argv: list[str], allowed: Collection[str] | None = None, exa
     out: dict[str, Any] = {}
     for arg in argv:
         if "=" not in arg:
-            keys = f"; keys: {', '.join(sorted(allowed))}" if allowed else ""
-            raise ValueError(f"argument {arg!r} is not key=value{keys}{hint}.")
+            keys_ = f"; keys: {', '.join(sorted(allowed))}" if allowed else ""
+            raise ValueError(f"argument {arg!r} is not key=value{keys_}{hint}; --help lists the keys.")
         key, value = arg.split("=", 1)
         key = key.strip().lstrip("+")
         if not key:

@@ -15,6 +15,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from phev_marl._cli_args import COMMAND_ARGS, help_text, wants_help
+
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "simulate": ("phev_marl.simulate_cli", "main", "drive a cycle with a simple controller and print the summary"),
     "train": ("phev_marl.train.cli", "train_main", "train DDPG agents (Hydra overrides)"),
@@ -28,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
 def _usage() -> str:
     lines = ["usage: phev-marl <command> [key=value ...]", "", "commands:"]
     lines += [f"  {name:<10} {help_}" for name, (_, _, help_) in COMMANDS.items()]
+    lines += ["", "phev-marl <command> --help lists a command's keys (train: Hydra's config groups and keys)."]
     return "\n".join(lines)
 
 
@@ -40,7 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"phev-marl: unknown command {name!r}.\n\n{_usage()}", file=sys.stderr)
         return 2
-    module_name, func_name, _ = COMMANDS[name]
+    module_name, func_name, summary = COMMANDS[name]
+    if name in COMMAND_ARGS and wants_help(rest):
+        print(help_text(name, summary))
+        return 0
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:

@@ -8,10 +8,10 @@ from __future__ import annotations
 import sys
 
 from phev_marl import cycles
-from phev_marl._cli_args import parse_overrides
+from phev_marl._cli_args import COMMAND_ARGS, parse_overrides
 from phev_marl.sim import ConstantController, ThermostatController, load_vehicle, simulate
 
-_KEYS = {"cycle": "wltc", "initial_soc": "0.28", "controller": "thermostat", "vehicle": "immd_phev"}
+_KEYS = {name: arg.default for name, arg in COMMAND_ARGS["simulate"].items()}
 
 
 def main(argv: list[str]) -> int:

@@ -48,9 +48,11 @@ from phev_marl.analysis.sweep import (
     write_text,
 )
 
+from phev_marl._cli_args import COMMAND_ARGS
+
 __all__ = ["report_main", "build_report", "Report", "REPORT_KEYS", "PAPER_TABLE3", "PAPER_TABLE5", "PAPER_TABLE7"]
 
-REPORT_KEYS: tuple[str, ...] = ("sweep_dir", "out", "fe_cycle", "ce_window", "ce_band", "level", "std_from", "figures")
+REPORT_KEYS: tuple[str, ...] = tuple(COMMAND_ARGS["report"])
 """The keys ``phev-marl report`` accepts."""
 
 PAPER_TABLE3: dict[str, tuple[float | None, float | None]] = {

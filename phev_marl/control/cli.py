@@ -22,13 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from phev_marl._cli_args import parse_overrides
+from phev_marl._cli_args import default, keys, parse_overrides
 
 __all__ = ["compare_main", "dp_main", "parse_overrides"]
 
-COMPARE_KEYS = {"methods", "cycles", "initial_socs", "out", "runs", "dp", "plots", "verbose"}
-DP_KEYS = {"cycle", "initial_soc", "soc_step", "n_u1", "n_u2", "terminal", "soc_tol", "credit_surplus", "out",
-           "convergence", "prune"}
+COMPARE_KEYS = keys("compare")
+DP_KEYS = keys("dp")
 
 
 def _list(value: Any) -> list[str]:
@@ -103,9 +102,9 @@ def _compare(argv: list[str]) -> int:
 
     cfg = parse_overrides(argv)
     _check_keys(cfg, COMPARE_KEYS, "compare")
-    methods = _list(cfg.get("methods", "rule,ecms,aecms,dp,single,joint,multi"))
-    cycles = _list(cfg.get("cycles", "learning,udds,wltc"))
-    socs = [_float("initial_socs", x) for x in _list(cfg.get("initial_socs", "0.25,0.28,0.30"))]
+    methods = _list(cfg.get("methods", default("compare", "methods")))
+    cycles = _list(cfg.get("cycles", default("compare", "cycles")))
+    socs = [_float("initial_socs", x) for x in _list(cfg.get("initial_socs", default("compare", "initial_socs")))]
     runs = cfg.get("runs", {})
     if not isinstance(runs, dict):
         raise ValueError("runs must be given per method: runs.multi_agent=DIR runs.single_agent=DIR runs.joint=DIR.")
@@ -113,7 +112,9 @@ def _compare(argv: list[str]) -> int:
     if not isinstance(dp_cfg, dict):
         raise ValueError("dp must be given per field: dp.soc_step=1e-4 dp.n_u1=21 dp.n_u2=21.")
     _check_keys(dp_cfg, DP_KEYS - {"cycle", "initial_soc", "out", "convergence"}, "compare (dp.)")
-    out = cfg.get("out", "compare_out")
+    if "allow_unfinished" in cfg:
+        _bool("allow_unfinished", cfg["allow_unfinished"])
+    out = cfg.get("out", default("compare", "out"))
     rows = compare(methods, cycles, socs, out, runs=runs, dp_config=_dp_config(dp_cfg, "dp."),
                    plots=_bool("plots", cfg.get("plots", "true")), verbose=_bool("verbose", cfg.get("verbose", "true")))
     print((Path(out) / "compare.md").read_text())

@@ -152,13 +152,10 @@ def train_main(argv: list[str]) -> int:
 
 # -- evaluate ------------------------------------------------------------------------------------
 
-_EVAL_KEYS = ("run_dir", "cycle", "initial_soc", "agent", "policy", "out")
-
-
 def _parse_kv(argv: list[str]) -> dict[str, str]:
-    from phev_marl._cli_args import parse_overrides
+    from phev_marl._cli_args import keys, parse_overrides
 
-    return parse_overrides(argv, _EVAL_KEYS, "run_dir=outputs/... cycle=wltc initial_soc=0.28")
+    return parse_overrides(argv, keys("evaluate"), "run_dir=outputs/... cycle=wltc initial_soc=0.28")
 
 
 def evaluate_main(argv: list[str]) -> int:
@@ -175,7 +172,9 @@ def evaluate_main(argv: list[str]) -> int:
         args = _parse_kv(argv)
         if "run_dir" not in args:
             raise ValueError("run_dir is required: phev-marl evaluate run_dir=outputs/<run> cycle=wltc")
-        cycles = [c for c in args.get("cycle", "wltc").split(",") if c]
+        from phev_marl._cli_args import default
+
+        cycles = [c for c in args.get("cycle", default("evaluate", "cycle")).split(",") if c]
         initial_soc: float | None = None
         if "initial_soc" in args:
             try:
@@ -191,7 +190,7 @@ def evaluate_main(argv: list[str]) -> int:
             except ConfigError as exc:
                 raise ValueError(str(exc)) from None
         results = evaluate_run(args["run_dir"], cycles, initial_soc=initial_soc, agent=args.get("agent"),
-                               policy=args.get("policy", "best"))
+                               policy=args.get("policy", default("evaluate", "policy")))
     except ValueError as exc:
         print(f"phev-marl evaluate: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG
