@@ -171,11 +171,11 @@ def test_drivecycle_empty_name() -> None:
 
 
 def test_user_csv_kmh(tmp_path: Path) -> None:
-    path = _write(tmp_path, "time_s,speed_kmh,note\n0,0,a\n1,36,b\n2,72,c\n3,0,d\n")
+    path = _write(tmp_path, "time_s,speed_kmh,note\n0,0,a\n1,18,b\n2,36,c\n3,18,d\n")
     c = cycles.load(path)
     assert c.name == "my_cycle"
-    np.testing.assert_allclose(c.speed_mps, [0.0, 10.0, 20.0, 0.0])
-    assert c.distance_km == pytest.approx(0.03)
+    np.testing.assert_allclose(c.speed_mps, [0.0, 5.0, 10.0, 5.0])
+    assert c.distance_km == pytest.approx(0.0175)
     assert cycles.load(str(path)) == c
 
 
@@ -213,7 +213,7 @@ def _match(path: Path, line: int | None, text: str) -> str:
         ("t,speed_kmh\n0,0\n1,0\n", 1, r"no 'time_s' column; columns found: \['t', 'speed_kmh'\]"),
         ("time_s,v\n0,0\n1,0\n", 1, r"no speed column .*columns found: \['time_s', 'v'\]"),
         ("time_s,speed_kmh\n0,0\n1,abc\n", 3, r"speed_kmh = 'abc' is not a number"),
-        ("time_s,speed_kmh\n0,0\n1,3,5\nx,2\n", 4, r"time_s = 'x' is not a number"),
+        ("time_s,speed_kmh\n0,0\n1,3.5\nx,2\n", 4, r"time_s = 'x' is not a number"),
         ("time_s,speed_kmh\n0,0\n1\n", 3, r"column 'speed_kmh' .* missing"),
         ("time_s,speed_kmh\n0,0\n1,nan\n", 3, r"not finite"),
         ("time_s,speed_kmh\n0,0\n1,0\ninf,0\n", 4, r"time_s = 'inf' is not finite"),
