@@ -34,9 +34,9 @@ import torch
 def _cfg(**over):
     from omegaconf import OmegaConf
 
-    from phev_marl.train.config import TrainConfig
+    from phev_marl.train.config import default_config
 
-    cfg = OmegaConf.structured(TrainConfig)
+    cfg = default_config()
     for key, value in over.items():
         OmegaConf.update(cfg, key, value, merge=False)
     return cfg

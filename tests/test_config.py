@@ -20,7 +20,8 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from phev_marl.train.cli import conf_search_path
-from phev_marl.train.config import ConfigError, TrainConfig, flatten, register_configs, to_container, validate
+from phev_marl.train.config import (ConfigError, TrainConfig, default_config, flatten, register_configs, to_container,
+                                    validate)
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -76,11 +77,28 @@ def test_pettingzoo_preset_composes_and_validates(hydra_conf) -> None:
     assert cfg.env.backend == "pettingzoo" and cfg.trainer.updates_per_batch is None
 
 
-def test_schema_defaults_equal_yaml_defaults(hydra_conf) -> None:
-    """The YAML tree and the dataclass defaults describe the same default run."""
-    yaml_cfg = to_container(_compose())
-    schema = OmegaConf.to_container(OmegaConf.structured(TrainConfig))
-    assert yaml_cfg == schema
+def test_values_live_only_in_the_yaml(hydra_conf) -> None:
+    """One source per value: every schema field is MISSING (types only), the YAML tree sets every key,
+    and default_config() is what phev-marl train composes."""
+    schema = OmegaConf.structured(TrainConfig)
+
+    def leaves(node, prefix=""):
+        for key in node:
+            if OmegaConf.is_missing(node, key):
+                yield f"{prefix}{key}", True
+            elif OmegaConf.is_config(node._get_node(key)):
+                yield from leaves(node[key], f"{prefix}{key}.")
+            else:
+                yield f"{prefix}{key}", False
+
+    flags = dict(leaves(schema))
+    assert flags and all(flags.values()), [k for k, missing in flags.items() if not missing]
+    composed = _compose()
+    assert not OmegaConf.missing_keys(composed)
+    for group in ("env", "vehicle", "agent", "trainer", "logger", "preset"):  # every option sets every key
+        for option in sorted(p.stem for p in (CONF / group).glob("*.yaml")):
+            assert not OmegaConf.missing_keys(_compose([f"{group}={option}"])), f"{group}={option}"
+    assert to_container(composed) == to_container(default_config())
 
 
 @pytest.mark.parametrize("option,system,critic", [("iddpg", "multi", "independent"),
@@ -171,14 +189,14 @@ def test_wrong_types_fail_at_composition(hydra_conf, override, key) -> None:
 
 def test_config_error_is_value_error() -> None:
     assert issubclass(ConfigError, ValueError)
-    cfg = OmegaConf.structured(TrainConfig)
+    cfg = default_config()
     cfg.env.relevance_ratio = math.inf
     with pytest.raises(ValueError, match=r"env.relevance_ratio: relevance_ratio must be finite"):
         validate(cfg)
 
 
 def test_flatten_for_hparams() -> None:
-    flat = flatten(OmegaConf.to_container(OmegaConf.structured(TrainConfig)))
+    flat = flatten(to_container(default_config()))
     assert flat["agent.noise.theta"] == 1e-4
     assert flat["trainer.eval_cycles"] == "['udds', 'wltc']"
     assert all(isinstance(v, (bool, int, float, str)) for v in flat.values())

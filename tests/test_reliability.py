@@ -26,7 +26,7 @@ from phev_marl._cli_args import COMMAND_ARGS
 from phev_marl.cli import main as cli_main
 from phev_marl.envs import multimode_phev_v0
 from phev_marl.train.cli import train_main
-from phev_marl.train.config import ConfigError, TrainConfig, validate
+from phev_marl.train.config import ConfigError, default_config, validate
 from phev_marl.train.policy import CheckpointError, checkpoint_path, read_checkpoint
 from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError
 
@@ -40,7 +40,7 @@ def _one_thread():
 
 def micro_cfg(system: str = "multi", backend: str = "batched", **over):
     """Episodes of 20 steps, 10 steps a batch, validation on one case, evaluation on UDDS."""
-    cfg = OmegaConf.structured(TrainConfig)
+    cfg = default_config()
     cfg.agent.system = system
     cfg.env.backend = backend
     cfg.env.num_envs = 2 if backend == "batched" else 1
@@ -82,19 +82,19 @@ def micro_cfg(system: str = "multi", backend: str = "batched", **over):
     ("env.initial_soc_range", [0.1, 0.3], r"env.initial_soc_range: initial_soc=\[0.1\] lies outside"),
 ])
 def test_validate_rejects_what_the_env_would_reject(key, value, match) -> None:
-    cfg = OmegaConf.structured(TrainConfig)
+    cfg = default_config()
     OmegaConf.update(cfg, key, value, merge=False)
     with pytest.raises(ConfigError, match=match):
         validate(cfg)
 
 
 def test_keys_the_system_does_not_read_are_rejected() -> None:
-    cfg = OmegaConf.structured(TrainConfig)
+    cfg = default_config()
     cfg.agent.system = "single"
     with pytest.raises(ConfigError, match=r"env.relevance_ratio applies only to agent.system=multi"):
         validate(cfg, overrides=["agent.system=single", "env.relevance_ratio=0.4"])
     validate(cfg, overrides=["agent.system=single"])
-    cfg = OmegaConf.structured(TrainConfig)
+    cfg = default_config()
     with pytest.raises(ConfigError, match=r"agent.td3.policy_delay applies only to agent.algorithm=td3"):
         validate(cfg, overrides=["agent.td3.policy_delay=3"])
 

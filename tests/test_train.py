@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from phev_marl.sim import simulate
-from phev_marl.train.config import TrainConfig, validate
+from phev_marl.train.config import default_config, validate
 from phev_marl.train.learners import build_learner
 from phev_marl.train.policy import SUMMARY_KEYS, controller_from_learner, load_controller
 from phev_marl.train.trainer import Trainer, TrainerError, convergence_episode
@@ -38,7 +38,7 @@ def tiny_cfg(backend: str = "pettingzoo", **over):
 
     ``backend="pettingzoo"`` (one vehicle through TorchRL's wrappers) or ``"batched"`` (4 vehicles).
     """
-    cfg = OmegaConf.structured(TrainConfig)
+    cfg = default_config()
     cfg.env.backend = backend
     cfg.env.num_envs = 1 if backend == "pettingzoo" else 4
     cfg.trainer.episodes = 3

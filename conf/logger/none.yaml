@@ -4,5 +4,6 @@ defaults:
   - _self_
 
 backend: none
+log_dir: tb                   # unused without TensorBoard (the key of the schema)
 figures: false
 hparams: false

@@ -19,21 +19,10 @@ from typing import Any
 
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]
 
+from phev_marl.train.config import conf_search_path  # noqa: E402  (re-exported: the one definition is there)
+
 EXIT_BAD_CONFIG = 2
 """Exit code of a rejected config or argument."""
-
-
-def conf_search_path() -> str:
-    """Where Hydra finds ``config.yaml``: the installed ``phev_marl.hydra_conf`` or ``<repo>/conf``."""
-    import importlib.util
-
-    try:
-        spec = importlib.util.find_spec("phev_marl.hydra_conf")
-    except ModuleNotFoundError:
-        spec = None
-    if spec is not None and spec.submodule_search_locations:
-        return "pkg://phev_marl.hydra_conf"
-    return str(Path(__file__).resolve().parents[2] / "conf")
 
 
 class _Exit(SystemExit):

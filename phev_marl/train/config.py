@@ -7,15 +7,17 @@ dataclasses: ``conf/config.yaml`` picks one option of each group (``env``, ``veh
 checked by OmegaConf when the config is composed (``env.relevance_ratio=abc`` fails there, naming
 the key); :func:`validate` checks values and cross-field rules before any work starts.
 
+The schemas hold types only (every value ``MISSING``); the values live once, in the YAML files,
+and :func:`default_config` composes them outside ``phev-marl train``.
+
 Example:
-    >>> from omegaconf import OmegaConf
-    >>> cfg = OmegaConf.structured(TrainConfig)
+    >>> cfg = default_config()
     >>> validate(cfg)  # the defaults are valid
     >>> cfg.agent.actor_lr = -1.0
     >>> validate(cfg)
     Traceback (most recent call last):
     ...
-    phev_marl.train.config.ConfigError: agent.actor_lr must be a finite number > 0, got -1.0; ...
+    phev_marl.train.config.ConfigError: agent.actor_lr must be a finite number in (0, 1], got -1.0; ...
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 __all__ = [
     "AgentConfig",
@@ -36,6 +38,8 @@ __all__ = [
     "TrainConfig",
     "TrainerConfig",
     "VehicleConfig",
+    "default_config",
+    "env_kwargs",
     "register_configs",
     "validate",
     "SYSTEMS",
@@ -81,25 +85,25 @@ class ConfigError(ValueError):
 class EnvConfig:
     """The environment (``multimode_phev_v0`` or the Gymnasium ids), see ``docs/configs.md``."""
 
-    cycle: str = "learning"  # training cycle: learning (reshuffled), learning_fixed, a shipped name or a CSV path
-    initial_soc: float = 0.28  # SoC at the start of each training episode, 1
-    initial_soc_range: Optional[list[float]] = None  # [low, high]: each episode's SoC drawn uniformly; overrides initial_soc
-    relevance_ratio: float = 0.2  # R_rel of eq. 24, in [0, 1]
-    alpha: float = 0.1  # reward scale of power losses, 1/kW
-    beta_low: float = 300.0  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
-    soc_ref: Optional[float] = None  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
-    observation: list[str] = field(default_factory=lambda: ["t_dem", "soc", "speed", "accel"])  # features; paper: [t_dem, soc]
-    reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
-    soc_shaping: float = 0.99  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
-    backend: str = "batched"  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
-    num_envs: int = 64  # vehicles of the batched backend (1 for pettingzoo)
+    cycle: str = MISSING  # training cycle: learning (reshuffled), learning_fixed, a shipped name or a CSV path
+    initial_soc: float = MISSING  # SoC at the start of each training episode, 1
+    initial_soc_range: Optional[list[float]] = MISSING  # [low, high]: each episode's SoC drawn uniformly; overrides initial_soc
+    relevance_ratio: float = MISSING  # R_rel of eq. 24, in [0, 1]
+    alpha: float = MISSING  # reward scale of power losses, 1/kW
+    beta_low: float = MISSING  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
+    soc_ref: Optional[float] = MISSING  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
+    observation: list[str] = MISSING  # features; paper: [t_dem, soc]
+    reward_includes_motor_losses: bool = MISSING  # add MG1/MG2 and brake losses to P_loss
+    soc_shaping: float = MISSING  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
+    backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
+    num_envs: int = MISSING  # vehicles of the batched backend (1 for pettingzoo)
 
 
 @dataclass
 class VehicleConfig:
     """The vehicle: a shipped name (``envs/vehicles/<name>.toml``) or a path to a TOML file."""
 
-    name: str = "immd_phev"
+    name: str = MISSING
 
 
 @dataclass
@@ -111,13 +115,13 @@ class NoiseConfig:
     ``eps_init`` to ``eps_end`` over ``annealing_frames`` collected frames.
     """
 
-    theta: float = 1e-4  # mean-reversion rate ("beta" in the paper's Table 4, Group 3.1), 1/s
-    sigma: float = 0.2  # diffusion ("sigma" in Table 4, Group 3.1), 1/sqrt(s)
-    dt: float = 0.01  # OU integration step per env step, s; per-step std ~ sigma*sqrt(dt) (TorchRL default)
-    mu: float = 0.0  # mean the process reverts to, 1
-    eps_init: float = 1.0  # noise scale at the start of training, 1
-    eps_end: float = 0.1  # noise scale after annealing_frames, 1
-    annealing_frames: int = 500_000  # frames over which eps goes from eps_init to eps_end
+    theta: float = MISSING  # mean-reversion rate ("beta" in the paper's Table 4, Group 3.1), 1/s
+    sigma: float = MISSING  # diffusion ("sigma" in Table 4, Group 3.1), 1/sqrt(s)
+    dt: float = MISSING  # OU integration step per env step, s; per-step std ~ sigma*sqrt(dt) (TorchRL default)
+    mu: float = MISSING  # mean the process reverts to, 1
+    eps_init: float = MISSING  # noise scale at the start of training, 1
+    eps_end: float = MISSING  # noise scale after annealing_frames, 1
+    annealing_frames: int = MISSING  # frames over which eps goes from eps_init to eps_end
 
 
 @dataclass
@@ -125,9 +129,9 @@ class TD3Config:
     """TD3's three fixes over DDPG (Fujimoto, van Hoof and Meger, 2018), with ``agent.algorithm=td3``:
     twin critics (the smaller target Q), target policy smoothing and delayed actor updates."""
 
-    policy_noise: float = 0.2  # std of the Gaussian noise on the target action (action units, [-1, 1] scale)
-    noise_clip: float = 0.5  # the target noise is clipped to +-noise_clip
-    policy_delay: int = 2  # actor and target updates every k critic updates
+    policy_noise: float = MISSING  # std of the Gaussian noise on the target action (action units, [-1, 1] scale)
+    noise_clip: float = MISSING  # the target noise is clipped to +-noise_clip
+    policy_delay: int = MISSING  # actor and target updates every k critic updates
 
 
 ALGORITHMS: tuple[str, ...] = ("ddpg", "td3")
@@ -138,21 +142,21 @@ ALGORITHMS: tuple[str, ...] = ("ddpg", "td3")
 class AgentConfig:
     """The learner: DDPG networks, optimisers, targets, replay and noise (paper Table 2)."""
 
-    system: str = "multi"  # multi | single | joint
-    algorithm: str = "ddpg"  # ddpg (the paper) | td3 (twin critics, target smoothing, delayed actor)
-    critic: str = "independent"  # multi only: independent (IDDPG, the paper) | centralised (MADDPG)
-    actor_depth: int = 3  # hidden layers of each actor MLP
-    actor_cells: int = 64  # units per hidden layer of each actor
-    critic_depth: int = 3  # hidden layers of each critic MLP (paper Group 1.2 = 3)
-    critic_cells: int = 64  # units per hidden layer of each critic
-    activation: str = "relu"  # relu | tanh | elu | leaky_relu
-    actor_lr: float = 3e-4  # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
-    critic_lr: float = 1e-3  # Adam learning rate of the critics (Group 2.3), 1
-    weight_decay: float = 1e-4  # L2 regularisation of both networks (Table 2), 1
-    gamma: float = 0.99  # discount factor per 1 s step
-    tau: float = 0.005  # soft target update: theta' <- tau*theta + (1-tau)*theta'
-    batch_size: int = 1024  # minibatch size, transitions (paper: 64)
-    buffer_size: int = 1_000_000  # replay buffer capacity, transitions (paper: 1e5)
+    system: str = MISSING  # multi | single | joint
+    algorithm: str = MISSING  # ddpg (the paper) | td3 (twin critics, target smoothing, delayed actor)
+    critic: str = MISSING  # multi only: independent (IDDPG, the paper) | centralised (MADDPG)
+    actor_depth: int = MISSING  # hidden layers of each actor MLP
+    actor_cells: int = MISSING  # units per hidden layer of each actor
+    critic_depth: int = MISSING  # hidden layers of each critic MLP (paper Group 1.2 = 3)
+    critic_cells: int = MISSING  # units per hidden layer of each critic
+    activation: str = MISSING  # relu | tanh | elu | leaky_relu
+    actor_lr: float = MISSING  # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
+    critic_lr: float = MISSING  # Adam learning rate of the critics (Group 2.3), 1
+    weight_decay: float = MISSING  # L2 regularisation of both networks (Table 2), 1
+    gamma: float = MISSING  # discount factor per 1 s step
+    tau: float = MISSING  # soft target update: theta' <- tau*theta + (1-tau)*theta'
+    batch_size: int = MISSING  # minibatch size, transitions (paper: 64)
+    buffer_size: int = MISSING  # replay buffer capacity, transitions (paper: 1e5)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     td3: TD3Config = field(default_factory=TD3Config)
 
@@ -161,38 +165,37 @@ class AgentConfig:
 class TrainerConfig:
     """The training loop: episodes, update schedule, evaluation, checkpoints."""
 
-    episodes: int = 640  # training episodes (one learning cycle each; the batched backend runs env.num_envs at once)
-    max_episode_steps: Optional[int] = None  # truncate episodes after this many steps; null = the whole cycle
-    frames_per_batch: int = 1536  # frames (vehicles x steps) collected between two rounds of updates
-    update_schedule: str = "step"  # step (updates after every batch) | episode (the paper's outer loop)
-    updates_per_frame: float = 0.5  # gradient updates per collected frame, 1 (when updates_per_batch is null)
-    updates_per_batch: Optional[int] = 24  # gradient updates per collected batch; null = updates_per_frame
-    learning_starts: int = 5000  # frames collected before the first update
-    init_random_frames: int = 0  # frames of uniformly random actions at the start
-    eval_every: int = 64  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
-    validation_cycles: list[str] = field(default_factory=lambda: [
-        "learning_fixed", "learning[3,2,1,0]", "learning[1,3,0,2]"])  # selection cycles (training distribution)
-    validation_socs: list[float] = field(default_factory=lambda: [0.25, 0.28, 0.3])  # initial SoCs of the validation, 1
-    eval_cycles: list[str] = field(default_factory=lambda: ["udds", "wltc"])  # test cycles: before training and at the end
-    eval_initial_soc: Optional[float] = None  # SoC at the start of each evaluation, 1; null = env.initial_soc
-    checkpoint_every: int = 1  # save a checkpoint every k episodes (and at the end)
-    save_replay_buffer: bool = False  # also save the replay buffer (large) so resume keeps it
-    resume: bool = False  # continue from the checkpoint in the run dir (hydra.run.dir=<old run>)
-    num_threads: int = 1  # torch CPU threads
-    progress: bool = True  # tqdm progress bar
-    convergence_window: int = 5  # moving-average window of the convergence criterion, episodes
-    convergence_band: float = 0.05  # relative band around the final moving average (>= 3 SE), 1
-    compare_baselines: bool = True  # print the rule-based and DP results beside the learned ones at the end
+    episodes: int = MISSING  # training episodes (one learning cycle each; the batched backend runs env.num_envs at once)
+    max_episode_steps: Optional[int] = MISSING  # truncate episodes after this many steps; null = the whole cycle
+    frames_per_batch: int = MISSING  # frames (vehicles x steps) collected between two rounds of updates
+    update_schedule: str = MISSING  # step (updates after every batch) | episode (the paper's outer loop)
+    updates_per_frame: float = MISSING  # gradient updates per collected frame, 1 (when updates_per_batch is null)
+    updates_per_batch: Optional[int] = MISSING  # gradient updates per collected batch; null = updates_per_frame
+    learning_starts: int = MISSING  # frames collected before the first update
+    init_random_frames: int = MISSING  # frames of uniformly random actions at the start
+    eval_every: int = MISSING  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
+    validation_cycles: list[str] = MISSING  # selection cycles (the training distribution, never the test cycles)
+    validation_socs: list[float] = MISSING  # initial SoCs of the validation, 1
+    eval_cycles: list[str] = MISSING  # test cycles: before training and at the end
+    eval_initial_soc: Optional[float] = MISSING  # SoC at the start of each evaluation, 1; null = env.initial_soc
+    checkpoint_every: int = MISSING  # save a checkpoint every k episodes (and at the end)
+    save_replay_buffer: bool = MISSING  # also save the replay buffer (large) so resume keeps it
+    resume: bool = MISSING  # continue from the checkpoint in the run dir (hydra.run.dir=<old run>)
+    num_threads: int = MISSING  # torch CPU threads
+    progress: bool = MISSING  # tqdm progress bar
+    convergence_window: int = MISSING  # moving-average window of the convergence criterion, episodes
+    convergence_band: float = MISSING  # relative band around the final moving average (>= 3 SE), 1
+    compare_baselines: bool = MISSING  # print the rule-based and DP results beside the learned ones at the end
 
 
 @dataclass
 class LoggerConfig:
     """TensorBoard logging through TorchRL's ``TensorboardLogger``."""
 
-    backend: str = "tensorboard"  # tensorboard | none
-    log_dir: str = "tb"  # sub-folder of the run dir holding the event files
-    figures: bool = True  # SoC trace and engine operating points at each evaluation
-    hparams: bool = True  # the flattened config as TensorBoard hparams
+    backend: str = MISSING  # tensorboard | none
+    log_dir: str = MISSING  # sub-folder of the run dir holding the event files
+    figures: bool = MISSING  # SoC trace and engine operating points at each evaluation
+    hparams: bool = MISSING  # the flattened config as TensorBoard hparams
 
 
 @dataclass
@@ -204,8 +207,8 @@ class TrainConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
-    seed: int = 0  # seeds torch, numpy and the environment
-    run_name: str = "train"  # experiment name (sweep folders, TensorBoard run name)
+    seed: int = MISSING  # seeds torch, numpy and the environment
+    run_name: str = MISSING  # experiment name (sweep folders, TensorBoard run name)
 
 
 _REGISTERED = False
@@ -230,6 +233,47 @@ def register_configs() -> None:
     cs.store(group="trainer", name="trainer_schema", node=TrainerConfig)
     cs.store(group="logger", name="logger_schema", node=LoggerConfig)
     _REGISTERED = True
+
+
+def conf_search_path() -> str:
+    """Where Hydra finds ``config.yaml``: the installed ``phev_marl.hydra_conf`` or ``<repo>/conf``."""
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("phev_marl.hydra_conf")
+    except ModuleNotFoundError:
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        return "pkg://phev_marl.hydra_conf"
+    return str(Path(__file__).resolve().parents[2] / "conf")
+
+
+def default_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
+    """The composed training config, as ``phev-marl train [overrides]`` would build it.
+
+    The values live in one place, the YAML files of ``conf/`` (installed as
+    ``phev_marl.hydra_conf``); the schemas above hold only types and ``MISSING``. This composes them
+    with Hydra's compose API (no run dir, no ``hydra`` node), for code that needs a config outside
+    ``phev-marl train``: tests, benchmarks, notebooks.
+
+    Example:
+        >>> cfg = default_config(["trainer=smoke", "agent.system=single"])
+        >>> cfg.trainer.episodes, cfg.agent.system, cfg.env.initial_soc
+        (3, 'single', 0.28)
+    """
+    from hydra import compose, initialize_config_dir, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    register_configs()
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra app (or a test's compose context)
+        return compose("config", overrides=list(overrides))
+    path = conf_search_path()
+    if path.startswith("pkg://"):
+        ctx = initialize_config_module(config_module=path[len("pkg://"):], version_base="1.3")
+    else:
+        ctx = initialize_config_dir(config_dir=path, version_base="1.3")
+    with ctx:
+        return compose("config", overrides=list(overrides))
 
 
 # -- validation ----------------------------------------------------------------------------------

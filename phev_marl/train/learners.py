@@ -18,9 +18,8 @@ keys of the tensordicts. :func:`build_learner` makes one from a validated config
 Network depth is the number of hidden layers (``agent.actor_depth=3`` is the paper's 3-layer actor).
 
 Example:
-    >>> from omegaconf import OmegaConf
-    >>> from phev_marl.train.config import TrainConfig
-    >>> learner = build_learner(OmegaConf.structured(TrainConfig))
+    >>> from phev_marl.train.config import default_config
+    >>> learner = build_learner(default_config())
     >>> learner.agents
     ('mg1', 'mg2')
 """

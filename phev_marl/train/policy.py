@@ -255,14 +255,14 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
         >>> simulate(ctrl, "udds", 0.28).summary["soc_error_pct"] < 5  # doctest: +SKIP
         True
     """
-    from phev_marl.train.config import TrainConfig
+    from phev_marl.train.config import default_config
     from phev_marl.train.learners import build_learner
     from omegaconf import OmegaConf
 
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
     cfg, state = _load_run(run_dir)
-    cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg)
+    cfg = OmegaConf.merge(default_config(), cfg)  # keys added since the run was made take today's defaults
     learner = build_learner(cfg)
     learner.load_state_dict(state["learner"])
     learner.env.close()

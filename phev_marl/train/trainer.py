@@ -23,9 +23,8 @@ Run directory layout::
     metrics.json             computation_time_s, convergence_episode, eval, history
 
 Example:
-    >>> from omegaconf import OmegaConf
-    >>> from phev_marl.train.config import TrainConfig
-    >>> cfg = OmegaConf.structured(TrainConfig)
+    >>> from phev_marl.train.config import default_config
+    >>> cfg = default_config()
     >>> cfg.trainer.episodes, cfg.trainer.max_episode_steps = 1, 50
     >>> result = Trainer(cfg, "/tmp/phev_doctest_run").train()  # doctest: +SKIP
 """
