@@ -701,6 +701,12 @@ class Trainer:
             return self._train()
         except TrainingInterrupted:
             raise
+        except KeyboardInterrupt:  # a second signal: stop at once; the files on disk are whole
+            self.status, self.error = "interrupted", "stopped at once by a second signal (no new checkpoint)"
+            try:
+                self._write_metrics()
+            finally:
+                raise
         except BaseException as exc:
             self.status, self.error = "failed", f"{type(exc).__name__}: {exc}"
             try:
