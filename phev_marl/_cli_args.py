@@ -1,8 +1,9 @@
-"""``key=value`` arguments of the plain (non-Hydra) sub-commands: one parser for all of them."""
+"""``key=value`` arguments of the plain (non-Hydra) sub-commands: one parser and one set of value readers
+for all of them (``compare``, ``dp``, ``simulate``, ``evaluate``, ``report``)."""
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from typing import Any
 
 
@@ -39,3 +40,43 @@ def parse_overrides(argv: list[str], allowed: Collection[str] | None = None, exa
                 raise ValueError(f"argument {arg!r}: {p!r} is both a value and a group.")
         node[parts[-1]] = value.strip()
     return out
+
+
+def as_list(value: Any) -> list[str]:
+    """``"a,b"`` or ``"[a, 'b']"`` -> ``["a", "b"]``."""
+    s = str(value).strip().strip("[]")
+    return [x.strip().strip("'\"") for x in s.split(",") if x.strip()]
+
+
+def as_float(name: str, value: Any) -> float:
+    """``value`` as a float; ValueError naming ``name`` otherwise."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}.") from None
+
+
+def as_int(name: str, value: Any) -> int:
+    """``value`` as an int; ValueError naming ``name`` otherwise."""
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an integer, got {value!r}.") from None
+
+
+def as_bool(name: str, value: Any) -> bool:
+    """``true/false`` (also ``1/0``, ``yes/no``, ``on/off``) as a bool; ValueError naming ``name`` otherwise."""
+    s = str(value).strip().lower()
+    if s in ("1", "true", "yes", "on"):
+        return True
+    if s in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"{name} must be true or false, got {value!r}.")
+
+
+def check_keys(cfg: Mapping[str, Any], allowed: Collection[str], command: str) -> None:
+    """ValueError listing the keys of ``cfg`` outside ``allowed`` (and the accepted ones)."""
+    unknown = sorted(set(cfg) - set(allowed))
+    if unknown:
+        raise ValueError(f"phev-marl {command}: unknown argument(s) {', '.join(unknown)}; expected "
+                         f"{', '.join(sorted(allowed))}.")

@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "simulate": ("phev_marl.simulate_cli", "main", "drive a cycle with a simple controller and print the summary"),
     "train": ("phev_marl.train.cli", "train_main", "train DDPG agents (Hydra overrides)"),
     "evaluate": ("phev_marl.train.cli", "evaluate_main", "evaluate a trained run directory on a cycle"),
-    "compare": ("phev_marl.control.cli", "compare_main", "the comparison table (paper Table 8) with DP"),
+    "compare": ("phev_marl.evaluation.cli", "compare_main", "the comparison table (paper Table 8) with DP"),
     "dp": ("phev_marl.control.cli", "dp_main", "dynamic-programming optimum for a cycle"),
     "report": ("phev_marl.analysis.cli", "report_main", "aggregate a Hydra multirun sweep"),
 }

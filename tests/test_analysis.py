@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from phev_marl.analysis.cli import build_report, report_main
-from phev_marl.analysis.convergence import convergence_episode, moving_average
+from phev_marl.train.convergence import convergence_episode, moving_average
 from phev_marl.analysis.figures import mean_band, plot_agent_curves
 from phev_marl.analysis.sensitivity import (
     group_sensitivity,

@@ -18,7 +18,7 @@ from torchrl.envs import GymWrapper
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from torchrl.envs.utils import MarlGroupMapType, check_env_specs, step_mdp
 
-import phev_marl  # noqa: F401  (registers the Gymnasium ids)
+import phev_marl.envs  # noqa: F401  (registers the Gymnasium ids)
 from phev_marl import cycles
 from phev_marl.envs import BatchedCore, INFO_KEYS, make_torchrl_env, multimode_phev_v0, vehicle_seeds
 

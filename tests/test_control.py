@@ -6,6 +6,7 @@ import csv
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,13 +19,16 @@ from phev_marl.control import (
     RuleBasedController,
     RuleParams,
     action_grid,
-    check_run_dir,
-    compare,
     from_actions,
     tune_equivalence_factor,
 )
-from phev_marl.control.cli import compare_main, dp_main, parse_overrides
-from phev_marl.control.compare import COLUMNS, _relative_metrics
+from phev_marl._cli_args import parse_overrides
+from phev_marl.control import cli as control_cli
+from phev_marl.control.cli import dp_main
+from phev_marl.evaluation import compare
+from phev_marl.evaluation.cli import compare_main
+from phev_marl.evaluation.compare import COLUMNS, _relative_metrics
+from phev_marl.train.rundir import check_run_dir
 from phev_marl.cycles import load
 from phev_marl.sim import Simulator, load_vehicle, simulate, summarize
 from phev_marl.sim import kernel as K
@@ -219,8 +223,7 @@ def test_cli_prints_errors_and_exits_nonzero(tmp_path, capsys):
 
 
 def test_dp_cli_saves_the_trajectory(tmp_path, capsys, monkeypatch):
-    cmp = sys.modules["phev_marl.control.compare"]  # the package re-exports the function of that name
-    monkeypatch.setattr(cmp, "resolve_cycle", lambda name: load("udds").segment(0, 60))
+    monkeypatch.setattr(control_cli, "_cycles", SimpleNamespace(load=lambda name: load("udds").segment(0, 60)))
     out = tmp_path / "dp"
     assert dp_main(["cycle=udds", "initial_soc=0.3", "soc_step=1e-3", "n_u1=5", "n_u2=5", f"out={out}"]) == 0
     text = capsys.readouterr().out

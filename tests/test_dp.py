@@ -166,7 +166,7 @@ def test_same_soc_gap_is_never_negative_beyond_the_dp_tolerance(tmp_path):
     method's own end SoC (within DP_FUEL_TOL); the DP row itself is at zero."""
     import math
 
-    from phev_marl.control.compare import compare
+    from phev_marl.evaluation.compare import compare
 
     cycle = load("udds").segment(0, 300)
     rows = compare(["rule", "ecms", "aecms", "dp"], [cycle], [0.28], tmp_path, plots=False,

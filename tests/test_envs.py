@@ -14,7 +14,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test
 
-import phev_marl  # noqa: F401  (registers the Gymnasium ids)
+import phev_marl.envs  # noqa: F401  (registers the Gymnasium ids)
 from phev_marl import cycles
 from phev_marl.envs import INFO_KEYS, MultiModePHEVJointEnv, MultiModePHEVSingleEnv, multimode_phev_v0, rewards
 from phev_marl.envs.multimode_phev import ACCEL_REF_MPS2, SOC_OBS_SCALE, MultiModePHEVEnv, sim_commands
@@ -106,7 +106,7 @@ def test_gym_make_passive_checker_quiet_over_a_whole_episode() -> None:
 
 
 def test_import_registers_gym_ids_without_torch() -> None:
-    code = ("import sys, phev_marl, gymnasium; "
+    code = ("import sys, phev_marl.envs, gymnasium; "
             "assert 'phev_marl/MultiModePHEV-Single-v0' in gymnasium.registry; "
             "assert 'phev_marl/MultiModePHEV-Joint-v0' in gymnasium.registry; "
             "import phev_marl.envs; assert 'torch' not in sys.modules, 'torch imported'")

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from phev_marl._io import write_bytes_if_changed
 from phev_marl.analysis.stats import t_quantile
 from phev_marl.analysis.sweep import Sweep
 
@@ -49,12 +50,7 @@ def _save(fig, path: str | Path) -> Path:  # noqa: ANN001 - a matplotlib Figure
     fig.savefig(buf, format="png", dpi=_DPI, metadata={"Software": None})
     plt.close(fig)
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    data = buf.getvalue()
-    if not (p.is_file() and p.read_bytes() == data):
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_bytes(data)
-        tmp.replace(p)
+    write_bytes_if_changed(p, buf.getvalue())
     return p
 
 

@@ -46,7 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from phev_marl.analysis.convergence import DEFAULT_BAND, DEFAULT_WINDOW, convergence_episode
+from phev_marl._io import write_text_if_changed as write_text  # re-exported: the report writes through it
+from phev_marl.train.convergence import DEFAULT_BAND, DEFAULT_WINDOW, convergence_episode
+from phev_marl.train.rundir import METRICS_FILE, load_yaml, read_run
 
 __all__ = [
     "JobResult",
@@ -77,13 +79,6 @@ _NOT_PARAMS = ("seed", "run_name")
 # -- small helpers -----------------------------------------------------------------------------------
 
 
-def _load_yaml(path: Path) -> Any:
-    import yaml
-
-    with open(path, encoding="utf-8") as fh:
-        return yaml.safe_load(fh)
-
-
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     if isinstance(d, dict):
@@ -111,22 +106,6 @@ def _f(x: Any) -> float:
     return v
 
 
-def write_text(path: str | Path, text: str) -> bool:
-    """Write ``text`` to ``path`` unless the file already holds exactly that; True when written.
-
-    Leaving identical files untouched keeps a re-run of the report byte- and mtime-idempotent.
-    """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    data = text.encode("utf-8")
-    if p.is_file() and p.read_bytes() == data:
-        return False
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(p)
-    return True
-
-
 # -- expected jobs ----------------------------------------------------------------------------------
 
 
@@ -146,7 +125,7 @@ def expected_jobs(multirun_yaml: str | Path) -> list[list[str]]:
     path = Path(multirun_yaml)
     if not path.is_file():
         raise ValueError(f"{path} does not exist; expected the multirun.yaml that Hydra writes in hydra.sweep.dir.")
-    data = _load_yaml(path)
+    data = load_yaml(path)
     if not isinstance(data, dict) or "hydra" not in data:
         raise ValueError(f"{path} is not a Hydra multirun.yaml (no top-level 'hydra' key).")
     hydra = data["hydra"] or {}
@@ -310,53 +289,36 @@ def _read_job(run_dir: Path, sweep_dir: Path, ce_window: int | None, ce_band: fl
     overrides: tuple[str, ...] = ()
     ov_file = run_dir / ".hydra" / "overrides.yaml"
     if ov_file.is_file():
-        overrides = tuple(str(o) for o in (_load_yaml(ov_file) or []))
+        overrides = tuple(str(o) for o in (load_yaml(ov_file) or []))
     job_num: int | None = None
     hy_file = run_dir / ".hydra" / "hydra.yaml"
     if hy_file.is_file():
         try:
-            num = ((_load_yaml(hy_file) or {}).get("hydra", {}).get("job", {}) or {}).get("num")
+            num = ((load_yaml(hy_file) or {}).get("hydra", {}).get("job", {}) or {}).get("num")
             job_num = int(num) if num is not None and str(num).lstrip("-").isdigit() else None
         except Exception:  # noqa: BLE001 - an unreadable hydra.yaml only loses the job number
             job_num = None
     if job_num is None and run_dir.name.isdigit():
         job_num = int(run_dir.name)
-    cfg_file = run_dir / "config.yaml"
-    if not cfg_file.is_file():
-        cfg_file = run_dir / ".hydra" / "config.yaml"
-    config = _flatten(_load_yaml(cfg_file) or {}) if cfg_file.is_file() else {}
+    run = read_run(run_dir)  # the one reader and status rule of a run directory (phev_marl.train.rundir)
+    config = _flatten(run.config)
+    metrics = run.metrics
     seed = config.get("seed")
-    job = JobResult(job=job_num, path=rel, status="failed", overrides=overrides,
+    job = JobResult(job=job_num, path=rel, status=run.status, overrides=overrides,
                     seed=int(seed) if isinstance(seed, int) else None, config=config,
                     initial_soc=_f(config.get("env.initial_soc")))
-    target = config.get("trainer.episodes")
-    job.episodes_target = int(target) if isinstance(target, int) else None
-    mfile = run_dir / "metrics.json"
-    metrics: dict[str, Any] = {}
-    if mfile.is_file():
-        try:
-            metrics = json.loads(mfile.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            job.reason = f"metrics.json unreadable ({exc.__class__.__name__})"
-            return job
-    else:
-        job.reason = "no metrics.json: the job raised before its first evaluation (see the multirun's stderr)"
+    job.episodes_target = run.episodes_target
+    job.reason = run.reason
+    if not metrics and run.status == "failed" and not (run_dir / METRICS_FILE).is_file():
+        job.reason += " (see the multirun's stderr)"
+    elif not metrics:
+        return job  # metrics.json unreadable
     if metrics:
-        job.episodes = int(metrics.get("episodes") or 0)
+        job.episodes = run.episodes
         job.computation_time_s = _f(metrics.get("computation_time_s"))
         ce_t = metrics.get("convergence_episode")
         job.ce_trainer = int(ce_t) if isinstance(ce_t, int) else None
         job.eval = {str(c): {str(k): _f(v) for k, v in (m or {}).items()} for c, m in (metrics.get("eval") or {}).items()}
-        declared = metrics.get("status")
-        if declared == "failed":
-            job.status = "failed"
-            job.reason = f"the trainer reports a failure: {metrics.get('error', 'no message')}"
-        elif job.episodes_target is not None and job.episodes < job.episodes_target:
-            job.status = "unfinished"
-            job.reason = (f"{job.episodes}/{job.episodes_target} episodes: killed, still running, or raised "
-                          "during training")
-        else:
-            job.status = "ok"
     log_dir = str(config.get("logger.log_dir") or "tb")
     curves = read_curves(run_dir, log_dir) if config.get("logger.backend", "tensorboard") != "none" else {}
     if curves:

@@ -1,7 +1,7 @@
 """Controllers for the multi-mode PHEV: one interface, rule-based, ECMS, adaptive ECMS and the DP optimum.
 
-All of them run through :func:`phev_marl.sim.simulate`; ``phev_marl.control`` needs no torch (learned
-policies are loaded lazily by :func:`phev_marl.control.compare.compare`).
+All of them run through :func:`phev_marl.sim.simulate`; ``phev_marl.control`` needs no torch. The
+comparison with learned policies (Table 8) is one layer up, :mod:`phev_marl.evaluation`.
 
 Example:
     >>> from phev_marl.control import RuleBasedController
@@ -19,14 +19,13 @@ from phev_marl.control.base import (
     candidate_tables,
     from_actions,
 )
-from phev_marl.control.compare import METHODS, check_run_dir, compare
 from phev_marl.control.dp import DPConfig, DPResult, convergence_check, dp_fuel_to_end_soc, solve_dp
 from phev_marl.control.ecms import AdaptiveECMSController, ECMSController, ECMSTuning, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController, RuleParams
 
 __all__ = [
     "AdaptiveECMSController", "BaseController", "CandidateEvaluator", "Controller", "DPConfig", "DPResult",
-    "ECMSController", "ECMSTuning", "METHODS", "OpenLoopController", "RuleBasedController", "RuleParams",
-    "action_grid", "candidate_tables", "check_run_dir", "compare", "convergence_check", "from_actions",
+    "ECMSController", "ECMSTuning", "OpenLoopController", "RuleBasedController", "RuleParams",
+    "action_grid", "candidate_tables", "convergence_check", "from_actions",
     "dp_fuel_to_end_soc", "solve_dp", "tune_equivalence_factor",
 ]

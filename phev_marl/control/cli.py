@@ -1,15 +1,15 @@
-"""``phev-marl compare`` and ``phev-marl dp``: Hydra-style ``key=value`` arguments.
+"""``phev-marl dp``: Hydra-style ``key=value`` arguments.
 
-    phev-marl compare methods=rule,ecms,aecms,dp cycles=learning,udds,wltc initial_socs=0.25,0.28,0.30 \\
-        out=results/compare runs.multi_agent=RUN_DIR [dp.soc_step=1e-4 dp.n_u1=21 dp.n_u2=21 plots=true]
     phev-marl dp cycle=wltc initial_soc=0.28 [soc_step=1e-4 n_u1=21 n_u2=21 terminal=ge soc_tol=0
         credit_surplus=false convergence=false out=DIR]
 
-Errors in the arguments are printed (no traceback) and the command exits with status 2.
+``phev-marl compare`` (which also runs learned policies) lives one layer up, in
+:mod:`phev_marl.evaluation.cli`. Errors in the arguments are printed (no traceback) and the command
+exits with status 2.
 
 Example:
-    >>> parse_overrides(["methods=rule,ecms", "runs.multi_agent=/tmp/run", "plots=false"])
-    {'methods': 'rule,ecms', 'runs': {'multi_agent': '/tmp/run'}, 'plots': 'false'}
+    >>> dp_config_from_args({"soc_step": "1e-3", "n_u1": "5"}).n_u1
+    5
 """
 
 from __future__ import annotations
@@ -22,70 +22,39 @@ from typing import Any
 
 import numpy as np
 
-from phev_marl._cli_args import parse_overrides
+from phev_marl import cycles as _cycles
+from phev_marl._cli_args import as_bool, as_float, as_int, check_keys, parse_overrides
+from phev_marl._io import make_out_dir
+from phev_marl.control.dp import DPConfig, convergence_check, solve_dp
 
-__all__ = ["compare_main", "dp_main", "parse_overrides"]
+__all__ = ["DP_CONFIG_KEYS", "DP_KEYS", "dp_config_from_args", "dp_main", "run_command"]
 
-COMPARE_KEYS = {"methods", "cycles", "initial_socs", "out", "runs", "dp", "plots", "verbose"}
-DP_KEYS = {"cycle", "initial_soc", "soc_step", "n_u1", "n_u2", "terminal", "soc_tol", "credit_surplus", "out",
-           "convergence", "prune"}
-
-
-def _list(value: Any) -> list[str]:
-    s = str(value).strip().strip("[]")
-    return [x.strip().strip("'\"") for x in s.split(",") if x.strip()]
+DP_CONFIG_KEYS = ("soc_step", "n_u1", "n_u2", "terminal", "soc_tol", "credit_surplus", "prune")
+"""The :class:`~phev_marl.control.dp.DPConfig` fields a command line can set (``dp``; ``compare`` as ``dp.*``)."""
+DP_KEYS = {"cycle", "initial_soc", "out", "convergence", *DP_CONFIG_KEYS}
 
 
-def _float(name: str, value: Any) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}.") from None
-
-
-def _int(name: str, value: Any) -> int:
-    try:
-        return int(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an integer, got {value!r}.") from None
-
-
-def _bool(name: str, value: Any) -> bool:
-    s = str(value).strip().lower()
-    if s in ("1", "true", "yes", "on"):
-        return True
-    if s in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"{name} must be true or false, got {value!r}.")
-
-
-def _check_keys(cfg: dict[str, Any], allowed: set[str], command: str) -> None:
-    unknown = sorted(set(cfg) - allowed)
-    if unknown:
-        raise ValueError(f"phev-marl {command}: unknown argument(s) {', '.join(unknown)}; expected {', '.join(sorted(allowed))}.")
-
-
-def _dp_config(cfg: dict[str, Any], prefix: str = ""):
-    from phev_marl.control.dp import DPConfig
-
+def dp_config_from_args(cfg: dict[str, Any], prefix: str = "") -> DPConfig:
+    """A :class:`~phev_marl.control.dp.DPConfig` from ``key=value`` strings; errors name ``prefix + key``."""
     kw: dict[str, Any] = {}
     if "soc_step" in cfg:
-        kw["soc_step"] = _float(prefix + "soc_step", cfg["soc_step"])
+        kw["soc_step"] = as_float(prefix + "soc_step", cfg["soc_step"])
     for k in ("n_u1", "n_u2"):
         if k in cfg:
-            kw[k] = _int(prefix + k, cfg[k])
+            kw[k] = as_int(prefix + k, cfg[k])
     if "terminal" in cfg:
         kw["terminal"] = str(cfg["terminal"])
     if "soc_tol" in cfg:
-        kw["soc_tol"] = _float(prefix + "soc_tol", cfg["soc_tol"])
+        kw["soc_tol"] = as_float(prefix + "soc_tol", cfg["soc_tol"])
     if "credit_surplus" in cfg:
-        kw["credit_surplus"] = _bool(prefix + "credit_surplus", cfg["credit_surplus"])
+        kw["credit_surplus"] = as_bool(prefix + "credit_surplus", cfg["credit_surplus"])
     if "prune" in cfg:
-        kw["prune"] = _bool(prefix + "prune", cfg["prune"])
+        kw["prune"] = as_bool(prefix + "prune", cfg["prune"])
     return DPConfig(**kw)
 
 
-def _run(fn, argv: list[str], command: str) -> int:
+def run_command(fn, argv: list[str], command: str) -> int:  # noqa: ANN001 - fn(argv) -> exit code
+    """``fn(argv)``, with a ValueError printed as ``phev-marl <command>: error: ...`` and exit code 2."""
     try:
         return fn(argv)
     except ValueError as exc:
@@ -93,57 +62,26 @@ def _run(fn, argv: list[str], command: str) -> int:
         return 2
 
 
-def compare_main(argv: list[str]) -> int:
-    """``phev-marl compare``: write compare.csv, compare.md and plots (see the module docstring)."""
-    return _run(_compare, argv, "compare")
-
-
-def _compare(argv: list[str]) -> int:
-    from phev_marl.control.compare import compare
-
-    cfg = parse_overrides(argv)
-    _check_keys(cfg, COMPARE_KEYS, "compare")
-    methods = _list(cfg.get("methods", "rule,ecms,aecms,dp,single,joint,multi"))
-    cycles = _list(cfg.get("cycles", "learning,udds,wltc"))
-    socs = [_float("initial_socs", x) for x in _list(cfg.get("initial_socs", "0.25,0.28,0.30"))]
-    runs = cfg.get("runs", {})
-    if not isinstance(runs, dict):
-        raise ValueError("runs must be given per method: runs.multi_agent=DIR runs.single_agent=DIR runs.joint=DIR.")
-    dp_cfg = cfg.get("dp", {})
-    if not isinstance(dp_cfg, dict):
-        raise ValueError("dp must be given per field: dp.soc_step=1e-4 dp.n_u1=21 dp.n_u2=21.")
-    _check_keys(dp_cfg, DP_KEYS - {"cycle", "initial_soc", "out", "convergence"}, "compare (dp.)")
-    out = cfg.get("out", "compare_out")
-    rows = compare(methods, cycles, socs, out, runs=runs, dp_config=_dp_config(dp_cfg, "dp."),
-                   plots=_bool("plots", cfg.get("plots", "true")), verbose=_bool("verbose", cfg.get("verbose", "true")))
-    print((Path(out) / "compare.md").read_text())
-    print(f"wrote {len(rows)} rows to {Path(out) / 'compare.csv'}")
-    return 0
-
-
 def dp_main(argv: list[str]) -> int:
     """``phev-marl dp``: print the DP optimum and save its trajectory (npz + csv + json) to ``out``."""
-    return _run(_dp, argv, "dp")
+    return run_command(_dp, argv, "dp")
 
 
 def _dp(argv: list[str]) -> int:
-    from phev_marl.control.compare import resolve_cycle
-    from phev_marl.control.dp import convergence_check, solve_dp
-
     cfg = parse_overrides(argv)
-    _check_keys(cfg, DP_KEYS, "dp")
+    check_keys(cfg, DP_KEYS, "dp")
     if "cycle" not in cfg or "initial_soc" not in cfg:
         raise ValueError("phev-marl dp needs cycle=NAME and initial_soc=VALUE (e.g. cycle=wltc initial_soc=0.28).")
-    cyc = resolve_cycle(cfg["cycle"])
-    soc0 = _float("initial_soc", cfg["initial_soc"])
-    dp_cfg = _dp_config(cfg)
+    cyc = _cycles.load(cfg["cycle"])
+    soc0 = as_float("initial_soc", cfg["initial_soc"])
+    dp_cfg = dp_config_from_args(cfg)
+    convergence = as_bool("convergence", cfg.get("convergence", "false"))
+    out = make_out_dir(cfg.get("out", f"dp_{cfg['cycle']}_{soc0:g}"))
     res = solve_dp(cyc, soc0, dp_cfg)
     info = res.describe()
-    if _bool("convergence", cfg.get("convergence", "false")):
+    if convergence:
         conv = convergence_check(cyc, soc0, dp_cfg)
         info.update({k: conv[k] for k in ("change_grid_pct", "change_actions_pct", "converged", "threshold_pct")})
-    out = Path(cfg.get("out", f"dp_{cfg['cycle']}_{soc0:g}"))
-    out.mkdir(parents=True, exist_ok=True)
     tr = res.result.trace
     fields = {"time_s": res.result.time_s, "u_mg1": res.u_mg1, "u_mg2": res.u_mg2, "soc_start": tr["soc_start"],
               "soc": tr["soc"], "fuel_rate_g_per_s": tr["fuel_rate_g_per_s"], "mode": tr["mode"],

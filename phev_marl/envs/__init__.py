@@ -4,7 +4,8 @@
 * :class:`~phev_marl.envs.gym_envs.MultiModePHEVSingleEnv` (``phev_marl/MultiModePHEV-Single-v0``) and
   :class:`~phev_marl.envs.gym_envs.MultiModePHEVJointEnv` (``phev_marl/MultiModePHEV-Joint-v0``).
 
-The env card is docs/env.md. This layer imports numpy, gymnasium and pettingzoo, never torch.
+Importing this package registers the Gymnasium ids (:mod:`phev_marl.envs.registration`). The env card
+is docs/env.md. This layer imports numpy, gymnasium and pettingzoo, never torch.
 
 Example:
     >>> from phev_marl.envs import multimode_phev_v0
@@ -19,12 +20,15 @@ from phev_marl.envs.core import INFO_KEYS, BatchedCore, vehicle_seeds
 from phev_marl.envs.gym_envs import MultiModePHEVJointEnv, MultiModePHEVSingleEnv
 from phev_marl.envs.multimode_phev import MultiModePHEVEnv
 from phev_marl.envs.observation import OBSERVATION_FEATURES, ObservationLayout
+from phev_marl.envs.registration import GYM_IDS, register_envs
 
 __all__ = [
-    "INFO_KEYS", "OBSERVATION_FEATURES", "BatchedCore", "MultiModePHEVEnv", "MultiModePHEVJointEnv",
+    "GYM_IDS", "INFO_KEYS", "OBSERVATION_FEATURES", "BatchedCore", "MultiModePHEVEnv", "MultiModePHEVJointEnv",
     "MultiModePHEVSingleEnv", "ObservationLayout", "make_torchrl_env", "multimode_phev_v0", "rewards",
-    "vehicle_seeds",
+    "register_envs", "vehicle_seeds",
 ]
+
+register_envs()
 
 
 def make_torchrl_env(system: str = "multi", num_envs: int = 1, **env_kwargs: Any) -> Any:

@@ -105,7 +105,7 @@ class MultiModePHEVSingleEnv(_GymBase):
     Example:
         >>> import gymnasium as gym
         >>> import numpy as np
-        >>> import phev_marl  # registers the ids
+        >>> import phev_marl.envs  # registers the ids
         >>> env = gym.make("phev_marl/MultiModePHEV-Single-v0", cycle="udds")
         >>> obs, info = env.reset(seed=0)
         >>> obs, reward, terminated, truncated, info = env.step(np.array([0.2], np.float32))
@@ -148,7 +148,7 @@ class MultiModePHEVJointEnv(_GymBase):
     Example:
         >>> import gymnasium as gym
         >>> import numpy as np
-        >>> import phev_marl  # registers the ids
+        >>> import phev_marl.envs  # registers the ids
         >>> env = gym.make("phev_marl/MultiModePHEV-Joint-v0", cycle="udds")
         >>> obs, info = env.reset(seed=0)
         >>> obs, reward, terminated, truncated, info = env.step(np.array([0.0, 1.0], np.float32))
@@ -277,7 +277,7 @@ class MultiModePHEVJointVectorEnv(_VectorBase):
     Example:
         >>> import gymnasium as gym
         >>> import numpy as np
-        >>> import phev_marl  # registers the ids
+        >>> import phev_marl.envs  # registers the ids
         >>> envs = gym.make_vec("phev_marl/MultiModePHEV-Joint-v0", num_envs=3, vectorization_mode="vector_entry_point",
         ...                     cycle="udds")
         >>> obs, info = envs.reset(seed=0)

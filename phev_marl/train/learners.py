@@ -296,8 +296,6 @@ def build_env(cfg: Any, seed: int, vehicle: Any = None) -> tuple[EnvBase, Learne
         agents = tuple(base.group_map[GROUP])
     elif system in GYM_IDS:
         import gymnasium
-
-        import phev_marl  # noqa: F401  (registers the Gymnasium ids)
         from torchrl.envs import GymWrapper
 
         base = GymWrapper(gymnasium.make(GYM_IDS[system], **kwargs))

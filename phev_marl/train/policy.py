@@ -23,6 +23,7 @@ import torch
 from phev_marl.envs.core import sim_commands
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.sim.simulate import ControllerInput
+from phev_marl.train.rundir import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_FILE, check_run_dir
 
 __all__ = ["PolicyController", "SUMMARY_KEYS", "checkpoint_path", "evaluate_run", "load_controller", "summary_of"]
 
@@ -32,8 +33,6 @@ SUMMARY_KEYS: tuple[str, ...] = ("fuel_l_per_100km", "fuel_corrected_l_per_100km
 reward and info see), the fuel with the engine starts' fuel (``fuel_total_*``, what ``compare`` ranks
 on; docs/metrics.md), both also SoC-corrected, starts per km and the SoC."""
 
-CHECKPOINT_DIR = "checkpoints"
-CHECKPOINT_NAME = "last.pt"
 
 
 def _single_env_mg2_command() -> float:
@@ -160,17 +159,11 @@ def checkpoint_path(run_dir: str | Path) -> Path:
 def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     from omegaconf import OmegaConf
 
-    path = Path(run_dir)
-    ckpt = checkpoint_path(path)
-    if not path.is_dir():
-        raise ValueError(f"run dir {str(path)!r} does not exist; pass the folder of a `phev-marl train` run.")
-    if not ckpt.is_file():
-        raise ValueError(f"run dir {str(path)!r} has no checkpoint ({CHECKPOINT_DIR}/{CHECKPOINT_NAME}); "
-                         "train it first (phev-marl train hydra.run.dir=...) or pick a finished run.")
-    cfg_file = path / "config.yaml"
-    if not cfg_file.is_file():
-        raise ValueError(f"run dir {str(path)!r} has no config.yaml; it was not written by `phev-marl train`.")
-    cfg = OmegaConf.load(cfg_file)
+    # The files are checked by the one run-dir check; whether the run finished is the caller's question
+    # (evaluate and compare ask it up front, see phev_marl.train.rundir.check_run_dir).
+    info = check_run_dir(run_dir, allow_unfinished=True)
+    ckpt = info.checkpoint
+    cfg = OmegaConf.load(info.path / CONFIG_FILE)
     state = torch.load(ckpt, map_location="cpu", weights_only=False)
     return cfg, state
 

@@ -47,8 +47,17 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from phev_marl import cycles as _cycles
+from phev_marl._io import atomic_write_bytes as _atomic_write
+from phev_marl.control import RuleBasedController, dp_fuel_to_end_soc, solve_dp
 from phev_marl.sim import simulate
+from phev_marl.sim.core import Simulator
+from phev_marl.sim.metrics import fuel_l_per_100km, gap_to_optimum_pct, soc_error_pct
+from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import TrainConfig, flatten, to_container
+from phev_marl.train.convergence import convergence_episode as _convergence_episode
+from phev_marl.train.learners import build_learner
+from phev_marl.train.rundir import CONFIG_FILE, METRICS_FILE
 from phev_marl.train.logging import RunLogger, eval_figure, summary_table
 from phev_marl.train.policy import CHECKPOINT_DIR, checkpoint_path, controller_from_learner, summary_of
 
@@ -56,8 +65,6 @@ __all__ = ["EpisodeRecord", "TrainResult", "Trainer", "TrainerError", "convergen
 
 SOC_ERROR_LIMIT_PCT = 5.0
 """The charge-sustaining threshold of the paper (and of most test regulations), %."""
-METRICS_FILE = "metrics.json"
-CONFIG_FILE = "config.yaml"
 REPLAY_NAME = "replay.pt"
 SELECTION_RULE = (
     "the kept policy is the best-validated one: validated before training and every trainer.eval_every "
@@ -69,7 +76,7 @@ CONVERGENCE_CRITERION = (
     "first episode e such that the moving average (window trainer.convergence_window, ending at each "
     "episode) of the total episode reward stays, from e to the last episode, within "
     "trainer.convergence_band * |final moving average| of the final moving average; null if it stayed "
-    "there for fewer than window episodes (not converged); phev_marl.analysis.convergence"
+    "there for fewer than window episodes (not converged); phev_marl.train.convergence"
 )
 
 
@@ -131,14 +138,10 @@ class TrainResult:
                 f"(best on the validation cases, not on these test cycles)\n" + summary_table(rows))
 
     def baseline_table(self) -> str:
-        """The learned system beside the rule-based and DP baselines (``phev_marl.control``), if present."""
+        """The learned system beside the rule-based and DP baselines (``phev_marl.control``)."""
         label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
         rows: dict[str, dict[str, dict[str, float]]] = {}
-        try:
-            baselines, gaps = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name, self.eval, label)
-        except (ImportError, AttributeError) as exc:
-            return f"(baselines are not available: {exc}; showing the learned results only)\n" + summary_table(
-                {label: self.eval})
+        baselines, gaps = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name, self.eval, label)
         rows.update(baselines)
         rows[label] = self.eval
         text = ("Same-SoC gap to DP (raw fuel with starts against the DP optimum from the same initial SoC to the "
@@ -157,35 +160,27 @@ def _baselines(cycles: list[str], soc0: float, vehicle_name: str, learned: dict[
                label: str) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
     """Rule-based and DP on the test cycles, and the same-SoC gap to DP of rule-based and the learned
     policy (per cycle, %)."""
-    import phev_marl.control as control  # lazy: another layer, maybe not installed
-
-    from phev_marl.sim.core import Simulator
-    from phev_marl.sim.metrics import gap_to_optimum_pct
-    from phev_marl.sim.vehicle import load_vehicle
-
     sim = Simulator(load_vehicle(vehicle_name))
     out: dict[str, dict[str, dict[str, float]]] = {"rule-based": {}, "DP optimum": {}}
     for c in cycles:
-        out["rule-based"][c] = summary_of(simulate(control.RuleBasedController(), c, soc0, simulator=sim).summary)
-        out["DP optimum"][c] = summary_of(control.solve_dp(c, soc0, simulator=sim).result.summary)
+        out["rule-based"][c] = summary_of(simulate(RuleBasedController(), c, soc0, simulator=sim).summary)
+        out["DP optimum"][c] = summary_of(solve_dp(c, soc0, simulator=sim).result.summary)
     gaps: dict[str, dict[str, float]] = {}
     for method, per_cycle in (("rule-based", out["rule-based"]), (label, learned)):
-        gaps[method] = {c: gap_to_optimum_pct(m["fuel_total_l_per_100km"], control.dp_fuel_to_end_soc(
+        gaps[method] = {c: gap_to_optimum_pct(m["fuel_total_l_per_100km"], dp_fuel_to_end_soc(
             c, soc0, m["soc_end"], simulator=sim)) for c, m in per_cycle.items()}
     return out, gaps
 
 
 def convergence_episode(rewards: list[float], window: int, band: float) -> int | None:
     """The convergence episode of a learning curve, or None (one definition for the project:
-    :func:`phev_marl.analysis.convergence.convergence_episode`, see :data:`CONVERGENCE_CRITERION`).
+    :func:`phev_marl.train.convergence.convergence_episode`, see :data:`CONVERGENCE_CRITERION`).
 
     Example:
         >>> convergence_episode([-10, -8, -5, -4, -4, -4, -4], window=2, band=0.05)
         5
     """
-    from phev_marl.analysis.convergence import convergence_episode as _ce
-
-    return _ce(rewards, window=window, band=band).episode
+    return _convergence_episode(rewards, window=window, band=band).episode
 
 
 def selection_key(cases: dict[str, dict[str, float]]) -> tuple[int, float, float]:
@@ -249,15 +244,6 @@ def _mean_record(records: list[EpisodeRecord]) -> EpisodeRecord:
         wall_time_s=last.wall_time_s)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def _atomic_torch_save(obj: Any, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
@@ -310,10 +296,6 @@ class Trainer:
         np.random.seed(seed)
         torch.manual_seed(seed)
 
-        from phev_marl.sim.core import Simulator
-        from phev_marl.sim.vehicle import load_vehicle
-        from phev_marl.train.learners import build_learner
-
         self.vehicle = load_vehicle(str(cfg.vehicle.name))
         self.simulator = Simulator(self.vehicle)
         self.learner = build_learner(cfg, seed=seed, vehicle=self.vehicle)
@@ -322,8 +304,6 @@ class Trainer:
         self.eval_soc = float(t.eval_initial_soc if t.eval_initial_soc is not None else cfg.env.initial_soc)
         # Distance of one training episode, for L/100 km (the learning cycle's phases always add up
         # to the same distance; truncated episodes use the mean distance per step of the cycle).
-        from phev_marl import cycles as _cycles
-
         spec = str(cfg.env.cycle)
         self._train_cycle = _cycles.load(spec)
 
@@ -510,8 +490,6 @@ class Trainer:
 
     def _episode_record(self, nxt: Any, frames_in_episode: int, losses: list[tuple[float, float]],
                         n_updates: int, wall_s: float, frames_total: int) -> EpisodeRecord:
-        from phev_marl.sim.metrics import fuel_l_per_100km
-
         keys = self.learner.keys
         er = nxt.get(keys.episode_reward).reshape(-1).tolist()  # one value per agent
         reward = {agent: float(er[i]) for i, agent in enumerate(self.learner.agents)}
@@ -533,7 +511,7 @@ class Trainer:
             fuel_l_per_100km=fuel_l_per_100km(info("fuel_g"), distance, self.vehicle),
             fuel_corrected_l_per_100km=fuel_l_per_100km(info("fuel_corrected_g"), distance, self.vehicle),
             soc_end=soc_end,
-            soc_error_pct=abs(soc_end - soc0) / soc0 * 100.0,
+            soc_error_pct=soc_error_pct(soc0, soc_end),
             loss_actor=float(np.mean([x[0] for x in losses])) if losses else None,
             loss_critic=float(np.mean([x[1] for x in losses])) if losses else None,
             updates=n_updates,

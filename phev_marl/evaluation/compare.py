@@ -2,12 +2,17 @@
 
 Every method runs through :func:`phev_marl.sim.simulate` on the same simulator; rows are ranked on
 SoC-corrected fuel (docs/metrics.md). Learned methods come from run directories of the trainer
-(``phev_marl.train.policy.load_controller``, imported only when a learned method is asked for, so this
-module needs no torch otherwise).
+(:func:`phev_marl.train.policy.load_controller`). This module is the evaluation layer: it stands on both
+:mod:`phev_marl.control` and :mod:`phev_marl.train` (docs/architecture.md). torch is imported only when a
+learned method is asked for, so the baselines compare without the ``train`` extra.
+
+Every input is checked before any work starts: the methods, the SoCs, the cycles, each run directory
+(it exists, holds a checkpoint, was trained as the system of its method, and finished unless
+``allow_unfinished``) and the output folder (created, or rejected when it cannot be).
 
 Example:
     >>> import tempfile
-    >>> from phev_marl.control.compare import compare
+    >>> from phev_marl.evaluation.compare import compare
     >>> from phev_marl.cycles import load
     >>> rows = compare(["rule", "aecms"], [load("udds").segment(0, 100)], [0.3], tempfile.mkdtemp(), plots=False)
     >>> [r["method"] for r in rows]
@@ -17,6 +22,7 @@ Example:
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import time
@@ -25,6 +31,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from phev_marl import cycles as _cycles
+from phev_marl._io import make_out_dir, write_text_if_changed
 from phev_marl.control.dp import DPConfig, dp_fuel_to_end_soc, solve_dp
 from phev_marl.control.ecms import AdaptiveECMSController, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController
@@ -32,13 +40,17 @@ from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import gap_to_optimum_pct, saving_pct
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import SimResult, simulate
+from phev_marl.sim.vehicle import load_vehicle
+from phev_marl.train.rundir import RunInfo, check_run_dir
 
-__all__ = ["BASELINE_METHODS", "COLUMNS", "LEARNED_METHODS", "METHODS", "check_run_dir", "compare",
-           "resolve_cycle", "validate_methods"]
+__all__ = ["BASELINE_METHODS", "COLUMNS", "LEARNED_METHODS", "METHODS", "SYSTEMS", "compare",
+           "validate_methods"]
 
 BASELINE_METHODS = ("rule", "ecms", "aecms", "dp")
 # method name -> key under ``runs`` (``runs.multi_agent=RUN_DIR``)
 LEARNED_METHODS = {"single": "single_agent", "joint": "joint", "multi": "multi_agent"}
+# method name -> the ``agent.system`` its run must have been trained with
+SYSTEMS = {"single": "single", "joint": "joint", "multi": "multi"}
 METHODS = BASELINE_METHODS + tuple(LEARNED_METHODS)
 LABELS = {"rule": "Rule-based", "ecms": "ECMS", "aecms": "Adaptive ECMS", "dp": "DP optimum",
           "single": "Single-agent", "joint": "Joint-action", "multi": "Multi-agent"}
@@ -63,13 +75,6 @@ _FUEL_KEYS = {"fuel_l_per_100km": "fuel_total_l_per_100km", "fuel_corrected_l_pe
               "fuel_g": "fuel_total_g", "fuel_corrected_g": "fuel_total_corrected_g", "fuel_map_g": "fuel_g"}
 
 
-def resolve_cycle(name: Any):
-    """A cycle by name (``"learning"`` is the learning cycle in its fixed order), path or object."""
-    from phev_marl import cycles as _cycles
-
-    return _cycles.load(name)
-
-
 def validate_methods(methods: Iterable[str]) -> list[str]:
     """Lower-cased, de-duplicated method names; ValueError naming the unknown ones."""
     out: list[str] = []
@@ -85,20 +90,8 @@ def validate_methods(methods: Iterable[str]) -> list[str]:
     return out
 
 
-def check_run_dir(run_dir: str | Path) -> Path:
-    """A trainer run directory must hold ``checkpoints/*.pt``; ValueError naming the directory otherwise."""
-    path = Path(run_dir)
-    if not path.is_dir():
-        raise ValueError(f"run directory {str(path)!r} does not exist; pass runs.<name>=DIR of a finished "
-                         "`phev-marl train` run.")
-    ckpt = path / "checkpoints"
-    if not ckpt.is_dir() or not any(ckpt.glob("*.pt")):
-        raise ValueError(f"run directory {str(path)!r} has no checkpoint (expected {ckpt}/*.pt); train it first "
-                         "or point runs.<name> at a finished run.")
-    return path
-
-
 def _learned_controller(run_dir: Path):
+    # Imported here on purpose: it brings torch (the ``train`` extra), which the baselines do not need.
     try:
         from phev_marl.train.policy import load_controller
     except ImportError as exc:
@@ -130,27 +123,30 @@ def _run_method(method: str, cycle, soc0: float, sim: Simulator, runs: dict[str,
 
 def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequence[float], out_dir: str | Path,
             runs: dict[str, str | Path] | None = None, dp_config: DPConfig | None = None,
-            vehicle: Vehicle | None = None, plots: bool = True, verbose: bool = False) -> list[dict[str, Any]]:
+            vehicle: Vehicle | None = None, plots: bool = True, verbose: bool = False,
+            allow_unfinished: bool = False) -> list[dict[str, Any]]:
     """Run ``methods`` x ``cycles`` x ``initial_socs``; write compare.csv, compare.md and plots to ``out_dir``.
 
     Args:
         methods: names from :data:`METHODS`.
         cycles: cycle names (``"learning"`` = the learning cycle in its fixed order) or DriveCycles.
         initial_socs: initial SoCs, each strictly inside the battery window.
-        out_dir: output directory (created).
+        out_dir: output directory (created before any work).
         runs: trainer run directories by key ``single_agent``, ``joint``, ``multi_agent`` (or the method
-            names ``single``, ``joint``, ``multi``). A learned method without one is skipped with a note.
+            names ``single``, ``joint``, ``multi``). Each must have been trained as its method's system.
+            A learned method without one is skipped with a note, unless nothing else is left to compare.
         dp_config: the DP's grid and action set (default :class:`DPConfig`).
         plots: write the PNG plots (needs matplotlib).
+        allow_unfinished: accept runs that did not finish (``metrics.json`` fewer episodes than
+            ``trainer.episodes``, or status failed); their last checkpoint is used.
 
     Returns:
         One row (dict with :data:`COLUMNS`) per run, in (cycle, initial SoC, method) order.
 
     Raises:
-        ValueError: unknown method, initial SoC outside the window, a run directory without a checkpoint.
+        ValueError: unknown method, initial SoC outside the window, a run directory without a checkpoint,
+            of another system or unfinished, no method left to run, an output folder that cannot be made.
     """
-    from phev_marl.sim.vehicle import load_vehicle
-
     veh = vehicle if vehicle is not None else load_vehicle()
     sim = Simulator(veh)
     methods = validate_methods(methods)
@@ -162,7 +158,7 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
         if not (math.isfinite(s) and bat.soc_min < s < bat.soc_max):
             raise ValueError(f"initial SoC {s} lies outside the SoC window ({bat.soc_min}, {bat.soc_max}); "
                              "pick initial_socs inside it.")
-    cycle_objs = [resolve_cycle(c) for c in cycles]
+    cycle_objs = [_cycles.load(c) for c in cycles]
     if not cycle_objs:
         raise ValueError("cycles is empty; give at least one, e.g. cycles=learning,udds,wltc.")
     run_dirs: dict[str, Path] = {}
@@ -174,19 +170,26 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
             run_dirs[k] = Path(value)
     notes: list[str] = []
     active = []
+    run_info: dict[str, RunInfo] = {}
     for m in methods:
         if m in LEARNED_METHODS:
             key = LEARNED_METHODS[m]
             if key not in run_dirs:
                 notes.append(f"skipped {m}: no run directory given (runs.{key}=RUN_DIR)")
                 continue
-            check_run_dir(run_dirs[key])
+            run_info[key] = check_run_dir(run_dirs[key], system=SYSTEMS[m], allow_unfinished=allow_unfinished,
+                                          key=f"runs.{key}")
+            if run_info[key].status != "ok":
+                notes.append(f"{m}: run {str(run_dirs[key])!r} is {run_info[key].status} ({run_info[key].reason}); "
+                             "used because allow_unfinished=true")
         active.append(m)
+    if not active:
+        raise ValueError("nothing to compare: " + "; ".join(notes) + ". Give the run directories "
+                         "(runs.multi_agent=DIR ...) or a baseline method (methods=rule,ecms,aecms,dp).")
+    dp_cfg = dp_config if dp_config is not None else DPConfig()
+    out = make_out_dir(out_dir)
     for n in notes:
         print(f"phev-marl compare: {n}")
-    dp_cfg = dp_config if dp_config is not None else DPConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
 
     rows: list[dict[str, Any]] = []
     traces: dict[tuple[str, str, float], dict[str, np.ndarray]] = {}
@@ -224,7 +227,7 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
             "dp_config": {k: getattr(dp_cfg, k) for k in dp_cfg.__dataclass_fields__},
             "run_dirs": {k: str(v) for k, v in run_dirs.items()},
             "charge_equivalent_efficiency": veh.charge_equivalent_efficiency}
-    (out / "compare.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    write_text_if_changed(out / "compare.json", json.dumps(meta, indent=2, default=str) + "\n")
     if plots:
         _plots(out, rows, traces, veh, [c.name for c in cycle_objs], socs, active)
     return rows
@@ -264,11 +267,12 @@ def _relative_metrics(group: list[dict[str, Any]]) -> None:
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(COLUMNS))
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k, "") for k in COLUMNS})
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS))
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in COLUMNS})
+    write_text_if_changed(path, buf.getvalue())
 
 
 def _fmt(x: Any, digits: int = 3) -> str:
@@ -309,7 +313,7 @@ def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) ->
                          f"{r['engine_starts']} | {r['intervention_steps']} | {r['over_speed_steps']} | "
                          f"{r['shortfall_steps']} / {r['shortfall_energy_j'] / 3.6e6:.3f} |")
         lines.append("")
-    path.write_text("\n".join(lines))
+    write_text_if_changed(path, "\n".join(lines))
 
 
 def _plots(out: Path, rows, traces, veh: Vehicle, cycle_names: list[str], socs: list[float],

@@ -1,0 +1,162 @@
+"""Reading a ``phev-marl train`` run directory: one reader and one check for every consumer.
+
+``phev-marl evaluate``, ``phev-marl compare`` (:mod:`phev_marl.evaluation`) and ``phev-marl report``
+(:mod:`phev_marl.analysis.sweep`) read a run through :func:`read_run` and judge it by one rule,
+:func:`run_status`. Only the standard library and PyYAML are imported (no torch), so the report can
+read runs on a machine without the training extras.
+
+A run directory holds (:mod:`phev_marl.train.trainer`)::
+
+    config.yaml            the resolved config (``agent.system``, ``trainer.episodes`` ...)
+    .hydra/config.yaml     Hydra's copy (read when config.yaml is absent)
+    metrics.json           ``status`` (running | done | failed | interrupted), ``episodes``, ...
+    checkpoints/last.pt    the checkpoint
+
+Example:
+    >>> import tempfile
+    >>> check_run_dir(tempfile.mkdtemp() + "/nowhere")  # doctest: +IGNORE_EXCEPTION_DETAIL
+    Traceback (most recent call last):
+    ValueError: run directory '.../nowhere' does not exist; ...
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["CHECKPOINT_DIR", "CHECKPOINT_NAME", "CONFIG_FILE", "METRICS_FILE", "RunInfo", "check_run_dir",
+           "load_yaml", "read_run", "run_status"]
+
+CONFIG_FILE = "config.yaml"
+METRICS_FILE = "metrics.json"
+CHECKPOINT_DIR = "checkpoints"
+CHECKPOINT_NAME = "last.pt"
+
+
+@dataclass
+class RunInfo:
+    """What a run directory says about itself.
+
+    Attributes:
+        path: the run directory.
+        config: its resolved config, nested (``{}`` when neither config file exists).
+        metrics: ``metrics.json`` (``{}`` when absent or unreadable).
+        status: ``ok`` (all ``trainer.episodes`` trained), ``unfinished`` (fewer: killed, interrupted,
+            still running, or raised during training) or ``failed`` (the trainer reports a failure, or
+            there is no readable ``metrics.json``); see :func:`run_status`.
+        reason: why the status is not ``ok`` (empty when it is).
+        episodes: episodes trained (``metrics.json``), None without it.
+        episodes_target: ``trainer.episodes`` of the config, None without it.
+    """
+
+    path: Path
+    config: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    status: str = "failed"
+    reason: str = ""
+    episodes: int | None = None
+    episodes_target: int | None = None
+
+    @property
+    def system(self) -> str | None:
+        """``agent.system`` of the config (``multi``, ``single`` or ``joint``), None without it."""
+        system = (self.config.get("agent") or {}).get("system") if isinstance(self.config.get("agent"), dict) else None
+        return None if system is None else str(system)
+
+    @property
+    def checkpoint(self) -> Path:
+        """Where the run keeps its latest checkpoint: ``<run_dir>/checkpoints/last.pt``."""
+        return self.path / CHECKPOINT_DIR / CHECKPOINT_NAME
+
+
+def load_yaml(path: str | Path) -> Any:
+    """A YAML file of a run directory, parsed safely (no Python objects)."""
+    import yaml  # PyYAML, a dependency of Hydra and OmegaConf; imported only when a run is read
+
+    with open(path, encoding="utf-8") as fh:
+        return yaml.safe_load(fh)
+
+
+def run_status(metrics: dict[str, Any] | None, episodes_target: int | None) -> tuple[str, str]:
+    """The one rule for a run's state: ``(status, reason)`` with status ``ok``, ``unfinished`` or ``failed``.
+
+    * no ``metrics.json``: ``failed`` (the job raised before its first evaluation);
+    * ``metrics.json`` says ``"status": "failed"``: ``failed``;
+    * fewer episodes than ``trainer.episodes``: ``unfinished`` (killed, interrupted, still running, or
+      raised during training);
+    * otherwise ``ok``.
+    """
+    if not metrics:
+        return "failed", "no metrics.json: the job raised before its first evaluation"
+    if metrics.get("status") == "failed":
+        return "failed", f"the trainer reports a failure: {metrics.get('error', 'no message')}"
+    episodes = int(metrics.get("episodes") or 0)
+    if episodes_target is not None and episodes < episodes_target:
+        return "unfinished", (f"{episodes}/{episodes_target} episodes: killed, interrupted, still running, or "
+                              "raised during training")
+    return "ok", ""
+
+
+def read_run(run_dir: str | Path) -> RunInfo:
+    """Read a run directory's config and ``metrics.json`` and judge its state (:func:`run_status`).
+
+    Missing files are not errors here (a sweep lists failed jobs too); :func:`check_run_dir` is the
+    check for a run that is to be used.
+    """
+    path = Path(run_dir)
+    info = RunInfo(path=path)
+    cfg_file = path / CONFIG_FILE
+    if not cfg_file.is_file():
+        cfg_file = path / ".hydra" / "config.yaml"
+    if cfg_file.is_file():
+        cfg = load_yaml(cfg_file)
+        info.config = cfg if isinstance(cfg, dict) else {}
+    target = (info.config.get("trainer") or {}).get("episodes") if isinstance(info.config.get("trainer"), dict) else None
+    info.episodes_target = int(target) if isinstance(target, int) else None
+    mfile = path / METRICS_FILE
+    if mfile.is_file():
+        try:
+            info.metrics = json.loads(mfile.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            info.status, info.reason = "failed", f"metrics.json unreadable ({exc.__class__.__name__})"
+            return info
+        info.episodes = int(info.metrics.get("episodes") or 0)
+    info.status, info.reason = run_status(info.metrics, info.episodes_target)
+    return info
+
+
+def check_run_dir(run_dir: str | Path, *, system: str | None = None, allow_unfinished: bool = False,
+                  key: str = "run_dir") -> RunInfo:
+    """A run directory that is to be loaded: it exists, holds ``config.yaml`` and ``checkpoints/last.pt``,
+    was trained as ``system`` (if given), and finished (unless ``allow_unfinished``).
+
+    Args:
+        run_dir: the directory.
+        system: the system the caller needs (``multi``, ``single``, ``joint``), or None for any.
+        allow_unfinished: accept an ``unfinished`` or ``failed`` run (its last checkpoint is used).
+        key: the argument that named the directory, for the messages (``runs.multi_agent``).
+
+    Raises:
+        ValueError: naming the directory, what is wrong and how to fix it.
+    """
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise ValueError(f"{key}: run dir {str(path)!r} does not exist; pass the folder of a finished "
+                         "`phev-marl train` run.")
+    info = read_run(path)
+    if not info.checkpoint.is_file():
+        raise ValueError(f"{key}: run dir {str(path)!r} has no checkpoint (expected {info.checkpoint}); "
+                         "train it first (phev-marl train hydra.run.dir=...) or pick a finished run.")
+    if not (path / CONFIG_FILE).is_file():
+        raise ValueError(f"{key}: run dir {str(path)!r} has no {CONFIG_FILE}; it was not written by "
+                         "`phev-marl train`.")
+    if system is not None and info.system != system:
+        raise ValueError(f"{key}: run dir {str(path)!r} was trained with agent.system={info.system}, not "
+                         f"{system}; pass a run of agent.system={system} (or give this run under the key of "
+                         f"its own system).")
+    if info.status != "ok" and not allow_unfinished:
+        raise ValueError(f"{key}: run {str(path)!r} is {info.status} ({info.reason}); finish it "
+                         "(trainer.resume=true) or pass allow_unfinished=true to use its last checkpoint.")
+    return info
