@@ -36,6 +36,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from phev_marl._cli_args import as_float, parse_overrides
+from phev_marl._io import make_out_dir
+from phev_marl.analysis.figures import plot_agent_curves, plot_indicators, plot_rewards_by_setting
+from phev_marl.analysis.sensitivity import group_sensitivity, table6_markdown
 from phev_marl.analysis.stats import Verdict, format_ci, mean_ci, verdict_best
 from phev_marl.analysis.sweep import (
     DEFAULT_STD_FROM,
@@ -92,8 +96,6 @@ class Report:
 
 
 def _parse(argv: Sequence[str]) -> dict[str, str]:
-    from phev_marl._cli_args import parse_overrides
-
     args = parse_overrides(list(argv), REPORT_KEYS,
                            "sweep_dir=multirun/relevance_ratio/2026-12-13_17-00-00 out=report")
     if not args.get("sweep_dir"):
@@ -265,8 +267,6 @@ def _settings_md(sweep: Sweep, table: list[list[str]], verdicts: list[Verdict], 
 
 def _sweep_report(sweep: Sweep, out: Path, *, level: float, std_from: float, fe_cycle: str | None,
                   figures: bool) -> tuple[list[Path], list[Verdict], Any]:
-    from phev_marl.analysis.sensitivity import group_sensitivity, table6_markdown
-
     files = write_job_table(sweep, out, std_from)
     csv_cols, raw_rows, md_table = _settings_table(sweep, level, std_from)
     write_text(out / "settings.csv", _csv_text(csv_cols, raw_rows))
@@ -281,8 +281,6 @@ def _sweep_report(sweep: Sweep, out: Path, *, level: float, std_from: float, fe_
         write_text(out / "sensitivity.md", table6_markdown([sens], level))
         files.append(out / "sensitivity.md")
     if figures:
-        from phev_marl.analysis.figures import plot_agent_curves, plot_indicators, plot_rewards_by_setting
-
         for p in (plot_rewards_by_setting(sweep, out / "rewards_by_setting.png", level),
                   plot_indicators(sweep, out / "indicators.png", fe_cycle, level),
                   plot_agent_curves(sweep, out / "agent_curves.png", level=level)):
@@ -316,15 +314,23 @@ def build_report(sweep_dirs: Sequence[str | Path], out: str | Path | None = None
         A :class:`Report`.
 
     Raises:
-        ValueError: for a missing sweep directory or a bad option (the message says what to pass).
+        ValueError: for a missing sweep directory, a bad option, an ``fe_cycle`` that a sweep did not
+            evaluate, or an output folder that cannot be made; raised before anything is written.
     """
     if not sweep_dirs:
         raise ValueError("no sweep directory given; pass sweep_dir=multirun/<run_name>/<date>.")
     if not 0.0 <= std_from < 1.0:
         raise ValueError(f"std_from must be a fraction in [0, 1), got {std_from!r}; e.g. 0.2 skips the first 20 %.")
     sweeps = [read_sweep(d, ce_window=ce_window, ce_band=ce_band) for d in sweep_dirs]
+    if fe_cycle is not None:  # checked on every sweep before anything is written
+        for sweep in sweeps:
+            if fe_cycle not in sweep.eval_cycles:
+                have = ", ".join(sweep.eval_cycles) or "none (no job reached its first evaluation)"
+                raise ValueError(f"fe_cycle={fe_cycle!r} is not an evaluation cycle of sweep {str(sweep.sweep_dir)!r}; "
+                                 f"its evaluation cycles: {have}. Pick one of them or leave fe_cycle out.")
     single = len(sweeps) == 1
     out_dir = Path(out) if out is not None else (sweeps[0].sweep_dir / "report" if single else Path("report"))
+    make_out_dir(out_dir)
     report = Report(sweeps=sweeps, out=out_dir)
     used: dict[str, int] = {}
     groups = []
@@ -355,8 +361,6 @@ def build_report(sweep_dirs: Sequence[str | Path], out: str | Path | None = None
         index += [f"- verdict: {v.text}" for v in verdicts]
         index.append("")
     if groups:
-        from phev_marl.analysis.sensitivity import table6_markdown
-
         write_text(out_dir / "table6.md", table6_markdown(groups, level))
         report.files.append(out_dir / "table6.md")
         index += ["## Table 6", "", "`table6.md`", ""]
@@ -376,7 +380,7 @@ def report_main(argv: Sequence[str]) -> int:
     try:
         args = _parse(list(argv))
         level = _number(args, "level", float, 0.0, 1.0, 0.95)
-        std_from = float(args.get("std_from", DEFAULT_STD_FROM)) if "std_from" in args else DEFAULT_STD_FROM
+        std_from = as_float("std_from", args["std_from"]) if "std_from" in args else DEFAULT_STD_FROM
         ce_window = _number(args, "ce_window", int, 1, None, None)
         ce_band = _number(args, "ce_band", float, 0.0, None, None)
         figures_arg = args.get("figures", "true").lower()

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from phev_marl._io import write_bytes_if_changed
-from phev_marl.analysis.stats import t_quantile
+from phev_marl.analysis.stats import mean_ci, t_quantile
 from phev_marl.analysis.sweep import Sweep
 
 __all__ = ["plot_rewards_by_setting", "plot_indicators", "plot_agent_curves", "mean_band"]
@@ -122,8 +122,6 @@ def plot_indicators(sweep: Sweep, path: str | Path, fe_cycle: str | None = None,
         return None
     cycle = fe_cycle if fe_cycle is not None else (sweep.eval_cycles[0] if sweep.eval_cycles else None)
     plt = _plt()
-    from phev_marl.analysis.stats import mean_ci
-
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     names = {"ct": "computation time CT [s]", "ce": "convergence episode CE",
              "fe": f"corrected fuel FE on {cycle} [L/100 km]"}

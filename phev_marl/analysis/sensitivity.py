@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from phev_marl.analysis.stats import MeanCI, format_ci, mean_ci, welch_diff_ci
-from phev_marl.analysis.sweep import Sweep
+from phev_marl.analysis.sweep import Sweep, markdown_table
 
 __all__ = [
     "INDICATORS",
@@ -353,8 +353,6 @@ def table6_rows(groups: Sequence[GroupSensitivity]) -> tuple[list[str], list[lis
 
 def table6_markdown(groups: Sequence[GroupSensitivity], level: float = 0.95) -> str:
     """Table 6 (ours beside the paper's) with the projection of each group, as Markdown."""
-    from phev_marl.analysis.sweep import markdown_table
-
     cols, rows = table6_rows(groups)
     lines = ["# Table 6: sensitivity levels (eq. 27)", "",
              "Lower is better for every indicator. Ours: mean over seeds with its "

@@ -25,6 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from phev_marl import cycles as _cycles
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator, StepOutput
 from phev_marl.sim.simulate import INTERVENTION_TOL_W, ControllerInput
@@ -241,8 +242,6 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
         a limit would move it by more than the intervention tolerance, :func:`clamped_mask`),
         ``engine_on`` (bool: series or parallel mode, the engine runs).
     """
-    from phev_marl import cycles as _cycles
-
     cyc = _cycles.load(cycle)
     bat = simulator.vehicle.battery
     soc_eval = 0.5 * (bat.soc_min + bat.soc_max) if soc is None else float(soc)

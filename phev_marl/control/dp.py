@@ -42,6 +42,7 @@ from typing import Any, Literal
 import numpy as np
 from numba import njit, prange
 
+from phev_marl import cycles as _cycles
 from phev_marl.control.base import CLAMP_TIE_BREAK_G_PER_S, action_grid, candidate_tables, from_actions
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import battery_energy_change_j
@@ -338,8 +339,6 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
         ValueError: ``initial_soc`` outside the window or the grid bounds, bounds outside the battery
             window, or no action sequence meets the end-SoC constraint.
     """
-    from phev_marl import cycles as _cycles
-
     cfg = config if config is not None else DPConfig()
     t_start = time.perf_counter()
     sim = simulator if simulator is not None else Simulator(vehicle)

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from phev_marl import cycles as _cycles
 from phev_marl.control.base import (
     CLAMP_TIE_BREAK_G_PER_S,
     BaseController,
@@ -47,6 +48,7 @@ from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import ControllerInput, SimResult, simulate
+from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["AdaptiveECMSController", "ECMSController", "ECMSTuning", "tune_equivalence_factor"]
 
@@ -266,9 +268,6 @@ def tune_equivalence_factor(cycle: Any, initial_soc: float, vehicle: Vehicle | N
     Raises:
         ValueError: ``initial_soc`` outside the battery window, ``tol`` <= 0, or a bad bracket.
     """
-    from phev_marl import cycles as _cycles
-    from phev_marl.sim.vehicle import load_vehicle
-
     veh = vehicle if vehicle is not None else load_vehicle()
     bat = veh.battery
     if not bat.soc_min < initial_soc < bat.soc_max:

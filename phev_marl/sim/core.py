@@ -6,6 +6,7 @@ import numpy as np
 
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.params import Vehicle
+from phev_marl.sim.vehicle import load_vehicle
 
 
 class StepOutput:
@@ -89,8 +90,6 @@ class Simulator:
 
     def __init__(self, vehicle: Vehicle | None = None) -> None:
         if vehicle is None:
-            from phev_marl.sim.vehicle import load_vehicle
-
             vehicle = load_vehicle()
         if not isinstance(vehicle, Vehicle):
             raise ValueError(f"vehicle must be a phev_marl.sim.Vehicle, got {type(vehicle).__name__}.")

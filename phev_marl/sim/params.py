@@ -18,6 +18,8 @@ from typing import Literal
 
 import numpy as np
 
+from phev_marl.sim.kernel import best_charge_efficiency
+
 GRAVITY_MPS2 = 9.80665
 RPM_PER_RAD_PER_S = 60.0 / (2.0 * math.pi)
 
@@ -367,8 +369,6 @@ class Vehicle:
         """
         cached = self.__dict__.get("_charge_equivalent_efficiency")
         if cached is None:
-            from phev_marl.sim.kernel import best_charge_efficiency  # local: avoid a cycle at import
-
             cached = best_charge_efficiency(self)
             object.__setattr__(self, "_charge_equivalent_efficiency", cached)  # derived once per vehicle
         return cached

@@ -25,6 +25,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from numba import njit, vectorize
 
+from phev_marl import cycles as _cycles
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator, StepOutput
 from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km
@@ -379,8 +380,6 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
             (several times faster: docs/model.md, "Performance"). A sequence of those names: only
             those. The summaries are the same floats, bit for bit, whatever is recorded.
     """
-    from phev_marl import cycles as _cycles
-
     names = _recorded_names(record)
     cyc = _cycles.load(cycle)
     sim = simulator if simulator is not None else Simulator(vehicle)

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from phev_marl._data import data_root
+from phev_marl.sim.kernel import interp2_many
 from phev_marl.sim.params import (
     RPM_PER_RAD_PER_S,
     BatteryParams,
@@ -119,8 +120,6 @@ def _mask_above_full_load(rpm: np.ndarray, torque: np.ndarray, fuel: np.ndarray,
 
 def _optimal_line(fuel_map: Map2D, tmax: Curve1D, mg1: MachineParams, mg1_ratio: float) -> Curve1D:
     """Least-fuel engine speed for each mechanical power, inside the engine and MG1 torque limits."""
-    from phev_marl.sim.kernel import interp2_many
-
     speeds = np.linspace(tmax.x[0], tmax.x[-1], 800)
     t_cap = np.minimum(np.interp(speeds, tmax.x, tmax.y),
                        mg1_ratio * np.interp(mg1_ratio * speeds, mg1.max_torque.x, mg1.max_torque.y))

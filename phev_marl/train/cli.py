@@ -17,6 +17,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from phev_marl._cli_args import as_bool, parse_overrides
+from phev_marl._io import atomic_write_bytes, make_out_dir
+from phev_marl.train.rundir import check_run_dir
+
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]
 
 EXIT_BAD_CONFIG = 2
@@ -117,18 +121,19 @@ def train_main(argv: list[str]) -> int:
 
 # -- evaluate ------------------------------------------------------------------------------------
 
-_EVAL_KEYS = ("run_dir", "cycle", "initial_soc", "agent", "policy", "out")
+_EVAL_KEYS = ("run_dir", "cycle", "initial_soc", "agent", "policy", "out", "allow_unfinished")
 
 
 def _parse_kv(argv: list[str]) -> dict[str, str]:
-    from phev_marl._cli_args import parse_overrides
-
     return parse_overrides(argv, _EVAL_KEYS, "run_dir=outputs/... cycle=wltc initial_soc=0.28")
 
 
 def evaluate_main(argv: list[str]) -> int:
     """Run ``phev-marl evaluate run_dir=DIR [cycle=wltc[,udds]] [initial_soc=0.28] [agent=mg1] [policy=best|last]
-    [out=FILE]``.
+    [out=FILE] [allow_unfinished=false]``.
+
+    The run directory (finished, unless ``allow_unfinished=true``) and the folder of ``out`` (created) are
+    checked before the evaluation runs.
 
     Loads the run's deterministic policy (the best-validated one unless ``policy=last``), drives each cycle through ``phev_marl.sim.simulate`` and
     prints the summary table (``out=`` also writes it as JSON).
@@ -150,6 +155,9 @@ def evaluate_main(argv: list[str]) -> int:
         from phev_marl.train.config import ConfigError, _known_cycle
         from phev_marl.train.policy import evaluate_run
 
+        check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", args.get("allow_unfinished", "false")))
+        if "out" in args:
+            make_out_dir(Path(args["out"]).parent, "out (its folder)")
         for c in cycles:
             try:
                 _known_cycle("cycle", c)
@@ -164,7 +172,7 @@ def evaluate_main(argv: list[str]) -> int:
 
     print(summary_table({"learned": results}))
     if "out" in args:
-        Path(args["out"]).write_text(json.dumps(results, indent=2))
+        atomic_write_bytes(args["out"], json.dumps(results, indent=2).encode())
     return 0
 
 

@@ -42,6 +42,7 @@ from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, 
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
 
 from phev_marl.envs import make_torchrl_env, multimode_phev_v0
+from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.nets import ForeachSoftUpdate, GroupedMLP
 
 __all__ = ["Learner", "LearnerKeys", "build_env", "build_learner", "env_kwargs"]
@@ -255,8 +256,6 @@ def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
 
 
 def _vehicle(cfg: Any) -> Any:
-    from phev_marl.sim.vehicle import load_vehicle
-
     return load_vehicle(str(cfg.vehicle.name))
 
 

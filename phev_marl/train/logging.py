@@ -19,6 +19,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from phev_marl.sim.params import RPM_PER_RAD_PER_S
+
 __all__ = ["RunLogger", "eval_figure", "summary_table"]
 
 
@@ -107,8 +109,6 @@ def eval_figure(trace: Mapping[str, np.ndarray], vehicle: Any, title: str) -> An
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
-
-    from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
     fig, (ax_soc, ax_map) = plt.subplots(1, 2, figsize=(11, 4))
     soc = np.asarray(trace["soc"])

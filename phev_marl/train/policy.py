@@ -20,9 +20,16 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
+
 from phev_marl.envs.core import sim_commands
+from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
 from phev_marl.envs.observation import ObservationLayout
-from phev_marl.sim.simulate import ControllerInput
+from phev_marl.sim.core import Simulator
+from phev_marl.sim.simulate import ControllerInput, simulate
+from phev_marl.sim.vehicle import load_vehicle
+from phev_marl.train.config import TrainConfig
+from phev_marl.train.learners import build_learner
 from phev_marl.train.rundir import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_FILE, check_run_dir
 
 __all__ = ["PolicyController", "SUMMARY_KEYS", "checkpoint_path", "evaluate_run", "load_controller", "summary_of"]
@@ -37,8 +44,6 @@ on; docs/metrics.md), both also SoC-corrected, starts per km and the SoC."""
 
 def _single_env_mg2_command() -> float:
     """MG2's fixed command in ``MultiModePHEV-Single-v0`` (read from the env, not restated here)."""
-    from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
-
     return float(inspect.signature(MultiModePHEVSingleEnv).parameters["u_mg2_constant"].default)
 
 
@@ -157,8 +162,6 @@ def checkpoint_path(run_dir: str | Path) -> Path:
 
 
 def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
-    from omegaconf import OmegaConf
-
     # The files are checked by the one run-dir check; whether the run finished is the caller's question
     # (evaluate and compare ask it up front, see phev_marl.train.rundir.check_run_dir).
     info = check_run_dir(run_dir, allow_unfinished=True)
@@ -191,10 +194,6 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
         >>> simulate(ctrl, "udds", 0.28).summary["soc_error_pct"] < 5  # doctest: +SKIP
         True
     """
-    from phev_marl.train.config import TrainConfig
-    from phev_marl.train.learners import build_learner
-    from omegaconf import OmegaConf
-
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
     cfg, state = _load_run(run_dir)
@@ -235,10 +234,6 @@ def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float 
         initial_soc: the initial SoC; the run's ``trainer.eval_initial_soc`` / ``env.initial_soc`` if None.
         agent, policy: as :func:`load_controller`.
     """
-    from phev_marl.sim import simulate
-    from phev_marl.sim.core import Simulator
-    from phev_marl.sim.vehicle import load_vehicle
-
     cfg, _ = _load_run(run_dir)
     ctrl = load_controller(run_dir, agent=agent, policy=policy)
     soc0 = initial_soc
