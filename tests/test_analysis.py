@@ -194,7 +194,7 @@ def test_report_main_writes_into_the_sweep_and_prints_failures(synthetic_sweep: 
     (["sweep_dir"], "is not key=value"),
     (["sweep_dir=a", "colour=red"], "unknown key 'colour'"),
     (["sweep_dir=/nonexistent/sweep"], "is not a directory"),
-    (["sweep_dir=.", "level=1.5"], r"level must be in \(0, 1\)"),
+    (["sweep_dir=.", "level=1.5"], r"level must be < 1, got 1.5"),
     (["sweep_dir=.", "figures=maybe"], "figures must be true or false"),
 ])
 def test_report_main_rejects_bad_arguments(argv: list[str], match: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -367,7 +367,7 @@ def test_mean_ci_and_welch() -> None:
     assert math.isnan(mean_ci([5.0]).low)
     d = welch_diff_ci([3.0, 3.1, 2.9], [1.0, 1.1, 0.9])
     assert d.excludes_zero and d.diff == pytest.approx(2.0)
-    with pytest.raises(ValueError, match=r"confidence level must be in \(0, 1\)"):
+    with pytest.raises(ValueError, match=r"confidence level must be < 1, got 95"):
         mean_ci([1.0, 2.0], level=95)
     with pytest.raises(ValueError, match="degrees of freedom must be > 0"):
         t_quantile(0.975, 0)

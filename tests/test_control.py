@@ -123,7 +123,7 @@ def test_ecms_end_soc_grows_with_the_equivalence_factor(short_cycle, sim):
 
 
 def test_ecms_rejects_bad_factors():
-    with pytest.raises(ValueError, match="equivalence_factor must be a positive"):
+    with pytest.raises(ValueError, match="equivalence_factor must be > 0"):
         ECMSController(-1.0)
     with pytest.raises(ValueError, match="s_min"):
         AdaptiveECMSController(s_min=5.0, s_max=1.0)

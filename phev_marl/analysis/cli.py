@@ -36,8 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from phev_marl._cli_args import as_float, parse_overrides
+from phev_marl._cli_args import as_float, as_int, parse_overrides
 from phev_marl._io import make_out_dir
+from phev_marl._validate import integer, number
 from phev_marl.analysis.figures import plot_agent_curves, plot_indicators, plot_rewards_by_setting
 from phev_marl.analysis.sensitivity import group_sensitivity, table6_markdown
 from phev_marl.analysis.stats import Verdict, format_ci, mean_ci, verdict_best
@@ -104,16 +105,13 @@ def _parse(argv: Sequence[str]) -> dict[str, str]:
 
 
 def _number(args: dict[str, str], key: str, cast: type, low: float, high: float | None, default: Any) -> Any:
+    """``args[key]`` read as ``cast`` and checked by the project's validator (floats: in ``(low, high)``;
+    ints: ``>= low``), or ``default`` when absent."""
     if key not in args:
         return default
-    try:
-        v = cast(args[key])
-    except ValueError:
-        raise ValueError(f"{key} must be a {cast.__name__}, got {args[key]!r}.") from None
-    if not (v > low if cast is float else v >= low) or (high is not None and not v < high):
-        bound = f"in ({low:g}, {high:g})" if high is not None else f"> {low:g}" if cast is float else f">= {low:g}"
-        raise ValueError(f"{key} must be {bound}, got {args[key]!r}.")
-    return v
+    if cast is int:
+        return integer(key, as_int(key, args[key]), low=int(low))
+    return number(key, as_float(key, args[key]), low=low, high=high, low_open=True, high_open=True)
 
 
 # -- per-sweep tables ---------------------------------------------------------------------------------
@@ -379,10 +377,10 @@ def report_main(argv: Sequence[str]) -> int:
     """
     try:
         args = _parse(list(argv))
-        level = _number(args, "level", float, 0.0, 1.0, 0.95)
+        level = _number(args, "level", float, 0, 1, 0.95)
         std_from = as_float("std_from", args["std_from"]) if "std_from" in args else DEFAULT_STD_FROM
         ce_window = _number(args, "ce_window", int, 1, None, None)
-        ce_band = _number(args, "ce_band", float, 0.0, None, None)
+        ce_band = _number(args, "ce_band", float, 0, None, None)
         figures_arg = args.get("figures", "true").lower()
         if figures_arg not in ("true", "false"):
             raise ValueError(f"figures must be true or false, got {args['figures']!r}.")

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from phev_marl._validate import number
+
 __all__ = [
     "MeanCI",
     "DiffCI",
@@ -139,8 +141,7 @@ def _clean(values: Sequence[float] | np.ndarray, what: str) -> np.ndarray:
 
 
 def _check_level(level: float) -> None:
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"confidence level must be in (0, 1), got {level!r}; e.g. level=0.95.")
+    number("confidence level", level, low=0, high=1, low_open=True, high_open=True, hint="e.g. level=0.95")
 
 
 @dataclass(frozen=True)

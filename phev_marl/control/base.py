@@ -26,7 +26,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from phev_marl import cycles as _cycles
-from phev_marl.sim import kernel as _k
+from phev_marl._validate import integer
+from phev_marl.sim.kernel import (F_CLAMP_CHANGE_W, F_FUEL_RATE_G_PER_S, F_MODE, F_P_BATT_INTERNAL_W, F_SHORTFALL_NM,
+                                  F_SOC, MODE_SERIES)
 from phev_marl.sim.core import Simulator, StepOutput
 from phev_marl.sim.simulate import INTERVENTION_TOL_W, ControllerInput
 from phev_marl.sim.params import Vehicle
@@ -158,8 +160,7 @@ def action_grid(n_u1: int, n_u2: int) -> tuple[np.ndarray, np.ndarray]:
         ValueError: fewer than 2 points on an axis.
     """
     for name, n in (("n_u1", n_u1), ("n_u2", n_u2)):
-        if not isinstance(n, (int, np.integer)) or n < 2:
-            raise ValueError(f"{name} must be an integer >= 2 (points on [-1, 1]), got {n!r}.")
+        integer(name, n, low=2, hint="points on [-1, 1]")
     g1 = np.linspace(-1.0, 1.0, int(n_u1))
     g2 = np.linspace(-1.0, 1.0, int(n_u2))
     u1, u2 = np.meshgrid(g1, g2, indexing="ij")
@@ -218,12 +219,12 @@ counts mean something. It cannot change a choice by more than that much fuel."""
 
 def clamped_mask(buffer: np.ndarray) -> np.ndarray:
     """Candidates whose commanded point a limit would move by more than the intervention tolerance."""
-    return buffer[_k.F_CLAMP_CHANGE_W] > INTERVENTION_TOL_W
+    return buffer[F_CLAMP_CHANGE_W] > INTERVENTION_TOL_W
 
 
 def feasible_mask(buffer: np.ndarray, tol_nm: float = 1e-6) -> np.ndarray:
     """Candidates that follow the cycle as well as the best one (least shortfall, within ``tol_nm``)."""
-    short = buffer[_k.F_SHORTFALL_NM]
+    short = buffer[F_SHORTFALL_NM]
     return short <= short.min() + tol_nm
 
 
@@ -256,11 +257,11 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
     dt = simulator.vehicle.dt_s
     for k in range(steps):
         buf = ev.evaluate(cyc.step_speed_mps[k], cyc.accel_mps2[k], soc_eval)
-        fuel[k] = buf[_k.F_FUEL_RATE_G_PER_S] * dt
-        dsoc[k] = buf[_k.F_SOC] - soc_eval
-        p_int[k] = buf[_k.F_P_BATT_INTERNAL_W]
+        fuel[k] = buf[F_FUEL_RATE_G_PER_S] * dt
+        dsoc[k] = buf[F_SOC] - soc_eval
+        p_int[k] = buf[F_P_BATT_INTERNAL_W]
         feas[k] = feasible_mask(buf)
         clamped[k] = clamped_mask(buf)
-        engine_on[k] = buf[_k.F_MODE] >= _k.MODE_SERIES
+        engine_on[k] = buf[F_MODE] >= MODE_SERIES
     return {"fuel_g": fuel, "dsoc": dsoc, "p_batt_internal_w": p_int, "feasible": feas, "clamped": clamped,
             "engine_on": engine_on}

@@ -43,6 +43,7 @@ import numpy as np
 from numba import njit, prange
 
 from phev_marl import cycles as _cycles
+from phev_marl._validate import integer, number
 from phev_marl.control.base import CLAMP_TIE_BREAK_G_PER_S, action_grid, candidate_tables, from_actions
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import battery_energy_change_j
@@ -92,16 +93,12 @@ class DPConfig:
     parallel: bool = False
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.soc_step, (int, float)) and 0 < self.soc_step <= 0.05):
-            raise ValueError(f"DPConfig.soc_step must be in (0, 0.05] (e.g. 1e-4), got {self.soc_step!r}.")
+        number("DPConfig.soc_step", self.soc_step, low=0, low_open=True, high=0.05, hint="e.g. 1e-4")
         for name in ("n_u1", "n_u2"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or v < 2:
-                raise ValueError(f"DPConfig.{name} must be an integer >= 2, got {v!r}.")
+            integer(f"DPConfig.{name}", getattr(self, name), low=2)
         if self.terminal not in ("ge", "eq"):
             raise ValueError(f"DPConfig.terminal must be 'ge' or 'eq', got {self.terminal!r}.")
-        if not (isinstance(self.soc_tol, (int, float)) and math.isfinite(self.soc_tol) and self.soc_tol >= 0):
-            raise ValueError(f"DPConfig.soc_tol must be a finite number >= 0, got {self.soc_tol!r}.")
+        number("DPConfig.soc_tol", self.soc_tol, low=0)
         if self.terminal == "eq" and self.soc_tol < self.soc_step:
             raise ValueError(f"DPConfig: terminal='eq' needs soc_tol >= soc_step so the end band holds a grid "
                              f"point; got soc_tol={self.soc_tol}, soc_step={self.soc_step}.")

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from phev_marl import cycles as _cycles
+from phev_marl._validate import number
 from phev_marl.control.base import (
     CLAMP_TIE_BREAK_G_PER_S,
     BaseController,
@@ -44,7 +45,7 @@ from phev_marl.control.base import (
     clamped_mask,
     feasible_mask,
 )
-from phev_marl.sim import kernel as _k
+from phev_marl.sim.kernel import F_FUEL_RATE_G_PER_S, F_MODE, F_P_BATT_INTERNAL_W, MODE_EV
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import ControllerInput, SimResult, simulate
@@ -94,11 +95,11 @@ class _ECMSBase(BaseController):
         for i in range(obs.soc.size):
             buf = ev.evaluate(obs.speed_mps[i], obs.accel_mps2[i], obs.soc[i])
             s = self._factor(obs, i)
-            np.multiply(buf[_k.F_P_BATT_INTERNAL_W], s / self._lhv, out=self._cost)
-            self._cost += buf[_k.F_FUEL_RATE_G_PER_S]
+            np.multiply(buf[F_P_BATT_INTERNAL_W], s / self._lhv, out=self._cost)
+            self._cost += buf[F_FUEL_RATE_G_PER_S]
             self._cost[clamped_mask(buf)] += CLAMP_TIE_BREAK_G_PER_S
-            on = buf[_k.F_MODE] != _k.MODE_EV
-            if obs.last is None or obs.last.mode[i] == _k.MODE_EV:
+            on = buf[F_MODE] != MODE_EV
+            if obs.last is None or obs.last.mode[i] == MODE_EV:
                 self._cost[on] += self._start_g_per_s          # this candidate starts the engine
             self._cost[~feasible_mask(buf)] = np.inf
             if 0.0 < self._on_s[i] < START_HOLD_S and np.isfinite(np.min(np.where(on, self._cost, np.inf))):
@@ -129,10 +130,7 @@ class ECMSController(_ECMSBase):
     name = "ecms"
 
     def __init__(self, equivalence_factor: float, n_u1: int = DEFAULT_N_U1, n_u2: int = DEFAULT_N_U2) -> None:
-        if not (isinstance(equivalence_factor, (int, float)) and math.isfinite(equivalence_factor)
-                and equivalence_factor > 0):
-            raise ValueError(f"equivalence_factor must be a positive finite number (about 2-4), got "
-                             f"{equivalence_factor!r}.")
+        number("equivalence_factor", equivalence_factor, low=0, low_open=True, hint="about 2-4")
         super().__init__(n_u1, n_u2)
         self.equivalence_factor = float(equivalence_factor)
 
@@ -172,12 +170,12 @@ class AdaptiveECMSController(_ECMSBase):
     def __init__(self, s0: float = 2.6, k_p: float = 30.0, k_i: float = 0.02, soc_ref: float | None = None,
                  s_min: float = 0.5, s_max: float = 8.0, n_u1: int = DEFAULT_N_U1, n_u2: int = DEFAULT_N_U2) -> None:
         for field_name, v in (("s0", s0), ("k_p", k_p), ("k_i", k_i), ("s_min", s_min), ("s_max", s_max)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"AdaptiveECMSController.{field_name} must be a finite number >= 0, got {v!r}.")
+            number(f"AdaptiveECMSController.{field_name}", v, low=0)
         if not s_min < s_max:
             raise ValueError(f"AdaptiveECMSController: s_min ({s_min}) must be below s_max ({s_max}).")
-        if soc_ref is not None and not 0.0 < soc_ref < 1.0:
-            raise ValueError(f"AdaptiveECMSController.soc_ref must lie in (0, 1) or be None, got {soc_ref!r}.")
+        if soc_ref is not None:
+            number("AdaptiveECMSController.soc_ref", soc_ref, low=0, high=1, low_open=True, high_open=True,
+                   hint="or None (the battery window's middle)")
         super().__init__(n_u1, n_u2)
         self.s0, self.k_p, self.k_i = float(s0), float(k_p), float(k_i)
         self.soc_ref = soc_ref

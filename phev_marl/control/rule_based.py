@@ -26,12 +26,12 @@ Example:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from phev_marl._validate import number
 from phev_marl.control.base import BaseController
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import ControllerInput
@@ -72,20 +72,15 @@ class RuleParams:
 
     def __post_init__(self) -> None:
         for name in ("soc_on", "soc_off", "soc_target"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 < v < 1.0):
-                raise ValueError(f"RuleParams.{name} must lie in (0, 1), got {v!r}.")
+            number(f"RuleParams.{name}", getattr(self, name), low=0, high=1, low_open=True, high_open=True)
         if not self.soc_on < self.soc_off:
             raise ValueError(f"RuleParams.soc_on ({self.soc_on}) must be below soc_off ({self.soc_off}): "
                              "the hysteresis band needs a width.")
         if not self.p_off_w < self.p_on_w:
             raise ValueError(f"RuleParams.p_off_w ({self.p_off_w}) must be below p_on_w ({self.p_on_w}).")
         for name in ("p_on_w", "p_off_w", "v_parallel_mps", "p_parallel_w", "p_charge_w", "p_gen_min_w", "min_on_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RuleParams.{name} must be a finite number >= 0, got {v!r}.")
-        if not 0.0 <= self.u_load <= 1.0:
-            raise ValueError(f"RuleParams.u_load must lie in [0, 1], got {self.u_load!r}.")
+            number(f"RuleParams.{name}", getattr(self, name), low=0)
+        number("RuleParams.u_load", self.u_load, low=0, high=1)
 
 
 class RuleBasedController(BaseController):

@@ -33,9 +33,10 @@ from typing import Any
 import numpy as np
 
 from phev_marl import cycles as _cycles
+from phev_marl._validate import number as finite_number  # the project's one number validator
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.envs.rewards import step_reward_terms
-from phev_marl.sim import kernel as _k
+from phev_marl.sim.kernel import FIELD_INDEX, MODE_NAMES, MODE_SERIES
 from phev_marl.sim.core import Simulator, StepOutput
 from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
@@ -58,7 +59,7 @@ INFO_KEYS: tuple[str, ...] = (
 """Keys of every ``info`` dict, at reset and at every step; every value is a Python float (one vehicle)
 or a float array (a batch)."""
 
-_F = _k.FIELD_INDEX
+_F = FIELD_INDEX
 # Kernel output rows the info reads directly: info key -> (row, scale).
 _INFO_ROWS: dict[str, tuple[int, float]] = {
     "loss_batt_kw": (_F["loss_batt_w"], 1e-3),
@@ -113,21 +114,6 @@ def sim_commands(a_mg1: Any, a_mg2: Any) -> tuple[Any, Any]:
         return np.where(g >= MG1_ON_THRESHOLD, g, 0.0), a_mg2
     g = 0.5 * (a_mg1 + 1.0)
     return (g if g >= MG1_ON_THRESHOLD else 0.0), a_mg2
-
-
-def finite_number(name: str, value: Any, *, low: float | None = None, high: float | None = None,
-                  low_open: bool = False) -> float:
-    """``value`` as a float, or a ValueError naming ``name``, the bound and the value."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r} ({type(value).__name__}).")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v!r}.")
-    if low is not None and (v <= low if low_open else v < low):
-        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {v!r}.")
-    if high is not None and v > high:
-        raise ValueError(f"{name} must be <= {high}, got {v!r}.")
-    return v
 
 
 def _resolve_vehicle(vehicle: Vehicle | str | None, soc_window: Sequence[float] | None) -> Vehicle:
@@ -378,7 +364,7 @@ class BatchedCore:
         # An engine start (off before, on in this step; the first step counts, as in the simulator's
         # summary) burns start_fuel_g on top of the map, for no work: an engine loss of that fuel's
         # energy in this step, in P_loss and Loss_eng (docs/env.md, "Rewards").
-        on = o[_I_MODE] >= _k.MODE_SERIES
+        on = o[_I_MODE] >= MODE_SERIES
         start = on & ~self.engine_on
         self.engine_on[:] = on
         self.engine_starts += start
@@ -469,7 +455,7 @@ class BatchedCore:
         """One line for ``render_mode="ansi"``."""
         k = int(self.k[i])
         v_kmh = (float(self.speed_mps[self.variant[i], k - 1]) if k > 0 else 0.0) * 3.6
-        mode = _k.MODE_NAMES[int(self.out.buffer[_I_MODE, i])] if self.stepped[i] else "-"
+        mode = MODE_NAMES[int(self.out.buffer[_I_MODE, i])] if self.stepped[i] else "-"
         return (f"t={k:5d}/{self.n_steps} s  v={v_kmh:6.1f} km/h  mode={mode:<8}  SoC={float(self.soc[i]):.4f}  "
                 f"fuel={float(self.fuel_g[i]):8.2f} g  P_loss={float(self.p_loss_kw[i]):6.2f} kW  "
                 f"clipped={int(self.n_clipped[i])}")

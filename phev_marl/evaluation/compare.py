@@ -33,6 +33,7 @@ import numpy as np
 
 from phev_marl import cycles as _cycles
 from phev_marl._io import make_out_dir, write_text_if_changed
+from phev_marl._validate import soc_inside
 from phev_marl.control.dp import DPConfig, dp_fuel_to_end_soc, solve_dp
 from phev_marl.control.ecms import AdaptiveECMSController, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController
@@ -155,9 +156,7 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
     if not socs:
         raise ValueError("initial_socs is empty; give at least one, e.g. initial_socs=0.25,0.28,0.30.")
     for s in socs:
-        if not (math.isfinite(s) and bat.soc_min < s < bat.soc_max):
-            raise ValueError(f"initial SoC {s} lies outside the SoC window ({bat.soc_min}, {bat.soc_max}); "
-                             "pick initial_socs inside it.")
+        soc_inside("initial SoC", s, bat.soc_min, bat.soc_max, hint="pick initial_socs inside it")
     cycle_objs = [_cycles.load(c) for c in cycles]
     if not cycle_objs:
         raise ValueError("cycles is empty; give at least one, e.g. cycles=learning,udds,wltc.")

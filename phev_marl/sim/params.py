@@ -18,6 +18,7 @@ from typing import Literal
 
 import numpy as np
 
+from phev_marl._validate import number
 from phev_marl.sim.kernel import best_charge_efficiency
 
 GRAVITY_MPS2 = 9.80665
@@ -25,13 +26,11 @@ RPM_PER_RAD_PER_S = 60.0 / (2.0 * math.pi)
 
 
 def _positive(owner: str, name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{owner}.{name} must be a positive finite number, got {value!r}.")
+    number(f"{owner}.{name}", value, low=0, low_open=True)
 
 
 def _non_negative(owner: str, name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {value!r}.")
+    number(f"{owner}.{name}", value, low=0)
 
 
 def _frozen_array(owner: str, name: str, values: np.ndarray, ndim: int) -> np.ndarray:

@@ -28,7 +28,7 @@ from numba import njit, vectorize
 from phev_marl import cycles as _cycles
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator, StepOutput
-from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km
+from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km, soc_error_pct
 from phev_marl.sim.params import Vehicle
 
 Controller = Callable[["ControllerInput"], tuple[np.ndarray, np.ndarray]]
@@ -299,7 +299,7 @@ class SummaryAccumulator:
                 "fuel_corrected_l_per_100km": fuel_l_per_100km(corr, distance_km, vehicle),
                 "soc_initial": soc_i,
                 "soc_end": soc_e,
-                "soc_error_pct": abs(soc_e - soc_i) / soc_i * 100.0,
+                "soc_error_pct": soc_error_pct(soc_i, soc_e),
                 "energy_residual_j": resid[i] * dt_s,
                 "energy_residual_max_w": peak[i],
                 "clamp_count": c[_CNT_CLAMP],

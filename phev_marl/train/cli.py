@@ -155,7 +155,8 @@ def evaluate_main(argv: list[str]) -> int:
         from phev_marl.train.config import ConfigError, _known_cycle
         from phev_marl.train.policy import evaluate_run
 
-        check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", args.get("allow_unfinished", "false")))
+        allow_unfinished = as_bool("allow_unfinished", args.get("allow_unfinished", "false"))
+        check_run_dir(args["run_dir"], allow_unfinished=allow_unfinished)
         if "out" in args:
             make_out_dir(Path(args["out"]).parent, "out (its folder)")
         for c in cycles:

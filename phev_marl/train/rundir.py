@@ -62,7 +62,8 @@ class RunInfo:
     @property
     def system(self) -> str | None:
         """``agent.system`` of the config (``multi``, ``single`` or ``joint``), None without it."""
-        system = (self.config.get("agent") or {}).get("system") if isinstance(self.config.get("agent"), dict) else None
+        agent = self.config.get("agent")
+        system = agent.get("system") if isinstance(agent, dict) else None
         return None if system is None else str(system)
 
     @property
@@ -113,7 +114,8 @@ def read_run(run_dir: str | Path) -> RunInfo:
     if cfg_file.is_file():
         cfg = load_yaml(cfg_file)
         info.config = cfg if isinstance(cfg, dict) else {}
-    target = (info.config.get("trainer") or {}).get("episodes") if isinstance(info.config.get("trainer"), dict) else None
+    trainer = info.config.get("trainer")
+    target = trainer.get("episodes") if isinstance(trainer, dict) else None
     info.episodes_target = int(target) if isinstance(target, int) else None
     mfile = path / METRICS_FILE
     if mfile.is_file():
