@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-import phev_marl  # noqa: F401  (registers the Gymnasium ids)
+import phev_marl.envs  # noqa: F401  (registers the Gymnasium ids)
 from phev_marl.envs import MultiModePHEVJointEnv, MultiModePHEVSingleEnv, multimode_phev_v0
 from phev_marl.sim import Simulator, StepOutput
 

@@ -3,8 +3,9 @@
 Every controller in :mod:`phev_marl.control` (and every learned policy loaded from a run directory)
 is a callable ``controller(obs) -> (u_mg1, u_mg2)`` that :func:`phev_marl.sim.simulate` drives; an
 optional ``reset(n_vehicles, cycle, vehicle)`` is called before the first step. :class:`Controller`
-states that contract as a :class:`typing.Protocol`; :class:`BaseController` is a convenient base with
-preallocated command buffers.
+states that contract as a :class:`typing.Protocol` (defined in :mod:`phev_marl.sim.simulate`, which
+drives it, and re-exported here); :class:`BaseController` is a convenient base with preallocated
+command buffers.
 
 Example:
     >>> import numpy as np
@@ -21,7 +22,7 @@ Example:
 from __future__ import annotations
 
 import abc
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
@@ -30,23 +31,11 @@ from phev_marl._validate import integer
 from phev_marl.sim.kernel import (F_CLAMP_CHANGE_W, F_FUEL_RATE_G_PER_S, F_MODE, F_P_BATT_INTERNAL_W, F_SHORTFALL_NM,
                                   F_SOC, MODE_SERIES)
 from phev_marl.sim.core import Simulator, StepOutput
-from phev_marl.sim.simulate import INTERVENTION_TOL_W, ControllerInput
+from phev_marl.sim.simulate import INTERVENTION_TOL_W, Controller, ControllerInput, reset_if_resized
 from phev_marl.sim.params import Vehicle
 
 __all__ = ["BaseController", "CandidateEvaluator", "Controller", "OpenLoopController", "action_grid",
            "from_actions"]
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What :func:`phev_marl.sim.simulate` drives: ``(ControllerInput) -> (u_mg1 (N,), u_mg2 (N,))``.
-
-    ``reset(n, cycle, vehicle)`` is called once before the first step of every drive.
-    """
-
-    def reset(self, n: int, cycle: Any, vehicle: Vehicle) -> None: ...
-
-    def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class BaseController(abc.ABC):
@@ -138,8 +127,7 @@ class OpenLoopController(BaseController):
                              "simulated; pass one column per vehicle or a 1-D sequence.")
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
-        if self._u1.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, self._u1.size)
         self._u1[:] = self.u_mg1[obs.step]
         self._u2[:] = self.u_mg2[obs.step]
         return self._u1, self._u2

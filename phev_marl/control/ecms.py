@@ -48,7 +48,7 @@ from phev_marl.control.base import (
 from phev_marl.sim.kernel import F_FUEL_RATE_G_PER_S, F_MODE, F_P_BATT_INTERNAL_W, MODE_EV
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.params import Vehicle
-from phev_marl.sim.simulate import ControllerInput, SimResult, simulate
+from phev_marl.sim.simulate import ControllerInput, SimResult, reset_if_resized, simulate
 from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["AdaptiveECMSController", "ECMSController", "ECMSTuning", "tune_equivalence_factor"]
@@ -89,8 +89,7 @@ class _ECMSBase(BaseController):
         """Hook for per-step state updates (the adaptive integral)."""
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
-        if self._ev is None or self._u1.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, -1 if self._ev is None else self._u1.size)
         ev = self._ev
         for i in range(obs.soc.size):
             buf = ev.evaluate(obs.speed_mps[i], obs.accel_mps2[i], obs.soc[i])

@@ -34,7 +34,7 @@ import numpy as np
 from phev_marl._validate import number
 from phev_marl.control.base import BaseController
 from phev_marl.sim.params import Vehicle
-from phev_marl.sim.simulate import ControllerInput
+from phev_marl.sim.simulate import ControllerInput, reset_if_resized
 
 __all__ = ["RuleBasedController", "RuleParams"]
 
@@ -110,8 +110,7 @@ class RuleBasedController(BaseController):
         self._dt = vehicle.dt_s
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
-        if self._on.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, self._on.size)
         p = self.params
         for i in range(obs.soc.size):
             soc, p_dem, v = obs.soc[i], obs.p_dem_w[i], obs.speed_mps[i]

@@ -45,85 +45,15 @@ class MultiModePHEVEnv(ParallelEnv):
     (the engine joins in parallel when MG2 leaves part of the demand, eq. 20). The paper is Hua et al.
     (2023), Applied Energy 348, 121320; the model is described in docs/model.md.
 
-    **Agents**: ``possible_agents == ["mg1", "mg2"]``; both act at every step.
-
-    **Action space** (each agent): ``Box(-1, 1, (1,), float32)``.
-
-    ======  =====  ====================================================================  ========
-    agent   index  quantity                                                              bounds
-    ======  =====  ====================================================================  ========
-    mg1     0      MG1 load fraction ``g = (a + 1) / 2``: clutch open: series            [-1, 1]
-                   generation of ``g * P_mg1_rated`` on the engine's optimal line
-                   (``g < 0.02``: MG1 idle, EV); parallel: MG1 load ``g * T_mg1_max``
-                   on the engine (:func:`sim_commands`)
-    mg2     0      ``u_mg2``: MG2 torque as a fraction of its speed-dependent limit       [-1, 1]
-                   (< 0 regenerates); capped at the demand by the simulator
-    ======  =====  ====================================================================  ========
-
-    Values outside [-1, 1] are clipped and counted in ``info["action_clipped"]``; NaN or inf raises
-    ``ValueError`` naming the agent; a shape other than ``(1,)`` raises ``ValueError("... expected
-    shape (1,), got ...")``; a missing or unknown agent key raises ``ValueError``.
-
-    **Observation space** (each agent, identical content): ``Box(-1, 1, (n,), float32)``, the features
-    named in ``observation`` in that order. The observation at step ``k`` shows the demand of step
-    ``k`` (the step the actions will be applied to) and the SoC before it.
-
-    ================  ====  ===========================  =====  ============================================
-    feature           size  quantity                     unit   scaling (then clipped to [-1, 1])
-    ================  ====  ===========================  =====  ============================================
-    ``t_dem``         1     wheel torque demand          N m    ``T_dem / T_ref``, ``T_ref = i2 max T_mg2 +
-                                                                i1 max T_eng`` (3162 N m, reference car)
-    ``soc``           1     battery SoC before the step  -      ``(soc - soc_ref) / 0.1``
-    ``speed``         1     step (mean) speed            m/s    ``v / v_max`` (MG2 top speed, 39.7 m/s)
-    ``accel``         1     step acceleration            m/s2   ``a / 4``
-    ``prev_actions``  2     last applied (clipped)       -      as is (0 at reset)
-                            ``u_mg1``, ``u_mg2``
-    ``progress``      1     step index k of T            -      ``2 k / T - 1``
-    ``engine_on``     1     the engine ran in the last   -      +1 on, -1 off (-1 at reset); a start costs
-                            step                                fuel (see Rewards)
-    ================  ====  ===========================  =====  ============================================
-
-    The default is the paper's state (eq. 18), ``["t_dem", "soc"]``. After the last step the
-    observation shows a standstill (zero demand and acceleration, progress 1).
-
-    **Rewards** (kW; eq. 24-26, :mod:`phev_marl.envs.rewards`), with ``soc`` the SoC *after* the step:
-
-    * ``r_global = -alpha * P_loss_kW`` with ``P_loss = Loss_eng + Loss_batt`` (eq. 6; plus MG1, MG2
-      and friction-brake losses when ``reward_includes_motor_losses``); in a step where the engine
-      starts, the start's fuel energy (``engine.start_fuel_g * LHV / dt``) is part of ``Loss_eng``;
-    * ``r_local_mg1 = -beta * |soc_ref - soc|``, ``beta = 0`` if ``soc >= soc_ref`` else ``beta_low``;
-    * ``r_local_mg2 = -alpha * Loss_eng_kW``;
-    * ``r_mg1 = R_rel * r_global + r_local_mg1``, ``r_mg2 = R_rel * r_global + r_local_mg2``;
-    * SoC shaping (``soc_shaping = g > 0``, default 0.99): ``r_local_mg1`` (and the SoC term of the Gym
-      envs) also gets ``g * Phi(soc') - Phi(soc)`` with ``Phi = -beta_low / (1 - g) * max(0, soc_ref -
-      soc)``: potential-based shaping (Ng, Harada and Russell, 1999), which changes no optimal policy
-      when ``g`` is the learner's discount but credits charging below ``soc_ref`` in the same step
-      instead of over the ~100 steps the deficit term needs.
-
-    ``alpha`` scales every power term so that they share one unit (``alpha = 1`` is the paper's literal
-    ``r_global = -P_loss``). Calibration of the defaults (docs/env.md): one second of series charging
-    at 50 kW stores about 6.6e-4 SoC and adds about 85 kW of engine loss. With ``gamma = 0.99`` the
-    stored charge lowers a SoC deficit for about 100 discounted steps, worth ``beta_low * 0.066``; its
-    cost is ``alpha * 85 = 8.5`` for the single agent and ``R_rel * 8.5 = 1.7`` for ``mg1``. Charging
-    below ``soc_ref`` pays for both only when ``beta_low`` is well above 130: the default is 300.
-
-    **Starting state**: the cycle (``"learning"``: the four phases reshuffled by the env's own
-    ``np_random``), SoC ``initial_soc`` (or uniform in ``(low, high)``), ``soc_ref`` (default: the
-    episode's initial SoC, a charge-sustaining target), fuel 0, previous actions 0.
-
-    **Episode end**: after the cycle's last step every agent is *truncated* together and
-    ``agents`` becomes ``[]``. Termination means a physical failure only (a non-finite state), which
-    the simulator does not produce in normal operation; the SoC window is enforced by the simulator
-    (engine or brakes take over), so it never terminates an episode.
-
-    **Info** (every agent, at reset and every step, all Python floats; :data:`INFO_KEYS`):
-    ``fuel_g`` (cumulative), ``fuel_corrected_g`` (corrected to the initial SoC), ``soc`` (after the
-    step), ``p_loss_kw`` (the reward's P_loss), ``loss_eng_kw``, ``loss_batt_kw``, ``mode`` (0 EV,
-    1 series, 2 parallel), ``t_dem_nm``, ``wheel_power_kw``, ``shortfall_nm``, ``eng_speed_rpm``,
-    ``eng_torque_nm``, ``mg1_torque_nm``, ``mg2_torque_nm``, ``battery_power_kw``, ``r_global``,
-    ``r_local`` (the agent's own local term), ``action_clipped`` (values clipped this episode),
-    ``soc_initial``, ``engine_starts`` (this episode) and ``fuel_total_g`` (``fuel_g`` plus the starts' fuel).
-    At reset the step quantities are 0.
+    **The env card is docs/env.md** (one place for it): the action and observation spaces and every
+    observation feature with its scaling ("Actions", "Observations"), the rewards (eq. 24-26 in kW,
+    :mod:`phev_marl.envs.rewards`) and the calibration of their defaults ("Rewards"), the starting
+    state, the episode end (every agent truncated together after the cycle's last step), the info keys
+    (:data:`INFO_KEYS`) and the batched views. In short: ``possible_agents == ["mg1", "mg2"]``, both act
+    every step; each action is ``Box(-1, 1, (1,), float32)`` (outside values clipped and counted in
+    ``info["action_clipped"]``; NaN, inf, a wrong shape or a wrong agent key raise ``ValueError``
+    naming the agent); each observation is ``Box(-1, 1, (n,), float32)``, the features named in
+    ``observation``.
 
     Args:
         cycle: ``"learning"`` (default; reshuffled at every reset), ``"learning_fixed"`` (phases in the
@@ -133,7 +63,7 @@ class MultiModePHEVEnv(ParallelEnv):
         vehicle: ``None`` (the reference car), a shipped vehicle name or a
             :class:`~phev_marl.sim.Vehicle`.
         soc_window: ``None`` (the vehicle's, 0.15-0.85 for the reference car) or ``(soc_min, soc_max)``.
-        observation: feature names (see the table); default ``["t_dem", "soc"]``.
+        observation: feature names (docs/env.md, "Observations"); default ``["t_dem", "soc"]``.
         alpha: power scaling, 1/kW (> 0), default 0.1.
         beta_low: SoC weight below ``soc_ref`` (>= 0), default 300.
         relevance_ratio: ``R_rel`` (>= 0), default 0.2 (the paper's best).

@@ -21,6 +21,7 @@ from phev_marl.sim.params import (
 )
 from phev_marl.sim.simulate import (
     ConstantController,
+    Controller,
     ControllerInput,
     SimResult,
     ThermostatController,
@@ -31,7 +32,7 @@ from phev_marl.sim.simulate import (
 from phev_marl.sim.vehicle import available_vehicles, load_vehicle
 
 __all__ = [
-    "BatteryParams", "BodyParams", "CLAMP_BITS", "ConstantController", "ControllerInput", "Curve1D",
+    "BatteryParams", "BodyParams", "CLAMP_BITS", "ConstantController", "Controller", "ControllerInput", "Curve1D",
     "DrivelineParams", "EngineParams", "FIELDS", "MODE_NAMES", "MachineParams", "Map2D", "SimResult",
     "Simulator", "StepOutput", "ThermostatController", "Vehicle", "available_vehicles", "energy_residual_w",
     "load_vehicle", "simulate", "summarize",

@@ -3,6 +3,8 @@
 A controller is any callable ``controller(obs) -> (u_mg1, u_mg2)`` where ``obs`` is a
 :class:`ControllerInput` (arrays of shape (N,)) and the two commands are arrays of shape (N,) in
 [-1, 1]. An optional ``controller.reset(n_vehicles, cycle, vehicle)`` is called before the first step.
+:class:`Controller` states this contract (the one definition; ``phev_marl.control`` re-exports it), and
+:func:`reset_if_resized` is the one guard for a controller called without that reset.
 
 :func:`simulate` records every output of every step unless asked for less (``record="summary"``:
 only the summaries, accumulated step by step by :class:`SummaryAccumulator`, the same floats).
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from numba import njit, vectorize
@@ -61,6 +63,25 @@ class ControllerInput:
     last: StepOutput | None = None
 
 
+@runtime_checkable
+class Controller(Protocol):
+    """What :func:`simulate` drives: ``(ControllerInput) -> (u_mg1 (N,), u_mg2 (N,))``.
+
+    ``reset(n, cycle, vehicle)`` is called once before the first step of every drive.
+    """
+
+    def reset(self, n: int, cycle: Any, vehicle: Vehicle) -> None: ...
+
+    def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def reset_if_resized(controller: Any, obs: ControllerInput, n_ready: int) -> None:
+    """``controller.reset(N, None, obs.vehicle)`` when it is set up for ``n_ready`` vehicles but ``obs``
+    holds N: a controller called directly, without :func:`simulate`'s reset, still runs."""
+    if n_ready != obs.soc.size:
+        controller.reset(obs.soc.size, None, obs.vehicle)
+
+
 @dataclass
 class SimResult:
     """Time series and summaries of a simulated drive.
@@ -95,8 +116,7 @@ class ConstantController:
         self._u2 = np.full(n, self.u_mg2)
 
     def __call__(self, obs: ControllerInput):
-        if self._u1.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, self._u1.size)
         return self._u1, self._u2
 
 
@@ -120,8 +140,7 @@ class ThermostatController:
         self._u2 = np.ones(n)
 
     def __call__(self, obs: ControllerInput):
-        if self._on.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, self._on.size)
         self._on |= obs.soc < self.soc_on
         self._on &= ~(obs.soc > self.soc_off)
         np.multiply(self._on, self.u_gen, out=self._u1)
