@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["choice", "integer", "number", "soc_inside"]
+__all__ = ["choice", "integer", "number"]
 
 
 def _tail(value: Any, hint: str) -> str:
@@ -81,15 +81,3 @@ def choice(name: str, value: Any, choices: Sequence[str], *, error: type[ValueEr
     if value not in choices:
         raise error(f"{name} must be one of {list(choices)}, got {value!r}; e.g. {name}={choices[0]}.")
     return str(value)
-
-
-def soc_inside(name: str, value: Any, soc_min: float, soc_max: float, *, hint: str = "",
-               error: type[ValueError] = ValueError) -> float:
-    """A state of charge strictly inside the battery window ``(soc_min, soc_max)``, or ``error``.
-
-    The one rule for an initial or reference SoC: a SoC on the window's edge has no room to move."""
-    v = number(name, value, hint=hint, error=error)
-    if not soc_min < v < soc_max:
-        raise error(f"{name} {v} lies outside the SoC window ({soc_min}, {soc_max})"
-                    + (f"; {hint}" if hint else "; pick a value inside it") + ".")
-    return v
