@@ -38,6 +38,12 @@ def _must_not_run(*args, **kwargs):  # noqa: ANN002, ANN003
     raise AssertionError("work started before the inputs were checked")
 
 
+def _patch_evaluate_run(monkeypatch, fake) -> None:  # noqa: ANN001
+    """Replace the evaluation wherever ``evaluate`` may look it up (imported lazily or at module top)."""
+    monkeypatch.setattr(policy, "evaluate_run", fake)
+    monkeypatch.setattr(train_cli, "evaluate_run", fake, raising=False)
+
+
 # -- compare ------------------------------------------------------------------------------------------
 
 
@@ -99,7 +105,7 @@ def test_evaluate_creates_the_output_folder_before_the_evaluation(tmp_path, monk
         assert out.parent.is_dir(), "the output folder exists before the evaluation runs"
         return {c: {k: 1.0 for k in policy.SUMMARY_KEYS} for c in cycles}
 
-    monkeypatch.setattr(policy, "evaluate_run", fake_evaluate_run)
+    _patch_evaluate_run(monkeypatch, fake_evaluate_run)
     assert train_cli.evaluate_main([f"run_dir={run}", "cycle=udds", f"out={out}"]) == 0
     assert json.loads(out.read_text())["udds"]["soc_end"] == 1.0
 
@@ -108,17 +114,17 @@ def test_evaluate_rejects_an_output_folder_it_cannot_make_before_the_evaluation(
                                                                                 capsys) -> None:
     run = _run_dir(tmp_path, "run")
     (tmp_path / "file").write_text("x")
-    monkeypatch.setattr(policy, "evaluate_run", _must_not_run)
+    _patch_evaluate_run(monkeypatch, _must_not_run)
     assert train_cli.evaluate_main([f"run_dir={run}", "cycle=udds", f"out={tmp_path / 'file' / 'x.json'}"]) == 2
     assert "out" in capsys.readouterr().err
 
 
 def test_evaluate_needs_allow_unfinished_for_an_unfinished_run(tmp_path, monkeypatch, capsys) -> None:
     run = _run_dir(tmp_path, "run", status="running", episodes=1, target=4)
-    monkeypatch.setattr(policy, "evaluate_run", _must_not_run)
+    _patch_evaluate_run(monkeypatch, _must_not_run)
     assert train_cli.evaluate_main([f"run_dir={run}", "cycle=udds"]) == 2
     assert "allow_unfinished=true" in capsys.readouterr().err
-    monkeypatch.setattr(policy, "evaluate_run",
+    _patch_evaluate_run(monkeypatch,
                         lambda run_dir, cycles, **kw: {c: {k: 1.0 for k in policy.SUMMARY_KEYS} for c in cycles})
     assert train_cli.evaluate_main([f"run_dir={run}", "cycle=udds", "allow_unfinished=true"]) == 0
 

@@ -46,7 +46,7 @@ from phev_marl.analysis.sweep import (
     DEFAULT_STD_FROM,
     STATUSES,
     Sweep,
-    _csv_text,
+    csv_text,
     markdown_table,
     read_sweep,
     write_job_table,
@@ -267,7 +267,7 @@ def _sweep_report(sweep: Sweep, out: Path, *, level: float, std_from: float, fe_
                   figures: bool) -> tuple[list[Path], list[Verdict], Any]:
     files = write_job_table(sweep, out, std_from)
     csv_cols, raw_rows, md_table = _settings_table(sweep, level, std_from)
-    write_text(out / "settings.csv", _csv_text(csv_cols, raw_rows))
+    write_text(out / "settings.csv", csv_text(csv_cols, raw_rows))
     verdicts = _verdicts(sweep, level, fe_cycle)
     write_text(out / "settings.md", _settings_md(sweep, md_table, verdicts, level))
     write_text(out / "soc_fuel.md", _soc_fuel_md(sweep, level))

@@ -59,6 +59,8 @@ __all__ = [
     "job_rows",
     "write_job_table",
     "write_text",
+    "csv_text",
+    "markdown_table",
     "DEFAULT_STD_FROM",
 ]
 
@@ -586,7 +588,7 @@ def job_rows(sweep: Sweep, std_from: float = DEFAULT_STD_FROM) -> tuple[list[str
     return cols, rows
 
 
-def _csv_text(cols: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+def csv_text(cols: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
@@ -620,7 +622,7 @@ def write_job_table(sweep: Sweep, out_dir: str | Path, std_from: float = DEFAULT
     out = Path(out_dir)
     cols, rows = job_rows(sweep, std_from)
     csv_path, md_path = out / "jobs.csv", out / "jobs.md"
-    write_text(csv_path, _csv_text(cols, rows))
+    write_text(csv_path, csv_text(cols, rows))
     n = {s: sum(j.status == s for j in sweep.jobs) for s in STATUSES}
     md = [f"# Jobs of sweep `{sweep.name}`", "",
           f"{len(sweep.jobs)} jobs: " + ", ".join(f"{n[s]} {s}" for s in STATUSES) + ". "

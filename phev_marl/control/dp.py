@@ -46,7 +46,7 @@ from phev_marl import cycles as _cycles
 from phev_marl._validate import integer, number
 from phev_marl.control.base import CLAMP_TIE_BREAK_G_PER_S, action_grid, candidate_tables, from_actions
 from phev_marl.sim.core import Simulator
-from phev_marl.sim.metrics import battery_energy_change_j
+from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import SimResult, simulate
 
@@ -394,7 +394,7 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
 
     # Terminal cost on the grid.
     grid = lo + h * np.arange(m)
-    price = battery_energy_change_j(1.0, 0.0, veh) / (veh.charge_equivalent_efficiency * veh.engine.fuel_lhv_j_per_g)
+    price = corrected_fuel_g(0.0, 1.0, 0.0, veh)  # fuel grams per unit of SoC: the corrected-fuel price (metrics)
     ok = grid >= target - cfg.soc_tol - 1e-12
     if cfg.terminal == "eq":
         ok &= grid <= target + cfg.soc_tol + 1e-12
