@@ -29,6 +29,8 @@ def test_wheel_contains_data_and_configs(wheel):
     assert any(n.startswith("phev_marl/envdata/licenses/") for n in names)
     assert "phev_marl/hydra_conf/config.yaml" in names
     assert "phev_marl/py.typed" in names
+    for init in sorted((REPO / "phev_marl").rglob("__init__.py")):  # every subpackage, e.g. phev_marl.evaluation
+        assert init.relative_to(REPO).as_posix() in names, f"{init.parent.name} is missing from pyproject's packages"
 
 
 def test_installed_wheel_loads_every_cycle_and_the_vehicle_outside_the_repo(wheel, tmp_path):
