@@ -22,15 +22,16 @@ from typing import Any
 import numpy as np
 
 from phev_marl import cycles as _cycles
-from phev_marl._cli_args import as_bool, as_float, as_int, check_keys, parse_overrides
+from phev_marl._cli_args import as_bool, as_float, as_int, check_keys, keys, parse_overrides
 from phev_marl._io import make_out_dir
 from phev_marl.control.dp import DPConfig, convergence_check, solve_dp
 
 __all__ = ["DP_CONFIG_KEYS", "DP_KEYS", "dp_config_from_args", "dp_main", "run_command"]
 
-DP_CONFIG_KEYS = ("soc_step", "n_u1", "n_u2", "terminal", "soc_tol", "credit_surplus", "prune")
+DP_KEYS = keys("dp")
+"""The keys of ``phev-marl dp`` (their table: ``phev_marl._cli_args.COMMAND_ARGS["dp"]``)."""
+DP_CONFIG_KEYS = tuple(sorted(DP_KEYS - {"cycle", "initial_soc", "out", "convergence"}))
 """The :class:`~phev_marl.control.dp.DPConfig` fields a command line can set (``dp``; ``compare`` as ``dp.*``)."""
-DP_KEYS = {"cycle", "initial_soc", "out", "convergence", *DP_CONFIG_KEYS}
 
 
 def dp_config_from_args(cfg: dict[str, Any], prefix: str = "") -> DPConfig:

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from phev_marl._cli_args import as_bool, parse_overrides
+from phev_marl._cli_args import as_bool, default, keys, parse_overrides
 from phev_marl._io import atomic_write_bytes, make_out_dir
 from phev_marl.train.rundir import check_run_dir
 
@@ -156,11 +156,8 @@ def train_main(argv: list[str]) -> int:
 
 # -- evaluate ------------------------------------------------------------------------------------
 
-_EVAL_KEYS = ("run_dir", "cycle", "initial_soc", "agent", "policy", "out", "allow_unfinished")
-
-
 def _parse_kv(argv: list[str]) -> dict[str, str]:
-    return parse_overrides(argv, _EVAL_KEYS, "run_dir=outputs/... cycle=wltc initial_soc=0.28")
+    return parse_overrides(argv, keys("evaluate"), "run_dir=outputs/... cycle=wltc initial_soc=0.28")
 
 
 def evaluate_main(argv: list[str]) -> int:
@@ -180,7 +177,7 @@ def evaluate_main(argv: list[str]) -> int:
         args = _parse_kv(argv)
         if "run_dir" not in args:
             raise ValueError("run_dir is required: phev-marl evaluate run_dir=outputs/<run> cycle=wltc")
-        cycles = [c for c in args.get("cycle", "wltc").split(",") if c]
+        cycles = [c for c in args.get("cycle", default("evaluate", "cycle")).split(",") if c]
         initial_soc: float | None = None
         if "initial_soc" in args:
             try:
@@ -190,8 +187,8 @@ def evaluate_main(argv: list[str]) -> int:
         from phev_marl.train.config import ConfigError, _known_cycle
         from phev_marl.train.policy import evaluate_run
 
-        allow_unfinished = as_bool("allow_unfinished", args.get("allow_unfinished", "false"))
-        check_run_dir(args["run_dir"], allow_unfinished=allow_unfinished)
+        unfinished = args.get("allow_unfinished", default("evaluate", "allow_unfinished"))
+        check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", unfinished))
         if "out" in args:
             make_out_dir(Path(args["out"]).parent, "out (its folder)")
         for c in cycles:
@@ -200,7 +197,7 @@ def evaluate_main(argv: list[str]) -> int:
             except ConfigError as exc:
                 raise ValueError(str(exc)) from None
         results = evaluate_run(args["run_dir"], cycles, initial_soc=initial_soc, agent=args.get("agent"),
-                               policy=args.get("policy", "best"))
+                               policy=args.get("policy", default("evaluate", "policy")))
     except ValueError as exc:
         print(f"phev-marl evaluate: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG
