@@ -3,8 +3,9 @@
 Every controller in :mod:`phev_marl.control` (and every learned policy loaded from a run directory)
 is a callable ``controller(obs) -> (u_mg1, u_mg2)`` that :func:`phev_marl.sim.simulate` drives; an
 optional ``reset(n_vehicles, cycle, vehicle)`` is called before the first step. :class:`Controller`
-states that contract as a :class:`typing.Protocol`; :class:`BaseController` is a convenient base with
-preallocated command buffers.
+states that contract as a :class:`typing.Protocol` (defined in :mod:`phev_marl.sim.simulate`, which
+drives it, and re-exported here); :class:`BaseController` is a convenient base with preallocated
+command buffers.
 
 Example:
     >>> import numpy as np
@@ -21,29 +22,20 @@ Example:
 from __future__ import annotations
 
 import abc
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
-from phev_marl.sim import kernel as _k
+from phev_marl import cycles as _cycles
+from phev_marl._validate import integer
+from phev_marl.sim.kernel import (F_CLAMP_CHANGE_W, F_FUEL_RATE_G_PER_S, F_MODE, F_P_BATT_INTERNAL_W, F_SHORTFALL_NM,
+                                  F_SOC, MODE_SERIES)
 from phev_marl.sim.core import Simulator, StepOutput
-from phev_marl.sim.simulate import INTERVENTION_TOL_W, ControllerInput
+from phev_marl.sim.simulate import INTERVENTION_TOL_W, Controller, ControllerInput, reset_if_resized
 from phev_marl.sim.params import Vehicle
 
 __all__ = ["BaseController", "CandidateEvaluator", "Controller", "OpenLoopController", "action_grid",
            "from_actions"]
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What :func:`phev_marl.sim.simulate` drives: ``(ControllerInput) -> (u_mg1 (N,), u_mg2 (N,))``.
-
-    ``reset(n, cycle, vehicle)`` is called once before the first step of every drive.
-    """
-
-    def reset(self, n: int, cycle: Any, vehicle: Vehicle) -> None: ...
-
-    def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class BaseController(abc.ABC):
@@ -135,8 +127,7 @@ class OpenLoopController(BaseController):
                              "simulated; pass one column per vehicle or a 1-D sequence.")
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
-        if self._u1.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, self._u1.size)
         self._u1[:] = self.u_mg1[obs.step]
         self._u2[:] = self.u_mg2[obs.step]
         return self._u1, self._u2
@@ -157,8 +148,7 @@ def action_grid(n_u1: int, n_u2: int) -> tuple[np.ndarray, np.ndarray]:
         ValueError: fewer than 2 points on an axis.
     """
     for name, n in (("n_u1", n_u1), ("n_u2", n_u2)):
-        if not isinstance(n, (int, np.integer)) or n < 2:
-            raise ValueError(f"{name} must be an integer >= 2 (points on [-1, 1]), got {n!r}.")
+        integer(name, n, low=2, hint="points on [-1, 1]")
     g1 = np.linspace(-1.0, 1.0, int(n_u1))
     g2 = np.linspace(-1.0, 1.0, int(n_u2))
     u1, u2 = np.meshgrid(g1, g2, indexing="ij")
@@ -217,12 +207,12 @@ counts mean something. It cannot change a choice by more than that much fuel."""
 
 def clamped_mask(buffer: np.ndarray) -> np.ndarray:
     """Candidates whose commanded point a limit would move by more than the intervention tolerance."""
-    return buffer[_k.F_CLAMP_CHANGE_W] > INTERVENTION_TOL_W
+    return buffer[F_CLAMP_CHANGE_W] > INTERVENTION_TOL_W
 
 
 def feasible_mask(buffer: np.ndarray, tol_nm: float = 1e-6) -> np.ndarray:
     """Candidates that follow the cycle as well as the best one (least shortfall, within ``tol_nm``)."""
-    short = buffer[_k.F_SHORTFALL_NM]
+    short = buffer[F_SHORTFALL_NM]
     return short <= short.min() + tol_nm
 
 
@@ -241,8 +231,6 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
         a limit would move it by more than the intervention tolerance, :func:`clamped_mask`),
         ``engine_on`` (bool: series or parallel mode, the engine runs).
     """
-    from phev_marl import cycles as _cycles
-
     cyc = _cycles.load(cycle)
     bat = simulator.vehicle.battery
     soc_eval = 0.5 * (bat.soc_min + bat.soc_max) if soc is None else float(soc)
@@ -257,11 +245,11 @@ def candidate_tables(simulator: Simulator, cycle: Any, u_mg1: np.ndarray, u_mg2:
     dt = simulator.vehicle.dt_s
     for k in range(steps):
         buf = ev.evaluate(cyc.step_speed_mps[k], cyc.accel_mps2[k], soc_eval)
-        fuel[k] = buf[_k.F_FUEL_RATE_G_PER_S] * dt
-        dsoc[k] = buf[_k.F_SOC] - soc_eval
-        p_int[k] = buf[_k.F_P_BATT_INTERNAL_W]
+        fuel[k] = buf[F_FUEL_RATE_G_PER_S] * dt
+        dsoc[k] = buf[F_SOC] - soc_eval
+        p_int[k] = buf[F_P_BATT_INTERNAL_W]
         feas[k] = feasible_mask(buf)
         clamped[k] = clamped_mask(buf)
-        engine_on[k] = buf[_k.F_MODE] >= _k.MODE_SERIES
+        engine_on[k] = buf[F_MODE] >= MODE_SERIES
     return {"fuel_g": fuel, "dsoc": dsoc, "p_batt_internal_w": p_int, "feasible": feas, "clamped": clamped,
             "engine_on": engine_on}

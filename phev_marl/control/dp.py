@@ -42,9 +42,11 @@ from typing import Any, Literal
 import numpy as np
 from numba import njit, prange
 
+from phev_marl import cycles as _cycles
+from phev_marl._validate import integer, number
 from phev_marl.control.base import CLAMP_TIE_BREAK_G_PER_S, action_grid, candidate_tables, from_actions
 from phev_marl.sim.core import Simulator
-from phev_marl.sim.metrics import battery_energy_change_j
+from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import SimResult, simulate
 
@@ -91,16 +93,12 @@ class DPConfig:
     parallel: bool = False
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.soc_step, (int, float)) and 0 < self.soc_step <= 0.05):
-            raise ValueError(f"DPConfig.soc_step must be in (0, 0.05] (e.g. 1e-4), got {self.soc_step!r}.")
+        number("DPConfig.soc_step", self.soc_step, low=0, low_open=True, high=0.05, hint="e.g. 1e-4")
         for name in ("n_u1", "n_u2"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or v < 2:
-                raise ValueError(f"DPConfig.{name} must be an integer >= 2, got {v!r}.")
+            integer(f"DPConfig.{name}", getattr(self, name), low=2)
         if self.terminal not in ("ge", "eq"):
             raise ValueError(f"DPConfig.terminal must be 'ge' or 'eq', got {self.terminal!r}.")
-        if not (isinstance(self.soc_tol, (int, float)) and math.isfinite(self.soc_tol) and self.soc_tol >= 0):
-            raise ValueError(f"DPConfig.soc_tol must be a finite number >= 0, got {self.soc_tol!r}.")
+        number("DPConfig.soc_tol", self.soc_tol, low=0)
         if self.terminal == "eq" and self.soc_tol < self.soc_step:
             raise ValueError(f"DPConfig: terminal='eq' needs soc_tol >= soc_step so the end band holds a grid "
                              f"point; got soc_tol={self.soc_tol}, soc_step={self.soc_step}.")
@@ -338,8 +336,6 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
         ValueError: ``initial_soc`` outside the window or the grid bounds, bounds outside the battery
             window, or no action sequence meets the end-SoC constraint.
     """
-    from phev_marl import cycles as _cycles
-
     cfg = config if config is not None else DPConfig()
     t_start = time.perf_counter()
     sim = simulator if simulator is not None else Simulator(vehicle)
@@ -398,7 +394,7 @@ def solve_dp(cycle: Any, initial_soc: float, config: DPConfig | None = None, veh
 
     # Terminal cost on the grid.
     grid = lo + h * np.arange(m)
-    price = battery_energy_change_j(1.0, 0.0, veh) / (veh.charge_equivalent_efficiency * veh.engine.fuel_lhv_j_per_g)
+    price = corrected_fuel_g(0.0, 1.0, 0.0, veh)  # fuel grams per unit of SoC: the corrected-fuel price (metrics)
     ok = grid >= target - cfg.soc_tol - 1e-12
     if cfg.terminal == "eq":
         ok &= grid <= target + cfg.soc_tol + 1e-12

@@ -18,18 +18,19 @@ from typing import Any, Literal
 
 import numpy as np
 
+from phev_marl._validate import number
+from phev_marl.sim.kernel import best_charge_efficiency
+
 GRAVITY_MPS2 = 9.80665
 RPM_PER_RAD_PER_S = 60.0 / (2.0 * math.pi)
 
 
 def _positive(owner: str, name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{owner}.{name} must be a positive finite number, got {value!r}.")
+    number(f"{owner}.{name}", value, low=0, low_open=True)
 
 
 def _non_negative(owner: str, name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{owner}.{name} must be a finite number >= 0, got {value!r}.")
+    number(f"{owner}.{name}", value, low=0)
 
 
 def _frozen_array(owner: str, name: str, values: np.ndarray, ndim: int) -> np.ndarray:
@@ -394,8 +395,6 @@ class Vehicle:
         """
         cached = self.__dict__.get("_charge_equivalent_efficiency")
         if cached is None:
-            from phev_marl.sim.kernel import best_charge_efficiency  # local: avoid a cycle at import
-
             cached = best_charge_efficiency(self)
             object.__setattr__(self, "_charge_equivalent_efficiency", cached)  # derived once per vehicle
         return cached
