@@ -76,8 +76,8 @@ def micro_cfg(system: str = "multi", backend: str = "batched", **over):
     ("env.observation", ["bogus"], r"env.observation: unknown observation feature 'bogus'"),
     ("trainer.eval_initial_soc", 0.9, r"trainer.eval_initial_soc=0.9 lies outside the SoC window"),
     ("trainer.validation_socs", [0.3, 0.95], r"trainer.validation_socs\[1\]=0.95 lies outside"),
-    ("agent.actor_lr", 1e10, r"agent.actor_lr must be a finite number in \(0, 1\]"),
-    ("agent.critic_lr", 2.0, r"agent.critic_lr must be a finite number in \(0, 1\]"),
+    ("agent.actor_lr", 1e10, r"agent.actor_lr must be <= 1.0, got 10000000000.0"),
+    ("agent.critic_lr", 2.0, r"agent.critic_lr must be <= 1.0, got 2.0"),
     ("env.relevance_ratio", 1.5, r"env.relevance_ratio: relevance_ratio must be <= 1"),
     ("env.initial_soc_range", [0.1, 0.3], r"env.initial_soc_range: initial_soc=\[0.1\] lies outside"),
 ])

@@ -17,17 +17,18 @@ Example:
     >>> validate(cfg)
     Traceback (most recent call last):
     ...
-    phev_marl.train.config.ConfigError: agent.actor_lr must be a finite number in (0, 1], got -1.0; ...
+    phev_marl.train.config.ConfigError: agent.actor_lr must be > 0.0, got -1.0; ...
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
+
+from phev_marl._validate import choice, integer, number
 
 __all__ = [
     "AgentConfig",
@@ -288,39 +289,15 @@ def _get(cfg: Any, key: str) -> Any:
 
 def _number(cfg: Any, key: str, *, low: float | None = None, high: float | None = None,
             low_open: bool = False, hint: str = "") -> float:
-    value = _get(cfg, key)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{key} must be a number, got {value!r}; {hint or 'set it to a number'}.")
-    v = float(value)
-    ok = math.isfinite(v)
-    if ok and low is not None:
-        ok = v > low if low_open else v >= low
-    if ok and high is not None:
-        ok = v <= high
-    if not ok:
-        if low is not None and high is not None:
-            want = f"in {'(' if low_open else '['}{low:g}, {high:g}]"
-        elif low is not None:
-            want = f"{'>' if low_open else '>='} {low:g}"
-        else:
-            want = f"<= {high:g}"
-        raise ConfigError(f"{key} must be a finite number {want}, got {value!r}; {hint or 'fix the override'}.")
-    return v
+    return number(key, _get(cfg, key), low=low, high=high, low_open=low_open, hint=hint, error=ConfigError)
 
 
 def _integer(cfg: Any, key: str, *, low: int, high: int | None = None, hint: str = "") -> int:
-    value = _get(cfg, key)
-    if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
-        want = f"an integer in [{low}, {high}]" if high is not None else f"an integer >= {low}"
-        raise ConfigError(f"{key} must be {want}, got {value!r}; {hint or 'fix the override'}.")
-    return int(value)
+    return integer(key, _get(cfg, key), low=low, high=high, hint=hint, error=ConfigError)
 
 
 def _choice(cfg: Any, key: str, choices: tuple[str, ...]) -> str:
-    value = _get(cfg, key)
-    if value not in choices:
-        raise ConfigError(f"{key} must be one of {list(choices)}, got {value!r}; e.g. {key}={choices[0]}.")
-    return str(value)
+    return choice(key, _get(cfg, key), choices, error=ConfigError)
 
 
 def _known_cycle(key: str, name: Any) -> None:
