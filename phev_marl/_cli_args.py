@@ -106,8 +106,8 @@ def help_text(command: str, summary: str = "") -> str:
     """The ``--help`` text of ``command``: usage, then each key with its type, default and meaning."""
     args = COMMAND_ARGS[command]
     required = [a.name for a in args.values() if a.default is None and "required" in a.help]
-    usage = f"usage: phev-marl {command} " + " ".join(f"{k}=..." for k in required) + " [key=value ...]"
-    lines = [usage.rstrip()]
+    usage = " ".join(["usage: phev-marl", command, *(f"{k}=..." for k in required), "[key=value ...]"])
+    lines = [usage]
     if summary:
         lines += ["", summary]
     lines += ["", "keys:"]

@@ -173,7 +173,7 @@ def evaluate_main(argv: list[str]) -> int:
                 initial_soc = float(args["initial_soc"])
             except ValueError:
                 raise ValueError(f"initial_soc must be a number, got {args['initial_soc']!r}.") from None
-        from phev_marl.train.config import ConfigError, _known_cycle
+        from phev_marl.train.config import ConfigError, check_cycle_name
         from phev_marl.train.policy import evaluate_run
 
         unfinished = args.get("allow_unfinished", default("evaluate", "allow_unfinished"))
@@ -182,7 +182,7 @@ def evaluate_main(argv: list[str]) -> int:
             make_out_dir(Path(args["out"]).parent, "out (its folder)")
         for c in cycles:
             try:
-                _known_cycle("cycle", c)
+                check_cycle_name("cycle", c)
             except ConfigError as exc:
                 raise ValueError(str(exc)) from None
         results = evaluate_run(args["run_dir"], cycles, initial_soc=initial_soc, agent=args.get("agent"),

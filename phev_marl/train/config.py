@@ -39,6 +39,7 @@ __all__ = [
     "TrainConfig",
     "TrainerConfig",
     "VehicleConfig",
+    "check_cycle_name",
     "default_config",
     "env_kwargs",
     "register_configs",
@@ -300,7 +301,7 @@ def _choice(cfg: Any, key: str, choices: tuple[str, ...]) -> str:
     return choice(key, _get(cfg, key), choices, error=ConfigError)
 
 
-def _known_cycle(key: str, name: Any) -> None:
+def check_cycle_name(key: str, name: Any) -> None:
     from phev_marl import cycles as _cycles
 
     if not isinstance(name, str) or not name:
@@ -375,7 +376,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     """
     check_overrides(cfg, overrides)
     # env: types here, values by the env's own check (phev_marl.envs.core.check_env_arguments), the one rule
-    _known_cycle("env.cycle", _get(cfg, "env.cycle"))
+    check_cycle_name("env.cycle", _get(cfg, "env.cycle"))
     backend = _choice(cfg, "env.backend", BACKENDS)
     num_envs = _integer(cfg, "env.num_envs", low=1, hint="e.g. env.num_envs=64")
     if backend == "pettingzoo" and num_envs != 1:
@@ -467,7 +468,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
         raise ConfigError(f"trainer.validation_cycles must be a non-empty list of cycle names, got {vc!r}; e.g. "
                           "[learning_fixed].")
     for i, c in enumerate(vc):
-        _known_cycle(f"trainer.validation_cycles[{i}]", c)
+        check_cycle_name(f"trainer.validation_cycles[{i}]", c)
         if str(c).lower() in ("udds", "wltc", "wltc_class3b", "wltp"):
             raise ConfigError(f"trainer.validation_cycles[{i}]={c!r} is a test cycle of Table 8: selecting the "
                               "policy on it would report a tuned result; validate on the training distribution "
@@ -481,7 +482,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     if not isinstance(cyc, (list, tuple, ListConfig)):
         raise ConfigError(f"trainer.eval_cycles must be a list of cycle names, got {cyc!r}; e.g. [udds,wltc].")
     for i, c in enumerate(cyc):
-        _known_cycle(f"trainer.eval_cycles[{i}]", c)
+        check_cycle_name(f"trainer.eval_cycles[{i}]", c)
     if _get(cfg, "trainer.eval_initial_soc") is not None:
         _soc(battery, "trainer.eval_initial_soc", _get(cfg, "trainer.eval_initial_soc"))
     _integer(cfg, "trainer.checkpoint_every", low=1)

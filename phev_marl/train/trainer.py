@@ -31,6 +31,7 @@ Example:
 
 from __future__ import annotations
 
+import io
 import itertools
 import json
 import math
@@ -275,9 +276,10 @@ def _mean_record(records: list[EpisodeRecord]) -> EpisodeRecord:
 
 
 def _atomic_torch_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    """``torch.save`` through the one atomic writer (phev_marl._io): a kill leaves the old or the new file."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    _atomic_write(path, buf.getvalue())
 
 
 def _as_tuple(x: Any) -> Any:
