@@ -1,7 +1,8 @@
 """Controllers for the multi-mode PHEV: one interface, rule-based, ECMS, adaptive ECMS and the DP optimum.
 
 All of them run through :func:`phev_marl.sim.simulate`; ``phev_marl.control`` needs no torch (learned
-policies are loaded lazily by :func:`phev_marl.control.compare.compare`).
+policies are loaded lazily by :func:`phev_marl.control.compare.compare`; an exported policy,
+:class:`ExportedPolicy`, runs with numpy alone, docs/deployment.md).
 
 Example:
     >>> from phev_marl.control import RuleBasedController
@@ -21,12 +22,13 @@ from phev_marl.control.base import (
 )
 from phev_marl.control.compare import METHODS, check_run_dir, compare
 from phev_marl.control.dp import DPConfig, DPResult, convergence_check, dp_fuel_to_end_soc, solve_dp
+from phev_marl.control.exported import ExportedPolicy, LearnedController
 from phev_marl.control.ecms import AdaptiveECMSController, ECMSController, ECMSTuning, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController, RuleParams
 
 __all__ = [
     "AdaptiveECMSController", "BaseController", "CandidateEvaluator", "Controller", "DPConfig", "DPResult",
-    "ECMSController", "ECMSTuning", "METHODS", "OpenLoopController", "RuleBasedController", "RuleParams",
+    "ECMSController", "ECMSTuning", "ExportedPolicy", "LearnedController", "METHODS", "OpenLoopController", "RuleBasedController", "RuleParams",
     "action_grid", "candidate_tables", "check_run_dir", "compare", "convergence_check", "from_actions",
     "dp_fuel_to_end_soc", "solve_dp", "tune_equivalence_factor",
 ]

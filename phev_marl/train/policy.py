@@ -20,9 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
-from phev_marl.envs.core import sim_commands
-from phev_marl.envs.observation import ObservationLayout
-from phev_marl.sim.simulate import ControllerInput
+from phev_marl.control.exported import LearnedController
 
 __all__ = ["PolicyController", "SUMMARY_KEYS", "checkpoint_path", "evaluate_run", "load_controller", "summary_of"]
 
@@ -43,12 +41,14 @@ def _single_env_mg2_command() -> float:
     return float(inspect.signature(MultiModePHEVSingleEnv).parameters["u_mg2_constant"].default)
 
 
-class PolicyController:
+class PolicyController(LearnedController):
     """A deterministic learned policy as a simulator controller ``(ControllerInput) -> (u_mg1, u_mg2)``.
 
     The actor is run as plain per-agent MLPs (copies of the trained weights, see
     :meth:`~phev_marl.train.learners.Learner.actor_copies`) with ``TanhDelta``'s deterministic
     output ``low + (high - low) * (tanh(x) + 1) / 2``; a test checks it against the TorchRL policy.
+    The observation, the commands and the fixed rules are those of every learned controller
+    (:class:`phev_marl.control.exported.LearnedController`, shared with the exported policies).
 
     Args:
         actor_nets: one module per agent (``multi``: mg1, mg2) or one module (``single``, ``joint``).
@@ -58,6 +58,7 @@ class PolicyController:
         agent: ``None`` (every learned output) or, for ``multi``, ``"mg1"`` / ``"mg2"``: use that
             agent's actor only; the other machine follows a fixed rule (MG2: the single-agent env's
             constant command; MG1: 0, no generation).
+        soc_ref: the env's fixed SoC target (None: each drive's initial SoC).
 
     Example:
         >>> ctrl = controller_from_learner(learner)  # doctest: +SKIP
@@ -67,47 +68,13 @@ class PolicyController:
     def __init__(self, actor_nets: Sequence[torch.nn.Module], system: str, observation: Sequence[str],
                  low: torch.Tensor, high: torch.Tensor, agent: str | None = None,
                  soc_ref: float | None = None) -> None:
-        if agent is not None and (system != "multi" or agent not in ("mg1", "mg2")):
-            raise ValueError(f"agent must be None, or 'mg1' / 'mg2' for a multi-agent run; got agent={agent!r} "
-                             f"for a {system!r} run.")
+        super().__init__(system, observation, soc_ref=soc_ref, mg2_rule=_single_env_mg2_command(), agent=agent)
         expected = 2 if system == "multi" else 1
         if len(actor_nets) != expected:
             raise ValueError(f"a {system!r} policy needs {expected} actor net(s), got {len(actor_nets)}.")
         self.actor_nets = list(actor_nets)
-        self.system = system
-        self.observation = tuple(observation)
-        self.agent = agent
-        self.soc_ref = soc_ref
         self._low = low.detach().float()
         self._high = high.detach().float()
-        self._mg2_rule = _single_env_mg2_command()
-        self._layout: ObservationLayout | None = None
-        self._prev = np.zeros((0, 2))
-        self._u1 = self._u2 = np.zeros(0)
-
-    def reset(self, n: int, cycle: Any, vehicle: Any) -> None:
-        """Prepare the observation builder for ``vehicle`` (called by ``simulate``)."""
-        self._layout = ObservationLayout(self.observation, vehicle)
-        self._n_steps = int(cycle.n_steps)
-        self._prev = np.zeros((n, 2))
-        self._soc_ref = np.zeros(n)
-        self._u1, self._u2 = np.zeros(n), np.zeros(n)
-        self._obs = np.zeros((n, self._layout.size), dtype=np.float32)
-        self._engine_on = np.zeros(n, dtype=bool)
-
-    def observe(self, obs: ControllerInput) -> np.ndarray:
-        """The (N, features) observations the env would show before step ``obs.step``."""
-        if obs.step == 0:
-            # The env's default target: each episode's initial SoC (a fixed env.soc_ref overrides it).
-            self._soc_ref[:] = obs.soc if self.soc_ref is None else self.soc_ref
-        out = self._obs
-        self._layout.cycle_features(out, obs.t_dem_nm, obs.speed_mps, obs.accel_mps2, obs.step, self._n_steps)
-        if obs.last is None or obs.step == 0:
-            self._engine_on[:] = False
-        else:  # the engine ran in the last step (the env's engine_on feature)
-            self._engine_on[:] = obs.last.mode >= 1
-        self._layout.state_features(out, obs.soc, self._soc_ref, self._prev, self._engine_on)
-        return out.copy()
 
     @torch.no_grad()
     def actions(self, x: np.ndarray) -> np.ndarray:
@@ -120,31 +87,14 @@ class PolicyController:
             for i, net in enumerate(self.actor_nets):
                 y = torch.tanh(net(obs)[:, 0])
                 out[:, i] = (low[i] + (high[i] - low[i]) * (y + 1.0) / 2.0).numpy()
-            if self.agent == "mg1":
-                out[:, 1] = self._mg2_rule
-            elif self.agent == "mg2":
-                out[:, 0] = -1.0  # MG1 idle
         else:
             y = torch.tanh(self.actor_nets[0](obs))
             a = (self._low + (self._high - self._low) * (y + 1.0) / 2.0).numpy()
             if self.system == "single":
                 out[:, 0] = a[:, 0]
-                out[:, 1] = self._mg2_rule
             else:
                 out[:, :] = a[:, :2]
-        return np.clip(out, -1.0, 1.0)
-
-    def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
-        if self._layout is None or self._prev.shape[0] != obs.soc.size:
-            raise ValueError("PolicyController.reset(n, cycle, vehicle) must be called before the first step "
-                             "(phev_marl.sim.simulate does this).")
-        u = self.actions(self.observe(obs))
-        self._prev[:] = u
-        self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1])
-        return self._u1, self._u2
-
-    def __repr__(self) -> str:
-        return f"PolicyController(system={self.system!r}, agent={self.agent!r})"
+        return self._fixed_rules(out)
 
 
 def summary_of(summary: dict[str, Any]) -> dict[str, float]:

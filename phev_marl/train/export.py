@@ -1,0 +1,263 @@
+"""``phev-marl export``: a trained policy as a file that runs outside phev-marl's training stack.
+
+``phev-marl export run_dir=DIR format=numpy|onnx|torchscript [out=FILE] [policy=best|last]`` loads the
+run's deterministic policy through :func:`phev_marl.train.policy.load_controller` (the same loader
+``evaluate`` uses, so the checkpoint format is read in one place) and writes it:
+
+* ``numpy`` (``.npz``): every actor layer's ``W (in, out)`` and ``b`` as float32 arrays plus the
+  metadata, readable with ``np.load(..., allow_pickle=False)``; :class:`phev_marl.control.ExportedPolicy`
+  runs it with numpy alone.
+* ``torchscript`` (``.pt``): ``torch.jit.trace`` of :class:`DeployedActor`, the metadata as the extra
+  file ``phev_marl.json``.
+* ``onnx`` (``.onnx``): :class:`DeployedActor` through ``torch.onnx.export`` (the TorchScript-based
+  exporter, opset 17, a dynamic batch dimension), the metadata as ``metadata_props["phev_marl"]``;
+  needs the ``export`` extra (``onnx``, ``onnxruntime``).
+
+Every format maps observations ``(N, features)`` float32 to env actions ``(N, 2)`` ``[u_mg1, u_mg2]``
+(docs/deployment.md).
+
+Example:
+    >>> export_policy("outputs/train/2026-01-01_00-00-00", "numpy", "policy.npz")  # doctest: +SKIP
+    PosixPath('policy.npz')
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from phev_marl.control.exported import (
+    EXPORT_FORMAT_VERSION,
+    EXPORT_FORMATS,
+    EXPORT_SUFFIXES,
+    METADATA_KEY,
+    check_metadata,
+)
+from phev_marl.envs.observation import ACCEL_REF_MPS2, SOC_OBS_SCALE, ObservationLayout
+from phev_marl.train.policy import POLICIES, PolicyController
+
+__all__ = ["DeployedActor", "export_controller", "export_main", "export_policy", "metadata", "mlp_layers"]
+
+ONNX_OPSET = 17
+"""The ONNX opset of exported graphs (onnxruntime 1.16+ runs it)."""
+
+_ACTIVATION_NAMES: dict[type[nn.Module], str] = {nn.ReLU: "relu", nn.Tanh: "tanh", nn.ELU: "elu",
+                                                 nn.LeakyReLU: "leaky_relu"}
+
+
+def mlp_layers(net: nn.Module) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, float]:
+    """The layers of a plain actor MLP (``Linear``, activation, ..., ``Linear``) as float32 ``(W (in, out), b)``
+    pairs, and its hidden activation's name and parameter (``leaky_relu``'s slope, ``elu``'s alpha, else 0).
+
+    Raises:
+        ValueError: the net has another layer type, mixed activations or not that pattern.
+    """
+    mods = [m for m in net.modules() if not isinstance(m, nn.Sequential)] if isinstance(net, nn.Sequential) else [net]
+    layers: list[tuple[np.ndarray, np.ndarray]] = []
+    acts: set[tuple[str, float]] = set()
+    expect_linear = True
+    for m in mods:
+        if isinstance(m, nn.Linear):
+            if not expect_linear:
+                raise ValueError(f"cannot export {type(net).__name__}: two Linear layers without an activation between.")
+            w = m.weight.detach().to(torch.float32).cpu().numpy().T.copy()
+            b = (m.bias.detach().to(torch.float32).cpu().numpy().copy() if m.bias is not None
+                 else np.zeros(w.shape[1], np.float32))
+            layers.append((w, b))
+            expect_linear = False
+        elif type(m) in _ACTIVATION_NAMES:
+            if expect_linear:
+                raise ValueError(f"cannot export {type(net).__name__}: an activation that follows no Linear layer.")
+            name = _ACTIVATION_NAMES[type(m)]
+            param = float(m.negative_slope) if name == "leaky_relu" else float(m.alpha) if name == "elu" else 0.0
+            acts.add((name, param))
+            expect_linear = True
+        else:
+            raise ValueError(f"cannot export a {type(m).__name__} layer; exported actors are MLPs of Linear layers "
+                             f"and one of {sorted(set(_ACTIVATION_NAMES.values()))}.")
+    if not layers or expect_linear:
+        raise ValueError(f"cannot export {type(net).__name__}: an actor MLP must end with a Linear layer.")
+    if len(acts) > 1:
+        raise ValueError(f"cannot export an MLP with several hidden activations {sorted(acts)}.")
+    name, param = acts.pop() if acts else ("relu", 0.0)  # one layer: no hidden activation
+    return layers, name, param
+
+
+class DeployedActor(nn.Module):
+    """The deterministic policy as one module: observations ``(N, F)`` -> env actions ``(N, 2)``.
+
+    ``multi``: each agent's MLP gives its action; ``single``: the MLP gives u_mg1 and u_mg2 is the
+    env's fixed command; ``joint``: the MLP gives both. Each action is ``TanhDelta``'s deterministic
+    value ``low + (high - low) * (tanh(z) + 1) / 2``, clipped to [-1, 1], as
+    :class:`~phev_marl.train.policy.PolicyController` computes it.
+    """
+
+    def __init__(self, ctrl: PolicyController) -> None:
+        super().__init__()
+        import copy
+
+        if ctrl.agent is not None:
+            raise ValueError("export the whole learned system (agent=None); the agent= option is for evaluation.")
+        self.nets = nn.ModuleList([copy.deepcopy(n).eval() for n in ctrl.actor_nets])
+        self.system = ctrl.system
+        cols = 1 if ctrl.system == "single" else 2
+        self.register_buffer("low", ctrl._low.reshape(-1)[:cols].clone())
+        self.register_buffer("high", ctrl._high.reshape(-1)[:cols].clone())
+        self.register_buffer("mg2_rule", torch.tensor([ctrl._mg2_rule], dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.system == "multi":
+            z = torch.cat([net(obs)[:, :1] for net in self.nets], dim=1)
+        else:
+            z = self.nets[0](obs)[:, :self.low.shape[0]]
+        a = self.low + (self.high - self.low) * (torch.tanh(z) + 1.0) / 2.0
+        if self.system == "single":
+            a = torch.cat([a, self.mg2_rule.expand(a.shape[0], 1)], dim=1)
+        return torch.clamp(a, -1.0, 1.0)
+
+
+def metadata(ctrl: PolicyController, vehicle: Any, vehicle_name: str, activation: str, activation_param: float,
+             source: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The metadata every exported file carries (:data:`phev_marl.control.exported._META_FIELDS`)."""
+    layout = ObservationLayout(ctrl.observation, vehicle)
+    cols = 1 if ctrl.system == "single" else 2
+    meta = {
+        "format_version": EXPORT_FORMAT_VERSION,
+        "system": ctrl.system,
+        "observation": list(ctrl.observation),
+        "observation_index": layout.index,
+        "observation_size": layout.size,
+        "t_ref_nm": layout.t_ref_nm,
+        "v_ref_mps": layout.v_ref_mps,
+        "soc_obs_scale": SOC_OBS_SCALE,
+        "accel_ref_mps2": ACCEL_REF_MPS2,
+        "soc_ref": ctrl.soc_ref,
+        "mg2_rule": ctrl._mg2_rule,
+        "low": ctrl._low.reshape(-1)[:cols].tolist(),
+        "high": ctrl._high.reshape(-1)[:cols].tolist(),
+        "activation": activation,
+        "activation_param": activation_param,
+        "vehicle": vehicle_name,
+        "input": "observation (N, observation_size) float32",
+        "output": "action (N, 2) float32: [u_mg1, u_mg2] in [-1, 1], the env's actions",
+    }
+    if source:
+        meta["source"] = source
+    return check_metadata(meta, "export")
+
+
+def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle: Any, vehicle_name: str,
+                      source: dict[str, Any] | None = None) -> Path:
+    """Write ``ctrl`` (a :class:`PolicyController`) as an exported file of format ``fmt``; returns the path."""
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"format must be one of {list(EXPORT_FORMATS)}, got {fmt!r}.")
+    path = Path(out)
+    if path.suffix.lower() != EXPORT_SUFFIXES[fmt]:
+        raise ValueError(f"out={str(path)!r}: a {fmt} export is written to a {EXPORT_SUFFIXES[fmt]} file "
+                         f"(ExportedPolicy.load tells the formats apart by suffix); e.g. out=policy{EXPORT_SUFFIXES[fmt]}.")
+    nets = [mlp_layers(n) for n in ctrl.actor_nets]
+    acts = {(a, p) for _, a, p in nets}
+    if len(acts) > 1:
+        raise ValueError(f"the agents' actors use different activations {sorted(acts)}; cannot export them as one.")
+    activation, param = acts.pop()
+    meta = metadata(ctrl, vehicle, vehicle_name, activation, param, source)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(meta)
+    if fmt == "numpy":
+        arrays: dict[str, np.ndarray] = {METADATA_KEY: np.array(text), "n_nets": np.array(len(nets)),
+                                         "n_layers": np.array(len(nets[0][0]))}
+        for i, (layers, _, _) in enumerate(nets):
+            for j, (w, b) in enumerate(layers):
+                arrays[f"net{i}_w{j}"] = w
+                arrays[f"net{i}_b{j}"] = b
+        with open(path, "wb") as fh:  # np.savez adds .npz to a str path without it; a file object keeps the name
+            np.savez(fh, **arrays)
+        return path
+    module = DeployedActor(ctrl).eval()
+    example = torch.zeros(1, meta["observation_size"])
+    if fmt == "torchscript":
+        with torch.no_grad():
+            traced = torch.jit.trace(module, example, check_inputs=[(torch.zeros(3, meta["observation_size"]),)])
+        torch.jit.save(traced, str(path), _extra_files={f"{METADATA_KEY}.json": text})
+        return path
+    try:
+        import onnx
+    except ImportError as exc:
+        raise ImportError("format=onnx needs onnx: pip install 'phev-marl[export]'") from exc
+    import warnings
+
+    with warnings.catch_warnings():  # the TorchScript-based exporter announces its deprecation
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module, (example,), str(path), input_names=["observation"], output_names=["action"],
+                          dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}},
+                          opset_version=ONNX_OPSET, dynamo=False)
+    model = onnx.load(str(path))
+    entry = model.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, text
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, policy: str = "best") -> Path:
+    """Export a ``phev-marl train`` run's deterministic policy (``best`` or ``last``); returns the file.
+
+    ``out`` defaults to ``<run_dir>/export/policy_<policy><suffix>``.
+
+    Raises:
+        ValueError: naming the argument (format, policy, out's suffix) or the run dir.
+    """
+    from omegaconf import OmegaConf
+
+    from phev_marl.sim.vehicle import load_vehicle
+    from phev_marl.train.policy import load_controller
+
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"format must be one of {list(EXPORT_FORMATS)}, got {fmt!r}.")
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
+    ctrl = load_controller(run_dir, policy=policy)
+    cfg = OmegaConf.load(Path(run_dir) / "config.yaml")
+    name = str(cfg.vehicle.name)
+    target = Path(out) if out is not None else Path(run_dir) / "export" / f"policy_{policy}{EXPORT_SUFFIXES[fmt]}"
+    source = {"run_dir": str(Path(run_dir).resolve()), "policy": policy, "algorithm": str(cfg.agent.algorithm),
+              "critic": str(cfg.agent.critic), "seed": int(cfg.seed)}
+    return export_controller(ctrl, fmt, target, load_vehicle(name), name, source)
+
+
+_EXPORT_KEYS = ("run_dir", "format", "out", "policy")
+
+
+def export_main(argv: list[str]) -> int:
+    """``phev-marl export run_dir=DIR format=numpy|onnx|torchscript [out=FILE] [policy=best|last]``.
+
+    Returns:
+        0 on success, 2 for a bad argument or run dir (the message names it), 3 when the format's
+        package is missing.
+    """
+    from phev_marl._cli_args import parse_overrides
+
+    example = "run_dir=outputs/<run> format=numpy out=policy.npz"
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(f"usage: phev-marl export {example} [policy=best|last]\n\n" + (__doc__ or "").split("\n\n")[1])
+        return 0
+    try:
+        args = parse_overrides(argv, _EXPORT_KEYS, example)
+        if "run_dir" not in args:
+            raise ValueError(f"run_dir is required: phev-marl export {example}")
+        fmt = args.get("format", "numpy")
+        path = export_policy(args["run_dir"], fmt, args.get("out"), args.get("policy", "best"))
+    except ValueError as exc:
+        print(f"phev-marl export: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"phev-marl export: {exc}", file=sys.stderr)
+        return 3
+    print(f"wrote {path} ({fmt}); run it with phev_marl.control.ExportedPolicy.load({str(path)!r})")
+    return 0
