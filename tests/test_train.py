@@ -316,9 +316,57 @@ def test_tensorboard_scalars_figures_and_hparams(tmp_path) -> None:
     for tag in VAL_TAGS:  # the validation: before training, every 2 episodes, at the end
         assert [s for s, _ in scalars[tag]] == [0, 2, 3], tag
     assert "eval/udds/soc_and_engine" in tags["images"]
-    hparam_runs = [p for p in (tmp_path / "run" / "tb").iterdir() if p.is_dir()]
-    assert hparam_runs, "the flattened config is logged as hparams"
+    assert not [p for p in (tmp_path / "run" / "tb").iterdir() if p.is_dir()], "hparams sit in the run itself"
+    assert "_hparams_/experiment" in _hparams_plugin(tmp_path / "run" / "tb")
     assert (tmp_path / "run" / "config.yaml").is_file()
+
+
+def _hparams_plugin(log_dir: Path) -> dict[str, object]:
+    """The hparams plugin data of the run in ``log_dir``, parsed: {summary tag: HParamsPluginData}."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    acc = EventAccumulator(str(log_dir))
+    acc.Reload()
+    return {tag: plugin_data_pb2.HParamsPluginData.FromString(content)
+            for tag, content in acc.PluginTagToContent("hparams").items()}
+
+
+def test_hparams_share_the_run_with_its_scalars_and_name_the_final_metrics(tmp_path) -> None:
+    """The HParams dashboard: the config and the metric infos (same-SoC gap to DP, corrected fuel and SoC
+    error per test cycle, convergence episode) in the run's own event files, the values as its scalars."""
+    from phev_marl.train.trainer import hparam_metrics
+
+    cfg = tiny_cfg(**{"trainer.compare_baselines": True, "trainer.convergence_window": 2,
+                      "trainer.convergence_band": 10.0})
+    result = Trainer(cfg, tmp_path / "run").train()
+    log_dir = tmp_path / "run" / "tb"
+    assert not [p for p in log_dir.iterdir() if p.is_dir()], "no separate <run>/tb/<timestamp> hparams run"
+    plugin = _hparams_plugin(log_dir)
+    assert set(plugin) == {"_hparams_/experiment", "_hparams_/session_start_info", "_hparams_/session_end_info"}
+    names = [m.name.tag for m in plugin["_hparams_/experiment"].experiment.metric_infos]
+    assert names == hparam_metrics(cfg) == ["final/udds/gap_to_dp_same_soc_pct",
+                                            "final/udds/fuel_total_corrected_l_per_100km",
+                                            "final/udds/soc_error_pct", "final/convergence_episode"]
+    assert all(m.name.group == "" for m in plugin["_hparams_/experiment"].experiment.metric_infos)  # this run
+    start = plugin["_hparams_/session_start_info"].session_start_info.hparams
+    assert start["agent.actor_lr"].number_value == pytest.approx(float(cfg.agent.actor_lr))
+    assert start["agent.system"].string_value == "multi"
+    assert plugin["_hparams_/session_end_info"].session_end_info.status == 1  # STATUS_SUCCESS
+    scalars, _ = _scalars(log_dir)
+    for name in names:  # every metric is a scalar of the same run, logged once at the last episode
+        assert [s for s, _ in scalars[name]] == [3], name
+    m = result.eval["udds"]
+    assert scalars["final/udds/fuel_total_corrected_l_per_100km"][0][1] == pytest.approx(
+        m["fuel_total_corrected_l_per_100km"], rel=1e-6)
+    assert scalars["final/udds/soc_error_pct"][0][1] == pytest.approx(m["soc_error_pct"], rel=1e-6)
+    assert scalars["final/convergence_episode"][0][1] == result.convergence_episode
+    gap = scalars["final/udds/gap_to_dp_same_soc_pct"][0][1]
+    assert np.isnan(gap) == np.isnan(result.gap_to_dp_same_soc_pct["udds"])
+    if not np.isnan(gap):
+        assert gap == pytest.approx(result.gap_to_dp_same_soc_pct["udds"], rel=1e-6)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert set(metrics["gap_to_dp_same_soc_pct"]) == {"udds"}
 
 
 class _Killed(Exception):

@@ -3,7 +3,8 @@
 :class:`RunLogger` wraps :class:`torchrl.record.loggers.TensorboardLogger` with what a resumable run
 needs: a ``purge_step`` (events at or after the resumed episode that an interrupted run wrote after
 its last checkpoint are hidden, so the logs have no duplicates), a flush per episode (a killed run
-keeps what it logged), hparams from the flattened config, and figures.
+keeps what it logged), hparams from the flattened config in the run's own event files with the
+final evaluation metrics declared (:meth:`RunLogger.hparams`), and figures.
 
 Example:
     >>> import tempfile
@@ -15,7 +16,7 @@ Example:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -38,6 +39,7 @@ class RunLogger:
         self.enabled = enabled
         self.log_dir = Path(run_dir) / subdir
         self._tb: Any = None
+        self._session_end: Any = None
         if not enabled:
             return
         from torchrl.record.loggers import TensorboardLogger
@@ -64,11 +66,38 @@ class RunLogger:
         for name, value in values.items():
             self._tb.log_scalar(name, float(value), step=step)
 
-    def hparams(self, flat_config: Mapping[str, Any]) -> None:
-        """The flattened config as TensorBoard hparams (TorchRL's ``log_hparams`` rejects nesting)."""
+    def hparams(self, flat_config: Mapping[str, Any], metrics: Sequence[str] = (), resumed: bool = False) -> None:
+        """The flattened config as TensorBoard hparams of this run, with ``metrics`` as its HParams metrics.
+
+        The hparams summaries go into this run's own event files (``<run_dir>/<subdir>``, beside the
+        scalars; TorchRL's ``log_hparams`` and ``SummaryWriter.add_hparams`` write a separate
+        ``<subdir>/<timestamp>`` run and declare no metrics), through
+        :func:`torch.utils.tensorboard.summary.hparams`: the experiment (hparams and the metric
+        infos, each metric a scalar tag of this run) and the session start now; the metric values and
+        the session end (status success) come from :meth:`hparams_end`. A multirun's runs are then
+        rows of one HParams table. A resumed run (``resumed=True``) keeps the start its first process
+        wrote and only prepares the end.
+        """
         if self._tb is None:
             return
-        self._tb.log_hparams(dict(flat_config))
+        from torch.utils.tensorboard.summary import hparams
+
+        exp, ssi, sei = hparams(dict(flat_config), {m: float("nan") for m in metrics})
+        self._session_end = sei
+        if not resumed:
+            writer = self._tb.experiment._get_file_writer()
+            writer.add_summary(exp)
+            writer.add_summary(ssi)
+
+    def hparams_end(self, values: Mapping[str, float | None], step: int) -> None:
+        """Log the HParams metric values at ``step`` (``None``: not logged, a blank cell) and end the
+        hparams session (status success) if :meth:`hparams` started one."""
+        if self._tb is None:
+            return
+        self.scalars({k: v for k, v in values.items() if v is not None}, step)
+        if self._session_end is not None:
+            self._tb.experiment._get_file_writer().add_summary(self._session_end)
+            self._session_end = None
 
     def figure(self, tag: str, fig: Any, step: int) -> None:
         """A matplotlib figure (closed afterwards)."""

@@ -52,7 +52,8 @@ from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.logging import RunLogger, eval_figure, summary_table
 from phev_marl.train.policy import CHECKPOINT_DIR, checkpoint_path, controller_from_learner, summary_of
 
-__all__ = ["EpisodeRecord", "TrainResult", "Trainer", "TrainerError", "convergence_episode"]
+__all__ = ["HPARAM_METRICS", "EpisodeRecord", "TrainResult", "Trainer", "TrainerError", "convergence_episode", "hparam_metrics",
+           "same_soc_gaps"]
 
 SOC_ERROR_LIMIT_PCT = 5.0
 """The charge-sustaining threshold of the paper (and of most test regulations), %."""
@@ -118,6 +119,7 @@ class TrainResult:
     system: str = "multi"
     eval_initial_soc: float = 0.28
     vehicle_name: str = "immd_phev"
+    gap_to_dp_same_soc_pct: dict[str, float] = field(default_factory=dict)
 
     def table(self) -> str:
         """The learned system's evaluation, before and after training."""
@@ -135,7 +137,8 @@ class TrainResult:
         label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
         rows: dict[str, dict[str, dict[str, float]]] = {}
         try:
-            baselines, gaps = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name, self.eval, label)
+            baselines, gaps = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name, self.eval, label,
+                                          self.gap_to_dp_same_soc_pct)
         except (ImportError, AttributeError) as exc:
             return f"(baselines are not available: {exc}; showing the learned results only)\n" + summary_table(
                 {label: self.eval})
@@ -154,13 +157,13 @@ class TrainResult:
 
 
 def _baselines(cycles: list[str], soc0: float, vehicle_name: str, learned: dict[str, dict[str, float]],
-               label: str) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
+               label: str, learned_gaps: dict[str, float] | None = None,
+               ) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
     """Rule-based and DP on the test cycles, and the same-SoC gap to DP of rule-based and the learned
-    policy (per cycle, %)."""
+    policy (per cycle, %; ``learned_gaps``: the learned policy's, if the trainer already has them)."""
     import phev_marl.control as control  # lazy: another layer, maybe not installed
 
     from phev_marl.sim.core import Simulator
-    from phev_marl.sim.metrics import gap_to_optimum_pct
     from phev_marl.sim.vehicle import load_vehicle
 
     sim = Simulator(load_vehicle(vehicle_name))
@@ -168,11 +171,41 @@ def _baselines(cycles: list[str], soc0: float, vehicle_name: str, learned: dict[
     for c in cycles:
         out["rule-based"][c] = summary_of(simulate(control.RuleBasedController(), c, soc0, simulator=sim).summary)
         out["DP optimum"][c] = summary_of(control.solve_dp(c, soc0, simulator=sim).result.summary)
-    gaps: dict[str, dict[str, float]] = {}
-    for method, per_cycle in (("rule-based", out["rule-based"]), (label, learned)):
-        gaps[method] = {c: gap_to_optimum_pct(m["fuel_total_l_per_100km"], control.dp_fuel_to_end_soc(
-            c, soc0, m["soc_end"], simulator=sim)) for c, m in per_cycle.items()}
+    gaps = {"rule-based": same_soc_gaps(out["rule-based"], soc0, sim)}
+    gaps[label] = dict(learned_gaps) if learned_gaps else same_soc_gaps(learned, soc0, sim)
     return out, gaps
+
+
+def same_soc_gaps(per_cycle: dict[str, dict[str, float]], soc0: float, simulator: Any) -> dict[str, float]:
+    """The same-SoC gap to DP per cycle, %: raw fuel with starts against the DP optimum from ``soc0`` to
+    the method's own end SoC (docs/metrics.md, ``gap_to_dp_same_soc_pct``). NaN where the DP finds no
+    action sequence that ends at that SoC (e.g. a policy that charged to the window's edge faster than
+    the DP's action grid can): the gap is not defined there."""
+    import phev_marl.control as control  # lazy: another layer, maybe not installed
+
+    from phev_marl.sim.metrics import gap_to_optimum_pct
+
+    out: dict[str, float] = {}
+    for c, m in per_cycle.items():
+        try:
+            dp = control.dp_fuel_to_end_soc(c, soc0, m["soc_end"], simulator=simulator)
+        except ValueError:  # no DP path to that end SoC
+            out[c] = float("nan")
+            continue
+        out[c] = float(gap_to_optimum_pct(m["fuel_total_l_per_100km"], dp))
+    return out
+
+
+HPARAM_METRICS: tuple[str, ...] = ("gap_to_dp_same_soc_pct", "fuel_total_corrected_l_per_100km", "soc_error_pct")
+"""The final evaluation metrics per test cycle that TensorBoard's HParams dashboard shows (tags
+``final/<cycle>/<metric>``; the gap only with ``trainer.compare_baselines=true``, it needs a DP solve),
+beside ``final/convergence_episode``."""
+
+
+def hparam_metrics(cfg: DictConfig) -> list[str]:
+    """The HParams metric tags of a run: :data:`HPARAM_METRICS` per test cycle and the convergence episode."""
+    names = [m for m in HPARAM_METRICS if m != "gap_to_dp_same_soc_pct" or cfg.trainer.compare_baselines]
+    return [f"final/{c}/{m}" for c in cfg.trainer.eval_cycles for m in names] + ["final/convergence_episode"]
 
 
 def convergence_episode(rewards: list[float], window: int, band: float) -> int | None:
@@ -341,6 +374,7 @@ class Trainer:
         self.eval_last: dict[str, dict[str, float]] = {}
         self.eval_best: dict[str, dict[str, float]] = {}
         self.best: dict[str, Any] | None = None  # the best-validated policy: episode, score, actor weights
+        self.eval_gaps: dict[str, float] = {}  # the kept policy's same-SoC gap to DP per test cycle, %
         self._update_credit = 0.0
         self._resumed = False
         if t.resume:
@@ -349,8 +383,8 @@ class Trainer:
         enabled = cfg.logger.backend == "tensorboard"
         self.log = RunLogger(self.run_dir, str(cfg.logger.log_dir), purge_step=self.episode + 1 if self._resumed else None,
                              enabled=enabled)
-        if enabled and cfg.logger.hparams and not self._resumed:
-            self.log.hparams(flatten(to_container(cfg)))
+        if enabled and cfg.logger.hparams:
+            self.log.hparams(flatten(to_container(cfg)), hparam_metrics(cfg), resumed=self._resumed)
 
     # -- files -------------------------------------------------------------------------------------
 
@@ -392,6 +426,7 @@ class Trainer:
             "eval": self.eval_best or self.eval_last,
             "eval_last": self.eval_last,
             "eval_start": self.eval_start,
+            "gap_to_dp_same_soc_pct": self.eval_gaps or None,  # the kept policy's, at the end (compare_baselines)
             "best_episode": None if self.best is None else self.best["episode"],
             "best_validation": None if self.best is None else self.best["cases"],
             "selection_rule": SELECTION_RULE,
@@ -702,6 +737,16 @@ class Trainer:
         self.eval_last = self.evaluate(self.episode, tag="eval_last")
         assert self.best is not None  # validate(0) ran before training
         self.eval_best = self.evaluate(self.episode, actor_state=self.best["actor"], tag="eval")
+        final: dict[str, float | None] = {}
+        if self.cfg.trainer.compare_baselines:
+            t0 = time.perf_counter()
+            self.eval_gaps = same_soc_gaps(self.eval_best, self.eval_soc, self.simulator)
+            self.time_eval_s += time.perf_counter() - t0
+            final.update({f"final/{c}/gap_to_dp_same_soc_pct": g for c, g in self.eval_gaps.items()})
+        for c, m in self.eval_best.items():
+            final.update({f"final/{c}/{k}": m[k] for k in HPARAM_METRICS if k in m})
+        final["final/convergence_episode"] = self._metrics()["convergence_episode"]
+        self.log.hparams_end(final, self.episode)
 
     def _result(self) -> TrainResult:
         m = self._metrics()
@@ -710,4 +755,4 @@ class Trainer:
                            eval=self.eval_best or self.eval_last, eval_start=self.eval_start,
                            eval_last=self.eval_last, best_episode=m["best_episode"], history=list(self.history),
                            system=str(self.cfg.agent.system), eval_initial_soc=self.eval_soc,
-                           vehicle_name=str(self.cfg.vehicle.name))
+                           vehicle_name=str(self.cfg.vehicle.name), gap_to_dp_same_soc_pct=dict(self.eval_gaps))
