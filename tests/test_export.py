@@ -1,0 +1,195 @@
+"""Policy export (``phev-marl export``) and :class:`phev_marl.control.ExportedPolicy`.
+
+Every system (multi with independent and centralised critics, single, joint; DDPG and TD3) exports to
+every format, and the exported policy gives the trained controller's actions on a whole UDDS drive to
+float32 round-off; the numpy format runs without torch (checked in a subprocess).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from phev_marl.control import ExportedPolicy
+from phev_marl.sim import load_vehicle, simulate
+from phev_marl.train.export import export_controller, export_main
+from phev_marl.train.learners import build_learner
+from phev_marl.train.policy import controller_from_learner, load_controller
+from phev_marl.train.trainer import Trainer
+
+from test_train import tiny_cfg
+
+REPO = Path(__file__).resolve().parents[1]
+ALL_FEATURES = ["t_dem", "soc", "speed", "accel", "prev_actions", "progress", "engine_on"]
+SUFFIX = {"numpy": ".npz", "onnx": ".onnx", "torchscript": ".pt"}
+ACTION_TOL = 1e-6  # float32 round-off of actions in [-1, 1] (a few ulp after 4 layers and a tanh)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+def _formats() -> list[str]:
+    fmts = ["numpy", "torchscript"]
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        fmts.append("onnx")
+    return fmts
+
+
+class _Recorder:
+    """Wraps a learned controller: records each step's observation and env action."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.obs, self.actions = inner, [], []
+
+    def reset(self, n, cycle, vehicle) -> None:
+        self.inner.reset(n, cycle, vehicle)
+
+    def __call__(self, obs):
+        self.obs.append(self.inner.observe(obs))
+        u = self.inner(obs)
+        self.actions.append(self.inner._prev.copy())
+        return u
+
+
+def _check_same_policy(ref, exported: ExportedPolicy, cycle: str = "udds") -> None:
+    """Open loop (the reference's observations of a whole drive) and closed loop (each drives itself)."""
+    rec = _Recorder(ref)
+    res_ref = simulate(rec, cycle, 0.28)
+    obs = np.concatenate(rec.obs)
+    want = np.concatenate(rec.actions)
+    got = np.concatenate([exported.act(o) for o in rec.obs])
+    assert np.abs(got - want).max() <= ACTION_TOL
+    batched = exported.act(obs)  # every step of the drive in one batch
+    assert np.abs(batched - want).max() <= ACTION_TOL
+    res = simulate(exported, cycle, 0.28)
+    for key in ("fuel_total_corrected_l_per_100km", "soc_end", "engine_starts_per_km"):
+        assert res.summary[key] == pytest.approx(res_ref.summary[key], rel=1e-5, abs=1e-7), key
+
+
+@pytest.mark.parametrize("system,critic,algorithm,activation", [
+    ("multi", "independent", "ddpg", "relu"), ("multi", "centralised", "ddpg", "tanh"),
+    ("multi", "independent", "td3", "elu"), ("single", "independent", "ddpg", "leaky_relu"),
+    ("joint", "independent", "td3", "relu")])
+def test_every_system_exports_to_every_format_and_acts_as_trained(tmp_path, system, critic, algorithm,
+                                                                  activation) -> None:
+    cfg = tiny_cfg("batched", **{"agent.system": system, "agent.critic": critic, "agent.algorithm": algorithm,
+                                 "agent.activation": activation, "env.observation": ALL_FEATURES})
+    learner = build_learner(cfg, seed=1)
+    learner.env.close()
+    ctrl = controller_from_learner(learner)
+    vehicle = load_vehicle()
+    for fmt in _formats():
+        path = export_controller(ctrl, fmt, tmp_path / f"policy{SUFFIX[fmt]}", vehicle, "immd_phev")
+        policy = ExportedPolicy.load(path)
+        assert policy.format == fmt and policy.system == system
+        assert policy.n_features == 8  # prev_actions has two entries
+        _check_same_policy(ctrl, policy)
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory) -> Path:
+    """A tiny trained multi-agent run (3 episodes of 40 steps, validated before and after)."""
+    run = tmp_path_factory.mktemp("export") / "run"
+    torch.set_num_threads(1)
+    Trainer(tiny_cfg(**{"logger.backend": "none", "env.observation": ["t_dem", "soc", "speed", "accel"]}),
+            run).train()
+    return run
+
+
+def test_cli_export_of_a_run_equals_its_policy(trained_run, tmp_path, capsys) -> None:
+    for policy in ("best", "last"):
+        ref = load_controller(trained_run, policy=policy)
+        for fmt in _formats():
+            out = tmp_path / f"{policy}{SUFFIX[fmt]}"
+            assert export_main([f"run_dir={trained_run}", f"format={fmt}", f"out={out}", f"policy={policy}"]) == 0
+            exported = ExportedPolicy.load(out)
+            assert exported.meta["source"]["policy"] == policy
+            _check_same_policy(ref, exported)
+    assert "wrote" in capsys.readouterr().out
+    # default out: <run_dir>/export/policy_best.npz
+    assert export_main([f"run_dir={trained_run}"]) == 0
+    assert (trained_run / "export" / "policy_best.npz").is_file()
+
+
+def test_numpy_export_is_plain_arrays_and_runs_without_torch(trained_run, tmp_path) -> None:
+    out = tmp_path / "policy.npz"
+    assert export_main([f"run_dir={trained_run}", "format=numpy", f"out={out}"]) == 0
+    with np.load(out, allow_pickle=False) as f:  # raises on any object array
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(str(arrays["phev_marl"]))
+    assert meta["observation"] == ["t_dem", "soc", "speed", "accel"] and meta["system"] == "multi"
+    assert all(arrays[k].dtype == np.float32 for k in arrays if k.startswith("net"))
+    ref = simulate(load_controller(trained_run), "udds", 0.28).summary
+    code = (
+        "import json, sys\n"
+        "from phev_marl.control import ExportedPolicy\n"
+        "from phev_marl.sim import simulate\n"
+        f"s = simulate(ExportedPolicy.load({str(out)!r}), 'udds', 0.28).summary\n"
+        "print(json.dumps({'torch': 'torch' in sys.modules, 'fuel': s['fuel_total_corrected_l_per_100km'],"
+        " 'soc_end': s['soc_end']}))\n")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["torch"] is False, "running an exported numpy policy imported torch"
+    assert got["fuel"] == pytest.approx(ref["fuel_total_corrected_l_per_100km"], rel=1e-5)
+    assert got["soc_end"] == pytest.approx(ref["soc_end"], rel=1e-6)
+
+
+def test_export_errors_name_the_problem(trained_run, tmp_path, capsys) -> None:
+    assert export_main(["format=numpy"]) == 2
+    assert "run_dir is required" in capsys.readouterr().err
+    assert export_main([f"run_dir={trained_run}", "format=tflite"]) == 2
+    assert "format must be one of" in capsys.readouterr().err
+    assert export_main([f"run_dir={trained_run}", "format=onnx", f"out={tmp_path / 'p.npz'}"]) == 2
+    assert ".onnx file" in capsys.readouterr().err
+    assert export_main([f"run_dir={trained_run}", "policy=median"]) == 2
+    assert "policy must be one of" in capsys.readouterr().err
+    assert export_main([f"run_dir={tmp_path / 'nope'}"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="does not exist"):
+        ExportedPolicy.load(tmp_path / "missing.npz")
+    (tmp_path / "p.tflite").write_text("x")
+    with pytest.raises(ValueError, match="suffix"):
+        ExportedPolicy.load(tmp_path / "p.tflite")
+
+
+def test_exported_policy_refuses_a_vehicle_with_another_observation_scaling(trained_run, tmp_path) -> None:
+    out = tmp_path / "policy.npz"
+    assert export_main([f"run_dir={trained_run}", f"out={out}"]) == 0
+    with np.load(out, allow_pickle=False) as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(str(arrays["phev_marl"]))
+    meta["t_ref_nm"] *= 1.5  # as if trained on a stronger vehicle
+    arrays["phev_marl"] = np.array(json.dumps(meta))
+    bad = tmp_path / "other_vehicle.npz"
+    with open(bad, "wb") as fh:
+        np.savez(fh, **arrays)
+    with pytest.raises(ValueError, match="t_ref_nm"):
+        simulate(ExportedPolicy.load(bad), "udds", 0.28)
+    meta["format_version"] = 99
+    arrays["phev_marl"] = np.array(json.dumps(meta))
+    with open(bad, "wb") as fh:
+        np.savez(fh, **arrays)
+    with pytest.raises(ValueError, match="format_version"):
+        ExportedPolicy.load(bad)
+
+
+def test_phev_marl_cli_lists_export() -> None:
+    from phev_marl.cli import COMMANDS
+
+    assert COMMANDS["export"][:2] == ("phev_marl.train.export", "export_main")
