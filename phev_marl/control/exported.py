@@ -259,7 +259,11 @@ class NumpyActor:
         self._identity = bool(np.all(low == -1.0) and np.all(high == 1.0))
         self.mg2_rule = float(np.clip(mg2_rule, -1.0, 1.0))
         self._fold = activation in ("relu", "leaky_relu", "elu")
-        self.layers = self._folded(layers) if self._fold else layers
+        self._relu = activation == "relu"
+        prep = self._folded if self._fold else (lambda ls: ls)
+        self.layers = prep(layers)  # both agents fused (one product per layer)
+        # Per agent (multi): for large batches, where the fused layers' zero blocks would double the flops.
+        self._agent_layers = [prep(list(net)) for net in nets] if system == "multi" else []
         self._n = -1
 
     @staticmethod
@@ -291,11 +295,36 @@ class NumpyActor:
             out.append((wa, None))
         return out
 
+    SPLIT_BATCH = 64
+    """From this batch size on, a ``multi`` policy runs each agent's MLP on its own (fewer flops)."""
+
+    def _plan(self, layers: list[tuple[np.ndarray, np.ndarray | None]], n: int) -> list[tuple[Any, ...]]:
+        last = len(layers) - 1
+        return [(w, b, np.empty((n, w.shape[1]), np.float32), np.empty((n, w.shape[1]), np.float32), i < last)
+                for i, (w, b) in enumerate(layers)]
+
     def _buffers(self, n: int) -> None:
         self._x = np.ones((n, self.n_features + 1), np.float32)  # with the constant column (folded biases)
-        self._h = [np.empty((n, w.shape[1]), np.float32) for w, _ in self.layers]
-        self._tmp = [np.empty((n, w.shape[1]), np.float32) for w, _ in self.layers]
+        if self._agent_layers and n >= self.SPLIT_BATCH:
+            self._plans = [self._plan(net, n) for net in self._agent_layers]
+        else:
+            self._plans = [self._plan(self.layers, n)]
+        self._z2 = np.empty((n, 2), np.float32)
         self._n = n
+
+    def _run(self, plan: list[tuple[Any, ...]], h_in: np.ndarray) -> np.ndarray:
+        relu, act = self._relu, self._act
+        for w, b, h, tmp, hidden in plan:
+            np.dot(h_in, w, out=h)
+            if b is not None:
+                h += b
+            if hidden:
+                if relu:
+                    np.maximum(h, 0.0, out=h)
+                else:
+                    act(h, tmp)
+            h_in = h
+        return h_in
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Env actions ``(N, 2)`` (float64, written into ``out`` when given) for observations ``x`` (N, F)."""
@@ -309,22 +338,19 @@ class NumpyActor:
             h_in[:, :-1] = x
         else:
             h_in = x if x.dtype == np.float32 else x.astype(np.float32)
-        h = self._h
-        last = len(self.layers) - 1
-        for i, (w, b) in enumerate(self.layers):
-            np.dot(h_in, w, out=h[i])
-            if b is not None:
-                h[i] += b
-            if i < last:
-                self._act(h[i], self._tmp[i])
-            h_in = h[i]
         if out is None:
             out = np.empty((n, 2))
         cols = self._cols
+        plans = self._plans
+        if len(plans) == 1:
+            z = self._run(plans[0], h_in)
+        else:  # one agent per output column
+            z = self._z2
+            for i, plan in enumerate(plans):
+                z[:, i] = self._run(plan, h_in)[:, 0]
         if self._identity:
-            np.tanh(h_in, out=out if cols == 2 else out[:, :1])
+            np.tanh(z, out=out if cols == 2 else out[:, :1])
         else:
-            z = h_in
             np.tanh(z, out=z)
             z += 1.0
             z *= self._high - self._low
