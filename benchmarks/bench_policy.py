@@ -8,7 +8,8 @@ run, torch's own forward (the evaluation controller ``PolicyController.actions``
 hold), it prints the medians over interleaved rounds of
 
 * the latency of one decision of both agents at N = 1 (observation ``(1, F)`` float32 -> the two
-  actions), in microseconds;
+  actions), in microseconds: wall time per call (median of the rounds' means, and the fastest round)
+  and this thread's CPU time per call (what the decision costs when no other job holds the core);
 * decisions per second at N = 1024 (one call for 1024 vehicles);
 * for the numpy policy and the torch controller, the whole controller step on a UDDS drive
   (building the observation, the decision, the simulator's commands), median per step.
@@ -38,11 +39,13 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 
-def _median_us(fn, x, calls: int) -> float:
-    t0 = time.perf_counter()
+def _mean_us(fn, x, calls: int) -> tuple[float, float]:
+    """Mean wall time and mean CPU time of this thread per call, us."""
+    c0, t0 = time.thread_time(), time.perf_counter()
     for _ in range(calls):
         fn(x)
-    return (time.perf_counter() - t0) / calls * 1e6
+    t1, c1 = time.perf_counter(), time.thread_time()
+    return (t1 - t0) / calls * 1e6, (c1 - c0) / calls * 1e6
 
 
 class _Timed:
@@ -120,11 +123,14 @@ def main() -> None:
             fn(x1)
         fn(xb)
     lat: dict[str, list[float]] = {k: [] for k in candidates}
+    cpu: dict[str, list[float]] = {k: [] for k in candidates}
     thr: dict[str, list[float]] = {k: [] for k in candidates}
     for _ in range(args.rounds):
         for name, fn in candidates.items():
-            lat[name].append(_median_us(fn, x1, args.calls))
-            thr[name].append(1024 / (_median_us(fn, xb, 20) * 1e-6))
+            wall, busy = _mean_us(fn, x1, args.calls)
+            lat[name].append(wall)
+            cpu[name].append(busy)
+            thr[name].append(1024 / (_mean_us(fn, xb, 20)[0] * 1e-6))
     step: dict[str, float] = {}
     for name, c in (("numpy (ExportedPolicy)", policies["numpy"]), ("torch (PolicyController)", ctrl)):
         timed = _Timed(c)
@@ -138,9 +144,13 @@ def main() -> None:
     print(f"policy: {source}; system {ctrl.system}, observation {list(ctrl.observation)} ({f} features)")
     print(f"load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f} "
           f"{load1[2]:.2f} (2-core machine shared with other jobs); one thread; medians of {args.rounds} rounds")
-    print(f"{'implementation':<46} {'N=1 latency [us]':>17} {'N=1024 decisions/s':>19}")
+    print(f"{'implementation':<46} {'N=1 latency [us]':>17} {'(fastest round)':>15} {'CPU time [us]':>13} "
+          f"{'N=1024 decisions/s':>19}")
     for name in candidates:
-        print(f"{name:<46} {np.median(lat[name]):>17.1f} {np.median(thr[name]):>19,.0f}")
+        print(f"{name:<46} {np.median(lat[name]):>17.1f} {min(lat[name]):>15.1f} {np.median(cpu[name]):>13.1f} "
+              f"{np.median(thr[name]):>19,.0f}")
+    print("(latency: wall time per call, median of the rounds' means; CPU time: this thread's CPU time per call,"
+          " which leaves out the time other jobs held the core)")
     print("whole controller step on UDDS (observation + decision + commands), median per step:")
     for name, us in step.items():
         print(f"  {name:<44} {us:>17.1f} us")

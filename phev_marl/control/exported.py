@@ -342,8 +342,18 @@ class NumpyActor:
             out = np.empty((n, 2))
         cols = self._cols
         plans = self._plans
-        if len(plans) == 1:
-            z = self._run(plans[0], h_in)
+        if len(plans) == 1:  # _run, inlined (a decision for one vehicle is a few microseconds)
+            for w, b, h, tmp, hidden in plans[0]:
+                np.dot(h_in, w, out=h)
+                if b is not None:
+                    h += b
+                if hidden:
+                    if self._relu:
+                        np.maximum(h, 0.0, out=h)
+                    else:
+                        self._act(h, tmp)
+                h_in = h
+            z = h_in
         else:  # one agent per output column
             z = self._z2
             for i, plan in enumerate(plans):
@@ -437,8 +447,7 @@ class ExportedPolicy(LearnedController):
         """Env actions ``(N, 2)`` as [u_mg1, u_mg2] in [-1, 1] for observations ``x`` (N, features) float32."""
         return self._forward(x)
 
-    def actions(self, x: np.ndarray) -> np.ndarray:
-        return self._forward(x)
+    actions = act
 
     def check_layout(self, layout: ObservationLayout) -> None:
         """The vehicle must scale the observation as the one the policy was trained on."""

@@ -179,7 +179,7 @@ class TrainerConfig:
     progress: bool = True  # tqdm progress bar
     convergence_window: int = 5  # moving-average window of the convergence criterion, episodes
     convergence_band: float = 0.05  # relative band around the final moving average (>= 3 SE), 1
-    compare_baselines: bool = True  # print the rule-based and DP results beside the learned ones at the end
+    compare_baselines: bool = True  # print the rule-based and DP results beside the learned ones at the end; log the same-SoC gap to DP
 
 
 @dataclass
