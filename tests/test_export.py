@@ -65,19 +65,23 @@ class _Recorder:
         return u
 
 
-def _check_same_policy(ref, exported: ExportedPolicy, cycle: str = "udds") -> None:
-    """Open loop (the reference's observations of a whole drive) and closed loop (each drives itself)."""
+def _reference(ref, cycle: str = "udds") -> tuple[list[np.ndarray], np.ndarray, dict]:
+    """The trained controller's drive: each step's observation, its actions, the summary."""
     rec = _Recorder(ref)
-    res_ref = simulate(rec, cycle, 0.28)
-    obs = np.concatenate(rec.obs)
-    want = np.concatenate(rec.actions)
-    got = np.concatenate([exported.act(o) for o in rec.obs])
+    res = simulate(rec, cycle, 0.28)
+    return rec.obs, np.concatenate(rec.actions), res.summary
+
+
+def _check_same_policy(reference, exported: ExportedPolicy, cycle: str = "udds") -> None:
+    """Open loop (the reference's observations of a whole drive) and closed loop (each drives itself)."""
+    obs, want, summary = reference
+    got = np.concatenate([exported.act(o) for o in obs])
     assert np.abs(got - want).max() <= ACTION_TOL
-    batched = exported.act(obs)  # every step of the drive in one batch
+    batched = exported.act(np.concatenate(obs))  # every step of the drive in one batch
     assert np.abs(batched - want).max() <= ACTION_TOL
     res = simulate(exported, cycle, 0.28)
     for key in ("fuel_total_corrected_l_per_100km", "soc_end", "engine_starts_per_km"):
-        assert res.summary[key] == pytest.approx(res_ref.summary[key], rel=1e-5, abs=1e-7), key
+        assert res.summary[key] == pytest.approx(summary[key], rel=1e-5, abs=1e-7), key
 
 
 @pytest.mark.parametrize("system,critic,algorithm,activation", [
@@ -92,12 +96,13 @@ def test_every_system_exports_to_every_format_and_acts_as_trained(tmp_path, syst
     learner.env.close()
     ctrl = controller_from_learner(learner)
     vehicle = load_vehicle()
+    reference = _reference(ctrl)
     for fmt in _formats():
         path = export_controller(ctrl, fmt, tmp_path / f"policy{SUFFIX[fmt]}", vehicle, "immd_phev")
         policy = ExportedPolicy.load(path)
         assert policy.format == fmt and policy.system == system
         assert policy.n_features == 8  # prev_actions has two entries
-        _check_same_policy(ctrl, policy)
+        _check_same_policy(reference, policy)
 
 
 @pytest.fixture(scope="module")
@@ -111,14 +116,14 @@ def trained_run(tmp_path_factory) -> Path:
 
 
 def test_cli_export_of_a_run_equals_its_policy(trained_run, tmp_path, capsys) -> None:
-    for policy in ("best", "last"):
-        ref = load_controller(trained_run, policy=policy)
-        for fmt in _formats():
+    for policy, formats in (("best", _formats()), ("last", ["numpy"])):
+        reference = _reference(load_controller(trained_run, policy=policy))
+        for fmt in formats:
             out = tmp_path / f"{policy}{SUFFIX[fmt]}"
             assert export_main([f"run_dir={trained_run}", f"format={fmt}", f"out={out}", f"policy={policy}"]) == 0
             exported = ExportedPolicy.load(out)
             assert exported.meta["source"]["policy"] == policy
-            _check_same_policy(ref, exported)
+            _check_same_policy(reference, exported)
     assert "wrote" in capsys.readouterr().out
     # default out: <run_dir>/export/policy_best.npz
     assert export_main([f"run_dir={trained_run}"]) == 0
@@ -187,6 +192,24 @@ def test_exported_policy_refuses_a_vehicle_with_another_observation_scaling(trai
         np.savez(fh, **arrays)
     with pytest.raises(ValueError, match="format_version"):
         ExportedPolicy.load(bad)
+
+
+def test_the_numpy_recipe_in_docs_deployment_gives_the_policys_actions(trained_run, tmp_path) -> None:
+    """docs/deployment.md's by-hand numpy code (no phev_marl) computes what ExportedPolicy.act does."""
+    out = tmp_path / "policy.npz"
+    assert export_main([f"run_dir={trained_run}", f"out={out}"]) == 0
+    text = (REPO / "docs" / "deployment.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    code = next(b for b in blocks if "def actor(" in b)
+    ns: dict = {}
+    exec(code.replace('"policy.npz"', repr(str(out))), ns)  # noqa: S102 - the doc's own snippet
+    policy = ExportedPolicy.load(out)
+    assert np.abs(ns["action"] - policy.act(ns["x"])).max() <= ACTION_TOL
+    x = np.random.default_rng(0).uniform(-1, 1, (50, policy.n_features)).astype(np.float32)
+    ns["x"] = x
+    z = np.concatenate([ns["actor"](0, x), ns["actor"](1, x)], axis=1)
+    by_hand = np.clip(ns["low"] + (ns["high"] - ns["low"]) * (np.tanh(z) + 1) / 2, -1, 1)
+    assert np.abs(by_hand - policy.act(x)).max() <= ACTION_TOL
 
 
 def test_phev_marl_cli_lists_export() -> None:

@@ -10,8 +10,9 @@ run's deterministic policy through :func:`phev_marl.train.policy.load_controller
 * ``torchscript`` (``.pt``): ``torch.jit.trace`` of :class:`DeployedActor`, the metadata as the extra
   file ``phev_marl.json``.
 * ``onnx`` (``.onnx``): :class:`DeployedActor` through ``torch.onnx.export`` (the TorchScript-based
-  exporter, opset 17, a dynamic batch dimension), the metadata as ``metadata_props["phev_marl"]``;
-  needs the ``export`` extra (``onnx``, ``onnxruntime``).
+  exporter, opset 17, a dynamic batch dimension; the torch.export-based one, which needs
+  ``onnxscript``, where the old one fails), the metadata as ``metadata_props["phev_marl"]``; needs the
+  ``export`` extra (``onnx``, ``onnxruntime``).
 
 Every format maps observations ``(N, features)`` float32 to env actions ``(N, 2)`` ``[u_mg1, u_mg2]``
 (docs/deployment.md).
@@ -192,11 +193,22 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
         raise ImportError("format=onnx needs onnx: pip install 'phev-marl[export]'") from exc
     import warnings
 
-    with warnings.catch_warnings():  # the TorchScript-based exporter announces its deprecation
-        warnings.simplefilter("ignore")
-        torch.onnx.export(module, (example,), str(path), input_names=["observation"], output_names=["action"],
-                          dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}},
-                          opset_version=ONNX_OPSET, dynamo=False)
+    names = {"input_names": ["observation"], "output_names": ["action"], "opset_version": ONNX_OPSET}
+    try:
+        # The TorchScript-based exporter: 0.04 s for this graph and no onnxscript. torch 2.9+ announces
+        # its removal; where it is gone, the torch.export-based exporter below takes over.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(module, (example,), str(path), dynamic_axes={"observation": {0: "batch"},
+                              "action": {0: "batch"}}, dynamo=False, **names)
+    except Exception as legacy_error:  # noqa: BLE001 - any failure of the deprecated path: try the new one
+        try:
+            import onnxscript  # noqa: F401
+        except ImportError as exc:
+            raise ImportError(f"torch's TorchScript-based ONNX exporter failed ({legacy_error}); its successor "
+                              "needs onnxscript: pip install onnxscript") from exc
+        torch.onnx.export(module, (example,), str(path), dynamo=True, verbose=False,
+                          dynamic_shapes={"obs": {0: torch.export.Dim("batch")}}, **names)
     model = onnx.load(str(path))
     entry = model.metadata_props.add()
     entry.key, entry.value = METADATA_KEY, text
