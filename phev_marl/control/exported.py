@@ -43,7 +43,13 @@ import numpy as np
 
 from phev_marl.control.base import BaseController
 from phev_marl.envs.core import sim_commands
-from phev_marl.envs.observation import ACCEL_REF_MPS2, SOC_OBS_SCALE, ObservationLayout, resolve_observation
+from phev_marl.envs.observation import (
+    ACCEL_REF_MPS2,
+    OBSERVATION_FEATURES,
+    SOC_OBS_SCALE,
+    ObservationLayout,
+    resolve_observation,
+)
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import ControllerInput
 
@@ -375,7 +381,7 @@ class NumpyActor:
 
 # -- the exported policy ---------------------------------------------------------------------------
 
-_META_FIELDS = ("format_version", "system", "observation", "t_ref_nm", "v_ref_mps", "soc_obs_scale",
+_META_FIELDS = ("format_version", "system", "observation", "observation_size", "t_ref_nm", "v_ref_mps", "soc_obs_scale",
                 "accel_ref_mps2", "soc_ref", "mg2_rule", "low", "high", "activation", "activation_param", "vehicle")
 """Fields every exported file's metadata has (docs/deployment.md)."""
 
@@ -393,6 +399,11 @@ def check_metadata(meta: Any, source: str) -> dict[str, Any]:
                          f"{EXPORT_FORMAT_VERSION}; re-export the policy with this version.")
     if meta["system"] not in SYSTEMS:
         raise ValueError(f"{source}: system must be one of {list(SYSTEMS)}, got {meta['system']!r}.")
+    names = resolve_observation(meta["observation"])
+    size = sum(OBSERVATION_FEATURES[n] for n in names)
+    if meta["observation_size"] != size:
+        raise ValueError(f"{source}: observation_size {meta['observation_size']!r} does not match the features "
+                         f"{list(names)} ({size} entries); re-export the policy.")
     return meta
 
 
@@ -421,7 +432,7 @@ class ExportedPolicy(LearnedController):
         self.format = fmt
         self.path = Path(path)
         self._forward = forward
-        self.n_features = sum(_feature_sizes(self.observation))
+        self.n_features = int(meta["observation_size"])
 
     @classmethod
     def load(cls, path: str | Path, format: str | None = None) -> ExportedPolicy:
@@ -464,12 +475,6 @@ class ExportedPolicy(LearnedController):
         return f"ExportedPolicy(format={self.format!r}, system={self.system!r}, path={str(self.path)!r})"
 
 
-def _feature_sizes(names: Sequence[str]) -> list[int]:
-    from phev_marl.envs.observation import OBSERVATION_FEATURES
-
-    return [OBSERVATION_FEATURES[n] for n in names]
-
-
 def _load_numpy(path: Path) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
     with np.load(path, allow_pickle=False) as f:
         if METADATA_KEY not in f:
@@ -479,6 +484,9 @@ def _load_numpy(path: Path) -> tuple[dict[str, Any], Callable[[np.ndarray], np.n
         weights = [[(f[f"net{i}_w{j}"], f[f"net{i}_b{j}"]) for j in range(n_layers)] for i in range(n_nets)]
     actor = NumpyActor(weights, meta["activation"], meta["activation_param"], meta["system"],
                        np.asarray(meta["low"]), np.asarray(meta["high"]), meta["mg2_rule"])
+    if actor.n_features != meta["observation_size"]:
+        raise ValueError(f"{path}: the first layer takes {actor.n_features} inputs, the metadata's observation "
+                         f"has {meta['observation_size']}; re-export the policy.")
     return meta, actor
 
 
