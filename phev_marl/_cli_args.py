@@ -80,6 +80,12 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("std_from", "float", None, "first episode of the reward std (Table 7)"),
         Arg("figures", "bool", "true", "write the figures"),
     ),
+    "export": _table(
+        Arg("run_dir", "path", None, "a `phev-marl train` run directory (required)"),
+        Arg("format", "str", "numpy", "numpy (.npz, runs with numpy alone) | onnx (.onnx, extra 'export') | torchscript (.pt)"),
+        Arg("out", "path", None, "the file, with the format's suffix (default: <run_dir>/export/policy_<policy>.<suffix>)"),
+        Arg("policy", "str", "best", "best (the best-validated policy) | last"),
+    ),
 }
 """Every plain sub-command's arguments (the ``--help`` text and the parsers' key sets come from here)."""
 

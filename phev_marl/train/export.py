@@ -243,28 +243,26 @@ def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, 
     return export_controller(ctrl, fmt, target, load_vehicle(name), name, source)
 
 
-_EXPORT_KEYS = ("run_dir", "format", "out", "policy")
-
-
 def export_main(argv: list[str]) -> int:
-    """``phev-marl export run_dir=DIR format=numpy|onnx|torchscript [out=FILE] [policy=best|last]``.
+    """``phev-marl export run_dir=DIR format=numpy|onnx|torchscript [out=FILE] [policy=best|last]``
+    (the keys: ``phev_marl._cli_args.COMMAND_ARGS["export"]``, ``phev-marl export --help``).
 
     Returns:
         0 on success, 2 for a bad argument or run dir (the message names it), 3 when the format's
         package is missing.
     """
-    from phev_marl._cli_args import parse_overrides
+    from phev_marl._cli_args import default, help_text, keys, parse_overrides, wants_help
 
-    example = "run_dir=outputs/<run> format=numpy out=policy.npz"
-    if any(a in ("-h", "--help", "help") for a in argv):
-        print(f"usage: phev-marl export {example} [policy=best|last]\n\n" + (__doc__ or "").split("\n\n")[1])
+    if wants_help(argv):
+        print(help_text("export", "write a trained policy as numpy (.npz), onnx or torchscript (docs/deployment.md)"))
         return 0
+    example = "run_dir=outputs/<run> format=numpy out=policy.npz"
     try:
-        args = parse_overrides(argv, _EXPORT_KEYS, example)
+        args = parse_overrides(argv, keys("export"), example)
         if "run_dir" not in args:
             raise ValueError(f"run_dir is required: phev-marl export {example}")
-        fmt = args.get("format", "numpy")
-        path = export_policy(args["run_dir"], fmt, args.get("out"), args.get("policy", "best"))
+        fmt = args.get("format", default("export", "format"))
+        path = export_policy(args["run_dir"], fmt, args.get("out"), args.get("policy", default("export", "policy")))
     except ValueError as exc:
         print(f"phev-marl export: {exc}", file=sys.stderr)
         return 2
