@@ -406,6 +406,10 @@ def test_resume_continues_counter_and_logs(tmp_path, monkeypatch) -> None:
     assert [e["episode"] for e in metrics["validation_history"]] == [0, 5]
     # Frames continue from the checkpoint (episode 2: 80 frames) with 40 per episode.
     assert [h["frames"] for h in metrics["history"]] == [40, 80, 120, 160, 200]
+    # One hparams session over both processes: the first one's start, the resumed one's end and metrics.
+    plugin = _hparams_plugin(run / "tb")
+    assert set(plugin) == {"_hparams_/experiment", "_hparams_/session_start_info", "_hparams_/session_end_info"}
+    assert [s for s, _ in scalars["final/udds/soc_error_pct"]] == [5]
 
 
 def test_resume_and_fresh_run_guards(tmp_path) -> None:
