@@ -74,12 +74,10 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
 
-    from omegaconf import OmegaConf
-
     from phev_marl.control import ExportedPolicy
     from phev_marl.control.exported import EXPORT_FORMATS, EXPORT_SUFFIXES
     from phev_marl.sim import load_vehicle, simulate
-    from phev_marl.train.config import TrainConfig, validate
+    from phev_marl.train.config import default_config, validate
     from phev_marl.train.export import DeployedActor, export_controller
     from phev_marl.train.learners import build_learner
     from phev_marl.train.policy import controller_from_learner, load_controller
@@ -89,8 +87,7 @@ def main() -> None:
         ctrl = load_controller(args.run_dir)
         source = args.run_dir
     else:
-        cfg = OmegaConf.structured(TrainConfig)
-        cfg.env.num_envs = 1
+        cfg = default_config(["env.num_envs=1"])
         validate(cfg)
         learner = build_learner(cfg, seed=0)
         learner.env.close()

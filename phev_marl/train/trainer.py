@@ -23,9 +23,8 @@ Run directory layout::
     metrics.json             computation_time_s, convergence_episode, eval, history
 
 Example:
-    >>> from omegaconf import OmegaConf
-    >>> from phev_marl.train.config import TrainConfig
-    >>> cfg = OmegaConf.structured(TrainConfig)
+    >>> from phev_marl.train.config import default_config
+    >>> cfg = default_config()
     >>> cfg.trainer.episodes, cfg.trainer.max_episode_steps = 1, 50
     >>> result = Trainer(cfg, "/tmp/phev_doctest_run").train()  # doctest: +SKIP
 """
@@ -736,6 +735,12 @@ class Trainer:
             return self._train()
         except TrainingInterrupted:
             raise
+        except KeyboardInterrupt:  # a second signal: stop at once; the files on disk are whole
+            self.status, self.error = "interrupted", "stopped at once by a second signal (no new checkpoint)"
+            try:
+                self._write_metrics()
+            finally:
+                raise
         except BaseException as exc:
             self.status, self.error = "failed", f"{type(exc).__name__}: {exc}"
             try:
