@@ -509,3 +509,46 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
     simulate(probe, cyc, 0.3)
     np.testing.assert_array_equal(np.array(probe.seen), np.array(seen_env))
     assert {-1.0, 1.0} <= set(np.array(seen_env)[:, -1].tolist())
+
+
+@pytest.mark.slow
+def test_tensorboard_hparams_backend_lists_two_runs_with_their_metrics(tmp_path) -> None:
+    """TensorBoard's own HParams backend (as the dashboard queries it) over a logdir of two runs: one
+    row per run with its swept hparam and the declared final metrics (uses TensorBoard internals:
+    tensorboard.plugins.hparams, checked with tensorboard 2.22)."""
+    from tensorboard import context
+    from tensorboard.backend.event_processing import data_provider, plugin_event_multiplexer
+    from tensorboard.plugins import base_plugin
+    from tensorboard.plugins.hparams import api_pb2, hparams_plugin, list_session_groups
+
+    for i, lr in enumerate([1e-4, 3e-4]):
+        Trainer(tiny_cfg(**{"trainer.compare_baselines": True, "agent.actor_lr": lr, "seed": i}),
+                tmp_path / f"job{i}").train()
+    mux = plugin_event_multiplexer.EventMultiplexer()
+    mux.AddRunsFromDirectory(str(tmp_path))
+    mux.Reload()
+    tb = base_plugin.TBContext(logdir=str(tmp_path), multiplexer=mux,
+                               data_provider=data_provider.MultiplexerDataProvider(mux, str(tmp_path)))
+    backend = hparams_plugin.HParamsPlugin(tb)._context
+    rctx = context.RequestContext()
+    exp = backend.experiment_from_metadata(rctx, "", True, backend.hparams_metadata(rctx, ""),
+                                           backend.hparams_from_data_provider(rctx, "", None))
+    assert [m.name.tag for m in exp.metric_infos] == ["final/udds/gap_to_dp_same_soc_pct",
+                                                      "final/udds/fuel_total_corrected_l_per_100km",
+                                                      "final/udds/soc_error_pct", "final/convergence_episode"]
+    req = api_pb2.ListSessionGroupsRequest(start_index=0, slice_size=10)
+    req.allowed_statuses.extend([api_pb2.STATUS_UNKNOWN, api_pb2.STATUS_SUCCESS, api_pb2.STATUS_FAILURE,
+                                 api_pb2.STATUS_RUNNING])
+    req.col_params.add().hparam = "agent.actor_lr"
+    for m in exp.metric_infos:
+        req.col_params.add().metric.CopyFrom(m.name)
+    groups = list_session_groups.Handler(rctx, backend, "", req).run().session_groups
+    assert sorted(g.name for g in groups) == ["job0/tb", "job1/tb"]
+    by_name = {g.name: g for g in groups}
+    for i, lr in enumerate([1e-4, 3e-4]):
+        g = by_name[f"job{i}/tb"]
+        assert g.hparams["agent.actor_lr"].number_value == pytest.approx(lr)
+        m = json.loads((tmp_path / f"job{i}" / "metrics.json").read_text())["eval"]["udds"]
+        values = {v.name.tag: v.value for v in g.metric_values}
+        assert values["final/udds/fuel_total_corrected_l_per_100km"] == pytest.approx(
+            m["fuel_total_corrected_l_per_100km"], rel=1e-6)
