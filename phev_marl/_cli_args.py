@@ -1,5 +1,6 @@
-"""``key=value`` arguments of the plain (non-Hydra) sub-commands: their definitions, one parser and
-the ``--help`` text generated from those same definitions.
+"""``key=value`` arguments of the plain (non-Hydra) sub-commands: their definitions, one parser, one set
+of value readers (:func:`as_float`, :func:`as_bool` ...) and the ``--help`` text generated from those
+same definitions.
 
 Each sub-command's keys are an :class:`Arg` table in :data:`COMMAND_ARGS`; the command's parser
 accepts exactly those keys (:func:`keys`) and takes its defaults from them (:func:`default`), and
@@ -13,7 +14,8 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Arg", "COMMAND_ARGS", "default", "help_text", "keys", "parse_overrides", "wants_help"]
+__all__ = ["Arg", "COMMAND_ARGS", "as_bool", "as_float", "as_int", "as_list", "check_keys", "default", "help_text", "keys",
+           "parse_overrides", "wants_help"]
 
 
 @dataclass(frozen=True)
@@ -47,7 +49,8 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("allow_unfinished", "bool", "false", "accept a run whose metrics.json status is not done"),
     ),
     "compare": _table(
-        Arg("methods", "list[str]", "rule,ecms,aecms,dp,single,joint,multi", "methods to compare (learned ones need runs.<method>)"),
+        Arg("methods", "list[str]", None, "methods to compare, some of rule,ecms,aecms,dp,single,joint,multi (learned ones "
+            "need runs.<key>); default: rule,ecms,aecms,dp and each learned method whose run is given"),
         Arg("cycles", "list[str]", "learning,udds,wltc", "cycles of the comparison (paper Table 8)"),
         Arg("initial_socs", "list[float]", "0.25,0.28,0.30", "initial SoCs"),
         Arg("out", "path", "compare_out", "output folder: compare.csv, compare.md, plots"),
@@ -85,6 +88,7 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("format", "str", "numpy", "numpy (.npz, runs with numpy alone) | onnx (.onnx, extra 'export') | torchscript (.pt)"),
         Arg("out", "path", None, "the file, with the format's suffix (default: <run_dir>/export/policy_<policy>.<suffix>)"),
         Arg("policy", "str", "best", "best (the best-validated policy) | last"),
+        Arg("allow_unfinished", "bool", "false", "accept a run whose metrics.json status is not done"),
     ),
 }
 """Every plain sub-command's arguments (the ``--help`` text and the parsers' key sets come from here)."""
@@ -156,3 +160,43 @@ def parse_overrides(argv: list[str], allowed: Collection[str] | Mapping[str, Any
                 raise ValueError(f"argument {arg!r}: {p!r} is both a value and a group.")
         node[parts[-1]] = value.strip()
     return out
+
+
+def as_list(value: Any) -> list[str]:
+    """``"a,b"`` or ``"[a, 'b']"`` -> ``["a", "b"]``."""
+    s = str(value).strip().strip("[]")
+    return [x.strip().strip("'\"") for x in s.split(",") if x.strip()]
+
+
+def as_float(name: str, value: Any) -> float:
+    """``value`` as a float; ValueError naming ``name`` otherwise."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}.") from None
+
+
+def as_int(name: str, value: Any) -> int:
+    """``value`` as an int; ValueError naming ``name`` otherwise."""
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an integer, got {value!r}.") from None
+
+
+def as_bool(name: str, value: Any) -> bool:
+    """``true/false`` (also ``1/0``, ``yes/no``, ``on/off``) as a bool; ValueError naming ``name`` otherwise."""
+    s = str(value).strip().lower()
+    if s in ("1", "true", "yes", "on"):
+        return True
+    if s in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"{name} must be true or false, got {value!r}.")
+
+
+def check_keys(cfg: Mapping[str, Any], allowed: Collection[str], command: str) -> None:
+    """ValueError listing the keys of ``cfg`` outside ``allowed`` (and the accepted ones)."""
+    unknown = sorted(set(cfg) - set(allowed))
+    if unknown:
+        raise ValueError(f"phev-marl {command}: unknown argument(s) {', '.join(unknown)}; expected "
+                         f"{', '.join(sorted(allowed))}.")

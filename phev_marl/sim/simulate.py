@@ -3,6 +3,8 @@
 A controller is any callable ``controller(obs) -> (u_mg1, u_mg2)`` where ``obs`` is a
 :class:`ControllerInput` (arrays of shape (N,)) and the two commands are arrays of shape (N,) in
 [-1, 1]. An optional ``controller.reset(n_vehicles, cycle, vehicle)`` is called before the first step.
+:class:`Controller` states this contract (the one definition; ``phev_marl.control`` re-exports it), and
+:func:`reset_if_resized` is the one guard for a controller called without that reset.
 
 :func:`simulate` records every output of every step unless asked for less (``record="summary"``:
 only the summaries, accumulated step by step by :class:`SummaryAccumulator`, the same floats).
@@ -20,14 +22,15 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from numba import njit, vectorize
 
+from phev_marl import cycles as _cycles
 from phev_marl.sim import kernel as _k
 from phev_marl.sim.core import Simulator, StepOutput
-from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km
+from phev_marl.sim.metrics import corrected_fuel_g, fuel_l_per_100km, soc_error_pct
 from phev_marl.sim.params import Vehicle
 
 Controller = Callable[["ControllerInput"], tuple[np.ndarray, np.ndarray]]
@@ -58,6 +61,25 @@ class ControllerInput:
     progress: float
     vehicle: Vehicle
     last: StepOutput | None = None
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What :func:`simulate` drives: ``(ControllerInput) -> (u_mg1 (N,), u_mg2 (N,))``.
+
+    ``reset(n, cycle, vehicle)`` is called once before the first step of every drive.
+    """
+
+    def reset(self, n: int, cycle: Any, vehicle: Vehicle) -> None: ...
+
+    def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def reset_if_resized(controller: Any, obs: ControllerInput, n_ready: int) -> None:
+    """``controller.reset(N, None, obs.vehicle)`` when it is set up for ``n_ready`` vehicles but ``obs``
+    holds N: a controller called directly, without :func:`simulate`'s reset, still runs."""
+    if n_ready != obs.soc.size:
+        controller.reset(obs.soc.size, None, obs.vehicle)
 
 
 @dataclass
@@ -94,8 +116,7 @@ class ConstantController:
         self._u2 = np.full(n, self.u_mg2)
 
     def __call__(self, obs: ControllerInput):
-        if self._u1.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, self._u1.size)
         return self._u1, self._u2
 
 
@@ -119,8 +140,7 @@ class ThermostatController:
         self._u2 = np.ones(n)
 
     def __call__(self, obs: ControllerInput):
-        if self._on.size != obs.soc.size:
-            self.reset(obs.soc.size, None, obs.vehicle)
+        reset_if_resized(self, obs, self._on.size)
         self._on |= obs.soc < self.soc_on
         self._on &= ~(obs.soc > self.soc_off)
         np.multiply(self._on, self.u_gen, out=self._u1)
@@ -298,7 +318,7 @@ class SummaryAccumulator:
                 "fuel_corrected_l_per_100km": fuel_l_per_100km(corr, distance_km, vehicle),
                 "soc_initial": soc_i,
                 "soc_end": soc_e,
-                "soc_error_pct": abs(soc_e - soc_i) / soc_i * 100.0,
+                "soc_error_pct": soc_error_pct(soc_i, soc_e),
                 "energy_residual_j": resid[i] * dt_s,
                 "energy_residual_max_w": peak[i],
                 "clamp_count": c[_CNT_CLAMP],
@@ -379,8 +399,6 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
             (several times faster: docs/model.md, "Performance"). A sequence of those names: only
             those. The summaries are the same floats, bit for bit, whatever is recorded.
     """
-    from phev_marl import cycles as _cycles
-
     names = _recorded_names(record)
     cyc = _cycles.load(cycle)
     sim = simulator if simulator is not None else Simulator(vehicle)

@@ -31,8 +31,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 from torch import nn
 
+from phev_marl._cli_args import as_bool, default, help_text, keys, parse_overrides, wants_help
 from phev_marl.control.exported import (
     EXPORT_FORMAT_VERSION,
     EXPORT_FORMATS,
@@ -41,7 +43,9 @@ from phev_marl.control.exported import (
     check_metadata,
 )
 from phev_marl.envs.observation import ACCEL_REF_MPS2, SOC_OBS_SCALE, ObservationLayout
-from phev_marl.train.policy import POLICIES, PolicyController
+from phev_marl.sim.vehicle import load_vehicle
+from phev_marl.train.policy import POLICIES, PolicyController, load_controller
+from phev_marl.train.rundir import check_run_dir
 
 __all__ = ["DeployedActor", "export_controller", "export_main", "export_policy", "metadata", "mlp_layers"]
 
@@ -225,11 +229,6 @@ def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, 
     Raises:
         ValueError: naming the argument (format, policy, out's suffix) or the run dir.
     """
-    from omegaconf import OmegaConf
-
-    from phev_marl.sim.vehicle import load_vehicle
-    from phev_marl.train.policy import load_controller
-
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"format must be one of {list(EXPORT_FORMATS)}, got {fmt!r}.")
     if policy not in POLICIES:
@@ -244,15 +243,14 @@ def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, 
 
 
 def export_main(argv: list[str]) -> int:
-    """``phev-marl export run_dir=DIR format=numpy|onnx|torchscript [out=FILE] [policy=best|last]``
-    (the keys: ``phev_marl._cli_args.COMMAND_ARGS["export"]``, ``phev-marl export --help``).
+    """``phev-marl export run_dir=DIR format=numpy|onnx|torchscript [out=FILE] [policy=best|last]
+    [allow_unfinished=false]``: a run that did not finish is refused unless ``allow_unfinished=true``
+    (as ``evaluate``); the keys are ``phev_marl._cli_args.COMMAND_ARGS["export"]`` (``--help``).
 
     Returns:
         0 on success, 2 for a bad argument or run dir (the message names it), 3 when the format's
         package is missing.
     """
-    from phev_marl._cli_args import default, help_text, keys, parse_overrides, wants_help
-
     if wants_help(argv):
         print(help_text("export", "write a trained policy as numpy (.npz), onnx or torchscript (docs/deployment.md)"))
         return 0
@@ -262,6 +260,8 @@ def export_main(argv: list[str]) -> int:
         if "run_dir" not in args:
             raise ValueError(f"run_dir is required: phev-marl export {example}")
         fmt = args.get("format", default("export", "format"))
+        unfinished = args.get("allow_unfinished", default("export", "allow_unfinished"))
+        check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", unfinished))
         path = export_policy(args["run_dir"], fmt, args.get("out"), args.get("policy", default("export", "policy")))
     except ValueError as exc:
         print(f"phev-marl export: {exc}", file=sys.stderr)

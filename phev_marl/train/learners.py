@@ -41,6 +41,7 @@ from torchrl.modules import MLP, MultiAgentMLP, OrnsteinUhlenbeckProcessModule, 
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
 
 from phev_marl.envs import make_torchrl_env, multimode_phev_v0
+from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import env_kwargs
 from phev_marl.train.nets import ForeachSoftUpdate, GroupedMLP
 
@@ -238,8 +239,6 @@ class Learner:
 
 
 def _vehicle(cfg: Any) -> Any:
-    from phev_marl.sim.vehicle import load_vehicle
-
     return load_vehicle(str(cfg.vehicle.name))
 
 
@@ -279,8 +278,6 @@ def build_env(cfg: Any, seed: int, vehicle: Any = None) -> tuple[EnvBase, Learne
         agents = tuple(base.group_map[GROUP])
     elif system in GYM_IDS:
         import gymnasium
-
-        import phev_marl  # noqa: F401  (registers the Gymnasium ids)
         from torchrl.envs import GymWrapper
 
         base = GymWrapper(gymnasium.make(GYM_IDS[system], **kwargs))

@@ -20,6 +20,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from phev_marl.sim.params import RPM_PER_RAD_PER_S
+
 __all__ = ["RunLogger", "eval_figure", "summary_table"]
 
 
@@ -136,8 +138,6 @@ def eval_figure(trace: Mapping[str, np.ndarray], vehicle: Any, title: str) -> An
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
-
-    from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
     fig, (ax_soc, ax_map) = plt.subplots(1, 2, figsize=(11, 4))
     soc = np.asarray(trace["soc"])

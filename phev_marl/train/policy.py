@@ -20,7 +20,16 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
+
 from phev_marl.control.exported import LearnedController
+from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
+from phev_marl.sim.core import Simulator
+from phev_marl.sim.simulate import simulate
+from phev_marl.sim.vehicle import load_vehicle
+from phev_marl.train.config import default_config
+from phev_marl.train.learners import build_learner
+from phev_marl.train.rundir import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_FILE, check_run_dir
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "CheckpointError", "PolicyController", "SUMMARY_KEYS",
            "checkpoint_path", "evaluate_run", "load_controller", "read_checkpoint", "summary_of"]
@@ -31,14 +40,10 @@ SUMMARY_KEYS: tuple[str, ...] = ("fuel_l_per_100km", "fuel_corrected_l_per_100km
 reward and info see), the fuel with the engine starts' fuel (``fuel_total_*``, what ``compare`` ranks
 on; docs/metrics.md), both also SoC-corrected, starts per km and the SoC."""
 
-CHECKPOINT_DIR = "checkpoints"
-CHECKPOINT_NAME = "last.pt"
 
 
 def _single_env_mg2_command() -> float:
     """MG2's fixed command in ``MultiModePHEV-Single-v0`` (read from the env, not restated here)."""
-    from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
-
     return float(inspect.signature(MultiModePHEVSingleEnv).parameters["u_mg2_constant"].default)
 
 
@@ -165,20 +170,11 @@ def read_checkpoint(path: str | Path, system: str | None = None) -> dict[str, An
 
 
 def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
-    from omegaconf import OmegaConf
-
-    path = Path(run_dir)
-    ckpt = checkpoint_path(path)
-    if not path.is_dir():
-        raise ValueError(f"run dir {str(path)!r} does not exist; pass the folder of a `phev-marl train` run.")
-    if not ckpt.is_file():
-        raise ValueError(f"run dir {str(path)!r} has no checkpoint ({CHECKPOINT_DIR}/{CHECKPOINT_NAME}); "
-                         "train it first (phev-marl train hydra.run.dir=...) or pick a finished run.")
-    cfg_file = path / "config.yaml"
-    if not cfg_file.is_file():
-        raise ValueError(f"run dir {str(path)!r} has no config.yaml; it was not written by `phev-marl train`.")
-    cfg = OmegaConf.load(cfg_file)
-    state = read_checkpoint(ckpt, system=str(cfg.agent.system))
+    # The files are checked by the one run-dir check; whether the run finished is the caller's question
+    # (evaluate and compare ask it up front, see phev_marl.train.rundir.check_run_dir).
+    info = check_run_dir(run_dir, allow_unfinished=True)
+    cfg = OmegaConf.load(info.path / CONFIG_FILE)
+    state = read_checkpoint(info.checkpoint, system=str(cfg.agent.system))
     return cfg, state
 
 
@@ -205,10 +201,6 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
         >>> simulate(ctrl, "udds", 0.28).summary["soc_error_pct"] < 5  # doctest: +SKIP
         True
     """
-    from phev_marl.train.config import default_config
-    from phev_marl.train.learners import build_learner
-    from omegaconf import OmegaConf
-
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
     cfg, state = _load_run(run_dir)
@@ -249,10 +241,6 @@ def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float 
         initial_soc: the initial SoC; the run's ``trainer.eval_initial_soc`` / ``env.initial_soc`` if None.
         agent, policy: as :func:`load_controller`.
     """
-    from phev_marl.sim import simulate
-    from phev_marl.sim.core import Simulator
-    from phev_marl.sim.vehicle import load_vehicle
-
     cfg, _ = _load_run(run_dir)
     ctrl = load_controller(run_dir, agent=agent, policy=policy)
     soc0 = initial_soc
