@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -166,6 +167,13 @@ def test_export_errors_name_the_problem(trained_run, tmp_path, capsys) -> None:
     assert "policy must be one of" in capsys.readouterr().err
     assert export_main([f"run_dir={tmp_path / 'nope'}"]) == 2
     assert "does not exist" in capsys.readouterr().err
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(trained_run, unfinished)
+    metrics = json.loads((unfinished / "metrics.json").read_text())
+    (unfinished / "metrics.json").write_text(json.dumps({**metrics, "episodes": 2}))  # of trainer.episodes=3
+    assert export_main([f"run_dir={unfinished}", f"out={tmp_path / 'u.npz'}"]) == 2
+    assert "allow_unfinished=true" in capsys.readouterr().err
+    assert export_main([f"run_dir={unfinished}", f"out={tmp_path / 'u.npz'}", "allow_unfinished=true"]) == 0
     with pytest.raises(ValueError, match="does not exist"):
         ExportedPolicy.load(tmp_path / "missing.npz")
     (tmp_path / "p.tflite").write_text("x")
