@@ -316,9 +316,57 @@ def test_tensorboard_scalars_figures_and_hparams(tmp_path) -> None:
     for tag in VAL_TAGS:  # the validation: before training, every 2 episodes, at the end
         assert [s for s, _ in scalars[tag]] == [0, 2, 3], tag
     assert "eval/udds/soc_and_engine" in tags["images"]
-    hparam_runs = [p for p in (tmp_path / "run" / "tb").iterdir() if p.is_dir()]
-    assert hparam_runs, "the flattened config is logged as hparams"
+    assert not [p for p in (tmp_path / "run" / "tb").iterdir() if p.is_dir()], "hparams sit in the run itself"
+    assert "_hparams_/experiment" in _hparams_plugin(tmp_path / "run" / "tb")
     assert (tmp_path / "run" / "config.yaml").is_file()
+
+
+def _hparams_plugin(log_dir: Path) -> dict[str, object]:
+    """The hparams plugin data of the run in ``log_dir``, parsed: {summary tag: HParamsPluginData}."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    acc = EventAccumulator(str(log_dir))
+    acc.Reload()
+    return {tag: plugin_data_pb2.HParamsPluginData.FromString(content)
+            for tag, content in acc.PluginTagToContent("hparams").items()}
+
+
+def test_hparams_share_the_run_with_its_scalars_and_name_the_final_metrics(tmp_path) -> None:
+    """The HParams dashboard: the config and the metric infos (same-SoC gap to DP, corrected fuel and SoC
+    error per test cycle, convergence episode) in the run's own event files, the values as its scalars."""
+    from phev_marl.train.trainer import hparam_metrics
+
+    cfg = tiny_cfg(**{"trainer.compare_baselines": True, "trainer.convergence_window": 2,
+                      "trainer.convergence_band": 10.0})
+    result = Trainer(cfg, tmp_path / "run").train()
+    log_dir = tmp_path / "run" / "tb"
+    assert not [p for p in log_dir.iterdir() if p.is_dir()], "no separate <run>/tb/<timestamp> hparams run"
+    plugin = _hparams_plugin(log_dir)
+    assert set(plugin) == {"_hparams_/experiment", "_hparams_/session_start_info", "_hparams_/session_end_info"}
+    names = [m.name.tag for m in plugin["_hparams_/experiment"].experiment.metric_infos]
+    assert names == hparam_metrics(cfg) == ["final/udds/gap_to_dp_same_soc_pct",
+                                            "final/udds/fuel_total_corrected_l_per_100km",
+                                            "final/udds/soc_error_pct", "final/convergence_episode"]
+    assert all(m.name.group == "" for m in plugin["_hparams_/experiment"].experiment.metric_infos)  # this run
+    start = plugin["_hparams_/session_start_info"].session_start_info.hparams
+    assert start["agent.actor_lr"].number_value == pytest.approx(float(cfg.agent.actor_lr))
+    assert start["agent.system"].string_value == "multi"
+    assert plugin["_hparams_/session_end_info"].session_end_info.status == 1  # STATUS_SUCCESS
+    scalars, _ = _scalars(log_dir)
+    for name in names:  # every metric is a scalar of the same run, logged once at the last episode
+        assert [s for s, _ in scalars[name]] == [3], name
+    m = result.eval["udds"]
+    assert scalars["final/udds/fuel_total_corrected_l_per_100km"][0][1] == pytest.approx(
+        m["fuel_total_corrected_l_per_100km"], rel=1e-6)
+    assert scalars["final/udds/soc_error_pct"][0][1] == pytest.approx(m["soc_error_pct"], rel=1e-6)
+    assert scalars["final/convergence_episode"][0][1] == result.convergence_episode
+    gap = scalars["final/udds/gap_to_dp_same_soc_pct"][0][1]
+    assert np.isnan(gap) == np.isnan(result.gap_to_dp_same_soc_pct["udds"])
+    if not np.isnan(gap):
+        assert gap == pytest.approx(result.gap_to_dp_same_soc_pct["udds"], rel=1e-6)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert set(metrics["gap_to_dp_same_soc_pct"]) == {"udds"}
 
 
 class _Killed(Exception):
@@ -358,6 +406,10 @@ def test_resume_continues_counter_and_logs(tmp_path, monkeypatch) -> None:
     assert [e["episode"] for e in metrics["validation_history"]] == [0, 5]
     # Frames continue from the checkpoint (episode 2: 80 frames) with 40 per episode.
     assert [h["frames"] for h in metrics["history"]] == [40, 80, 120, 160, 200]
+    # One hparams session over both processes: the first one's start, the resumed one's end and metrics.
+    plugin = _hparams_plugin(run / "tb")
+    assert set(plugin) == {"_hparams_/experiment", "_hparams_/session_start_info", "_hparams_/session_end_info"}
+    assert [s for s, _ in scalars["final/udds/soc_error_pct"]] == [5]
 
 
 def test_resume_and_fresh_run_guards(tmp_path) -> None:
@@ -457,3 +509,46 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
     simulate(probe, cyc, 0.3)
     np.testing.assert_array_equal(np.array(probe.seen), np.array(seen_env))
     assert {-1.0, 1.0} <= set(np.array(seen_env)[:, -1].tolist())
+
+
+@pytest.mark.slow
+def test_tensorboard_hparams_backend_lists_two_runs_with_their_metrics(tmp_path) -> None:
+    """TensorBoard's own HParams backend (as the dashboard queries it) over a logdir of two runs: one
+    row per run with its swept hparam and the declared final metrics (uses TensorBoard internals:
+    tensorboard.plugins.hparams, checked with tensorboard 2.22)."""
+    from tensorboard import context
+    from tensorboard.backend.event_processing import data_provider, plugin_event_multiplexer
+    from tensorboard.plugins import base_plugin
+    from tensorboard.plugins.hparams import api_pb2, hparams_plugin, list_session_groups
+
+    for i, lr in enumerate([1e-4, 3e-4]):
+        Trainer(tiny_cfg(**{"trainer.compare_baselines": True, "agent.actor_lr": lr, "seed": i}),
+                tmp_path / f"job{i}").train()
+    mux = plugin_event_multiplexer.EventMultiplexer()
+    mux.AddRunsFromDirectory(str(tmp_path))
+    mux.Reload()
+    tb = base_plugin.TBContext(logdir=str(tmp_path), multiplexer=mux,
+                               data_provider=data_provider.MultiplexerDataProvider(mux, str(tmp_path)))
+    backend = hparams_plugin.HParamsPlugin(tb)._context
+    rctx = context.RequestContext()
+    exp = backend.experiment_from_metadata(rctx, "", True, backend.hparams_metadata(rctx, ""),
+                                           backend.hparams_from_data_provider(rctx, "", None))
+    assert [m.name.tag for m in exp.metric_infos] == ["final/udds/gap_to_dp_same_soc_pct",
+                                                      "final/udds/fuel_total_corrected_l_per_100km",
+                                                      "final/udds/soc_error_pct", "final/convergence_episode"]
+    req = api_pb2.ListSessionGroupsRequest(start_index=0, slice_size=10)
+    req.allowed_statuses.extend([api_pb2.STATUS_UNKNOWN, api_pb2.STATUS_SUCCESS, api_pb2.STATUS_FAILURE,
+                                 api_pb2.STATUS_RUNNING])
+    req.col_params.add().hparam = "agent.actor_lr"
+    for m in exp.metric_infos:
+        req.col_params.add().metric.CopyFrom(m.name)
+    groups = list_session_groups.Handler(rctx, backend, "", req).run().session_groups
+    assert sorted(g.name for g in groups) == ["job0/tb", "job1/tb"]
+    by_name = {g.name: g for g in groups}
+    for i, lr in enumerate([1e-4, 3e-4]):
+        g = by_name[f"job{i}/tb"]
+        assert g.hparams["agent.actor_lr"].number_value == pytest.approx(lr)
+        m = json.loads((tmp_path / f"job{i}" / "metrics.json").read_text())["eval"]["udds"]
+        values = {v.name.tag: v.value for v in g.metric_values}
+        assert values["final/udds/fuel_total_corrected_l_per_100km"] == pytest.approx(
+            m["fuel_total_corrected_l_per_100km"], rel=1e-6)

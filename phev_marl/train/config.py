@@ -187,7 +187,7 @@ class TrainerConfig:
     progress: bool = MISSING  # tqdm progress bar
     convergence_window: int = MISSING  # moving-average window of the convergence criterion, episodes
     convergence_band: float = MISSING  # relative band around the final moving average (>= 3 SE), 1
-    compare_baselines: bool = MISSING  # print the rule-based and DP results beside the learned ones at the end
+    compare_baselines: bool = MISSING  # print the rule-based and DP results beside the learned ones at the end; log the same-SoC gap to DP
 
 
 @dataclass
