@@ -159,7 +159,7 @@ def _check_limited_steps(v, a, u1, u2, soc):
     out = SIM.step(v, a, u1, u2, soc)
     limited = np.flatnonzero(out.clamp_flags.astype(int) & (K.B_BATT | K.B_SOC))
     sc, tab, idx = SIM.kp
-    col, z = K.output_buffer(1), np.uint64(0)
+    col, z = K.output_buffer(2), np.uint64(0)  # column 0; the F-ordered specialisation the kernel uses
     n_tol = 0
     for i in limited:
         t_dem, w = out.t_dem_nm[i], out.wheel_speed_rad_per_s[i]
@@ -558,3 +558,20 @@ def test_summary_mode_stores_nothing_per_step():
 def test_bad_command_shapes_name_the_controller():
     with pytest.raises(ValueError, match=r"returned u_mg1 of shape \(3,\) at step 0; expected \(2,\)"):
         simulate(lambda obs: (np.zeros(3), np.ones(2)), "udds", np.array([0.3, 0.4]), simulator=SIM, record="summary")
+
+
+def test_one_vehicle_and_a_batch_share_one_kernel_specialisation():
+    """A lone (N_FIELDS, 1) column would be typed C-ordered by numba and compile the kernel a second time
+    (about 7 s of a cold start); output_buffer(1) hands step_batch its two-column F-ordered base."""
+    code = textwrap.dedent("""
+        import numpy as np
+        from phev_marl.sim import Simulator, kernel as K
+        sim = Simulator()
+        one = sim.step([10.0], [0.5], [0.6], [1.0], [0.3])
+        many = sim.step([10.0] * 3, [0.5] * 3, [0.6] * 3, [1.0] * 3, [0.3] * 3)
+        assert one.buffer.shape == (K.N_FIELDS, 1)
+        assert np.array_equal(one.buffer[:, 0], many.buffer[:, 0])
+        print(len(K._step_serial.signatures), K._step_serial.signatures[0][-1].layout)
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.split() == ["1", "F"], res.stdout

@@ -27,6 +27,8 @@ by constants are multiplications by reciprocals computed once in :func:`kernel_p
 from __future__ import annotations
 
 import math
+import os
+import sys
 from collections import namedtuple
 
 import numpy as np
@@ -684,13 +686,14 @@ def _enforce_limit(sc, tab, idx, t_dem, w_wheel, u1, u2, p, sign, limit, flag, o
         u1_lever = f_end <= 0.0
         if u1_lever:
             # Generation moves P_batt by about MG1's rated power per unit of u_mg1.
-            _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, True, u1, f, u_end, f_end,
+            # ``u1_lever`` (True here), not the literal: numba would compile _solve_lever once per literal.
+            _solve_lever(sc, tab, idx, t_dem, w_wheel, u1, u2, u1_lever, u1, f, u_end, f_end,
                          -sign * sc[S_MG1_RATED_POWER_W], sign, limit, out, i)
         f = f_end             # at (u_end, 1): where the c2 lever starts
     if not u1_lever:
         f_end = _lever_f(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, c_end, sign, limit, out, i)
         if f_end <= 0.0:
-            _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, False, 1.0, f, c_end, f_end, 0.0, sign, limit,
+            _solve_lever(sc, tab, idx, t_dem, w_wheel, u_end, u2, u1_lever, 1.0, f, c_end, f_end, 0.0, sign, limit,
                          out, i)
         # else nothing is feasible (only with an absurd auxiliary load): the extreme point stands, flagged.
     out[F_CLAMP_FLAGS, i] = int(out[F_CLAMP_FLAGS, i]) | flag
@@ -752,6 +755,23 @@ PARALLEL_THRESHOLD = 1024
 against 40 us)."""
 
 
+_compile_noted = False
+
+
+def _note_first_compile() -> None:
+    """Print one line to stderr before the first call of a process if numba has no cached kernel yet
+    (a fresh install or a new numba: the compilation takes several seconds, once; README, "First run").
+    Reads numba's cache index path, a private attribute: if that ever fails, nothing is printed."""
+    global _compile_noted
+    _compile_noted = True
+    try:
+        cached = os.path.exists(_step_serial._cache._cache_file._index_path)
+    except Exception:  # noqa: BLE001 - numba internals changed: stay silent
+        return
+    if not cached:
+        print("phev-marl: compiling the simulator (first run only, about 10 s) ...", file=sys.stderr, flush=True)
+
+
 def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) -> None:
     """Advance N vehicles by one step, writing column i of ``out`` for vehicle i.
 
@@ -760,6 +780,13 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
     Both loops call the same scalar ``_step_one``: results are bit-for-bit the same (a test).
     """
     sc, tab, idx = kp
+    if not _compile_noted:
+        _note_first_compile()
+    if out.shape[1] == 1 and out.base is not None and out.base.shape == (2, N_FIELDS):
+        # One vehicle from output_buffer(1): numba types a (N_FIELDS, 1) array as C-ordered, every wider
+        # buffer as F-ordered, and would compile the whole kernel twice (about 7 s of a cold start).
+        # The loops touch only the first soc.size columns, so they run on the two-column F-ordered base.
+        out = out.base.T
     if soc.size >= PARALLEL_THRESHOLD:
         _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
     else:
@@ -774,9 +801,14 @@ def output_buffer(n: int) -> np.ndarray:
     2-2.6x slower at n = 4096, where the rows, 32 KiB apart, also alias in the L1 cache
     (``benchmarks/bench_sim.py`` measures both in the same run). Any (N_FIELDS, n) float64 array works
     with :func:`step_batch`; this layout is the fast one and the one every caller in the package uses,
-    so numba compiles one specialisation.
+    so numba compiles one specialisation. For ``n = 1`` the buffer is the first column of a two-column
+    one, which :func:`step_batch` hands to the kernel in its place (numba would type a lone column as
+    C-ordered, a second specialisation).
     """
-    return np.zeros((int(n), N_FIELDS), dtype=np.float64).T
+    n = int(n)
+    if n == 1:
+        return np.zeros((2, N_FIELDS), dtype=np.float64).T[:, :1]
+    return np.zeros((n, N_FIELDS), dtype=np.float64).T
 
 
 BAD_SPEED_NEGATIVE, BAD_SOC_WINDOW = 6, 7
