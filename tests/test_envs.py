@@ -510,7 +510,7 @@ def test_gym_bad_actions() -> None:
     ({"vehicle": 3.0}, "vehicle must be None"),
     ({"vehicle": "no_such_car"}, "unknown vehicle 'no_such_car'"),
     ({"reward_includes_motor_losses": "yes"}, "must be True or False"),
-    ({"render_mode": "human"}, "render_mode must be None or 'ansi'"),
+    ({"render_mode": "video"}, r"render_mode must be None or one of \['ansi', 'rgb_array', 'human'\]"),
 ])
 def test_bad_arguments_are_rejected(kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):
@@ -521,7 +521,7 @@ def test_bad_arguments_are_rejected(kwargs, match) -> None:
     ({"u_mg2_constant": 1.5}, "u_mg2_constant must be <= 1.0"),
     ({"u_mg2_constant": float("inf")}, "u_mg2_constant must be finite"),
     ({"initial_soc": 0.05}, "lies outside the SoC window"),
-    ({"render_mode": "rgb_array"}, "render_mode must be None or 'ansi'"),
+    ({"render_mode": "rgb"}, r"render_mode must be None or one of \['ansi', 'rgb_array', 'human'\]"),
 ])
 def test_bad_gym_arguments_are_rejected(kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):

@@ -24,6 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from phev_marl.envs.core import BatchedCore, finite_number, joint_commands, single_commands
+from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
 from phev_marl.sim.params import Vehicle
 
 __all__ = ["MultiModePHEVJointEnv", "MultiModePHEVJointVectorEnv", "MultiModePHEVSingleEnv",
@@ -43,13 +44,12 @@ def _vector_core_kwargs(kind: str, env_kwargs: dict[str, Any]) -> dict[str, Any]
 
 
 class _GymBase(gymnasium.Env):
-    metadata = {"render_modes": ["ansi"], "render_fps": 1}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": RENDER_FPS}
 
     def __init__(self, render_mode: str | None, core_kwargs: dict[str, Any], n_actions: int) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'ansi', got {render_mode!r}.")
-        self.render_mode = render_mode
         self.core = BatchedCore(1, **core_kwargs)
+        self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
+        self.render_mode = render_mode
         self.observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (n_actions,), np.float32)
         self._u = np.zeros((1, 2))
@@ -64,11 +64,13 @@ class _GymBase(gymnasium.Env):
         """Start an episode. ``seed`` reseeds ``np_random``; ``options`` is accepted and unused."""
         super().reset(seed=seed)
         self.core.reset([0], [self.np_random])
+        self._rendering.update()
         return self.core.observe()[0], self.core.info(0)
 
     def _drive(self, u: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         core = self.core
         core.advance(u[:, 0], u[:, 1])
+        self._rendering.update()
         failed = bool(core.failed[0])
         return (core.observe()[0], float(core.single_reward()[0]), failed, bool(core.truncated[0]), core.info(0))
 
@@ -78,11 +80,13 @@ class _GymBase(gymnasium.Env):
         if self.core.done[0]:
             raise ValueError("step() called after the episode ended (truncated at the end of the cycle); call reset().")
 
-    def render(self) -> str | None:
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; create the env with render_mode='ansi'.")
-            return None
-        return self.core.status_line(0)
+    def render(self) -> str | np.ndarray | None:
+        """``"ansi"``: one status line; ``"rgb_array"``: the frame (:mod:`phev_marl.envs.render`), (400, 640, 3)
+        uint8; ``"human"``: the frame in a window (shown at every step; a warning where no display exists)."""
+        return self._rendering.render()
+
+    def close(self) -> None:
+        self._rendering.close()
 
 
 class MultiModePHEVSingleEnv(_GymBase):

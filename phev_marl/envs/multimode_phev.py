@@ -18,6 +18,7 @@ from gymnasium.utils import seeding
 from pettingzoo.utils.env import ParallelEnv
 
 from phev_marl.envs.core import AGENTS, INFO_KEYS, MG1_ON_THRESHOLD, BatchedCore, action_array, sim_commands
+from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
 from phev_marl.envs.observation import ACCEL_REF_MPS2, DEFAULT_OBSERVATION, OBSERVATION_FEATURES, SOC_OBS_SCALE
 from phev_marl.sim.params import Vehicle
 
@@ -141,7 +142,9 @@ class MultiModePHEVEnv(ParallelEnv):
         reward_includes_motor_losses: add MG1, MG2 and brake losses to ``P_loss``; default False (paper).
         soc_shaping: discount ``g`` of the potential-based shaping of the SoC term (0 = off, the
             paper's literal reward); default 0.99, the learners' ``gamma``.
-        render_mode: ``None`` or ``"ansi"`` (``render()`` returns one status line).
+        render_mode: ``None``, ``"ansi"`` (``render()`` returns one status line), ``"rgb_array"`` (a
+            (400, 640, 3) uint8 frame: SoC trace, engine operating point on its BSFC map, mode, power
+            flow; :mod:`phev_marl.envs.render`) or ``"human"`` (that frame in a matplotlib window).
 
     Version history:
         * v0: initial version (simulator of issue 2, rewards eq. 24-26 in kW; MG1 action as a load
@@ -160,7 +163,8 @@ class MultiModePHEVEnv(ParallelEnv):
         (['mg1', 'mg2'], False)
     """
 
-    metadata = {"name": "multimode_phev_v0", "render_modes": ["ansi"], "render_fps": 1, "is_parallelizable": True}
+    metadata = {"name": "multimode_phev_v0", "render_modes": RENDER_MODES, "render_fps": RENDER_FPS,
+                "is_parallelizable": True}
 
     def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
@@ -168,13 +172,12 @@ class MultiModePHEVEnv(ParallelEnv):
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
                  render_mode: str | None = None) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'ansi', got {render_mode!r}.")
-        self.render_mode = render_mode
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
                                 reward_includes_motor_losses=reward_includes_motor_losses, soc_shaping=soc_shaping)
+        self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
+        self.render_mode = render_mode
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         obs_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)
@@ -217,6 +220,7 @@ class MultiModePHEVEnv(ParallelEnv):
         if seed is not None:
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         self.core.reset([0], [self.np_random])
+        self._rendering.update()
         self.agents = list(AGENTS)
         obs = self.core.observe()[0]
         info = self.core.info(0)
@@ -240,6 +244,7 @@ class MultiModePHEVEnv(ParallelEnv):
         u[0, 1] = action_array("agent 'mg2'", actions["mg2"], (1,))[0]
         u = core.check_actions(u, ("agent 'mg1'", "agent 'mg2'"))
         core.advance(u[:, 0], u[:, 1])
+        self._rendering.update()
         r1, r2 = core.agent_rewards()
         obs = core.observe()[0]
         info1 = core.info(0)
@@ -256,11 +261,10 @@ class MultiModePHEVEnv(ParallelEnv):
         """The global state: the (shared) observation."""
         return self.core.observe()[0]
 
-    def render(self) -> str | None:
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; create the env with render_mode='ansi'.")
-            return None
-        return self.core.status_line(0)
+    def render(self) -> str | np.ndarray | None:
+        """``"ansi"``: one status line; ``"rgb_array"``: the frame (:mod:`phev_marl.envs.render`), (400, 640, 3)
+        uint8; ``"human"``: the frame in a window (shown at every step; a warning where no display exists)."""
+        return self._rendering.render()
 
     def close(self) -> None:
-        pass
+        self._rendering.close()
