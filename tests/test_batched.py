@@ -61,10 +61,13 @@ def _compare(batched, refs, system: str, i: int) -> None:
         assert bool(batched[key][i]) == bool(ref[key].reshape(-1)[0]), key
 
 
-@pytest.mark.parametrize("system", ["multi", "single", "joint"])
+@pytest.mark.parametrize("system", ["multi", "single", "joint", "multi_agent_features"])
 def test_batched_torchrl_env_equals_separate_wrapped_envs(system: str) -> None:
     n, seed, steps = 3, 11, 2 * SHORT.n_steps + 15
-    kw = dict(KW, relevance_ratio=0.4) if system == "multi" else dict(KW)
+    kw = dict(KW, relevance_ratio=0.4) if system.startswith("multi") else dict(KW)
+    if system == "multi_agent_features":  # the agents' observations differ: agent_id, own_prev_action
+        system = "multi"
+        kw["observation"] = [*KW["observation"], "agent_id", "own_prev_action"]
     env = make_torchrl_env(system, num_envs=n, seed=seed, **kw)
     refs = _reference_envs(system, n, seed, **kw)
     if system != "multi":

@@ -581,3 +581,26 @@ def test_engine_starts_are_priced_in_the_reward_and_counted_in_the_info() -> Non
     res = simulate(ReplayController(applied), MEDIUM, initial_soc=0.3)
     assert infos["mg1"]["engine_starts"] == res.summary["engine_starts"] == starts
     assert math.isclose(infos["mg1"]["fuel_total_g"], res.summary["fuel_total_g"], rel_tol=1e-12, abs_tol=1e-9)
+
+
+def test_agent_features_tell_the_agents_apart_and_only_they_differ() -> None:
+    env = multimode_phev_v0.parallel_env(cycle=SHORT, observation=["t_dem", "soc", "agent_id", "own_prev_action"])
+    assert env.observation_space("mg2").shape == (4,)
+    obs, _ = env.reset(seed=0)
+    assert obs["mg1"].tolist()[2:] == [-1.0, 0.0] and obs["mg2"].tolist()[2:] == [1.0, 0.0]
+    obs, *_ = env.step(_act(0.25, -0.5))
+    assert obs["mg1"][2:].tolist() == [-1.0, 0.25] and obs["mg2"][2:].tolist() == [1.0, -0.5]
+    np.testing.assert_array_equal(obs["mg1"][:2], obs["mg2"][:2])
+    single = MultiModePHEVSingleEnv(cycle=SHORT, observation=["soc", "agent_id", "own_prev_action"])
+    single.reset(seed=0)
+    assert single.step(np.array([0.25], np.float32))[0][1:].tolist() == [-1.0, 0.25]  # the single env is mg1
+
+
+@pytest.mark.parametrize("make", [
+    lambda **kw: MultiModePHEVJointEnv(**kw),
+    lambda **kw: gym.make_vec("phev_marl/MultiModePHEV-Joint-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                              **kw),
+])
+def test_joint_actor_rejects_agent_features(make) -> None:
+    with pytest.raises(ValueError, match=r"\['agent_id'\] tell the two agents .* drop them"):
+        make(cycle=SHORT, observation=["t_dem", "agent_id"])

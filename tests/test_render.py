@@ -117,11 +117,11 @@ def test_record_video_writes_a_video(tmp_path) -> None:
     from gymnasium.wrappers import RecordVideo
 
     env = RecordVideo(gym.make(IDS[1], render_mode="rgb_array", cycle=cycles.load("udds").segment(0, 40)),
-                      str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
+                      str(tmp_path / "videos"), episode_trigger=lambda e: True, disable_logger=True)
     env.reset(seed=0)
     done = False
     while not done:
         *_, terminated, truncated, _ = env.step(CHARGE[IDS[1]])
         done = terminated or truncated
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "videos").glob("*.mp4"))

@@ -422,22 +422,25 @@ def test_submitit_local_sweep(tmp_path) -> None:
 
 def test_policy_controller_sees_exactly_the_env_observation() -> None:
     """Evaluation (PolicyController through simulate) builds the same observations as the env, for every
-    feature, including the SoC, the previous actions and the engine's on/off state."""
+    feature and both agents, including the SoC, the previous actions, the engine's on/off state and the
+    agent features (agent_id, own_prev_action), which differ between mg1 and mg2."""
     from phev_marl import cycles
     from phev_marl.envs import multimode_phev_v0
     from phev_marl.envs.core import sim_commands
     from phev_marl.train.policy import PolicyController
 
-    features = ["t_dem", "soc", "speed", "accel", "prev_actions", "progress", "engine_on"]
+    features = ["t_dem", "soc", "speed", "accel", "prev_actions", "progress", "engine_on", "agent_id",
+                "own_prev_action"]
     cyc = cycles.load("udds").segment(0, 150)
     rng = np.random.default_rng(4)
     commands = rng.uniform(-1, 1, size=(cyc.n_steps, 2))
     commands[::5, 0] = -1.0  # the engine stops now and then
     env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, observation=features)
     obs, _ = env.reset(seed=0)
-    seen_env = []
+    seen_env, seen_env2 = [], []
     for u in commands:
         seen_env.append(obs["mg1"].copy())
+        seen_env2.append(obs["mg2"].copy())
         obs, *_ = env.step({"mg1": np.array([u[0]], np.float32), "mg2": np.array([u[1]], np.float32)})
 
     class Probe(PolicyController):
@@ -445,9 +448,11 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
             super().__init__([torch.nn.Identity(), torch.nn.Identity()], "multi", features, torch.tensor(-1.0),
                              torch.tensor(1.0))
             self.seen: list[np.ndarray] = []
+            self.seen2: list[np.ndarray] = []
 
         def __call__(self, o):
             self.seen.append(self.observe(o)[0].copy())
+            self.seen2.append(self.agent_observation(self.observe(o), 1)[0].copy())
             u = commands[o.step].astype(np.float32).astype(np.float64)  # the env sees float32 actions
             self._prev[0] = u
             c1, c2 = sim_commands(u[0], u[1])
@@ -456,4 +461,11 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
     probe = Probe()
     simulate(probe, cyc, 0.3)
     np.testing.assert_array_equal(np.array(probe.seen), np.array(seen_env))
-    assert {-1.0, 1.0} <= set(np.array(seen_env)[:, -1].tolist())
+    np.testing.assert_array_equal(np.array(probe.seen2), np.array(seen_env2))
+    env1, env2 = np.array(seen_env), np.array(seen_env2)  # columns: t_dem soc speed accel prev(2) progress ...
+    assert {-1.0, 1.0} <= set(env1[:, 7].tolist())  # engine_on
+    assert set(env1[:, 8]) == {-1.0} and set(env2[:, 8]) == {1.0}  # agent_id
+    np.testing.assert_array_equal(env1[:, 9], env1[:, 4])  # own_prev_action: mg1's column of prev_actions
+    np.testing.assert_array_equal(env2[:, 9], env2[:, 5])  # ... and mg2's
+    np.testing.assert_array_equal(np.delete(env1, [8, 9], axis=1), np.delete(env2, [8, 9], axis=1))
+    assert not np.array_equal(env1[1:, 9], env2[1:, 9])

@@ -11,7 +11,7 @@ relevance_ratio: 0.2          # R_rel of eq. 24, in [0, 1] (paper's best: 0.2)
 alpha: 0.1                    # reward scale of power losses, 1/kW
 beta_low: 300.0               # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
 soc_ref: null                 # SoC target, 1; null = the episode's initial SoC
-observation: [t_dem, soc, speed, accel]   # observed features (paper eq. 18: [t_dem, soc]); also prev_actions, progress, engine_on
+observation: [t_dem, soc, speed, accel]   # observed features (paper eq. 18: [t_dem, soc]); also prev_actions, progress, engine_on, agent_id, own_prev_action
 reward_includes_motor_losses: false   # add MG1/MG2 and friction-brake losses to P_loss
 soc_shaping: 0.99             # discount of the potential-based SoC shaping, 1; 0 = off (paper)
 backend: batched              # batched: env.num_envs vehicles in one native TorchRL env | pettingzoo: one vehicle through PettingZooWrapper (reference)

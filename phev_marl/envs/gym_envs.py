@@ -24,6 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from phev_marl.envs.core import BatchedCore, finite_number, joint_commands, single_commands
+from phev_marl.envs.observation import check_one_actor
 from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
 from phev_marl.sim.params import Vehicle
 
@@ -170,6 +171,7 @@ class MultiModePHEVJointEnv(_GymBase):
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
             soc_shaping=soc_shaping,
         ), 2)
+        check_one_actor(self.core.observation, "joint env")
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1, u_mg2 = action``."""
@@ -295,6 +297,7 @@ class MultiModePHEVJointVectorEnv(_VectorBase):
     def __init__(self, num_envs: int = 1, **env_kwargs: Any) -> None:
         self.u_mg2_constant: float | None = None
         super().__init__(num_envs, _vector_core_kwargs("Joint", env_kwargs))
+        check_one_actor(self.core.observation, "joint vector env")
 
 
 class MultiModePHEVSingleVectorEnv(_VectorBase):

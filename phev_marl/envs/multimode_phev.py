@@ -65,24 +65,29 @@ class MultiModePHEVEnv(ParallelEnv):
     ``ValueError`` naming the agent; a shape other than ``(1,)`` raises ``ValueError("... expected
     shape (1,), got ...")``; a missing or unknown agent key raises ``ValueError``.
 
-    **Observation space** (each agent, identical content): ``Box(-1, 1, (n,), float32)``, the features
-    named in ``observation`` in that order. The observation at step ``k`` shows the demand of step
-    ``k`` (the step the actions will be applied to) and the SoC before it.
+    **Observation space** (each agent): ``Box(-1, 1, (n,), float32)``, the features named in
+    ``observation`` in that order; the same for both agents except ``agent_id`` and ``own_prev_action``
+    (for libraries that share one policy between the agents; docs/env.md, "Parameter sharing"). The
+    observation at step ``k`` shows the demand of step ``k`` (the step the actions will be applied to)
+    and the SoC before it.
 
-    ================  ====  ===========================  =====  ============================================
-    feature           size  quantity                     unit   scaling (then clipped to [-1, 1])
-    ================  ====  ===========================  =====  ============================================
-    ``t_dem``         1     wheel torque demand          N m    ``T_dem / T_ref``, ``T_ref = i2 max T_mg2 +
-                                                                i1 max T_eng`` (3162 N m, reference car)
-    ``soc``           1     battery SoC before the step  -      ``(soc - soc_ref) / 0.1``
-    ``speed``         1     step (mean) speed            m/s    ``v / v_max`` (MG2 top speed, 39.7 m/s)
-    ``accel``         1     step acceleration            m/s2   ``a / 4``
-    ``prev_actions``  2     last applied (clipped)       -      as is (0 at reset)
-                            ``u_mg1``, ``u_mg2``
-    ``progress``      1     step index k of T            -      ``2 k / T - 1``
-    ``engine_on``     1     the engine ran in the last   -      +1 on, -1 off (-1 at reset); a start costs
-                            step                                fuel (see Rewards)
-    ================  ====  ===========================  =====  ============================================
+    ===================  ====  ===========================  =====  ============================================
+    feature              size  quantity                     unit   scaling (then clipped to [-1, 1])
+    ===================  ====  ===========================  =====  ============================================
+    ``t_dem``            1     wheel torque demand          N m    ``T_dem / T_ref``, ``T_ref = i2 max T_mg2 +
+                                                                   i1 max T_eng`` (3162 N m, reference car)
+    ``soc``              1     battery SoC before the step  -      ``(soc - soc_ref) / 0.1``
+    ``speed``            1     step (mean) speed            m/s    ``v / v_max`` (MG2 top speed, 39.7 m/s)
+    ``accel``            1     step acceleration            m/s2   ``a / 4``
+    ``prev_actions``     2     last applied (clipped)       -      as is (0 at reset)
+                               ``u_mg1``, ``u_mg2``
+    ``progress``         1     step index k of T            -      ``2 k / T - 1``
+    ``engine_on``        1     the engine ran in the last   -      +1 on, -1 off (-1 at reset); a start costs
+                               step                                fuel (see Rewards)
+    ``agent_id``         1     the observing agent          -      -1 for mg1, +1 for mg2
+    ``own_prev_action``  1     the agent's own last         -      as is (0 at reset)
+                               applied action
+    ===================  ====  ===========================  =====  ============================================
 
     The default is the paper's state (eq. 18), ``["t_dem", "soc"]``. After the last step the
     observation shows a standstill (zero demand and acceleration, progress 1).
@@ -224,7 +229,15 @@ class MultiModePHEVEnv(ParallelEnv):
         self.agents = list(AGENTS)
         obs = self.core.observe()[0]
         info = self.core.info(0)
-        return {"mg1": obs, "mg2": obs.copy()}, {"mg1": info, "mg2": dict(info)}
+        return {"mg1": obs, "mg2": self._mg2_observation(obs)}, {"mg1": info, "mg2": dict(info)}
+
+    def _mg2_observation(self, obs: np.ndarray) -> np.ndarray:
+        """mg2's observation: mg1's (``obs``) with mg2's agent features, if any are observed."""
+        obs2 = obs.copy()
+        layout = self.core.layout
+        if layout.agent_specific:
+            layout.agent_features(obs2[None], 1, self.core.prev_u)
+        return obs2
 
     def step(self, actions: dict[str, np.ndarray]):
         """Apply both agents' actions to one 1 s step of the cycle."""
@@ -254,7 +267,7 @@ class MultiModePHEVEnv(ParallelEnv):
         end = bool(core.truncated[0])
         if failed or end:
             self.agents = []
-        return ({"mg1": obs, "mg2": obs.copy()}, {"mg1": float(r1[0]), "mg2": float(r2[0])},
+        return ({"mg1": obs, "mg2": self._mg2_observation(obs)}, {"mg1": float(r1[0]), "mg2": float(r2[0])},
                 {"mg1": failed, "mg2": failed}, {"mg1": end, "mg2": end}, {"mg1": info1, "mg2": info2})
 
     def state(self) -> np.ndarray:

@@ -25,13 +25,22 @@ import numpy as np
 
 from phev_marl.sim.params import Vehicle
 
-__all__ = ["ACCEL_REF_MPS2", "DEFAULT_OBSERVATION", "OBSERVATION_FEATURES", "SOC_OBS_SCALE", "ObservationLayout",
-           "resolve_observation"]
+__all__ = ["ACCEL_REF_MPS2", "AGENT_FEATURES", "DEFAULT_OBSERVATION", "OBSERVATION_FEATURES", "SOC_OBS_SCALE",
+           "ObservationLayout", "check_one_actor", "resolve_observation"]
 
 OBSERVATION_FEATURES: dict[str, int] = {
     "t_dem": 1, "soc": 1, "speed": 1, "accel": 1, "prev_actions": 2, "progress": 1, "engine_on": 1,
+    "agent_id": 1, "own_prev_action": 1,
 }
 """Observation feature name -> number of entries it adds."""
+
+AGENT_FEATURES: tuple[str, ...] = ("agent_id", "own_prev_action")
+"""The features that differ between the agents ``mg1`` and ``mg2`` (every other one is the same for
+both): ``agent_id`` (-1 for mg1, +1 for mg2) and ``own_prev_action`` (the agent's own last applied
+action). They let a library that shares one policy between the agents tell them apart."""
+
+AGENT_ID: tuple[float, float] = (-1.0, 1.0)
+"""The ``agent_id`` feature of mg1 and mg2."""
 
 DEFAULT_OBSERVATION: tuple[str, ...] = ("t_dem", "soc")
 """The paper's state (eq. 18): ``[T_dem, SoC]``."""
@@ -63,6 +72,16 @@ def resolve_observation(observation: Sequence[str] | None) -> tuple[str, ...]:
     return names
 
 
+def check_one_actor(names: Sequence[str], view: str) -> None:
+    """ValueError if an env with one actor for both commands (``view``) is asked for an agent feature."""
+    bad = [name for name in names if name in AGENT_FEATURES]
+    if bad:
+        raise ValueError(
+            f"observation features {bad} tell the two agents of multimode_phev_v0 apart; the {view} has one actor "
+            "for both commands: drop them (prev_actions gives it both last actions)."
+        )
+
+
 class ObservationLayout:
     """Where each feature sits in the observation vector, and its scaling.
 
@@ -92,6 +111,10 @@ class ObservationLayout:
         self._i_soc = self.index.get("soc", -1)
         self._i_prev = self.index.get("prev_actions", -1)
         self._i_engine = self.index.get("engine_on", -1)
+        self._i_agent = self.index.get("agent_id", -1)
+        self._i_own = self.index.get("own_prev_action", -1)
+        self.agent_specific = self._i_agent >= 0 or self._i_own >= 0
+        """Whether the two agents' observations differ (an :data:`AGENT_FEATURES` entry is observed)."""
 
     def cycle_features(self, out: np.ndarray, t_dem_nm: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
                        k: np.ndarray | int, n_steps: int) -> None:
@@ -128,7 +151,8 @@ class ObservationLayout:
                        engine_on: np.ndarray | None = None) -> None:
         """Write the state features into ``out`` (rows, :attr:`size`): SoC relative to its target, the
         last applied commands ``prev_u`` (rows, 2) and whether the engine ran in the last step
-        (``engine_on``, bool per row: +1 on, -1 off; a start costs fuel, docs/env.md)."""
+        (``engine_on``, bool per row: +1 on, -1 off; a start costs fuel, docs/env.md). The agent
+        features are those of ``mg1`` (:meth:`agent_features` writes another agent's)."""
         if self._i_soc >= 0:
             # NaN only after a failure (np.clip keeps it).
             out[:, self._i_soc] = np.clip((soc - soc_ref) / SOC_OBS_SCALE, -1.0, 1.0)
@@ -136,3 +160,20 @@ class ObservationLayout:
             out[:, self._i_prev:self._i_prev + 2] = prev_u
         if self._i_engine >= 0:
             out[:, self._i_engine] = np.where(engine_on, 1.0, -1.0) if engine_on is not None else -1.0
+        if self.agent_specific:
+            self.agent_features(out, 0, prev_u)
+
+    def agent_features(self, out: np.ndarray, agent: int, prev_u: np.ndarray) -> None:
+        """Write the :data:`AGENT_FEATURES` of ``agent`` (0: mg1, 1: mg2) into ``out`` (rows, :attr:`size`):
+        ``agent_id`` and the agent's own column of ``prev_u`` (rows, 2)."""
+        if self._i_agent >= 0:
+            out[:, self._i_agent] = AGENT_ID[agent]
+        if self._i_own >= 0:
+            out[:, self._i_own] = prev_u[:, agent]
+
+    def agent_observations(self, obs: np.ndarray, prev_u: np.ndarray) -> np.ndarray:
+        """Both agents' observations (rows, 2, :attr:`size`) from mg1's ``obs`` (rows, :attr:`size`)."""
+        both = np.repeat(obs[:, None, :], 2, axis=1)
+        if self.agent_specific:
+            self.agent_features(both[:, 1], 1, prev_u)
+        return both

@@ -44,6 +44,7 @@ from torchrl.envs import EnvBase
 
 from phev_marl.envs.core import (AGENTS, INFO_KEYS, BatchedCore, finite_number, joint_commands, single_commands,
                                  vehicle_seeds)
+from phev_marl.envs.observation import check_one_actor
 
 __all__ = ["GROUP", "SYSTEMS", "PHEVTorchRLEnv"]
 
@@ -94,6 +95,8 @@ class PHEVTorchRLEnv(EnvBase):
         self.info_keys = keys
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         self.core = BatchedCore(num_envs, **env_kwargs)  # validates every env argument
+        if system == "joint":
+            check_one_actor(self.core.observation, "joint system")
         n = self.core.n
         super().__init__(device=device, batch_size=torch.Size([n]))
         self._rngs: list[np.random.Generator] = []
@@ -202,7 +205,7 @@ class PHEVTorchRLEnv(EnvBase):
         info = core.info_arrays(self.info_keys) if self.info_keys else {}
         if self.system == "multi":
             group: dict[str, torch.Tensor] = {
-                "observation": obs.unsqueeze(1).expand(n, 2, core.obs_size).clone(),
+                "observation": torch.from_numpy(core.layout.agent_observations(obs.numpy(), core.prev_u)),
                 "done": done.unsqueeze(1).expand(n, 2, 1).clone(),
                 "terminated": terminated.unsqueeze(1).expand(n, 2, 1).clone(),
                 "truncated": truncated.unsqueeze(1).expand(n, 2, 1).clone(),

@@ -96,7 +96,8 @@ class PolicyController:
         self._engine_on = np.zeros(n, dtype=bool)
 
     def observe(self, obs: ControllerInput) -> np.ndarray:
-        """The (N, features) observations the env would show before step ``obs.step``."""
+        """The (N, features) observations the env would show mg1 (and the single and joint actors) before step
+        ``obs.step``; :meth:`agent_observation` gives mg2's."""
         if obs.step == 0:
             # The env's default target: each episode's initial SoC (a fixed env.soc_ref overrides it).
             self._soc_ref[:] = obs.soc if self.soc_ref is None else self.soc_ref
@@ -109,6 +110,12 @@ class PolicyController:
         self._layout.state_features(out, obs.soc, self._soc_ref, self._prev, self._engine_on)
         return out.copy()
 
+    def agent_observation(self, x: np.ndarray, agent: int) -> np.ndarray:
+        """Agent ``agent``'s (0: mg1, 1: mg2) observations from mg1's ``x`` (N, features), as the env shows them."""
+        out = x.copy()
+        self._layout.agent_features(out, agent, self._prev)
+        return out
+
     @torch.no_grad()
     def actions(self, x: np.ndarray) -> np.ndarray:
         """Deterministic actions for observations ``x`` (N, features): (N, 2) as [u_mg1, u_mg2]."""
@@ -118,7 +125,9 @@ class PolicyController:
         if self.system == "multi":
             low, high = self._low.reshape(-1), self._high.reshape(-1)
             for i, net in enumerate(self.actor_nets):
-                y = torch.tanh(net(obs)[:, 0])
+                # Each agent's own observation: they differ in the agent features (agent_id, own_prev_action).
+                xi = obs if i == 0 or not self._layout.agent_specific else torch.from_numpy(self.agent_observation(x, i))
+                y = torch.tanh(net(xi)[:, 0])
                 out[:, i] = (low[i] + (high[i] - low[i]) * (y + 1.0) / 2.0).numpy()
             if self.agent == "mg1":
                 out[:, 1] = self._mg2_rule
