@@ -1,0 +1,78 @@
+"""Stable-Baselines3 SAC and TD3 on the Gymnasium envs, with SB3's own ``make_vec_env`` and no glue.
+
+    PYTHONPATH=. python examples/sb3_gym.py [--algo sac|td3] [--env joint|single] [--steps 20000] [--cycle udds]
+
+Trains for ``--steps`` env steps on ``--cycle`` (default the reshuffled learning cycle), then drives
+UDDS once with the deterministic policy and prints its fuel and SoC. SB3's ``DummyVecEnv`` marks each
+end of the cycle as a truncation (``info["TimeLimit.truncated"]``), so the replay buffer bootstraps
+there. ``make_vec_env`` builds the env with ``render_mode="rgb_array"`` (SB3's default), which costs
+nothing until ``render()`` is called.
+
+Expected output (``--algo sac --steps 300 --cycle udds``, the fast-tier test's setting; 2-core CPU):
+
+    sac on phev_marl/MultiModePHEV-Joint-v0: 300 steps, 1 episodes ended (1 truncated, 0 terminated)
+    udds with the trained policy: fuel 0.0 g, SoC 0.2800 -> 0.2611
+
+(300 steps are a smoke run: the policy has not learnt to charge; tens of thousands of steps are a
+start, see docs/integrations.md.)
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import phev_marl  # noqa: F401  (registers the Gymnasium ids)
+
+IDS = {"joint": "phev_marl/MultiModePHEV-Joint-v0", "single": "phev_marl/MultiModePHEV-Single-v0"}
+
+
+def run(algo: str = "sac", env: str = "joint", steps: int = 20000, cycle: Any = "learning", seed: int = 0,
+        eval_cycle: Any = "udds", **algo_kwargs: Any) -> dict:
+    """Train ``algo`` for ``steps`` steps on ``cycle`` and drive ``eval_cycle`` once; ``algo_kwargs`` go to
+    the SB3 algorithm (the test passes small nets and batches)."""
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env_id = IDS[env]
+    venv = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs={"cycle": cycle})
+    cls = {"sac": SAC, "td3": TD3}[algo]
+    model = cls("MlpPolicy", venv, seed=seed, verbose=0, **{"learning_starts": 100, **algo_kwargs})
+    model.learn(total_timesteps=steps)
+    buf = model.replay_buffer
+    n = buf.pos if not buf.full else buf.buffer_size
+    ended = int(buf.dones[:n].sum())
+    truncated = int((buf.dones[:n] * buf.timeouts[:n]).sum())
+    # Evaluation: one UDDS with the deterministic policy.
+    test = gym.make(env_id, cycle=eval_cycle)
+    obs, info = test.reset(seed=seed)
+    done = False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, terminated, truncated_, info = test.step(action)
+        done = terminated or truncated_
+    return {"algo": algo, "env_id": env_id, "steps": steps, "ended": ended, "truncated": truncated,
+            "fuel_g": float(info["fuel_g"]), "soc_initial": float(info["soc_initial"]), "soc_end": float(info["soc"]),
+            "replay_rows": n}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algo", choices=["sac", "td3"], default="sac")
+    p.add_argument("--env", choices=list(IDS), default="joint")
+    p.add_argument("--steps", type=int, default=20000)
+    p.add_argument("--cycle", default="learning")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    r = run(a.algo, a.env, a.steps, a.cycle, a.seed)
+    print(f"{r['algo']} on {r['env_id']}: {r['steps']} steps, {r['ended']} episodes ended "
+          f"({r['truncated']} truncated, {r['ended'] - r['truncated']} terminated)")
+    print(f"udds with the trained policy: fuel {r['fuel_g']:.1f} g, SoC {r['soc_initial']:.4f} -> {r['soc_end']:.4f}")
+    assert np.isfinite(r["fuel_g"])
+
+
+if __name__ == "__main__":
+    main()

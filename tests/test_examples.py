@@ -1,0 +1,89 @@
+"""The in-environment recipes of examples/, run for a few hundred steps (docs/integrations.md says
+what runs where). Each recipe's ``run()`` returns what its script prints; these tests check the
+things the recipes exist for: truncations stay truncations, the last step's info survives, seeding
+works, and a policy drives a cycle."""
+
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from phev_marl import cycles
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+SHORT = cycles.load("udds").segment(0, 100)  # episodes of 100 steps: a few cycle ends in 300 steps
+
+
+def _small() -> dict:
+    """Small nets and batches (a fresh dict: SB3 writes into policy_kwargs)."""
+    return {"batch_size": 32, "policy_kwargs": {"net_arch": [32, 32]}}
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)  # the recipes' nets are tiny; more threads only contend on a loaded machine
+    yield
+    torch.set_num_threads(n)
+
+
+def _example(name: str):
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize(("algo", "env"), [("sac", "joint"), ("td3", "single")])
+def test_sb3_on_the_gym_envs_bootstraps_at_cycle_ends(algo, env) -> None:
+    pytest.importorskip("stable_baselines3")
+    r = _example("sb3_gym").run(algo, env, steps=300, cycle=SHORT, eval_cycle=SHORT, learning_starts=100,
+                                gradient_steps=1, train_freq=4, **_small())
+    assert r["ended"] == 3 and r["truncated"] == 3  # every cycle end is a timeout in the replay buffer
+    assert np.isfinite(r["fuel_g"]) and 0.15 <= r["soc_end"] <= 0.85
+
+
+def test_sb3_through_supersuit_keeps_truncation_last_info_and_seed() -> None:
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("supersuit")
+    from phev_marl.envs import multimode_phev_v0
+
+    r = _example("sb3_supersuit").run(steps=300, vehicles=1, cycle=SHORT, seed=3, learning_starts=100,
+                                      gradient_steps=1, train_freq=4, **_small())
+    # 300 slot-steps = 150 steps of each agent of one vehicle (SB3 rounds up to train_freq): one cycle end per slot.
+    assert r["slots"] == 2 and 150 <= r["slot_steps"] < 200
+    assert r["ends_timeout"] == 2 and r["ends_terminal"] == 0  # both agents' cycle end bootstraps
+    assert len(r["ends"]) == 2 and all(e["TimeLimit.truncated"] for e in r["ends"])
+    assert all("terminal_observation" in e and "reset_info" in e for e in r["ends"])
+    # The last step's info is the step's, not the reset's: its wheel demand is the cycle's last step's
+    # (whatever the actions), where the reset info has 0.
+    env = multimode_phev_v0.parallel_env(cycle=SHORT)
+    env.reset(seed=3)
+    for _ in range(SHORT.n_steps):
+        *_, infos = env.step({"mg1": np.zeros(1, np.float32), "mg2": np.ones(1, np.float32)})
+    assert infos["mg1"]["t_dem_nm"] != 0.0
+    for e in r["ends"]:
+        assert e["t_dem_nm"] == infos["mg1"]["t_dem_nm"] and e["reset_info"]["t_dem_nm"] == 0.0
+        assert e["fuel_total_g"] >= e["fuel_g"] >= 0.0
+
+
+def test_sb3_vec_env_seed_reproduces_episodes() -> None:
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("supersuit")
+    from phev_marl.envs.sb3 import sb3_vec_env
+
+    kw = dict(cycle="learning", initial_soc=(0.25, 0.35), soc_ref=0.3, observation=["soc", "agent_id"])
+    first = []
+    for _ in range(2):
+        venv = sb3_vec_env(2, **kw)
+        assert venv.seed(7) == [7, 7, 8, 8]  # the seed of each slot's vehicle
+        first.append(venv.reset())
+    np.testing.assert_array_equal(first[0], first[1])
+    assert first[0][:, 1].tolist() == [-1.0, 1.0, -1.0, 1.0]  # vehicle-major slots: mg1, mg2, mg1, mg2
+    assert first[0][0, 0] != first[0][2, 0]  # vehicles 0 and 1 start from different SoCs (seeds 7, 8)
