@@ -87,3 +87,12 @@ def test_sb3_vec_env_seed_reproduces_episodes() -> None:
     np.testing.assert_array_equal(first[0], first[1])
     assert first[0][:, 1].tolist() == [-1.0, 1.0, -1.0, 1.0]  # vehicle-major slots: mg1, mg2, mg1, mg2
     assert first[0][0, 0] != first[0][2, 0]  # vehicles 0 and 1 start from different SoCs (seeds 7, 8)
+
+
+@pytest.mark.parametrize("algo", ["ippo", "mappo"])
+def test_skrl_ppo_bootstraps_truncation_and_trains(algo) -> None:
+    pytest.importorskip("skrl")
+    r = _example("skrl_ppo").run(algo, steps=300, cycle=SHORT, rollouts=64, hidden=16)
+    assert r["time_limit_bootstrap"] == {"mg1": True, "mg2": True}  # skrl's default is False
+    assert r["cycle_ends"] == 3 and r["updated"]
+    assert np.isfinite(r["fuel_g"]) and 0.15 <= r["soc_end"] <= 0.85
