@@ -381,10 +381,14 @@ class HumanWindow:
         self._plt = plt
         return True
 
-    def show(self, frame: np.ndarray) -> None:
+    def ready(self) -> bool:
+        """Whether a window is (or can be) open; the first call opens it or warns once."""
         if self.available is None:
             self.available = self._open()
-        if not self.available:
+        return self.available
+
+    def show(self, frame: np.ndarray) -> None:
+        if not self.ready():
             return
         self._image.set_data(frame)
         self._plt.pause(1.0 / self.fps)
@@ -411,7 +415,7 @@ class Rendering:
     def update(self) -> None:
         if self.frames is not None:
             self.frames.record()
-            if self.window is not None:
+            if self.window is not None and self.window.ready():  # no frame is drawn without a display
                 self.window.show(self.frames.frame())
 
     def render(self) -> str | np.ndarray | None:
@@ -425,7 +429,8 @@ class Rendering:
             return self.core.status_line(0)
         if self.mode == "rgb_array":
             return self.frames.frame()
-        self.window.show(self.frames.frame())
+        if self.window.ready():
+            self.window.show(self.frames.frame())
         return None
 
     def close(self) -> None:
