@@ -222,3 +222,22 @@ def test_cli_evaluate_rejects_missing_run_dir(tmp_path) -> None:
     assert "nothing" in proc.stderr and "run dir" in proc.stderr
     proc = _cli(["evaluate", f"run_dir={tmp_path}", "speed=3"], tmp_path)
     assert proc.returncode == 2 and "unknown key 'speed'" in proc.stderr
+
+
+def test_help_offers_no_schema_as_an_option(tmp_path) -> None:
+    proc = _cli(["train", "--help"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "_schema" not in proc.stdout
+    assert "agent: iddpg, joint, maddpg, single" in proc.stdout
+    assert "trainer: default, quick, smoke, study_quick" in proc.stdout
+
+
+@pytest.mark.parametrize("launcher", ["submitit_local", "submitit_slurm"])
+def test_submitit_folder_has_no_literal_job_id_folder(hydra_conf, launcher) -> None:
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    from phev_marl.train.config import SUBMITIT_FOLDER
+
+    cfg = _compose([f"hydra/launcher={launcher}"], hydra=True)
+    folder = OmegaConf.to_container(cfg.hydra.launcher, resolve=False)["submitit_folder"]
+    assert folder == SUBMITIT_FOLDER == "${hydra.sweep.dir}/.submitit"
+    assert cfg.hydra.launcher._target_.endswith("LocalLauncher" if launcher == "submitit_local" else "SlurmLauncher")

@@ -418,6 +418,9 @@ def test_submitit_local_sweep(tmp_path) -> None:
         assert metrics["episodes"] == 1
     seeds = [OmegaConf.load(sweep / job / "config.yaml").seed for job in ("0", "1")]
     assert seeds == [0, 1]
+    # submitit's files in one folder, named by job id (conf/hydra/launcher/submitit_local.yaml), no literal %j
+    files = [p.name for p in (sweep / ".submitit").iterdir()]
+    assert "%j" not in files and sum(name.endswith("_log.out") for name in files) == 2, files
 
 
 def test_policy_controller_sees_exactly_the_env_observation() -> None:

@@ -1,7 +1,7 @@
 # Two DDPG agents (MG1, MG2) with independent critics (IDDPG), the paper's system. Schema: AgentConfig.
 # Defaults: paper Table 2, critic depth of Group 1.2, learning rates of Group 2.3, OU noise of Group 3.1.
 defaults:
-  - agent_schema
+  - /agent_schema@_here_   # the schema (phev_marl/train/config.py), stored outside the group: not an option
   - _self_
 
 system: multi                 # multi | single | joint

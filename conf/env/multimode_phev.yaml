@@ -1,7 +1,7 @@
 # multimode_phev_v0 (PettingZoo) and the Gymnasium ids MultiModePHEV-Single-v0 / -Joint-v0.
 # Schema: EnvConfig in phev_marl/train/config.py.
 defaults:
-  - env_schema
+  - /env_schema@_here_   # the schema (phev_marl/train/config.py), stored outside the group: not an option
   - _self_
 
 cycle: learning               # training cycle: learning (4 phases reshuffled per episode), learning_fixed, a shipped name, or a CSV path

@@ -1,6 +1,6 @@
 # No TensorBoard output (metrics.json and checkpoints are still written).
 defaults:
-  - logger_schema
+  - /logger_schema@_here_   # the schema (phev_marl/train/config.py), stored outside the group: not an option
   - _self_
 
 backend: none

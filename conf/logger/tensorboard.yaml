@@ -1,6 +1,6 @@
 # TensorBoard through TorchRL's TensorboardLogger. Schema: LoggerConfig.
 defaults:
-  - logger_schema
+  - /logger_schema@_here_   # the schema (phev_marl/train/config.py), stored outside the group: not an option
   - _self_
 
 backend: tensorboard          # tensorboard | none

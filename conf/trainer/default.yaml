@@ -1,7 +1,7 @@
 # The default training run (`phev-marl train`), on the batched backend: timing and results in docs/training.md.
 # Schema: TrainerConfig in phev_marl/train/config.py.
 defaults:
-  - trainer_schema
+  - /trainer_schema@_here_   # the schema (phev_marl/train/config.py), stored outside the group: not an option
   - _self_
 
 episodes: 640                 # training episodes, one learning cycle (1128 s) each; 10 rounds of the 64 vehicles

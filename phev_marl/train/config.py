@@ -212,7 +212,9 @@ def register_configs() -> None:
     """Register every schema in Hydra's ``ConfigStore`` (the one place; idempotent).
 
     Group files refer to them in their defaults list: ``env/<option>.yaml`` starts with
-    ``defaults: [env_schema, _self_]``, and ``config.yaml`` with ``train_schema``.
+    ``defaults: [/env_schema@_here_, _self_]``, and ``config.yaml`` with ``train_schema``. The group
+    schemas are stored at the top level, not in their groups, so that ``--help`` does not offer them
+    as options of the group (``agent: agent_schema, iddpg, ...``).
     """
     global _REGISTERED
     if _REGISTERED:
@@ -221,12 +223,36 @@ def register_configs() -> None:
 
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
-    cs.store(group="env", name="env_schema", node=EnvConfig)
-    cs.store(group="vehicle", name="vehicle_schema", node=VehicleConfig)
-    cs.store(group="agent", name="agent_schema", node=AgentConfig)
-    cs.store(group="trainer", name="trainer_schema", node=TrainerConfig)
-    cs.store(group="logger", name="logger_schema", node=LoggerConfig)
+    cs.store(name="env_schema", node=EnvConfig)
+    cs.store(name="vehicle_schema", node=VehicleConfig)
+    cs.store(name="agent_schema", node=AgentConfig)
+    cs.store(name="trainer_schema", node=TrainerConfig)
+    cs.store(name="logger_schema", node=LoggerConfig)
+    _register_submitit_folder(cs)
     _REGISTERED = True
+
+
+SUBMITIT_FOLDER = "${hydra.sweep.dir}/.submitit"
+"""Where the submitit launchers keep their job files (``conf/hydra/launcher/submitit_*.yaml``): one
+folder per sweep, each file named by its job id (``<job id>_<task>_log.out``, ``_submitted.pkl`` ...).
+The plugin's default, ``${hydra.sweep.dir}/.submitit/%j``, leaves an empty folder literally named
+``%j`` (submitit's local controller creates the unformatted path)."""
+
+
+def _register_submitit_folder(cs: Any) -> None:
+    """The submitit plugin's options as ``submitit_local_schema`` / ``submitit_slurm_schema``
+    (top level, so that no group lists them), the schemas of ``conf/hydra/launcher/submitit_*.yaml``.
+    Those files take the plugin's option names: the app's config tree comes before the ConfigStore
+    in Hydra's search path (re-registering the plugin's own names would not last: Hydra re-runs the
+    plugin's module when it scans for plugins)."""
+    try:
+        from hydra_plugins.hydra_submitit_launcher.config import LocalQueueConf, SlurmQueueConf
+    except ImportError:  # the launcher plugin is optional
+        return
+    # As plain dicts of the plugin's defaults: Hydra's plugin scan re-runs the plugin's module, and a node
+    # typed with the first run's class would not merge with the second's ("not a subclass").
+    for name, conf in (("submitit_local_schema", LocalQueueConf), ("submitit_slurm_schema", SlurmQueueConf)):
+        cs.store(name=name, node=OmegaConf.to_container(OmegaConf.structured(conf)), provider="phev_marl")
 
 
 # -- validation ----------------------------------------------------------------------------------
