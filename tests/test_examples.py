@@ -110,3 +110,23 @@ def test_tianshou_high_level_sac_with_its_default_watch(monkeypatch) -> None:
     # start_timesteps (100) + 200 steps = 3 cycles of 100 steps, every end a truncation.
     assert r["buffer_rows"] == 300 and r["truncated"] == 3 and r["terminated"] == 0
     assert np.isfinite(r["test_return"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("script", "args", "expect"), [
+    ("benchmarl.sh", ["2000"], ["benchmarl iddpg: ", "benchmarl maddpg: "]),
+    ("rllib.sh", ["1"], ["rllib ppo: 1 iterations"]),
+])
+def test_isolated_recipe_in_its_own_venv(tmp_path, script, args, expect) -> None:
+    """Builds the recipe's venv (CPU torch, the library, phev-marl --no-deps) and runs it; minutes, and
+    it needs the package indexes (VENV=... in the environment reuses a venv)."""
+    import os
+    import subprocess
+
+    env = dict(os.environ)
+    env.setdefault("VENV", str(tmp_path / "venv"))
+    proc = subprocess.run(["bash", str(EXAMPLES / "isolated" / script), *args], capture_output=True, text=True,
+                          env=env, timeout=3600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    for line in expect:
+        assert line in proc.stdout, proc.stdout[-2000:]

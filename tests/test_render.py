@@ -125,3 +125,14 @@ def test_record_video_writes_a_video(tmp_path) -> None:
         done = terminated or truncated
     env.close()
     assert list((tmp_path / "videos").glob("*.mp4"))
+
+
+@pytest.mark.filterwarnings("ignore:.*found no display")
+def test_pettingzoo_render_test_and_gymnasium_check_env_pass() -> None:
+    from gymnasium.utils.env_checker import check_env
+    from pettingzoo.test import render_test
+
+    short = cycles.load("udds").segment(0, 30)
+    render_test(lambda render_mode=None: multimode_phev_v0.env(cycle=short, render_mode=render_mode))
+    for mode in R.RENDER_MODES:
+        check_env(gym.make(IDS[1], render_mode=mode, cycle=short).unwrapped)
