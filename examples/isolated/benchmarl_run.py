@@ -4,7 +4,7 @@
 
 Off-policy IDDPG / MADDPG with separate actors per agent (``share_policy_params=False``, the paper's
 setting), on CPU, no loggers, evaluation on the last iteration only; prints the frames, the episodes
-and the last evaluation return.
+and the mean return of the episodes that ended in the last collection (NaN if none did).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def main() -> None:
                      critic_model_config=MlpConfig.get_from_yaml(), seed=a.seed, config=cfg)
     exp.run()
     print(f"benchmarl {a.algo}: {exp.total_frames} frames, {exp.n_iters_performed} iterations; "
-          f"final evaluation return {exp.mean_return:.1f}")
+          f"mean return of the episodes collected in the last iteration {exp.mean_return:.1f}")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,10 @@
 * :class:`~phev_marl.envs.gym_envs.MultiModePHEVSingleEnv` (``phev_marl/MultiModePHEV-Single-v0``) and
   :class:`~phev_marl.envs.gym_envs.MultiModePHEVJointEnv` (``phev_marl/MultiModePHEV-Joint-v0``).
 
+Rendering (``render_mode="rgb_array"`` / ``"human"`` / ``"ansi"``) is :mod:`phev_marl.envs.render`.
+Optional adapters, imported only when used: :mod:`phev_marl.envs.sb3` (SB3 through SuperSuit) and
+:mod:`phev_marl.envs.benchmarl` (a BenchMARL task); docs/integrations.md.
+
 The env card is docs/env.md. This layer imports numpy, gymnasium and pettingzoo, never torch.
 
 Example:

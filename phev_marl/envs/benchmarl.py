@@ -1,4 +1,5 @@
-"""BenchMARL task for ``multimode_phev_v0`` (optional: BenchMARL is imported when :func:`phev_task` is called).
+"""BenchMARL task for ``multimode_phev_v0`` (optional: importing this module imports BenchMARL; nothing else in
+the package imports it).
 
 BenchMARL pins its own TorchRL (1.5.2: torchrl 0.11), older than the one phev-marl trains with, so it
 runs in a venv of its own: ``examples/isolated/benchmarl.sh`` builds one (CPU torch first) and runs
@@ -23,10 +24,9 @@ sharing"), so that a shared policy can tell them apart.
 
 from __future__ import annotations
 
-from functools import lru_cache
 from typing import Any
 
-__all__ = ["DEFAULT_CONFIG", "phev_task"]
+__all__ = ["DEFAULT_CONFIG", "PHEVTask", "PHEVTaskClass", "phev_task"]
 
 DEFAULT_CONFIG: dict[str, Any] = {
     "cycle": "learning",
@@ -35,66 +35,63 @@ DEFAULT_CONFIG: dict[str, Any] = {
 """The task's env arguments unless given (any argument of ``multimode_phev_v0.parallel_env``)."""
 
 
-@lru_cache(maxsize=1)
-def _classes() -> tuple[type, type]:
-    """The BenchMARL ``TaskClass`` and ``Task`` enum of this env, defined on first use."""
-    try:
-        from benchmarl.environments.common import Task
-        from benchmarl.environments.pettingzoo.common import PettingZooClass
-    except ImportError:
-        raise ImportError("phev_task needs BenchMARL (pip install benchmarl, in a venv of its own: see "
-                          "examples/isolated/benchmarl.sh).") from None
-    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
-    from torchrl.envs.utils import MarlGroupMapType
+try:
+    from benchmarl.environments.common import Task
+    from benchmarl.environments.pettingzoo.common import PettingZooClass
+except ImportError:
+    raise ImportError("phev_marl.envs.benchmarl needs BenchMARL (pip install benchmarl, in a venv of its own: see "
+                      "examples/isolated/benchmarl.sh).") from None
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+from torchrl.envs.utils import MarlGroupMapType
 
-    from phev_marl.envs import multimode_phev_v0
+from phev_marl.envs import multimode_phev_v0
 
-    class PHEVTaskClass(PettingZooClass):
-        """``multimode_phev_v0`` as a BenchMARL task; the specs are those of BenchMARL's PettingZoo tasks."""
 
-        def _env_kwargs(self) -> dict[str, Any]:
-            return {**DEFAULT_CONFIG, **self.config}
+class PHEVTaskClass(PettingZooClass):
+    """``multimode_phev_v0`` as a BenchMARL task; the specs are those of BenchMARL's PettingZoo tasks.
+    (Module-level classes: BenchMARL pickles the task into its run folder.)"""
 
-        def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any):
-            if not continuous_actions:
-                raise ValueError("multimode_phev_v0 has continuous actions only; use a continuous algorithm "
-                                 "(IDDPG, MADDPG, MASAC, IPPO, MAPPO ...).")
-            kwargs = self._env_kwargs()
-            return lambda: PettingZooWrapper(
-                multimode_phev_v0.parallel_env(render_mode="rgb_array", **kwargs),
-                group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, categorical_actions=False, use_mask=False,
-                done_on_any=False, return_state=False, seed=seed, device=device)
+    def _env_kwargs(self) -> dict[str, Any]:
+        return {**DEFAULT_CONFIG, **self.config}
 
-        def supports_continuous_actions(self) -> bool:
-            return True
+    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any):
+        if not continuous_actions:
+            raise ValueError("multimode_phev_v0 has continuous actions only; use a continuous algorithm "
+                             "(IDDPG, MADDPG, MASAC, IPPO, MAPPO ...).")
+        kwargs = self._env_kwargs()
+        return lambda: PettingZooWrapper(
+            multimode_phev_v0.parallel_env(render_mode="rgb_array", **kwargs),
+            group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, categorical_actions=False, use_mask=False,
+            done_on_any=False, return_state=False, seed=seed, device=device)
 
-        def supports_discrete_actions(self) -> bool:
-            return False
+    def supports_continuous_actions(self) -> bool:
+        return True
 
-        def has_state(self) -> bool:
-            return False
+    def supports_discrete_actions(self) -> bool:
+        return False
 
-        def max_steps(self, env: Any) -> int:
-            return int(multimode_phev_v0.parallel_env(**self._env_kwargs()).core.n_steps)
+    def has_state(self) -> bool:
+        return False
 
-        @staticmethod
-        def env_name() -> str:
-            return "phev_marl"
+    def max_steps(self, env: Any) -> int:
+        return int(multimode_phev_v0.parallel_env(**self._env_kwargs()).core.n_steps)
 
-    class PHEVTask(Task):
-        """The tasks of phev-marl (one: the two-agent energy management)."""
+    @staticmethod
+    def env_name() -> str:
+        return "phev_marl"
 
-        MULTIMODE_PHEV = None
 
-        @staticmethod
-        def associated_class():
-            return PHEVTaskClass
+class PHEVTask(Task):
+    """The tasks of phev-marl (one: the two-agent energy management)."""
 
-    return PHEVTaskClass, PHEVTask
+    MULTIMODE_PHEV = None
+
+    @staticmethod
+    def associated_class():
+        return PHEVTaskClass
 
 
 def phev_task(**env_kwargs: Any) -> Any:
     """The BenchMARL task (a ``TaskClass``) over ``multimode_phev_v0.parallel_env(**env_kwargs)``, with
     :data:`DEFAULT_CONFIG` for what is not given."""
-    _, task = _classes()
-    return task.MULTIMODE_PHEV.get_task(config=dict(env_kwargs))
+    return PHEVTask.MULTIMODE_PHEV.get_task(config=dict(env_kwargs))

@@ -191,16 +191,17 @@ class _Background:
                 int(round(HEIGHT - bb.y0)) - 1)
 
 
-_CACHE: dict[int, tuple[_Background, _Glyphs]] = {}
+_CACHE: dict[int, tuple[Any, _Background, _Glyphs]] = {}  # id(vehicle) -> (vehicle, background, glyphs)
 
 
 def _static(vehicle: Any) -> tuple[_Background, _Glyphs]:
-    """The background and glyphs of ``vehicle`` (drawn once per vehicle and process)."""
+    """The background and glyphs of ``vehicle`` (drawn once per vehicle and process; the cache holds the
+    vehicle, so that its id cannot be reused by another one)."""
     key = id(vehicle)
     if key not in _CACHE:
-        glyphs = next(iter(_CACHE.values()))[1] if _CACHE else _Glyphs()
-        _CACHE[key] = (_Background(vehicle), glyphs)
-    return _CACHE[key]
+        glyphs = next(iter(_CACHE.values()))[2] if _CACHE else _Glyphs()
+        _CACHE[key] = (vehicle, _Background(vehicle), glyphs)
+    return _CACHE[key][1:]
 
 
 def _vspan(img: np.ndarray, x: int, ya: int, yb: int, rgb: np.ndarray, width: int = 2) -> None:

@@ -21,7 +21,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 from phev_marl.envs.core import sim_commands
-from phev_marl.envs.observation import ObservationLayout
+from phev_marl.envs.observation import AGENT_FEATURES, ObservationLayout
 from phev_marl.sim.simulate import ControllerInput
 
 __all__ = ["PolicyController", "SUMMARY_KEYS", "checkpoint_path", "evaluate_run", "load_controller", "summary_of"]
@@ -76,6 +76,7 @@ class PolicyController:
         self.actor_nets = list(actor_nets)
         self.system = system
         self.observation = tuple(observation)
+        self._agent_specific = any(name in AGENT_FEATURES for name in self.observation)
         self.agent = agent
         self.soc_ref = soc_ref
         self._low = low.detach().float()
@@ -126,7 +127,7 @@ class PolicyController:
             low, high = self._low.reshape(-1), self._high.reshape(-1)
             for i, net in enumerate(self.actor_nets):
                 # Each agent's own observation: they differ in the agent features (agent_id, own_prev_action).
-                xi = obs if i == 0 or not self._layout.agent_specific else torch.from_numpy(self.agent_observation(x, i))
+                xi = obs if i == 0 or not self._agent_specific else torch.from_numpy(self.agent_observation(x, i))
                 y = torch.tanh(net(xi)[:, 0])
                 out[:, i] = (low[i] + (high[i] - low[i]) * (y + 1.0) / 2.0).numpy()
             if self.agent == "mg1":
