@@ -4,8 +4,8 @@
 
 ``EnvFactoryRegistered`` makes the env by its id; Tianshou keeps terminated and truncated apart,
 so SAC bootstraps at the end of the cycle without glue. After training, Tianshou "watches" the
-policy with ``render_mode="human"`` (its default): on a machine without a display the env warns
-once and the episodes run without a window.
+policy with ``render_mode="human"`` (its default): on a machine without a display the env logs one
+warning and the episodes run without a window.
 
 Expected output (``--steps 300`` on a 100 s UDDS segment, the fast-tier test's setting):
 

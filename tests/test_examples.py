@@ -100,13 +100,16 @@ def test_skrl_ppo_bootstraps_truncation_and_trains(algo) -> None:
 
 def test_tianshou_high_level_sac_with_its_default_watch(monkeypatch) -> None:
     """Tianshou's high-level API watches the policy with render_mode="human" by default: without a display
-    the env warns once and the watch episode runs."""
+    the env says so once (logged) and the watch episode runs."""
     pytest.importorskip("tianshou")
     pytest.importorskip("rliable")  # tianshou.highlevel imports it
+    from phev_marl.envs import render
+
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    with pytest.warns(UserWarning, match="render_mode='human' found no display"):
-        r = _example("tianshou_sac").run(steps=200, cycle=SHORT, hidden=16, batch_size=16, watch_episodes=1)
+    monkeypatch.setattr(render, "_HEADLESS_NOTED", False)
+    r = _example("tianshou_sac").run(steps=200, cycle=SHORT, hidden=16, batch_size=16, watch_episodes=1)
+    assert render._HEADLESS_NOTED  # the watch env was built with render_mode="human"
     # start_timesteps (100) + 200 steps = 3 cycles of 100 steps, every end a truncation.
     assert r["buffer_rows"] == 300 and r["truncated"] == 3 and r["terminated"] == 0
     assert np.isfinite(r["test_return"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -77,33 +79,22 @@ def test_a_frame_shows_steps_it_was_not_asked_for() -> None:
     assert np.array_equal(every.render(), once.render())
 
 
-def test_human_mode_without_a_display_warns_once_and_keeps_running(monkeypatch) -> None:
+def test_human_mode_without_a_display_logs_once_and_keeps_running(monkeypatch, caplog) -> None:
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(R, "_HEADLESS_NOTED", False)
+    caplog.set_level(logging.WARNING, logger="phev_marl.envs.render")
     env = gym.make(IDS[0], render_mode="human", cycle=CYCLE)
-    with pytest.warns(UserWarning, match="no display"):
-        env.reset(seed=0)
-    with _NoDisplayWarning():
-        for _ in range(3):
-            env.step(CHARGE[IDS[0]])
-        assert env.render() is None
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(CHARGE[IDS[0]])
+    assert env.render() is None
+    again = multimode_phev_v0.parallel_env(cycle=CYCLE, render_mode="human")
+    again.reset(seed=0)
+    notes = [r.getMessage() for r in caplog.records if "found no display" in r.getMessage()]
+    assert len(notes) == 1 and "render_mode='rgb_array'" in notes[0]
+    assert env.unwrapped._rendering.window.available is False  # no window, and no frame is drawn
     env.close()
-
-
-class _NoDisplayWarning:
-    """Fails if a display warning is emitted inside the block."""
-
-    def __enter__(self):
-        import warnings
-
-        self._cm = warnings.catch_warnings(record=True)
-        self.seen = self._cm.__enter__()
-        warnings.simplefilter("always")
-        return self
-
-    def __exit__(self, *exc):
-        self._cm.__exit__(*exc)
-        assert not [w for w in self.seen if "display" in str(w.message)], [str(w.message) for w in self.seen]
 
 
 @pytest.mark.filterwarnings("ignore:.*not in the possible render_modes")
@@ -127,7 +118,6 @@ def test_record_video_writes_a_video(tmp_path) -> None:
     assert list((tmp_path / "videos").glob("*.mp4"))
 
 
-@pytest.mark.filterwarnings("ignore:.*found no display")
 def test_pettingzoo_render_test_and_gymnasium_check_env_pass() -> None:
     from gymnasium.utils.env_checker import check_env
     from pettingzoo.test import render_test

@@ -22,6 +22,7 @@ creating an env with those modes does not import it, the first ``render()`` does
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 from typing import Any
@@ -46,6 +47,12 @@ than real time (the 1128 s learning cycle in 38 s)."""
 
 SOC_SPAN = 0.05
 """The SoC panel shows ``SoC - soc_ref`` in [-SOC_SPAN, SOC_SPAN] (clipped beyond)."""
+
+_LOG = logging.getLogger(__name__)
+_HEADLESS_NOTED = False
+"""Whether the no-display message of ``render_mode="human"`` was logged (it is logged once per process,
+to the ``logging`` warning channel, not as a Python warning: a headless human env is not an error, and
+gymnasium's ``check_env`` builds one for every mode in ``metadata["render_modes"]``)."""
 
 _TRAIL = 30
 _F = _k.FIELD_INDEX
@@ -351,7 +358,8 @@ class FrameRenderer:
 
 
 class HumanWindow:
-    """``render_mode="human"``: the frames in a matplotlib window, or one warning where no display exists."""
+    """``render_mode="human"``: the frames in a matplotlib window, or, where no display exists, one logged
+    warning per process (and no window, no frames drawn)."""
 
     def __init__(self, fps: int = RENDER_FPS) -> None:
         self.fps = fps
@@ -368,12 +376,13 @@ class HumanWindow:
         backend = str(matplotlib.get_backend()).lower()
         if headless or backend in {"agg", "pdf", "ps", "svg", "pgf", "cairo", "template"} \
                 or backend.startswith("module://matplotlib_inline"):
-            import gymnasium
-
-            gymnasium.logger.warn(
-                f"render_mode='human' found no display (matplotlib backend {backend!r}"
-                f"{', no DISPLAY' if headless else ''}); no window is shown. Use render_mode='rgb_array' (e.g. with "
-                "gymnasium.wrappers.RecordVideo) to get the frames.")
+            global _HEADLESS_NOTED
+            if not _HEADLESS_NOTED:  # once per process: check_env and libraries make several envs
+                _HEADLESS_NOTED = True
+                _LOG.warning(
+                    f"render_mode='human' found no display (matplotlib backend {backend!r}"
+                    f"{', no DISPLAY' if headless else ''}); no window is shown. Use render_mode='rgb_array' (e.g. "
+                    "with gymnasium.wrappers.RecordVideo) to get the frames.")
             return False
         self._fig = plt.figure("phev_marl", figsize=(WIDTH / 100, HEIGHT / 100), dpi=100)
         ax = self._fig.add_axes((0, 0, 1, 1))
