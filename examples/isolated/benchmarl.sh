@@ -6,8 +6,9 @@
 #   examples/isolated/benchmarl.sh [frames]      (default 6000 frames per algorithm; VENV=... to reuse a venv)
 #
 # Expected output (the last lines; docs/integrations.md records a run):
-#   benchmarl iddpg: 6000 frames, 6 iterations; mean return of the episodes collected in the last iteration ...
-#   benchmarl maddpg: 6000 frames, 6 iterations; mean return of the episodes collected in the last iteration ...
+#   benchmarl iddpg: 2000 frames, 2 iterations; mean return of the episodes collected in the last iteration -6079.6
+#   benchmarl maddpg: 2000 frames, 2 iterations; mean return of the episodes collected in the last iteration -5974.1
+#   (with argument 2000, recorded in docs/integrations.md)
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 VENV=${VENV:-$ROOT/.venv-benchmarl}

@@ -5,7 +5,8 @@
 #   examples/isolated/rllib.sh [iterations]     (default 3 training iterations; VENV=... to reuse a venv)
 #
 # Expected output (the last line; docs/integrations.md records a run):
-#   rllib ppo: 3 iterations, ... env steps, ... episodes; mean episode return mg1 ... mg2 ...
+#   rllib ppo: 1 iterations, 2256.0 env steps, 2.0 episodes; mean episode return mg1 -1839.2 mg2 -10700.0
+#   (with argument 1, recorded in docs/integrations.md)
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 VENV=${VENV:-$ROOT/.venv-rllib}
