@@ -12,9 +12,10 @@ A frame (:data:`HEIGHT` x :data:`WIDTH` x 3, uint8) shows, for one vehicle of a
   with its power, orange towards the wheels, green back towards the battery (regeneration, charging).
 
 Cost: everything static (axes, labels, the map, the glyphs of the text) is drawn once with
-matplotlib's Agg canvas (about 0.3 s, on the first ``render()``); every frame is then numpy only: a
+matplotlib's Agg canvas (0.6-0.8 s, on the first ``render()``); every frame is then numpy only: a
 copy of the episode canvas (on which the SoC trace is drawn incrementally), a few overlays and about
-120 glyphs. ``benchmarks/bench_env.py``'s numbers are in docs/env.md ("Rendering").
+120 glyphs: 1.1 ms a frame at load average 3.2 on the project's 2-core machine
+(``benchmarks/bench_render.py``; docs/env.md, "Rendering").
 
 matplotlib is needed for ``"rgb_array"`` and ``"human"`` (it is in the ``train`` and ``dev`` extras);
 creating an env with those modes does not import it, the first ``render()`` does.
