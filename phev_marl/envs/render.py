@@ -232,7 +232,7 @@ def _link(img: np.ndarray, glyphs: _Glyphs, a: tuple[int, int], b: tuple[int, in
         img[ya - half:ya + half + 1, min(xa, xb):max(xa, xb)] = rgb
     else:
         img[min(ya, yb):max(ya, yb), xa - half:xa + half + 1] = rgb
-    glyphs.draw(img, label_at[0], label_at[1], f"{p_w * 1e-3:6.1f}")
+    glyphs.draw(img, label_at[0], label_at[1], f"{round(p_w * 1e-3, 1) + 0.0:6.1f}")  # + 0.0: no "-0.0"
 
 
 class FrameRenderer:
