@@ -45,6 +45,7 @@ from phev_marl.control.base import BaseController
 from phev_marl.envs.core import sim_commands
 from phev_marl.envs.observation import (
     ACCEL_REF_MPS2,
+    AGENT_FEATURES,
     OBSERVATION_FEATURES,
     SOC_OBS_SCALE,
     ObservationLayout,
@@ -108,6 +109,8 @@ class LearnedController(BaseController):
                              f"for a {system!r} run.")
         self.system = system
         self.observation = resolve_observation(observation)
+        # The agents' observations differ only in the agent features (agent_id, own_prev_action).
+        self.agent_specific = any(name in AGENT_FEATURES for name in self.observation)
         self.soc_ref = soc_ref
         self.agent = agent
         self._mg2_rule = float(mg2_rule)
@@ -159,8 +162,15 @@ class LearnedController(BaseController):
         return out
 
     def observe(self, obs: ControllerInput) -> np.ndarray:
-        """The (N, features) observations the env would show before step ``obs.step`` (a copy)."""
+        """The (N, features) observations the env would show mg1 (and the single and joint actors) before
+        step ``obs.step`` (a copy); :meth:`agent_observation` gives mg2's."""
         return self._observe_into(obs).copy()
+
+    def agent_observation(self, x: np.ndarray, agent: int) -> np.ndarray:
+        """Agent ``agent``'s (0: mg1, 1: mg2) observations from mg1's ``x`` (N, features), as the env shows them."""
+        out = x.copy()
+        self._layout.agent_features(out, agent, self._prev)
+        return out
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
         if self._layout is None or self._prev.shape[0] != obs.soc.size:

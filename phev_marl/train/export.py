@@ -166,6 +166,10 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
     if path.suffix.lower() != EXPORT_SUFFIXES[fmt]:
         raise ValueError(f"out={str(path)!r}: a {fmt} export is written to a {EXPORT_SUFFIXES[fmt]} file "
                          f"(ExportedPolicy.load tells the formats apart by suffix); e.g. out=policy{EXPORT_SUFFIXES[fmt]}.")
+    if ctrl.agent_specific:
+        raise ValueError(f"the policy observes {[n for n in ctrl.observation if n in ('agent_id', 'own_prev_action')]}: "
+                         "its two agents see different observations, which the exported formats (one input for both "
+                         "agents) do not carry yet; export a policy trained without agent_id / own_prev_action.")
     nets = [mlp_layers(n) for n in ctrl.actor_nets]
     acts = {(a, p) for _, a, p in nets}
     if len(acts) > 1:

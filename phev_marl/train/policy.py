@@ -91,7 +91,9 @@ class PolicyController(LearnedController):
         if self.system == "multi":
             low, high = self._low.reshape(-1), self._high.reshape(-1)
             for i, net in enumerate(self.actor_nets):
-                y = torch.tanh(net(obs)[:, 0])
+                # Each agent's own observation: they differ in the agent features (agent_id, own_prev_action).
+                xi = obs if i == 0 or not self.agent_specific else torch.from_numpy(self.agent_observation(x, i))
+                y = torch.tanh(net(xi)[:, 0])
                 out[:, i] = (low[i] + (high[i] - low[i]) * (y + 1.0) / 2.0).numpy()
         else:
             y = torch.tanh(self.actor_nets[0](obs))
