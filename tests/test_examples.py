@@ -98,18 +98,33 @@ def test_skrl_ppo_bootstraps_truncation_and_trains(algo) -> None:
     assert np.isfinite(r["fuel_g"]) and 0.15 <= r["soc_end"] <= 0.85
 
 
-def test_tianshou_high_level_sac_with_its_default_watch(monkeypatch) -> None:
+def test_tianshou_high_level_sac_with_its_default_watch() -> None:
     """Tianshou's high-level API watches the policy with render_mode="human" by default: without a display
-    the env says so once (logged) and the watch episode runs."""
+    the env says so once (logged) and the watch episode runs. In a subprocess: Tianshou configures the
+    root logger with the stream it finds at import, which in-process is pytest's captured stderr (closed
+    after the test, so later log records would write to a closed file)."""
     pytest.importorskip("tianshou")
     pytest.importorskip("rliable")  # tianshou.highlevel imports it
-    from phev_marl.envs import render
+    import json
+    import os
+    import subprocess
 
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(render, "_HEADLESS_NOTED", False)
-    r = _example("tianshou_sac").run(steps=200, cycle=SHORT, hidden=16, batch_size=16, watch_episodes=1)
-    assert render._HEADLESS_NOTED  # the watch env was built with render_mode="human"
+    code = f"""
+import importlib.util, json, sys, torch
+torch.set_num_threads(1)
+from phev_marl import cycles
+from phev_marl.envs import render
+spec = importlib.util.spec_from_file_location("example_tianshou_sac", {str(EXAMPLES / "tianshou_sac.py")!r})
+mod = importlib.util.module_from_spec(spec); sys.modules[spec.name] = mod; spec.loader.exec_module(mod)
+r = mod.run(steps=200, cycle=cycles.load("udds").segment(0, 100), hidden=16, batch_size=16, watch_episodes=1)
+print(json.dumps({{"noted": render._HEADLESS_NOTED, **{{k: (v if isinstance(v, str) else float(v)) for k, v in r.items()}}}}))
+"""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600,
+                          cwd=EXAMPLES.parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert r["noted"]  # the watch env was built with render_mode="human"
     # start_timesteps (100) + 200 steps = 3 cycles of 100 steps, every end a truncation.
     assert r["buffer_rows"] == 300 and r["truncated"] == 3 and r["terminated"] == 0
     assert np.isfinite(r["test_return"])

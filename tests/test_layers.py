@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ast
 import json
+import importlib.util
 import os
 import subprocess
 import sys
@@ -38,6 +39,9 @@ FORBIDDEN_THIRD_PARTY: dict[str, tuple[str, ...]] = {
 ``envs.torchrl_env`` is the env layer's optional TorchRL view and is imported with torch allowed."""
 
 OPTIONAL_HEAVY = {"phev_marl.envs.torchrl_env"}
+# Optional adapters for other libraries, imported only by their users: probed only where the library
+# is installed (BenchMARL pins its own torchrl and lives in a venv of its own, examples/isolated/).
+OPTIONAL_ADAPTERS = {"phev_marl.envs.benchmarl": "benchmarl"}
 
 # The subprocesses import this checkout's package.
 _ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
@@ -121,11 +125,12 @@ def _probe(layer: str, modules: list[str], forbidden: tuple[str, ...]) -> dict:
 @pytest.mark.parametrize("layer", LAYERS[:-1])
 def test_layer_imports_with_the_layers_above_blocked(layer: str) -> None:
     modules = [m for m in package_modules() if layer_of(m) == layer]
-    plain = [m for m in modules if m not in OPTIONAL_HEAVY]
+    modules = [m for m in modules if m not in OPTIONAL_ADAPTERS or importlib.util.find_spec(OPTIONAL_ADAPTERS[m])]
+    plain = [m for m in modules if m not in OPTIONAL_HEAVY and m not in OPTIONAL_ADAPTERS]
     result = _probe(layer, plain, FORBIDDEN_THIRD_PARTY.get(layer, ()))
     assert result["attempts"] == [], f"layer {layer} tried to import {result['attempts']}"
     assert result["errors"] == {}, result["errors"]
-    heavy = [m for m in modules if m in OPTIONAL_HEAVY]
+    heavy = [m for m in modules if m in OPTIONAL_HEAVY or m in OPTIONAL_ADAPTERS]
     if heavy:
         pytest.importorskip("torch")
         result = _probe(layer, heavy, ())
