@@ -25,24 +25,8 @@ from phev_marl.control import (
 from phev_marl.cycles import load
 from phev_marl.sim import Simulator, simulate
 
+from _timing import TimedController  # benchmarks/_timing.py (the script's folder is on sys.path)
 
-class _Timed:
-    """Wraps a controller and records the wall time of each decision."""
-
-    def __init__(self, inner) -> None:
-        self.inner = inner
-        self.times: list[float] = []
-
-    def reset(self, n, cycle, vehicle) -> None:
-        if hasattr(self.inner, "reset"):
-            self.inner.reset(n, cycle, vehicle)
-        self.times = []
-
-    def __call__(self, obs):
-        t0 = time.perf_counter()
-        out = self.inner(obs)
-        self.times.append(time.perf_counter() - t0)
-        return out
 
 
 def main() -> None:
@@ -77,7 +61,7 @@ def main() -> None:
     print("decision latency on WLTC (median / 99th percentile per step):")
     for name, ctrl in (("rule", RuleBasedController()), ("ecms", ECMSController(2.64)),
                        ("aecms", AdaptiveECMSController()), ("dp (replay)", from_actions(dp.u_mg1, dp.u_mg2))):
-        timed = _Timed(ctrl)
+        timed = TimedController(ctrl)
         simulate(timed, wltc, args.soc, simulator=sim)
         t = np.array(timed.times) * 1e6
         print(f"  {name:>12s}: {np.median(t):8.1f} us / {np.percentile(t, 99):8.1f} us")

@@ -37,6 +37,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from _timing import TimedController  # noqa: E402  (benchmarks/_timing.py; the script's folder is on sys.path)
 
 
 def _mean_us(fn, x, calls: int) -> tuple[float, float]:
@@ -47,22 +48,6 @@ def _mean_us(fn, x, calls: int) -> tuple[float, float]:
     t1, c1 = time.perf_counter(), time.thread_time()
     return (t1 - t0) / calls * 1e6, (c1 - c0) / calls * 1e6
 
-
-class _Timed:
-    """Wraps a controller and records the wall time of each decision (a whole controller step)."""
-
-    def __init__(self, inner) -> None:
-        self.inner, self.times = inner, []
-
-    def reset(self, n, cycle, vehicle) -> None:
-        self.inner.reset(n, cycle, vehicle)
-        self.times = []
-
-    def __call__(self, obs):
-        t0 = time.perf_counter()
-        out = self.inner(obs)
-        self.times.append(time.perf_counter() - t0)
-        return out
 
 
 def main() -> None:
@@ -130,7 +115,7 @@ def main() -> None:
             thr[name].append(1024 / (_mean_us(fn, xb, 20)[0] * 1e-6))
     step: dict[str, float] = {}
     for name, c in (("numpy (ExportedPolicy)", policies["numpy"]), ("torch (PolicyController)", ctrl)):
-        timed = _Timed(c)
+        timed = TimedController(c)
         samples = []
         for _ in range(3):
             simulate(timed, "udds", 0.28)

@@ -13,19 +13,9 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 VENV=${VENV:-$ROOT/.venv-benchmarl}
 FRAMES=${1:-6000}
-TORCH=${TORCH:-2.13.0}
-# The CPU wheels (TORCH_INDEX= to use only the configured indexes, e.g. a local mirror with a CPU wheel)
-TORCH_INDEX=${TORCH_INDEX-https://download.pytorch.org/whl/cpu}
-EXTRA=()
-[ -n "$TORCH_INDEX" ] && EXTRA=(--extra-index-url "$TORCH_INDEX")
-if [ ! -x "$VENV/bin/python" ]; then
-  python3 -m venv "$VENV"
-  "$VENV/bin/pip" install -q --upgrade pip
-  "$VENV/bin/pip" install -q "torch==$TORCH" "${EXTRA[@]}"
-  "$VENV/bin/pip" install -q "torch==$TORCH" "benchmarl==1.5.2" "torchrl==0.11.*" "tensordict==0.11.*" "${EXTRA[@]}"
-  "$VENV/bin/pip" install -q "numba>=0.59,<0.70" "gymnasium>=1.0" "pettingzoo>=1.24" "matplotlib>=3.7"
-  "$VENV/bin/pip" install -q --no-deps -e "$ROOT"
-fi
+# shellcheck source=examples/isolated/_venv.sh
+source "$ROOT/examples/isolated/_venv.sh"
+make_venv 'benchmarl==1.5.2 torchrl==0.11.* tensordict==0.11.*' 'numba>=0.59,<0.70 gymnasium>=1.0 pettingzoo>=1.24 matplotlib>=3.7'
 "$VENV/bin/python" -c "import benchmarl, torchrl, torch; print('benchmarl', benchmarl.__version__ if hasattr(benchmarl, '__version__') else '?', 'torchrl', torchrl.__version__, 'torch', torch.__version__)"
 for algo in iddpg maddpg; do
   "$VENV/bin/python" "$ROOT/examples/isolated/benchmarl_run.py" --algo "$algo" --frames "$FRAMES"

@@ -11,18 +11,8 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 VENV=${VENV:-$ROOT/.venv-rllib}
 ITERS=${1:-3}
-TORCH=${TORCH:-2.13.0}
-# The CPU wheels (TORCH_INDEX= to use only the configured indexes, e.g. a local mirror with a CPU wheel)
-TORCH_INDEX=${TORCH_INDEX-https://download.pytorch.org/whl/cpu}
-EXTRA=()
-[ -n "$TORCH_INDEX" ] && EXTRA=(--extra-index-url "$TORCH_INDEX")
-if [ ! -x "$VENV/bin/python" ]; then
-  python3 -m venv "$VENV"
-  "$VENV/bin/pip" install -q --upgrade pip
-  "$VENV/bin/pip" install -q "torch==$TORCH" "${EXTRA[@]}"
-  "$VENV/bin/pip" install -q "torch==$TORCH" "ray[rllib]==2.60.0" "${EXTRA[@]}"
-  "$VENV/bin/pip" install -q "numba>=0.59,<0.70" "pettingzoo>=1.24" "matplotlib>=3.7"
-  "$VENV/bin/pip" install -q --no-deps -e "$ROOT"
-fi
+# shellcheck source=examples/isolated/_venv.sh
+source "$ROOT/examples/isolated/_venv.sh"
+make_venv 'ray[rllib]==2.60.0' 'numba>=0.59,<0.70 pettingzoo>=1.24 matplotlib>=3.7'
 "$VENV/bin/python" -c "import ray, gymnasium, torch; print('ray', ray.__version__, 'gymnasium', gymnasium.__version__, 'torch', torch.__version__)"
 "$VENV/bin/python" "$ROOT/examples/isolated/rllib_run.py" --iterations "$ITERS"
