@@ -581,3 +581,83 @@ def test_engine_starts_are_priced_in_the_reward_and_counted_in_the_info() -> Non
     res = simulate(ReplayController(applied), MEDIUM, initial_soc=0.3)
     assert infos["mg1"]["engine_starts"] == res.summary["engine_starts"] == starts
     assert math.isclose(infos["mg1"]["fuel_total_g"], res.summary["fuel_total_g"], rel_tol=1e-12, abs_tol=1e-9)
+
+
+def test_mg1_hysteresis_and_minimum_load_follow_the_engine_state() -> None:
+    """``mg1_start_threshold`` / ``mg1_min_load``: a stopped engine starts in series only from
+    ``g >= start_threshold``, a running one keeps generating down to ``MG1_ON_THRESHOLD``, and a generating
+    MG1 is commanded ``min_load + (1 - min_load) g``; the env's episode equals the simulator driven with
+    those commands (so the simulator's energy audit covers it)."""
+    from phev_marl.envs.core import MG1_ON_THRESHOLD
+
+    thr, lo = 0.15, 0.2
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, mg1_start_threshold=thr, mg1_min_load=lo)
+    env.reset(seed=0)
+    rng = np.random.default_rng(8)
+    g = rng.uniform(0.0, 0.3, MEDIUM.n_steps)  # mostly inside the hysteresis band [0.02, 0.15)
+    raw = np.stack([2.0 * g - 1.0, np.ones_like(g)], axis=1).astype(np.float32)  # MG2 covers what it can
+    applied, on_before, infos = [], False, None
+    blocked = held = 0
+    for u in raw:
+        gf = 0.5 * (float(u[0]) + 1.0)
+        c1, c2 = sim_commands(float(u[0]), float(u[1]), engine_on=on_before, start_threshold=thr, min_load=lo)
+        _, _, _, _, infos = env.step(_act(*u))
+        out = env.core.out.as_dict(0)
+        if MG1_ON_THRESHOLD <= gf < thr:
+            if on_before:
+                held += 1
+                assert c1 == pytest.approx(lo + (1.0 - lo) * gf, rel=1e-12)
+            else:
+                blocked += 1
+                assert c1 == 0.0
+        if out["mode"] == 1 and out["clamp_flags"] == 0:  # series: MG1 generates at least min_load of its rating
+            assert out["u_mg1_applied"] >= lo
+        applied.append((c1, c2))
+        on_before = out["mode"] >= 1
+    assert blocked > 5 and held > 5
+    res = simulate(ReplayController(np.array(applied)), MEDIUM, initial_soc=0.3)
+    info = infos["mg1"]
+    assert math.isclose(info["fuel_g"], res.summary["fuel_g"], rel_tol=1e-12, abs_tol=1e-9)
+    assert info["soc"] == res.summary["soc_end"] and info["engine_starts"] == res.summary["engine_starts"]
+    assert abs(res.summary["energy_residual_j"]) < 1e-6 * res.summary["fuel_g"] * load_vehicle().engine.fuel_lhv_j_per_g
+    # The defaults are the plain load fraction: the same actions without the options start more often.
+    plain = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3)
+    plain.reset(seed=0)
+    for u in raw:
+        _, _, _, _, pinfo = plain.step(_act(*u))
+    assert pinfo["mg1"]["engine_starts"] > info["engine_starts"]
+
+
+def test_mg1_start_cost_moves_the_whole_start_fuel_into_mg1s_reward() -> None:
+    veh = load_vehicle()
+    start_kw = veh.engine.start_fuel_g * veh.engine.fuel_lhv_j_per_g / veh.dt_s * 1e-3
+    kw = dict(cycle=MEDIUM, initial_soc=0.3, alpha=0.1, relevance_ratio=0.2)
+    a, b = multimode_phev_v0.parallel_env(**kw), multimode_phev_v0.parallel_env(**kw, mg1_start_cost=True)
+    a.reset(seed=0)
+    b.reset(seed=0)
+    rng = np.random.default_rng(3)
+    raw = np.clip(_random_actions(rng, MEDIUM.n_steps), -1, 1)
+    raw[::4, 0] = -1.0
+    starts = 0
+    for u in raw:
+        _, ra, _, _, ia = a.step(_act(*u))
+        _, rb, _, _, ib = b.step(_act(*u))
+        started = ib["mg1"]["engine_starts"] - starts
+        starts = ib["mg1"]["engine_starts"]
+        assert rb["mg2"] == ra["mg2"]  # mg2's reward and the physics are unchanged
+        assert ib["mg1"]["fuel_g"] == ia["mg1"]["fuel_g"]
+        assert rb["mg1"] == pytest.approx(ra["mg1"] - 0.1 * start_kw * started, rel=1e-12, abs=1e-12)
+        assert ib["mg1"]["r_local"] == pytest.approx(ia["mg1"]["r_local"] - 0.1 * start_kw * started, abs=1e-12)
+    assert starts > 3
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"mg1_start_threshold": 0.01}, "mg1_start_threshold must be >= 0.02"),
+    ({"mg1_start_threshold": 0.7}, "mg1_start_threshold must be <= 0.5"),
+    ({"mg1_min_load": -0.1}, "mg1_min_load must be >= 0.0"),
+    ({"mg1_min_load": float("nan")}, "mg1_min_load must be finite"),
+    ({"mg1_start_cost": "yes"}, "mg1_start_cost must be True or False"),
+])
+def test_bad_mg1_map_arguments_are_rejected(kwargs, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        multimode_phev_v0.parallel_env(**kwargs)

@@ -14,5 +14,8 @@ soc_ref: null                 # SoC target, 1; null = the episode's initial SoC
 observation: [t_dem, soc, speed, accel]   # observed features (paper eq. 18: [t_dem, soc]); also prev_actions, progress, engine_on
 reward_includes_motor_losses: false   # add MG1/MG2 and friction-brake losses to P_loss
 soc_shaping: 0.99             # discount of the potential-based SoC shaping, 1; 0 = off (paper)
+mg1_start_threshold: 0.02     # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none, docs/env.md)
+mg1_min_load: 0.0             # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g itself)
+mg1_start_cost: false         # mg1's local reward also pays the whole engine-start fuel (multi only)
 backend: batched              # batched: env.num_envs vehicles in one native TorchRL env | pettingzoo: one vehicle through PettingZooWrapper (reference)
 num_envs: 64                  # vehicles of the batched backend (must be 1 for pettingzoo)

@@ -95,7 +95,8 @@ def vehicle_seeds(seed: int, n: int) -> list[int]:
     return [int(seed) + i for i in range(int(n))]
 
 
-def sim_commands(a_mg1: Any, a_mg2: Any) -> tuple[Any, Any]:
+def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold: float = MG1_ON_THRESHOLD,
+                 min_load: float = 0.0) -> tuple[Any, Any]:
     """The simulator's commands for the agents' actions (both in [-1, 1]; floats or arrays).
 
     MG1's action is a load fraction ``g = (a_mg1 + 1) / 2`` in [0, 1]: -1 means MG1 idle (engine off
@@ -104,15 +105,38 @@ def sim_commands(a_mg1: Any, a_mg2: Any) -> tuple[Any, Any]:
     and not an idling engine. The whole range moves the operating point (no dead half-range, which
     would give DDPG no gradient). MG2's action is passed through (eq. 21).
 
+    Two options of the env (``mg1_start_threshold``, ``mg1_min_load``; defaults: the mapping above):
+
+    * **hysteresis**: a vehicle whose engine was off in the last step (``engine_on`` False, or None)
+      needs ``g >= start_threshold`` to generate; one whose engine ran keeps generating down to
+      :data:`MG1_ON_THRESHOLD`. A noisy load near the threshold then does not start and stop the
+      engine every second; only ``[MG1_ON_THRESHOLD, start_threshold)`` from a stopped engine is EV.
+    * **minimum load**: when MG1 generates, its command is ``min_load + (1 - min_load) * g``, so the
+      engine never runs on the optimal line below ``min_load`` of MG1's rated power (where it is
+      inefficient: 23 % at 5 % load, 36 % at 20 %, docs/env.md); the command still rises with ``g``
+      over the whole generating range.
+
     Example:
         >>> sim_commands(-1.0, 1.0), sim_commands(1.0, 0.5)
         ((0.0, 1.0), (1.0, 0.5))
+        >>> sim_commands(-0.9, 0.0, engine_on=False, start_threshold=0.1)  # g = 0.05: the engine stays off
+        (0.0, 0.0)
+        >>> u1, _ = sim_commands(-0.9, 0.0, engine_on=True, start_threshold=0.1, min_load=0.2)  # it runs
+        >>> round(u1, 12)  # 0.2 + 0.8 g
+        0.24
     """
-    if isinstance(a_mg1, np.ndarray):
-        g = 0.5 * (a_mg1 + 1.0)
-        return np.where(g >= MG1_ON_THRESHOLD, g, 0.0), a_mg2
     g = 0.5 * (a_mg1 + 1.0)
-    return (g if g >= MG1_ON_THRESHOLD else 0.0), a_mg2
+    if isinstance(a_mg1, np.ndarray):
+        if engine_on is None or start_threshold == MG1_ON_THRESHOLD:
+            on = g >= (start_threshold if engine_on is None else MG1_ON_THRESHOLD)
+        else:
+            on = g >= np.where(engine_on, MG1_ON_THRESHOLD, start_threshold)
+        load = g if min_load == 0.0 else min_load + (1.0 - min_load) * g
+        return np.where(on, load, 0.0), a_mg2
+    thr = MG1_ON_THRESHOLD if engine_on else start_threshold
+    if g < thr:
+        return 0.0, a_mg2
+    return (g if min_load == 0.0 else min_load + (1.0 - min_load) * g), a_mg2
 
 
 def finite_number(name: str, value: Any, *, low: float | None = None, high: float | None = None,
@@ -192,7 +216,9 @@ class BatchedCore:
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
-                 reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99) -> None:
+                 reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
+                 mg1_start_cost: bool = False) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
@@ -208,6 +234,12 @@ class BatchedCore:
                 f"reward_includes_motor_losses must be True or False, got {reward_includes_motor_losses!r}."
             )
         self.reward_includes_motor_losses = bool(reward_includes_motor_losses)
+        self.mg1_start_threshold = finite_number("mg1_start_threshold", mg1_start_threshold,
+                                                 low=MG1_ON_THRESHOLD, high=0.5)
+        self.mg1_min_load = finite_number("mg1_min_load", mg1_min_load, low=0.0, high=0.9)
+        if not isinstance(mg1_start_cost, (bool, np.bool_)):
+            raise ValueError(f"mg1_start_cost must be True or False, got {mg1_start_cost!r}.")
+        self.mg1_start_cost = bool(mg1_start_cost)
         if soc_ref is None:
             self.soc_ref_fixed: float | None = None
         else:
@@ -264,6 +296,7 @@ class BatchedCore:
         self._start_loss_w = float(eng.start_fuel_g * eng.fuel_lhv_j_per_g / self.vehicle.dt_s)
         self.r_global = np.zeros(n)
         self.r_soc = np.zeros(n)
+        self.r_local_mg1 = np.zeros(n)  # MG1's local term: r_soc, plus the start's loss with mg1_start_cost
         self.r_engine = np.zeros(n)
         self.p_loss_kw = np.zeros(n)
         self.loss_eng_kw = np.zeros(n)
@@ -316,7 +349,7 @@ class BatchedCore:
         self.failed[idx] = False
         self.engine_on[idx] = False
         self.engine_starts[idx] = 0
-        for arr in (self.r_global, self.r_soc, self.r_engine, self.p_loss_kw, self.loss_eng_kw):
+        for arr in (self.r_global, self.r_soc, self.r_local_mg1, self.r_engine, self.p_loss_kw, self.loss_eng_kw):
             arr[idx] = 0.0
 
     @property
@@ -365,7 +398,8 @@ class BatchedCore:
         flat = self.variant * self.n_steps + k
         np.take(self.speed_mps, flat, out=self._v)
         np.take(self.accel_mps2, flat, out=self._a)
-        c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64))
+        c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64),
+                              self.engine_on, self.mg1_start_threshold, self.mg1_min_load)
         soc_before = self.soc  # read by the kernel and the SoC term, then updated last
         self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
                       soc_before, self.out, check=False)
@@ -388,6 +422,10 @@ class BatchedCore:
         self.r_global[:], self.r_soc[:], self.r_engine[:] = step_reward_terms(
             self.p_loss_kw, self.loss_eng_kw, soc_before, soc, self.soc_ref, self.alpha, self.beta_low,
             self.soc_shaping)
+        if self.mg1_start_cost:  # MG1 decides the series starts: its own reward sees their whole fuel
+            self.r_local_mg1[:] = self.r_soc - self.alpha * 1e-3 * start_loss_w
+        else:
+            self.r_local_mg1[:] = self.r_soc
         self.prev_u[:, 0] = u_mg1
         self.prev_u[:, 1] = u_mg2
         self.k += 1
@@ -403,7 +441,7 @@ class BatchedCore:
     def agent_rewards(self) -> tuple[np.ndarray, np.ndarray]:
         """The two agents' rewards of the last step (eq. 24): ``R_rel * r_global + r_local``."""
         shared = self.relevance_ratio * self.r_global
-        return shared + self.r_soc, shared + self.r_engine
+        return shared + self.r_local_mg1, shared + self.r_engine
 
     def single_reward(self) -> np.ndarray:
         """The single-agent and joint reward of the last step (eq. 22): ``r_global + r_soc``."""
@@ -424,7 +462,8 @@ class BatchedCore:
     def info_arrays(self, keys: Sequence[str] = INFO_KEYS) -> dict[str, np.ndarray]:
         """The info of the last step as float64 arrays (N,), zeros for step quantities after a reset.
 
-        ``r_local`` is MG1's local term (the SoC term); the two-agent views replace it per agent.
+        ``r_local`` is MG1's local term (the SoC term, plus the start cost with ``mg1_start_cost``); the
+        two-agent views replace it for MG2.
         """
         o = self.out.buffer
         live = self.stepped
@@ -443,7 +482,7 @@ class BatchedCore:
             elif key == "r_global":
                 v = self.r_global.copy()
             elif key == "r_local":
-                v = self.r_soc.copy()
+                v = self.r_local_mg1.copy()
             elif key == "action_clipped":
                 v = self.n_clipped.astype(np.float64)
             elif key == "soc_initial":

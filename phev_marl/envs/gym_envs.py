@@ -23,7 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from phev_marl.envs.core import BatchedCore, finite_number, joint_commands, single_commands
+from phev_marl.envs.core import MG1_ON_THRESHOLD, BatchedCore, finite_number, joint_commands, single_commands
 from phev_marl.sim.params import Vehicle
 
 __all__ = ["MultiModePHEVJointEnv", "MultiModePHEVJointVectorEnv", "MultiModePHEVSingleEnv",
@@ -36,7 +36,7 @@ _ACTION_NAMES: tuple[str, str] = ("u_mg1 (action[0])", "u_mg2 (action[1])")
 def _vector_core_kwargs(kind: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """The vector envs take their single env's arguments (validated by the core); those that do not
     apply are rejected here, naming the argument."""
-    for name in ("relevance_ratio", "render_mode"):
+    for name in ("relevance_ratio", "mg1_start_cost", "render_mode"):
         if name in env_kwargs:
             raise ValueError(f"{name} is not an argument of the {kind} vector env (see MultiModePHEV{kind}Env).")
     return env_kwargs
@@ -100,7 +100,7 @@ class MultiModePHEVSingleEnv(_GymBase):
 
     Args:
         u_mg2_constant: the fixed MG2 command in [-1, 1], default 1.0.
-        Other arguments: as :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio``).
+        Other arguments: as :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio`` or ``mg1_start_cost``).
 
     Example:
         >>> import gymnasium as gym
@@ -117,12 +117,13 @@ class MultiModePHEVSingleEnv(_GymBase):
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
-            soc_shaping=soc_shaping,
+            soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
         ), 1)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
@@ -143,7 +144,7 @@ class MultiModePHEVJointEnv(_GymBase):
     ``info["r_local"]`` is the SoC term.
 
     Args:
-        As :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio``).
+        As :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio`` or ``mg1_start_cost``).
 
     Example:
         >>> import gymnasium as gym
@@ -160,11 +161,12 @@ class MultiModePHEVJointEnv(_GymBase):
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
                  render_mode: str | None = None) -> None:
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
-            soc_shaping=soc_shaping,
+            soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
         ), 2)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:

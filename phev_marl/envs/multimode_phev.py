@@ -141,6 +141,14 @@ class MultiModePHEVEnv(ParallelEnv):
         reward_includes_motor_losses: add MG1, MG2 and brake losses to ``P_loss``; default False (paper).
         soc_shaping: discount ``g`` of the potential-based shaping of the SoC term (0 = off, the
             paper's literal reward); default 0.99, the learners' ``gamma``.
+        mg1_start_threshold: MG1 load fraction that starts a stopped engine in series (hysteresis;
+            a running engine keeps generating down to ``MG1_ON_THRESHOLD``), in [0.02, 0.5]; default
+            0.02 (no hysteresis). See :func:`sim_commands`.
+        mg1_min_load: MG1's generating command is ``mg1_min_load + (1 - mg1_min_load) * g``, in [0, 0.9];
+            default 0 (the load fraction itself).
+        mg1_start_cost: add the start's fuel energy (``-alpha * start loss``) to ``r_local_mg1`` too, so
+            that MG1, which decides the series starts, sees their whole cost (with ``R_rel = 0.2`` it
+            sees a fifth of it through ``r_global``); default False.
         render_mode: ``None`` or ``"ansi"`` (``render()`` returns one status line).
 
     Version history:
@@ -167,14 +175,17 @@ class MultiModePHEVEnv(ParallelEnv):
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 render_mode: str | None = None) -> None:
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
+                 mg1_start_cost: bool = False, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'ansi', got {render_mode!r}.")
         self.render_mode = render_mode
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
-                                reward_includes_motor_losses=reward_includes_motor_losses, soc_shaping=soc_shaping)
+                                reward_includes_motor_losses=reward_includes_motor_losses, soc_shaping=soc_shaping,
+                                mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
+                                mg1_start_cost=mg1_start_cost)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         obs_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)

@@ -81,9 +81,10 @@ class PHEVTorchRLEnv(EnvBase):
                  device: Any = "cpu", **env_kwargs: Any) -> None:
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
-        if system != "multi" and "relevance_ratio" in env_kwargs:
-            raise ValueError(f"relevance_ratio applies to system='multi' only (the hand-shaking rewards); got it "
-                             f"for system={system!r}: drop it.")
+        for name in ("relevance_ratio", "mg1_start_cost"):
+            if system != "multi" and name in env_kwargs:
+                raise ValueError(f"{name} applies to system='multi' only (the hand-shaking rewards); got it "
+                                 f"for system={system!r}: drop it.")
         if "render_mode" in env_kwargs:
             raise ValueError("render_mode is not supported by the batched TorchRL env; render a single env instead.")
         keys = INFO_KEYS if info_keys is None else tuple(info_keys)

@@ -88,6 +88,9 @@ class EnvConfig:
     observation: list[str] = field(default_factory=lambda: ["t_dem", "soc", "speed", "accel"])  # features; paper: [t_dem, soc]
     reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
     soc_shaping: float = 0.99  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
+    mg1_start_threshold: float = 0.02  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
+    mg1_min_load: float = 0.0  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
+    mg1_start_cost: bool = False  # mg1's local reward also pays the engine start's fuel (multi only)
     backend: str = "batched"  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
     num_envs: int = 64  # vehicles of the batched backend (1 for pettingzoo)
 
@@ -305,6 +308,8 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     _number(cfg, "env.relevance_ratio", low=0.0, high=1.0, hint="the paper sweeps 0, 0.2, ..., 0.8")
     _number(cfg, "env.alpha", low=0.0, low_open=True)
     _number(cfg, "env.beta_low", low=0.0)
+    _number(cfg, "env.mg1_start_threshold", low=0.02, high=0.5, hint="0.02 = no hysteresis (docs/env.md)")
+    _number(cfg, "env.mg1_min_load", low=0.0, high=0.9, hint="0 = the load fraction itself (docs/env.md)")
     if _get(cfg, "env.soc_ref") is not None:
         _number(cfg, "env.soc_ref", low=0.0, high=1.0, low_open=True, hint="or null for the initial SoC")
     rng = _get(cfg, "env.initial_soc_range")

@@ -135,6 +135,7 @@ class Learner:
     observation_features: tuple[str, ...]
     actor_net: nn.Module
     soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
+    mg1_map: tuple[float, float] = (0.02, 0.0)  # the env's (mg1_start_threshold, mg1_min_load)
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
     _n_updates: int = 0
@@ -247,10 +248,12 @@ def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
         soc_ref=None if e.soc_ref is None else float(e.soc_ref),
         reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
         soc_shaping=float(e.soc_shaping),
+        mg1_start_threshold=float(e.mg1_start_threshold), mg1_min_load=float(e.mg1_min_load),
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if cfg.agent.system == "multi":
         kw["relevance_ratio"] = float(e.relevance_ratio)
+        kw["mg1_start_cost"] = bool(e.mg1_start_cost)
     return kw
 
 
@@ -393,4 +396,5 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    critic=critic, loss=loss, target_updater=target_updater, actor_optim=actor_optim,
                    critic_optim=critic_optim, keys=keys, observation_features=tuple(cfg.env.observation),
                    actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref),
-                   algorithm=algorithm, policy_delay=policy_delay)
+                   algorithm=algorithm, policy_delay=policy_delay,
+                   mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load)))

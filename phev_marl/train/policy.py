@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
-from phev_marl.envs.core import sim_commands
+from phev_marl.envs.core import MG1_ON_THRESHOLD, sim_commands
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.sim.simulate import ControllerInput
 
@@ -58,6 +58,8 @@ class PolicyController:
         agent: ``None`` (every learned output) or, for ``multi``, ``"mg1"`` / ``"mg2"``: use that
             agent's actor only; the other machine follows a fixed rule (MG2: the single-agent env's
             constant command; MG1: 0, no generation).
+        soc_ref: the env's fixed SoC target (None: each episode's initial SoC).
+        mg1_start_threshold, mg1_min_load: the env's MG1 action mapping (:func:`~phev_marl.envs.core.sim_commands`).
 
     Example:
         >>> ctrl = controller_from_learner(learner)  # doctest: +SKIP
@@ -66,7 +68,8 @@ class PolicyController:
 
     def __init__(self, actor_nets: Sequence[torch.nn.Module], system: str, observation: Sequence[str],
                  low: torch.Tensor, high: torch.Tensor, agent: str | None = None,
-                 soc_ref: float | None = None) -> None:
+                 soc_ref: float | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
+                 mg1_min_load: float = 0.0) -> None:
         if agent is not None and (system != "multi" or agent not in ("mg1", "mg2")):
             raise ValueError(f"agent must be None, or 'mg1' / 'mg2' for a multi-agent run; got agent={agent!r} "
                              f"for a {system!r} run.")
@@ -78,6 +81,8 @@ class PolicyController:
         self.observation = tuple(observation)
         self.agent = agent
         self.soc_ref = soc_ref
+        self.mg1_start_threshold = float(mg1_start_threshold)
+        self.mg1_min_load = float(mg1_min_load)
         self._low = low.detach().float()
         self._high = high.detach().float()
         self._mg2_rule = _single_env_mg2_command()
@@ -140,7 +145,9 @@ class PolicyController:
                              "(phev_marl.sim.simulate does this).")
         u = self.actions(self.observe(obs))
         self._prev[:] = u
-        self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1])
+        # the env's MG1 mapping, with the engine state the env keeps (set by observe)
+        self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1], self._engine_on, self.mg1_start_threshold,
+                                                self.mg1_min_load)
         return self._u1, self._u2
 
     def __repr__(self) -> str:
@@ -229,7 +236,8 @@ def controller_from_learner(learner: Any, agent: str | None = None,
         nets = learner.actor_copies()
         learner.actor_net.load_state_dict(saved)
     return PolicyController(nets, learner.system, learner.observation_features, low, high,
-                            agent=agent, soc_ref=learner.soc_ref)
+                            agent=agent, soc_ref=learner.soc_ref, mg1_start_threshold=learner.mg1_map[0],
+                            mg1_min_load=learner.mg1_map[1])
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,
