@@ -151,6 +151,31 @@ def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None
     assert m_real["eval"] != m_stub["eval"]  # the test-cycle numbers did differ
 
 
+def test_short_training_on_a_tiny_cycle_improves_the_validation_score(tmp_path) -> None:
+    """Learning, not only running: 64 episodes of a 200 s cycle (16 vehicles, 632 updates, a few
+    seconds) take the validation score of the untrained policy (it charges hard: SoC error 33 %)
+    to a kept policy with at most half that worst SoC error. With the actors frozen (lr 1e-12) the
+    score never moves and this fails (checked when the test was written)."""
+    from phev_marl import cycles
+
+    cyc = cycles.load("learning_fixed").segment(0, 200.0)
+    csv = tmp_path / "tiny.csv"
+    csv.write_text("time_s,speed_kmh\n" + "".join(f"{i},{v * 3.6:.6f}\n" for i, v in enumerate(cyc.speed_mps)))
+    n = 16
+    over = {"env.cycle": str(csv), "trainer.validation_cycles": [str(csv)], "trainer.validation_socs": [0.28],
+            "trainer.episodes": 64, "trainer.max_episode_steps": None, "env.num_envs": n, "trainer.eval_every": n,
+            "trainer.frames_per_batch": 10 * n, "trainer.learning_starts": 256, "trainer.updates_per_batch": 8,
+            "logger.backend": "none", "trainer.eval_cycles": ["hwfet"], "agent.batch_size": 128}
+    result = Trainer(tiny_cfg("batched", **over), tmp_path / "run").train()
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    untrained = m["validation_history"][0]
+    assert untrained["episode"] == 0 and untrained["score"][0] == 1 and untrained["score"][1] > 20.0
+    kept = next(h for h in m["validation_history"] if h["episode"] == result.best_episode)
+    assert result.best_episode > 0
+    worst = max(v["soc_error_pct"] for k, v in kept.items() if "@" in k)
+    assert worst < 0.5 * untrained["score"][1]
+
+
 def test_validation_rejects_test_cycles() -> None:
     with pytest.raises(Exception, match="test cycle of Table 8"):
         tiny_cfg(**{"trainer.validation_cycles": ["wltc"]})
