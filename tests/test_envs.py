@@ -657,7 +657,39 @@ def test_mg1_start_cost_moves_the_whole_start_fuel_into_mg1s_reward() -> None:
     ({"mg1_min_load": -0.1}, "mg1_min_load must be >= 0.0"),
     ({"mg1_min_load": float("nan")}, "mg1_min_load must be finite"),
     ({"mg1_start_cost": "yes"}, "mg1_start_cost must be True or False"),
+    ({"beta_high": -1.0}, "beta_high must be >= 0.0"),
 ])
 def test_bad_mg1_map_arguments_are_rejected(kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):
         multimode_phev_v0.parallel_env(**kwargs)
+
+
+def test_beta_high_charges_a_surplus_like_a_deficit() -> None:
+    """``beta_high``: the SoC term adds ``-beta_high * max(0, soc - soc_ref)`` and its potential-based
+    shaping; 0 (the default) is the paper's eq. 23, bit for bit."""
+    soc_b = np.array([0.27, 0.29, 0.30, 0.281, 0.279])
+    soc_a = np.array([0.271, 0.291, 0.299, 0.279, 0.281])
+    ref, bl, bh, g = 0.28, 300.0, 100.0, 0.99
+    got = rewards.soc_local_term(soc_b, soc_a, ref, bl, g, beta_high=bh)
+    phi = lambda s: -(bl * np.maximum(0.0, ref - s) + bh * np.maximum(0.0, s - ref)) / (1.0 - g)  # noqa: E731
+    want = -bl * np.maximum(0.0, ref - soc_a) - bh * np.maximum(0.0, soc_a - ref) + g * phi(soc_a) - phi(soc_b)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
+    np.testing.assert_array_equal(rewards.soc_local_term(soc_b, soc_a, ref, bl, g),
+                                  rewards.soc_local_term(soc_b, soc_a, ref, bl, g, beta_high=0.0))
+    # In the env: the same physics, mg1's reward differs by exactly the surplus terms.
+    kw = dict(cycle=MEDIUM, initial_soc=0.3, soc_shaping=g)
+    a, b = multimode_phev_v0.parallel_env(**kw), multimode_phev_v0.parallel_env(**kw, beta_high=bh)
+    a.reset(seed=0)
+    b.reset(seed=0)
+    rng = np.random.default_rng(1)
+    soc_before, above = 0.3, 0
+    for u in np.clip(_random_actions(rng, MEDIUM.n_steps), -1, 1):
+        _, ra, _, _, ia = a.step(_act(*u))
+        _, rb, _, _, ib = b.step(_act(*u))
+        s = ib["mg1"]["soc"]
+        assert s == ia["mg1"]["soc"] and rb["mg2"] == ra["mg2"]
+        extra = -bh * max(0.0, s - 0.3) + bh / (1 - g) * (max(0.0, soc_before - 0.3) - g * max(0.0, s - 0.3))
+        assert rb["mg1"] == pytest.approx(ra["mg1"] + extra, rel=1e-9, abs=1e-9)
+        above += s > 0.3
+        soc_before = s
+    assert above > 10

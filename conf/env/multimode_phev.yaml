@@ -10,6 +10,7 @@ initial_soc_range: null       # [low, high]: draw each episode's initial SoC uni
 relevance_ratio: 0.2          # R_rel of eq. 24, in [0, 1] (paper's best: 0.2)
 alpha: 0.1                    # reward scale of power losses, 1/kW
 beta_low: 300.0               # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
+beta_high: 0.0                # SoC-surplus weight above soc_ref, 1 (0 = the paper's eq. 23; docs/env.md)
 soc_ref: null                 # SoC target, 1; null = the episode's initial SoC
 observation: [t_dem, soc, speed, accel]   # observed features (paper eq. 18: [t_dem, soc]); also prev_actions, progress, engine_on
 reward_includes_motor_losses: false   # add MG1/MG2 and friction-brake losses to P_loss

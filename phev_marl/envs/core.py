@@ -218,7 +218,7 @@ class BatchedCore:
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
-                 mg1_start_cost: bool = False) -> None:
+                 mg1_start_cost: bool = False, beta_high: float = 0.0) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
@@ -228,6 +228,7 @@ class BatchedCore:
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
         self.alpha = finite_number("alpha", alpha, low=0.0, low_open=True)
         self.beta_low = finite_number("beta_low", beta_low, low=0.0)
+        self.beta_high = finite_number("beta_high", beta_high, low=0.0)
         self.relevance_ratio = finite_number("relevance_ratio", relevance_ratio, low=0.0)
         if not isinstance(reward_includes_motor_losses, (bool, np.bool_)):
             raise ValueError(
@@ -421,7 +422,7 @@ class BatchedCore:
         self.loss_eng_kw[:] = (o[_I_LOSS_ENG] + start_loss_w) * 1e-3
         self.r_global[:], self.r_soc[:], self.r_engine[:] = step_reward_terms(
             self.p_loss_kw, self.loss_eng_kw, soc_before, soc, self.soc_ref, self.alpha, self.beta_low,
-            self.soc_shaping)
+            self.soc_shaping, self.beta_high)
         if self.mg1_start_cost:  # MG1 decides the series starts: its own reward sees their whole fuel
             self.r_local_mg1[:] = self.r_soc - self.alpha * 1e-3 * start_loss_w
         else:

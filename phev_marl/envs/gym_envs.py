@@ -117,13 +117,14 @@ class MultiModePHEVSingleEnv(_GymBase):
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0, beta_high: float = 0.0,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
             soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
+            beta_high=beta_high,
         ), 1)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
@@ -161,12 +162,13 @@ class MultiModePHEVJointEnv(_GymBase):
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
                  observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0, beta_high: float = 0.0,
                  render_mode: str | None = None) -> None:
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
             soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
+            beta_high=beta_high,
         ), 2)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:

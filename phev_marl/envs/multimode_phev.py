@@ -149,6 +149,8 @@ class MultiModePHEVEnv(ParallelEnv):
         mg1_start_cost: add the start's fuel energy (``-alpha * start loss``) to ``r_local_mg1`` too, so
             that MG1, which decides the series starts, sees their whole cost (with ``R_rel = 0.2`` it
             sees a fifth of it through ``r_global``); default False.
+        beta_high: SoC weight above ``soc_ref`` (>= 0), default 0 (the paper's eq. 23): a surplus is
+            charged like a deficit (see :func:`~phev_marl.envs.rewards.soc_local_term`).
         render_mode: ``None`` or ``"ansi"`` (``render()`` returns one status line).
 
     Version history:
@@ -176,7 +178,7 @@ class MultiModePHEVEnv(ParallelEnv):
                  relevance_ratio: float = 0.2, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
-                 mg1_start_cost: bool = False, render_mode: str | None = None) -> None:
+                 mg1_start_cost: bool = False, beta_high: float = 0.0, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'ansi', got {render_mode!r}.")
         self.render_mode = render_mode
@@ -185,7 +187,7 @@ class MultiModePHEVEnv(ParallelEnv):
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
                                 reward_includes_motor_losses=reward_includes_motor_losses, soc_shaping=soc_shaping,
                                 mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-                                mg1_start_cost=mg1_start_cost)
+                                mg1_start_cost=mg1_start_cost, beta_high=beta_high)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         obs_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)

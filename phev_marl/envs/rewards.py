@@ -87,17 +87,32 @@ def soc_shaping_term(soc_before: Number, soc_after: Number, soc_ref: Number, bet
     return beta_low / (1.0 - gamma) * (soc_deficit(soc_before, soc_ref) - gamma * soc_deficit(soc_after, soc_ref))
 
 
-def soc_local_term(soc_before: Number, soc_after: Number, soc_ref: Number, beta_low: float, shaping: float) -> Number:
+def soc_local_term(soc_before: Number, soc_after: Number, soc_ref: Number, beta_low: float, shaping: float,
+                   beta_high: float = 0.0) -> Number:
     """The SoC term every view uses: eq. 23 on the SoC after the step, plus the potential-based
-    shaping :func:`soc_shaping_term` with discount ``shaping`` (0 = off, the paper's literal reward)."""
+    shaping :func:`soc_shaping_term` with discount ``shaping`` (0 = off, the paper's literal reward).
+
+    ``beta_high > 0`` (an option; the paper's eq. 23 has 0) also charges a surplus above ``soc_ref``:
+    ``-beta_high * max(0, soc - soc_ref)``, shaped the same way. ``P_loss`` prices stored charge at
+    its losses only, not at the fuel that went into it, so without it charging above the target
+    looks cheap to the learners (docs/env.md, "Rewards").
+
+    Example:
+        >>> round(soc_local_term(0.30, 0.301, 0.28, 300.0, 0.0, beta_high=100.0), 6)  # 0.021 above: -2.1
+        -2.1
+    """
     term = -beta_low * soc_deficit(soc_after, soc_ref)
     if shaping > 0.0:
         term = term + soc_shaping_term(soc_before, soc_after, soc_ref, beta_low, shaping)
+    if beta_high > 0.0:  # a surplus is a deficit seen from the other side
+        term = term - beta_high * soc_deficit(-soc_after, -soc_ref)
+        if shaping > 0.0:
+            term = term + soc_shaping_term(-soc_before, -soc_after, -soc_ref, beta_high, shaping)
     return term
 
 
 def step_reward_terms(p_loss_kw: Number, loss_eng_kw: Number, soc_before: Number, soc_after: Number,
-                      soc_ref: Number, alpha: float, beta_low: float, shaping: float
+                      soc_ref: Number, alpha: float, beta_low: float, shaping: float, beta_high: float = 0.0
                       ) -> tuple[Number, Number, Number]:
     """The three reward terms of one step: ``(r_global, r_soc, r_engine)``.
 
@@ -107,7 +122,8 @@ def step_reward_terms(p_loss_kw: Number, loss_eng_kw: Number, soc_before: Number
     r_engine`` (mg2); the single-agent and joint reward is ``r_global + r_soc``. This is the one
     implementation of the rewards: every env view calls it (arrays of N vehicles, or floats).
     """
-    return (global_term(p_loss_kw, alpha), soc_local_term(soc_before, soc_after, soc_ref, beta_low, shaping),
+    return (global_term(p_loss_kw, alpha), soc_local_term(soc_before, soc_after, soc_ref, beta_low, shaping,
+                                                          beta_high),
             engine_loss_term(loss_eng_kw, alpha))
 
 

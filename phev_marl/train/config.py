@@ -84,6 +84,7 @@ class EnvConfig:
     relevance_ratio: float = 0.2  # R_rel of eq. 24, in [0, 1]
     alpha: float = 0.1  # reward scale of power losses, 1/kW
     beta_low: float = 300.0  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
+    beta_high: float = 0.0  # SoC-surplus weight above soc_ref, 1 (0 = the paper's eq. 23)
     soc_ref: Optional[float] = None  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
     observation: list[str] = field(default_factory=lambda: ["t_dem", "soc", "speed", "accel"])  # features; paper: [t_dem, soc]
     reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
@@ -308,6 +309,7 @@ def validate(cfg: DictConfig | TrainConfig) -> None:
     _number(cfg, "env.relevance_ratio", low=0.0, high=1.0, hint="the paper sweeps 0, 0.2, ..., 0.8")
     _number(cfg, "env.alpha", low=0.0, low_open=True)
     _number(cfg, "env.beta_low", low=0.0)
+    _number(cfg, "env.beta_high", low=0.0, hint="0 = the paper's eq. 23")
     _number(cfg, "env.mg1_start_threshold", low=0.02, high=0.5, hint="0.02 = no hysteresis (docs/env.md)")
     _number(cfg, "env.mg1_min_load", low=0.0, high=0.9, hint="0 = the load fraction itself (docs/env.md)")
     if _get(cfg, "env.soc_ref") is not None:

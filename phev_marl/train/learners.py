@@ -244,7 +244,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
     soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
     kw: dict[str, Any] = dict(
         cycle=str(e.cycle), initial_soc=soc0, observation=list(e.observation),
-        alpha=float(e.alpha), beta_low=float(e.beta_low),
+        alpha=float(e.alpha), beta_low=float(e.beta_low), beta_high=float(e.beta_high),
         soc_ref=None if e.soc_ref is None else float(e.soc_ref),
         reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
         soc_shaping=float(e.soc_shaping),
