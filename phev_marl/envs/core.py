@@ -114,7 +114,7 @@ def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold:
     * **minimum load**: when MG1 generates, its command is ``min_load + (1 - min_load) * g``, so the
       engine never runs on the optimal line below ``min_load`` of MG1's rated power (where it is
       inefficient: 23 % at 5 % load, 36 % at 20 %, docs/env.md); the command still rises with ``g``
-      over the whole generating range.
+      over the whole generating range. In parallel mode the same command is MG1's load on the engine.
 
     Example:
         >>> sim_commands(-1.0, 1.0), sim_commands(1.0, 0.5)
