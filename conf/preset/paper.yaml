@@ -8,6 +8,9 @@ env:
   num_envs: 1                 # the pettingzoo backend drives one vehicle
   observation: [t_dem, soc]   # the paper's state (eq. 18)
   soc_shaping: 0.0            # the paper's literal reward (no potential-based shaping)
+  beta_high: 0.0              # eq. 23: no SoC term above the target
+  mg1_start_threshold: 0.02   # MG1's action as the plain load fraction: no hysteresis
+  mg1_min_load: 0.0           # and no minimum load
 agent:
   algorithm: ddpg             # the paper's learner
   actor_lr: 1.0e-4            # Group 2.3

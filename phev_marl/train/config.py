@@ -84,13 +84,13 @@ class EnvConfig:
     relevance_ratio: float = 0.2  # R_rel of eq. 24, in [0, 1]
     alpha: float = 0.1  # reward scale of power losses, 1/kW
     beta_low: float = 300.0  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
-    beta_high: float = 0.0  # SoC-surplus weight above soc_ref, 1 (0 = the paper's eq. 23)
+    beta_high: float = 100.0  # SoC-surplus weight above soc_ref, 1 (0 = the paper's eq. 23)
     soc_ref: Optional[float] = None  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
     observation: list[str] = field(default_factory=lambda: ["t_dem", "soc", "speed", "accel"])  # features; paper: [t_dem, soc]
     reward_includes_motor_losses: bool = False  # add MG1/MG2 and brake losses to P_loss
     soc_shaping: float = 0.99  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
-    mg1_start_threshold: float = 0.02  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
-    mg1_min_load: float = 0.0  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
+    mg1_start_threshold: float = 0.1  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
+    mg1_min_load: float = 0.2  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
     mg1_start_cost: bool = False  # mg1's local reward also pays the engine start's fuel (multi only)
     backend: str = "batched"  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
     num_envs: int = 64  # vehicles of the batched backend (1 for pettingzoo)

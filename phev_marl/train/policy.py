@@ -182,6 +182,10 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     return cfg, state
 
 
+LEGACY_ENV_DEFAULTS: dict[str, float] = {"mg1_start_threshold": 0.02, "mg1_min_load": 0.0, "beta_high": 0.0}
+"""The env options a run saved before they existed was trained with (the plain MG1 load fraction and
+the paper's eq. 23); ``load_controller`` fills them in, so old runs evaluate as they were trained."""
+
 POLICIES: tuple[str, ...] = ("best", "last")
 """Which policy of a run: ``best`` (the best-validated one, what the trainer keeps) or ``last``."""
 
@@ -212,6 +216,9 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
     cfg, state = _load_run(run_dir)
+    for key, value in LEGACY_ENV_DEFAULTS.items():  # runs saved before these options existed
+        if key not in cfg.env:
+            cfg.env[key] = value
     cfg = OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg)
     learner = build_learner(cfg)
     learner.load_state_dict(state["learner"])
