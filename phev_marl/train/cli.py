@@ -24,9 +24,14 @@ EXIT_BAD_CONFIG = 2
 
 
 def conf_search_path() -> str:
-    """Where Hydra finds ``config.yaml``: the installed ``phev_marl.hydra_conf`` or ``<repo>/conf``."""
+    """Where Hydra finds ``config.yaml``: ``<repo>/conf`` beside the imported ``phev_marl`` (a source
+    checkout: its own tree, even where an editable install of another checkout maps
+    ``phev_marl.hydra_conf`` elsewhere), else the installed ``phev_marl.hydra_conf``."""
     import importlib.util
 
+    source = Path(__file__).resolve().parents[2] / "conf"
+    if (source / "config.yaml").is_file() and (source.parent / "phev_marl").is_dir():
+        return str(source)
     try:
         spec = importlib.util.find_spec("phev_marl.hydra_conf")
     except ModuleNotFoundError:
