@@ -153,9 +153,9 @@ def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None
 
 def test_short_training_on_a_tiny_cycle_improves_the_validation_score(tmp_path) -> None:
     """Learning, not only running: 64 episodes of a 200 s cycle (16 vehicles, 632 updates, a few
-    seconds) take the validation score of the untrained policy (it charges hard: SoC error 33 %)
-    to a kept policy with at most half that worst SoC error. With the actors frozen (lr 1e-12) the
-    score never moves and this fails (checked when the test was written)."""
+    seconds) take the validation score of the untrained policy (it charges hard: SoC error 43 % with
+    the default env) to a kept policy with at most half that worst SoC error (6.4 % when written).
+    With the actors frozen (lr 1e-12) the score never moves and this fails (checked when written)."""
     from phev_marl import cycles
 
     cyc = cycles.load("learning_fixed").segment(0, 200.0)
