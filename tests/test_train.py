@@ -482,3 +482,38 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
     simulate(probe, cyc, 0.3)
     np.testing.assert_array_equal(np.array(probe.seen), np.array(seen_env))
     assert {-1.0, 1.0} <= set(np.array(seen_env)[:, -1].tolist())
+
+
+def test_policy_controller_applies_the_envs_mg1_mapping() -> None:
+    """With the MG1 hysteresis and minimum load, evaluation (PolicyController through simulate) drives
+    exactly the episode the env drives for the same actions: same fuel, SoC and engine starts."""
+    from phev_marl import cycles
+    from phev_marl.envs import multimode_phev_v0
+    from phev_marl.train.policy import PolicyController
+
+    cyc = cycles.load("udds").segment(0, 300)
+    rng = np.random.default_rng(6)
+    commands = np.stack([rng.uniform(-1.0, -0.5, cyc.n_steps), rng.uniform(0.0, 1.0, cyc.n_steps)], axis=1)
+    commands = commands.astype(np.float32).astype(np.float64)  # the env sees float32 actions
+    kw = dict(mg1_start_threshold=0.15, mg1_min_load=0.25)
+    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, **kw)
+    env.reset(seed=0)
+    for u in commands:
+        _, _, _, _, infos = env.step({"mg1": np.array([u[0]], np.float32), "mg2": np.array([u[1]], np.float32)})
+
+    class Scripted(PolicyController):
+        def actions(self, x: np.ndarray) -> np.ndarray:
+            self.k = getattr(self, "k", -1) + 1
+            return commands[self.k][None, :]
+
+    ctrl = Scripted([torch.nn.Identity(), torch.nn.Identity()], "multi", ["t_dem", "soc"], torch.tensor(-1.0),
+                    torch.tensor(1.0), mg1_start_threshold=kw["mg1_start_threshold"], mg1_min_load=kw["mg1_min_load"])
+    summary = simulate(ctrl, cyc, 0.3).summary
+    info = infos["mg1"]
+    assert summary["engine_starts"] == info["engine_starts"] > 3
+    assert summary["soc_end"] == info["soc"]
+    assert summary["fuel_total_g"] == pytest.approx(info["fuel_total_g"], rel=1e-12)
+    # The plain mapping drives a different episode with the same actions (the test can fail).
+    plain = simulate(Scripted([torch.nn.Identity(), torch.nn.Identity()], "multi", ["t_dem", "soc"],
+                              torch.tensor(-1.0), torch.tensor(1.0)), cyc, 0.3).summary
+    assert plain["engine_starts"] != info["engine_starts"]
