@@ -151,6 +151,31 @@ def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None
     assert m_real["eval"] != m_stub["eval"]  # the test-cycle numbers did differ
 
 
+def test_short_training_on_a_tiny_cycle_improves_the_validation_score(tmp_path) -> None:
+    """Learning, not only running: 64 episodes of a 200 s cycle (16 vehicles, 632 updates, a few
+    seconds) take the validation score of the untrained policy (it charges hard: SoC error 43 % with
+    the default env) to a kept policy with at most half that worst SoC error (6.4 % when written).
+    With the actors frozen (lr 1e-12) the score never moves and this fails (checked when written)."""
+    from phev_marl import cycles
+
+    cyc = cycles.load("learning_fixed").segment(0, 200.0)
+    csv = tmp_path / "tiny.csv"
+    csv.write_text("time_s,speed_kmh\n" + "".join(f"{i},{v * 3.6:.6f}\n" for i, v in enumerate(cyc.speed_mps)))
+    n = 16
+    over = {"env.cycle": str(csv), "trainer.validation_cycles": [str(csv)], "trainer.validation_socs": [0.28],
+            "trainer.episodes": 64, "trainer.max_episode_steps": None, "env.num_envs": n, "trainer.eval_every": n,
+            "trainer.frames_per_batch": 10 * n, "trainer.learning_starts": 256, "trainer.updates_per_batch": 8,
+            "logger.backend": "none", "trainer.eval_cycles": ["hwfet"], "agent.batch_size": 128}
+    result = Trainer(tiny_cfg("batched", **over), tmp_path / "run").train()
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    untrained = m["validation_history"][0]
+    assert untrained["episode"] == 0 and untrained["score"][0] == 1 and untrained["score"][1] > 20.0
+    kept = next(h for h in m["validation_history"] if h["episode"] == result.best_episode)
+    assert result.best_episode > 0
+    worst = max(v["soc_error_pct"] for k, v in kept.items() if "@" in k)
+    assert worst < 0.5 * untrained["score"][1]
+
+
 def test_validation_rejects_test_cycles() -> None:
     with pytest.raises(Exception, match="test cycle of Table 8"):
         tiny_cfg(**{"trainer.validation_cycles": ["wltc"]})
@@ -567,3 +592,38 @@ def test_tensorboard_hparams_backend_lists_two_runs_with_their_metrics(tmp_path)
         values = {v.name.tag: v.value for v in g.metric_values}
         assert values["final/udds/fuel_total_corrected_l_per_100km"] == pytest.approx(
             m["fuel_total_corrected_l_per_100km"], rel=1e-6)
+
+
+def test_policy_controller_applies_the_envs_mg1_mapping() -> None:
+    """With the MG1 hysteresis and minimum load, evaluation (PolicyController through simulate) drives
+    exactly the episode the env drives for the same actions: same fuel, SoC and engine starts."""
+    from phev_marl import cycles
+    from phev_marl.envs import multimode_phev_v0
+    from phev_marl.train.policy import PolicyController
+
+    cyc = cycles.load("udds").segment(0, 300)
+    rng = np.random.default_rng(6)
+    commands = np.stack([rng.uniform(-1.0, -0.5, cyc.n_steps), rng.uniform(0.0, 1.0, cyc.n_steps)], axis=1)
+    commands = commands.astype(np.float32).astype(np.float64)  # the env sees float32 actions
+    kw = dict(mg1_start_threshold=0.15, mg1_min_load=0.25)
+    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, **kw)
+    env.reset(seed=0)
+    for u in commands:
+        _, _, _, _, infos = env.step({"mg1": np.array([u[0]], np.float32), "mg2": np.array([u[1]], np.float32)})
+
+    class Scripted(PolicyController):
+        def actions(self, x: np.ndarray) -> np.ndarray:
+            self.k = getattr(self, "k", -1) + 1
+            return commands[self.k][None, :]
+
+    ctrl = Scripted([torch.nn.Identity(), torch.nn.Identity()], "multi", ["t_dem", "soc"], torch.tensor(-1.0),
+                    torch.tensor(1.0), mg1_start_threshold=kw["mg1_start_threshold"], mg1_min_load=kw["mg1_min_load"])
+    summary = simulate(ctrl, cyc, 0.3).summary
+    info = infos["mg1"]
+    assert summary["engine_starts"] == info["engine_starts"] > 3
+    assert summary["soc_end"] == info["soc"]
+    assert summary["fuel_total_g"] == pytest.approx(info["fuel_total_g"], rel=1e-12)
+    # The plain mapping drives a different episode with the same actions (the test can fail).
+    plain = simulate(Scripted([torch.nn.Identity(), torch.nn.Identity()], "multi", ["t_dem", "soc"],
+                              torch.tensor(-1.0), torch.tensor(1.0)), cyc, 0.3).summary
+    assert plain["engine_starts"] != info["engine_starts"]

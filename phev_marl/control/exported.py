@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from phev_marl.control.base import BaseController
-from phev_marl.envs.core import sim_commands
+from phev_marl.envs.core import MG1_ON_THRESHOLD, sim_commands
 from phev_marl.envs.observation import (
     ACCEL_REF_MPS2,
     AGENT_FEATURES,
@@ -63,7 +63,7 @@ SYSTEMS: tuple[str, ...] = ("multi", "single", "joint")
 EXPORT_FORMATS: tuple[str, ...] = ("numpy", "onnx", "torchscript")
 EXPORT_SUFFIXES: dict[str, str] = {"numpy": ".npz", "onnx": ".onnx", "torchscript": ".pt"}
 """The file suffix of each export format (how :meth:`ExportedPolicy.load` tells them apart)."""
-EXPORT_FORMAT_VERSION = 1
+EXPORT_FORMAT_VERSION = 2
 """Version of the exported files' layout and metadata (raised when either changes)."""
 METADATA_KEY = "phev_marl"
 """Name of the metadata entry: an ``.npz`` array, an ONNX ``metadata_props`` key, a TorchScript extra file
@@ -93,6 +93,7 @@ class LearnedController(BaseController):
         observation: the observation features the policy was trained on.
         soc_ref: the env's fixed SoC target, or None (each drive's initial SoC, the env's default).
         mg2_rule: MG2's fixed command of the single-agent env (used for ``single`` and ``agent="mg1"``).
+        mg1_start_threshold, mg1_min_load: the env's MG1 action mapping (:func:`~phev_marl.envs.core.sim_commands`).
         agent: ``None`` (every learned output) or, for ``multi``, ``"mg1"`` / ``"mg2"``: keep that
             agent's output only; the other machine follows a fixed rule (MG2: ``mg2_rule``; MG1: idle).
     """
@@ -100,7 +101,8 @@ class LearnedController(BaseController):
     name = "learned"
 
     def __init__(self, system: str, observation: Sequence[str], soc_ref: float | None = None,
-                 mg2_rule: float = 0.0, agent: str | None = None) -> None:
+                 mg2_rule: float = 0.0, agent: str | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
+                 mg1_min_load: float = 0.0) -> None:
         super().__init__()
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
@@ -114,6 +116,9 @@ class LearnedController(BaseController):
         self.soc_ref = soc_ref
         self.agent = agent
         self._mg2_rule = float(mg2_rule)
+        # The env's MG1 action mapping (engine on/off hysteresis and minimum load, sim_commands).
+        self.mg1_start_threshold = float(mg1_start_threshold)
+        self.mg1_min_load = float(mg1_min_load)
         self._layout: ObservationLayout | None = None
         self._prev = np.zeros((0, 2))
 
@@ -178,7 +183,9 @@ class LearnedController(BaseController):
                              "(phev_marl.sim.simulate does this).")
         u = self.actions(self._observe_into(obs))
         self._prev[:] = u
-        self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1])
+        # the env's MG1 mapping, with the engine state the env keeps (set by the observation)
+        self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1], self._engine_on, self.mg1_start_threshold,
+                                                self.mg1_min_load)
         return self._u1, self._u2
 
     def __repr__(self) -> str:
@@ -392,7 +399,8 @@ class NumpyActor:
 # -- the exported policy ---------------------------------------------------------------------------
 
 _META_FIELDS = ("format_version", "system", "observation", "observation_size", "t_ref_nm", "v_ref_mps", "soc_obs_scale",
-                "accel_ref_mps2", "soc_ref", "mg2_rule", "low", "high", "activation", "activation_param", "vehicle")
+                "accel_ref_mps2", "soc_ref", "mg2_rule", "mg1_start_threshold", "mg1_min_load", "low", "high",
+                "activation", "activation_param", "vehicle")
 """Fields every exported file's metadata has (docs/deployment.md)."""
 
 
@@ -437,7 +445,8 @@ class ExportedPolicy(LearnedController):
     def __init__(self, meta: dict[str, Any], forward: Callable[[np.ndarray], np.ndarray], fmt: str,
                  path: str | Path = "") -> None:
         meta = check_metadata(meta, str(path) or "metadata")
-        super().__init__(meta["system"], meta["observation"], soc_ref=meta["soc_ref"], mg2_rule=meta["mg2_rule"])
+        super().__init__(meta["system"], meta["observation"], soc_ref=meta["soc_ref"], mg2_rule=meta["mg2_rule"],
+                         mg1_start_threshold=meta["mg1_start_threshold"], mg1_min_load=meta["mg1_min_load"])
         self.meta = meta
         self.format = fmt
         self.path = Path(path)

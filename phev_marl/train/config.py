@@ -93,10 +93,14 @@ class EnvConfig:
     relevance_ratio: float = MISSING  # R_rel of eq. 24, in [0, 1]
     alpha: float = MISSING  # reward scale of power losses, 1/kW
     beta_low: float = MISSING  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
+    beta_high: float = MISSING  # SoC-surplus weight above soc_ref, 1 (0 = the paper's eq. 23)
     soc_ref: Optional[float] = MISSING  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
     observation: list[str] = MISSING  # features; paper: [t_dem, soc]
     reward_includes_motor_losses: bool = MISSING  # add MG1/MG2 and brake losses to P_loss
     soc_shaping: float = MISSING  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
+    mg1_start_threshold: float = MISSING  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
+    mg1_min_load: float = MISSING  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
+    mg1_start_cost: bool = MISSING  # mg1's local reward also pays the engine start's fuel (multi only)
     backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
     num_envs: int = MISSING  # vehicles of the batched backend (1 for pettingzoo)
 
@@ -361,18 +365,20 @@ def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
     soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
     kw: dict[str, Any] = dict(
         cycle=str(e.cycle), initial_soc=soc0, observation=list(e.observation),
-        alpha=float(e.alpha), beta_low=float(e.beta_low),
+        alpha=float(e.alpha), beta_low=float(e.beta_low), beta_high=float(e.beta_high),
         soc_ref=None if e.soc_ref is None else float(e.soc_ref),
         reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
         soc_shaping=float(e.soc_shaping),
+        mg1_start_threshold=float(e.mg1_start_threshold), mg1_min_load=float(e.mg1_min_load),
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if cfg.agent.system == "multi":
         kw["relevance_ratio"] = float(e.relevance_ratio)
+        kw["mg1_start_cost"] = bool(e.mg1_start_cost)
     return kw
 
 
-MULTI_ONLY_KEYS: tuple[str, ...] = ("env.relevance_ratio", "agent.critic")
+MULTI_ONLY_KEYS: tuple[str, ...] = ("env.relevance_ratio", "env.mg1_start_cost", "agent.critic")
 """Keys that only the two-agent system reads; overriding them for another system is an error."""
 TD3_ONLY_PREFIX = "agent.td3."
 
@@ -438,6 +444,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     kw = env_kwargs(cfg)
     kw.pop("cycle")
     kw["relevance_ratio"] = _get(cfg, "env.relevance_ratio")  # checked for every system
+    kw["mg1_start_cost"] = _get(cfg, "env.mg1_start_cost")
     try:
         env_args = check_env_arguments(**kw)
     except EnvArgumentError as exc:

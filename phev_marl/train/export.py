@@ -144,6 +144,8 @@ def metadata(ctrl: PolicyController, vehicle: Any, vehicle_name: str, activation
         "accel_ref_mps2": ACCEL_REF_MPS2,
         "soc_ref": ctrl.soc_ref,
         "mg2_rule": ctrl._mg2_rule,
+        "mg1_start_threshold": ctrl.mg1_start_threshold,
+        "mg1_min_load": ctrl.mg1_min_load,
         "low": ctrl._low.reshape(-1)[:cols].tolist(),
         "high": ctrl._high.reshape(-1)[:cols].tolist(),
         "activation": activation,

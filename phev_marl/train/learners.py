@@ -136,6 +136,7 @@ class Learner:
     observation_features: tuple[str, ...]
     actor_net: nn.Module
     soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
+    mg1_map: tuple[float, float] = (0.02, 0.0)  # the env's (mg1_start_threshold, mg1_min_load)
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
     _n_updates: int = 0
@@ -373,4 +374,5 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    critic=critic, loss=loss, target_updater=target_updater, actor_optim=actor_optim,
                    critic_optim=critic_optim, keys=keys, observation_features=tuple(cfg.env.observation),
                    actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref),
-                   algorithm=algorithm, policy_delay=policy_delay)
+                   algorithm=algorithm, policy_delay=policy_delay,
+                   mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load)))

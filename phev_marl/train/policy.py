@@ -23,6 +23,7 @@ import torch
 from omegaconf import OmegaConf
 
 from phev_marl.control.exported import LearnedController
+from phev_marl.envs.core import MG1_ON_THRESHOLD
 from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.simulate import simulate
@@ -65,6 +66,7 @@ class PolicyController(LearnedController):
             agent's actor only; the other machine follows a fixed rule (MG2: the single-agent env's
             constant command; MG1: 0, no generation).
         soc_ref: the env's fixed SoC target (None: each drive's initial SoC).
+        mg1_start_threshold, mg1_min_load: the env's MG1 action mapping (:func:`~phev_marl.envs.core.sim_commands`).
 
     Example:
         >>> ctrl = controller_from_learner(learner)  # doctest: +SKIP
@@ -73,8 +75,10 @@ class PolicyController(LearnedController):
 
     def __init__(self, actor_nets: Sequence[torch.nn.Module], system: str, observation: Sequence[str],
                  low: torch.Tensor, high: torch.Tensor, agent: str | None = None,
-                 soc_ref: float | None = None) -> None:
-        super().__init__(system, observation, soc_ref=soc_ref, mg2_rule=_single_env_mg2_command(), agent=agent)
+                 soc_ref: float | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
+                 mg1_min_load: float = 0.0) -> None:
+        super().__init__(system, observation, soc_ref=soc_ref, mg2_rule=_single_env_mg2_command(), agent=agent,
+                         mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load)
         expected = 2 if system == "multi" else 1
         if len(actor_nets) != expected:
             raise ValueError(f"a {system!r} policy needs {expected} actor net(s), got {len(actor_nets)}.")
@@ -180,6 +184,10 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     return cfg, state
 
 
+LEGACY_ENV_DEFAULTS: dict[str, float] = {"mg1_start_threshold": 0.02, "mg1_min_load": 0.0, "beta_high": 0.0}
+"""The env options a run saved before they existed was trained with (the plain MG1 load fraction and
+the paper's eq. 23); ``load_controller`` fills them in, so old runs evaluate as they were trained."""
+
 POLICIES: tuple[str, ...] = ("best", "last")
 """Which policy of a run: ``best`` (the best-validated one, what the trainer keeps) or ``last``."""
 
@@ -206,7 +214,10 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
     cfg, state = _load_run(run_dir)
-    cfg = OmegaConf.merge(default_config(), cfg)  # keys added since the run was made take today's defaults
+    for key, value in LEGACY_ENV_DEFAULTS.items():  # runs saved before these options existed
+        if key not in cfg.env:
+            cfg.env[key] = value
+    cfg = OmegaConf.merge(default_config(), cfg)  # other keys added since the run was made take today's defaults
     learner = build_learner(cfg)
     learner.load_state_dict(state["learner"])
     learner.env.close()
@@ -230,7 +241,8 @@ def controller_from_learner(learner: Any, agent: str | None = None,
         nets = learner.actor_copies()
         learner.actor_net.load_state_dict(saved)
     return PolicyController(nets, learner.system, learner.observation_features, low, high,
-                            agent=agent, soc_ref=learner.soc_ref)
+                            agent=agent, soc_ref=learner.soc_ref, mg1_start_threshold=learner.mg1_map[0],
+                            mg1_min_load=learner.mg1_map[1])
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,
