@@ -52,6 +52,24 @@ AGENTS: tuple[str, str] = ("mg1", "mg2")
 MG1_ON_THRESHOLD: float = 0.02
 """Smallest MG1 load fraction that turns the engine on in series mode; below it MG1 is idle."""
 
+# The env's argument defaults, once for every view (the training config's own values live in conf/).
+DEFAULT_CYCLE: str = "learning"
+"""The training cycle: the paper's four phases, reshuffled at every reset."""
+DEFAULT_INITIAL_SOC: float = 0.28
+"""The paper's initial SoC (Table 8's middle case)."""
+DEFAULT_ALPHA: float = 0.1
+"""Reward scale of power losses, 1/kW (docs/env.md, Rewards)."""
+DEFAULT_BETA_LOW: float = 300.0
+"""SoC-deficit weight of eq. 23 (calibration: docs/env.md)."""
+DEFAULT_BETA_HIGH: float = 0.0
+"""SoC-surplus weight; 0 is the paper's eq. 23."""
+DEFAULT_RELEVANCE_RATIO: float = 0.2
+"""R_rel of eq. 24, the paper's best."""
+DEFAULT_SOC_SHAPING: float = 0.99
+"""Discount of the potential-based SoC shaping; 0 = off."""
+DEFAULT_MG1_MIN_LOAD: float = 0.0
+"""MG1's minimum generating command; 0 is the plain load fraction (the paper's)."""
+
 INFO_KEYS: tuple[str, ...] = (
     "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
     "wheel_power_kw", "shortfall_nm", "eng_speed_rpm", "eng_torque_nm", "mg1_torque_nm", "mg2_torque_nm",
@@ -209,12 +227,12 @@ class EnvArguments:
 
 
 def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                        initial_soc: float | Sequence[float] = 0.28, observation: Sequence[str] | None = None,
-                        alpha: float = 0.1, beta_low: float = 300.0, relevance_ratio: float = 0.2,
+                        initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC, observation: Sequence[str] | None = None,
+                        alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW, relevance_ratio: float = DEFAULT_RELEVANCE_RATIO,
                         soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
-                        soc_shaping: float = 0.99, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                        mg1_min_load: float = 0.0, mg1_start_cost: bool = False,
-                        beta_high: float = 0.0) -> EnvArguments:
+                        soc_shaping: float = DEFAULT_SOC_SHAPING, mg1_start_threshold: float = MG1_ON_THRESHOLD,
+                        mg1_min_load: float = DEFAULT_MG1_MIN_LOAD, mg1_start_cost: bool = False,
+                        beta_high: float = DEFAULT_BETA_HIGH) -> EnvArguments:
     """The one check of the env's arguments (everything but the cycle), used by every env view and by
     the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
 
@@ -271,13 +289,13 @@ class BatchedCore:
     outputs.
     """
 
-    def __init__(self, num_envs: int = 1, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
+    def __init__(self, num_envs: int = 1, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 relevance_ratio: float = 0.2, soc_ref: float | None = None,
-                 reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
-                 mg1_start_cost: bool = False, beta_high: float = 0.0) -> None:
+                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
+                 relevance_ratio: float = DEFAULT_RELEVANCE_RATIO, soc_ref: float | None = None,
+                 reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
+                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)

@@ -23,7 +23,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from phev_marl.envs.core import MG1_ON_THRESHOLD, BatchedCore, finite_number, joint_commands, single_commands
+from phev_marl.envs.core import (DEFAULT_ALPHA, DEFAULT_BETA_HIGH, DEFAULT_BETA_LOW, DEFAULT_CYCLE,
+                                 DEFAULT_INITIAL_SOC, DEFAULT_MG1_MIN_LOAD, DEFAULT_SOC_SHAPING, MG1_ON_THRESHOLD,
+                                 BatchedCore, finite_number, joint_commands, single_commands)
 from phev_marl.envs.observation import check_one_actor
 from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
 from phev_marl.sim.params import Vehicle
@@ -118,11 +120,12 @@ class MultiModePHEVSingleEnv(_GymBase):
         ((2,), False, False)
     """
 
-    def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
+    def __init__(self, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0, beta_high: float = 0.0,
+                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
+                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
+                 beta_high: float = DEFAULT_BETA_HIGH,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         super().__init__(render_mode, dict(
@@ -163,11 +166,12 @@ class MultiModePHEVJointEnv(_GymBase):
         ['action_clipped', 'battery_power_kw', 'eng_speed_rpm']
     """
 
-    def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
+    def __init__(self, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0, beta_high: float = 0.0,
+                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
+                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
+                 beta_high: float = DEFAULT_BETA_HIGH,
                  render_mode: str | None = None) -> None:
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,

@@ -17,7 +17,10 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo.utils.env import ParallelEnv
 
-from phev_marl.envs.core import AGENTS, INFO_KEYS, MG1_ON_THRESHOLD, BatchedCore, action_array, sim_commands
+from phev_marl.envs.core import (DEFAULT_ALPHA, DEFAULT_BETA_HIGH, DEFAULT_BETA_LOW, DEFAULT_CYCLE,
+                                 DEFAULT_INITIAL_SOC, DEFAULT_MG1_MIN_LOAD, DEFAULT_RELEVANCE_RATIO,
+                                 DEFAULT_SOC_SHAPING, AGENTS, INFO_KEYS, MG1_ON_THRESHOLD, BatchedCore, action_array,
+                                 sim_commands)
 from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
 from phev_marl.envs.observation import ACCEL_REF_MPS2, DEFAULT_OBSERVATION, OBSERVATION_FEATURES, SOC_OBS_SCALE
 from phev_marl.sim.params import Vehicle
@@ -107,13 +110,13 @@ class MultiModePHEVEnv(ParallelEnv):
     metadata = {"name": "multimode_phev_v0", "render_modes": RENDER_MODES, "render_fps": RENDER_FPS,
                 "is_parallelizable": True}
 
-    def __init__(self, cycle: str | Any = "learning", initial_soc: float | Sequence[float] = 0.28,
+    def __init__(self, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = 0.1, beta_low: float = 300.0,
-                 relevance_ratio: float = 0.2, soc_ref: float | None = None,
-                 reward_includes_motor_losses: bool = False, soc_shaping: float = 0.99,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = 0.0,
-                 mg1_start_cost: bool = False, beta_high: float = 0.0, render_mode: str | None = None) -> None:
+                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
+                 relevance_ratio: float = DEFAULT_RELEVANCE_RATIO, soc_ref: float | None = None,
+                 reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
+                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
+                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH, render_mode: str | None = None) -> None:
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
