@@ -17,8 +17,8 @@ Example:
     >>> import numpy as np
     >>> core = BatchedCore(3, cycle="udds")
     >>> core.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
-    >>> core.advance(np.zeros(3), np.ones(3))
-    >>> core.k.tolist(), bool(np.all(core.soc == core.initial_soc))  # UDDS starts at a standstill
+    >>> core.advance(np.zeros(3), np.ones(3))  # a_mg1 = 0: MG1 at half load, the engine charges at a standstill
+    >>> core.k.tolist(), bool(np.all(core.soc > core.initial_soc))
     ([1, 1, 1], True)
 """
 

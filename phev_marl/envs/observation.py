@@ -13,8 +13,8 @@ Example:
     >>> out = np.zeros((1, layout.size), np.float32)
     >>> layout.cycle_features(out, np.array([0.0]), np.array([0.0]), np.array([0.0]), 0, 10)
     >>> layout.state_features(out, np.array([0.29]), np.array([0.28]), np.zeros((1, 2)))
-    >>> out.round(3).tolist()
-    [[0.0, 0.1]]
+    >>> [round(float(v), 3) for v in out[0]]
+    [0.0, 0.1]
 """
 
 from __future__ import annotations
