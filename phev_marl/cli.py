@@ -14,6 +14,7 @@ Arguments after the sub-command are Hydra-style ``key=value`` overrides.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from phev_marl._cli_args import COMMAND_ARGS, help_text, wants_help
@@ -37,6 +38,14 @@ def _usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # e.g. `phev-marl compare --help | head`: the reader left; not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
+
+
+def _main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage())

@@ -17,13 +17,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+
 from phev_marl._cli_args import as_bool, default, keys, parse_overrides
 from phev_marl._io import atomic_write_bytes, make_out_dir
+from phev_marl.train.config import ConfigError, check_cycle_name, conf_search_path, register_configs, validate
 from phev_marl.train.rundir import check_run_dir
 
-__all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]
-
-from phev_marl.train.config import conf_search_path  # noqa: E402  (re-exported: the one definition is there)
+__all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]  # conf_search_path: re-exported
 
 EXIT_BAD_CONFIG = 2
 """Exit code of a rejected config or argument."""
@@ -35,11 +38,8 @@ class _Exit(SystemExit):
 
 def _task(cfg: Any) -> None:
     """The Hydra task: validate, then train in Hydra's output dir."""
-    from hydra.core.hydra_config import HydraConfig
 
-    from phev_marl.train.config import ConfigError, validate
 
-    from hydra.types import RunMode
 
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
@@ -55,7 +55,7 @@ def _task(cfg: Any) -> None:
         print(f"phev-marl train: invalid config: {exc}", file=sys.stderr)
         raise _Exit(EXIT_BAD_CONFIG) from None
 
-    from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError, TrainingInterrupted
+    from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError, TrainingInterrupted  # heavy: torch
 
     try:
         trainer = Trainer(cfg, run_dir, hydra_cfg=HydraConfig.get())
@@ -118,9 +118,7 @@ def train_main(argv: list[str]) -> int:
     Returns:
         0 on success, 2 for a rejected config (the message names the key), Hydra's code otherwise.
     """
-    import hydra
 
-    from phev_marl.train.config import register_configs
 
     register_configs()
     main = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(_task)
@@ -173,8 +171,7 @@ def evaluate_main(argv: list[str]) -> int:
                 initial_soc = float(args["initial_soc"])
             except ValueError:
                 raise ValueError(f"initial_soc must be a number, got {args['initial_soc']!r}.") from None
-        from phev_marl.train.config import ConfigError, check_cycle_name
-        from phev_marl.train.policy import evaluate_run
+        from phev_marl.train.policy import evaluate_run  # heavy: torch
 
         unfinished = args.get("allow_unfinished", default("evaluate", "allow_unfinished"))
         check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", unfinished))
@@ -190,7 +187,7 @@ def evaluate_main(argv: list[str]) -> int:
     except ValueError as exc:
         print(f"phev-marl evaluate: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG
-    from phev_marl.train.logging import summary_table
+    from phev_marl.train.logging import summary_table  # heavy: torch (with the rest of train.logging)
 
     print(summary_table({"learned": results}))
     if "out" in args:

@@ -22,13 +22,20 @@ Example:
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
+from hydra import compose, initialize_config_dir, initialize_config_module
+from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
+from phev_marl import cycles as _cycles
 from phev_marl._validate import choice, integer, number
+from phev_marl.envs.core import EnvArgumentError, check_env_arguments
+from phev_marl.sim.vehicle import available_vehicles
 
 __all__ = [
     "AgentConfig",
@@ -231,7 +238,6 @@ def register_configs() -> None:
     global _REGISTERED
     if _REGISTERED:
         return
-    from hydra.core.config_store import ConfigStore
 
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
@@ -248,7 +254,6 @@ def conf_search_path() -> str:
     """Where Hydra finds ``config.yaml``: ``<repo>/conf`` beside the imported ``phev_marl`` (a source
     checkout: its own tree, even where an editable install of another checkout maps
     ``phev_marl.hydra_conf`` elsewhere), else the installed ``phev_marl.hydra_conf``."""
-    import importlib.util
 
     source = Path(__file__).resolve().parents[2] / "conf"
     if (source / "config.yaml").is_file() and (source.parent / "phev_marl").is_dir():
@@ -275,8 +280,6 @@ def default_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
         >>> cfg.trainer.episodes, cfg.agent.system, cfg.env.initial_soc
         (3, 'single', 0.28)
     """
-    from hydra import compose, initialize_config_dir, initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
 
     register_configs()
     if GlobalHydra.instance().is_initialized():  # inside a Hydra app (or a test's compose context)
@@ -337,7 +340,6 @@ def _choice(cfg: Any, key: str, choices: tuple[str, ...]) -> str:
 
 
 def check_cycle_name(key: str, name: Any) -> None:
-    from phev_marl import cycles as _cycles
 
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{key} must be a cycle name, got {name!r}.")
@@ -434,12 +436,10 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
         if not Path(name).is_file():
             raise ConfigError(f"vehicle.name: the file {name!r} does not exist; give an existing TOML file.")
     else:
-        from phev_marl.sim.vehicle import available_vehicles
 
         if name not in available_vehicles():
             raise ConfigError(f"vehicle.name: unknown vehicle {name!r}; choose one of {available_vehicles()} "
                               "or give the path of a .toml file.")
-    from phev_marl.envs.core import EnvArgumentError, check_env_arguments
 
     kw = env_kwargs(cfg)
     kw.pop("cycle")
