@@ -20,12 +20,13 @@ __all__ = ["Arg", "COMMAND_ARGS", "as_bool", "as_float", "as_int", "as_list", "c
 
 @dataclass(frozen=True)
 class Arg:
-    """One ``key=value`` argument: its name, type, default (None: required or unset) and meaning."""
+    """One ``key=value`` argument: its name, type, default (None: unset), meaning and whether it is required."""
 
     name: str
     type: str
     default: str | None
     help: str
+    required: bool = False
 
 
 def _table(*args: Arg) -> dict[str, Arg]:
@@ -40,7 +41,7 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("vehicle", "str", "immd_phev", "a shipped vehicle name or a TOML path"),
     ),
     "evaluate": _table(
-        Arg("run_dir", "path", None, "a `phev-marl train` run directory (required)"),
+        Arg("run_dir", "path", None, "a `phev-marl train` run directory", required=True),
         Arg("cycle", "list[str]", "wltc", "comma-separated cycles, e.g. udds,wltc"),
         Arg("initial_soc", "float", None, "SoC at the start; default: the run's trainer.eval_initial_soc or env.initial_soc"),
         Arg("agent", "str", None, "mg1 | mg2: only that agent's actor of a multi-agent run (the other at its fixed command)"),
@@ -61,8 +62,8 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("allow_unfinished", "bool", "false", "accept runs whose metrics.json status is not done"),
     ),
     "dp": _table(
-        Arg("cycle", "str", None, "the cycle (required)"),
-        Arg("initial_soc", "float", None, "SoC at the start (required)"),
+        Arg("cycle", "str", None, "the cycle", required=True),
+        Arg("initial_soc", "float", None, "SoC at the start", required=True),
         Arg("soc_step", "float", "1e-4", "SoC grid step"),
         Arg("n_u1", "int", "41", "MG1 action grid points"),
         Arg("n_u2", "int", "21", "MG2 action grid points"),
@@ -74,7 +75,7 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("out", "path", "dp_<cycle>_<initial_soc>", "output folder: trajectory.npz/.csv, dp.json"),
     ),
     "report": _table(
-        Arg("sweep_dir", "list[path]", None, "one or more Hydra multirun dirs, comma-separated (required)"),
+        Arg("sweep_dir", "list[path]", None, "one or more Hydra multirun dirs, comma-separated", required=True),
         Arg("out", "path", None, "output folder (default: <sweep_dir>/report)"),
         Arg("fe_cycle", "str", None, "the cycle of the fuel-economy column (default: each sweep's evaluation cycle)"),
         Arg("ce_window", "int", None, "convergence moving-average window, episodes (default: the runs' own)"),
@@ -84,7 +85,7 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("figures", "bool", "true", "write the figures"),
     ),
     "export": _table(
-        Arg("run_dir", "path", None, "a `phev-marl train` run directory (required)"),
+        Arg("run_dir", "path", None, "a `phev-marl train` run directory", required=True),
         Arg("format", "str", "numpy", "numpy (.npz, runs with numpy alone) | onnx (.onnx, extra 'export') | torchscript (.pt)"),
         Arg("out", "path", None, "the file, with the format's suffix (default: <run_dir>/export/policy_<policy>.<suffix>)"),
         Arg("policy", "str", "best", "best (the best-validated policy) | last"),
@@ -112,7 +113,7 @@ def wants_help(argv: list[str]) -> bool:
 def help_text(command: str, summary: str = "") -> str:
     """The ``--help`` text of ``command``: usage, then each key with its type, default and meaning."""
     args = COMMAND_ARGS[command]
-    required = [a.name for a in args.values() if a.default is None and "required" in a.help]
+    required = [a.name for a in args.values() if a.required]
     usage = " ".join(["usage: phev-marl", command, *(f"{k}=..." for k in required), "[key=value ...]"])
     lines = [usage]
     if summary:
@@ -121,7 +122,7 @@ def help_text(command: str, summary: str = "") -> str:
     width = max(len(a.name) for a in args.values())
     twidth = max(len(a.type) for a in args.values())
     for a in args.values():
-        dflt = "" if a.default is None else f" (default: {a.default})"
+        dflt = " (required)" if a.required else "" if a.default is None else f" (default: {a.default})"
         lines.append(f"  {a.name:<{width}}  {a.type:<{twidth}}  {a.help}{dflt}")
     return "\n".join(lines)
 

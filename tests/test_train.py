@@ -240,6 +240,19 @@ def test_actor_loss_leaves_critic_gradients_zero_and_targets_move_by_tau() -> No
     learner.env.close()
 
 
+def _ou_trace(learner, steps: int):
+    """The OU noise state over ``steps`` steps from an episode start: (steps, processes), and the last td."""
+    td = learner.policy(learner.env.reset())
+    td.set("is_init", torch.ones_like(td["is_init"]))
+    states = []
+    with torch.no_grad():
+        for _ in range(steps):
+            td = learner.ou(td)
+            states.append(td["_ou_prev_noise"].reshape(-1).clone())
+            td.set("is_init", torch.zeros_like(td["is_init"]))
+    return torch.stack(states).numpy(), td
+
+
 def test_ou_noise_independent_across_agents() -> None:
     """One OU module covers both agents with one process per agent; the processes are independent.
 
@@ -247,15 +260,7 @@ def test_ou_noise_independent_across_agents() -> None:
     """
     torch.manual_seed(0)
     learner = build_learner(tiny_cfg(**{"agent.noise.theta": 0.15, "agent.noise.dt": 0.05}))
-    td = learner.policy(learner.env.reset())
-    td.set("is_init", torch.ones_like(td["is_init"]))
-    states = []
-    with torch.no_grad():
-        for _ in range(3000):
-            td = learner.ou(td)
-            states.append(td["_ou_prev_noise"].reshape(-1).clone())
-            td.set("is_init", torch.zeros_like(td["is_init"]))
-    noise = torch.stack(states).numpy()
+    noise, _ = _ou_trace(learner, 3000)
     assert noise.shape[1] == 2, "one noise process per agent"
     inc = np.diff(noise, axis=0)
     assert np.std(inc[:, 0]) > 0 and np.std(inc[:, 1]) > 0
@@ -269,15 +274,8 @@ def test_ou_noise_per_vehicle_and_agent_resets_at_each_vehicles_episode_start() 
     start (``is_init``) restarts only its own processes."""
     torch.manual_seed(0)
     learner = build_learner(tiny_cfg("batched", **{"agent.noise.theta": 0.15, "agent.noise.dt": 0.05}))
-    td = learner.policy(learner.env.reset())
-    td.set("is_init", torch.ones_like(td["is_init"]))
-    states = []
+    noise, td = _ou_trace(learner, 2000)
     with torch.no_grad():
-        for _ in range(2000):
-            td = learner.ou(td)
-            states.append(td["_ou_prev_noise"].reshape(-1).clone())
-            td.set("is_init", torch.zeros_like(td["is_init"]))
-        noise = torch.stack(states).numpy()
         assert noise.shape[1] == 8, "one process per vehicle and agent"
         corr = np.corrcoef(np.diff(noise, axis=0).T)
         assert np.max(np.abs(corr - np.eye(8))) < 0.15

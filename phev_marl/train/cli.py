@@ -96,9 +96,7 @@ def _reject_job(hydra_cfg: Any, exc: Exception) -> None:
     except (OSError, ValueError):
         old = []
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{entry['job']}.tmp")
-    tmp.write_text(json.dumps([*old, entry], indent=1))
-    tmp.replace(path)
+    atomic_write_bytes(path, json.dumps([*old, entry], indent=1).encode())
 
 
 def _remove_if_empty(path: Path) -> None:

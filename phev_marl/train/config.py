@@ -360,9 +360,10 @@ def _soc(battery: Any, key: str, value: Any) -> float:
         raise ConfigError(str(exc)) from None
 
 
-def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
+def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[str, Any]:
     """Keyword arguments of the environment constructors from ``cfg.env`` and ``cfg.vehicle`` (the one
-    mapping from the config to the env; ``relevance_ratio`` only for ``agent.system=multi``)."""
+    mapping from the config to the env). ``relevance_ratio`` and ``mg1_start_cost`` only for
+    ``agent.system=multi`` (the other envs do not take them), unless ``every_key`` (to check them all)."""
     e = cfg.env
     soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
     kw: dict[str, Any] = dict(
@@ -374,7 +375,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None) -> dict[str, Any]:
         mg1_start_threshold=float(e.mg1_start_threshold), mg1_min_load=float(e.mg1_min_load),
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
-    if cfg.agent.system == "multi":
+    if every_key or cfg.agent.system == "multi":
         kw["relevance_ratio"] = float(e.relevance_ratio)
         kw["mg1_start_cost"] = bool(e.mg1_start_cost)
     return kw
@@ -441,10 +442,8 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
             raise ConfigError(f"vehicle.name: unknown vehicle {name!r}; choose one of {available_vehicles()} "
                               "or give the path of a .toml file.")
 
-    kw = env_kwargs(cfg)
-    kw.pop("cycle")
-    kw["relevance_ratio"] = _get(cfg, "env.relevance_ratio")  # checked for every system
-    kw["mg1_start_cost"] = _get(cfg, "env.mg1_start_cost")
+    kw = env_kwargs(cfg, every_key=True)
+    kw.pop("cycle")  # checked above, by name
     try:
         env_args = check_env_arguments(**kw)
     except EnvArgumentError as exc:

@@ -30,7 +30,7 @@ from phev_marl.sim.simulate import simulate
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import default_config
 from phev_marl.train.learners import build_learner
-from phev_marl.train.rundir import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_FILE, check_run_dir
+from phev_marl.train.rundir import CONFIG_FILE, check_run_dir, checkpoint_path  # checkpoint_path: re-exported
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "CheckpointError", "PolicyController", "SUMMARY_KEYS",
            "checkpoint_path", "evaluate_run", "load_controller", "read_checkpoint", "summary_of"]
@@ -112,11 +112,6 @@ class PolicyController(LearnedController):
 def summary_of(summary: dict[str, Any]) -> dict[str, float]:
     """The evaluation metrics (:data:`SUMMARY_KEYS`) of a ``simulate`` summary."""
     return {k: float(summary[k]) for k in SUMMARY_KEYS}
-
-
-def checkpoint_path(run_dir: str | Path) -> Path:
-    """Where a run keeps its latest checkpoint: ``<run_dir>/checkpoints/last.pt``."""
-    return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINT_NAME
 
 
 CHECKPOINT_FORMAT = "phev-marl/checkpoint"

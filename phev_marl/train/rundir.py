@@ -27,12 +27,18 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["CHECKPOINT_DIR", "CHECKPOINT_NAME", "CONFIG_FILE", "METRICS_FILE", "RunInfo", "check_run_dir",
+           "checkpoint_path",
            "load_yaml", "read_run", "run_status"]
 
 CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"
+
+
+def checkpoint_path(run_dir: str | Path) -> Path:
+    """Where a run keeps its latest checkpoint: ``<run_dir>/checkpoints/last.pt``."""
+    return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINT_NAME
 
 
 @dataclass
@@ -69,7 +75,7 @@ class RunInfo:
     @property
     def checkpoint(self) -> Path:
         """Where the run keeps its latest checkpoint: ``<run_dir>/checkpoints/last.pt``."""
-        return self.path / CHECKPOINT_DIR / CHECKPOINT_NAME
+        return checkpoint_path(self.path)
 
 
 def load_yaml(path: str | Path) -> Any:

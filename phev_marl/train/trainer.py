@@ -61,10 +61,10 @@ from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.convergence import convergence_episode as _convergence_episode
 from phev_marl.train.learners import build_learner
-from phev_marl.train.rundir import CONFIG_FILE, METRICS_FILE
 from phev_marl.train.logging import RunLogger, eval_figure, summary_table
-from phev_marl.train.policy import (CHECKPOINT_DIR, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
-                                    checkpoint_path, controller_from_learner, read_checkpoint, summary_of)
+from phev_marl.train.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, controller_from_learner,
+                                    read_checkpoint, summary_of)
+from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE, checkpoint_path
 
 __all__ = ["HPARAM_METRICS", "EpisodeRecord", "NonFiniteError", "TrainResult", "Trainer", "TrainerError",
            "TrainingInterrupted", "convergence_episode", "hparam_metrics", "same_soc_gaps"]
@@ -407,16 +407,17 @@ class Trainer:
     # -- files -------------------------------------------------------------------------------------
 
     def _write_config(self, hydra_cfg: Any) -> None:
+        def write(path: Path, node: Any) -> None:  # through the one atomic writer: a kill leaves a whole file
+            _atomic_write(path, OmegaConf.to_yaml(OmegaConf.create(node)).encode())
+
         resolved = to_container(self.cfg)
-        (self.run_dir / CONFIG_FILE).write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
+        write(self.run_dir / CONFIG_FILE, resolved)
         if hydra_cfg is not None:
             hdir = self.run_dir / ".hydra"
             hdir.mkdir(exist_ok=True)
-            (hdir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
-            (hdir / "hydra.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create({"hydra": OmegaConf.to_container(
-                hydra_cfg, resolve=False)})))
-            (hdir / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(
-                list(hydra_cfg.overrides.task))))
+            write(hdir / "config.yaml", resolved)
+            write(hdir / "hydra.yaml", {"hydra": OmegaConf.to_container(hydra_cfg, resolve=False)})
+            write(hdir / "overrides.yaml", list(hydra_cfg.overrides.task))
 
     def _metrics(self) -> dict[str, Any]:
         rewards = [h.reward_total for h in self.history]
