@@ -161,7 +161,7 @@ def test_failed_job_is_listed_and_the_others_still_count(synthetic_sweep: Path, 
     assert len(lines) == 1 + 6
     assert ",failed," in lines[4] and ",missing," in lines[5] and ",unfinished," in lines[6]
     md = files[1].read_text()
-    assert "3 ok, 1 unfinished, 1 failed, 1 missing" in md
+    assert "3 ok, 1 unfinished, 1 failed, 0 rejected, 1 missing" in md
     assert "## Jobs left out of the statistics" in md
     settings = sweep.settings()
     assert [j.ok for j in settings["env.relevance_ratio=0.2"]] == [True, False, False]
@@ -437,7 +437,9 @@ def real_multirun(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_real_multirun_aggregates_and_marks_the_failure(real_multirun: Path, tmp_path: Path) -> None:
     sweep = read_sweep(real_multirun)
     assert len(sweep.jobs) == 4
-    assert [j.status for j in sweep.jobs] == ["ok", "failed", "ok", "failed"]
+    # the broken vehicle is caught by the config check: rejected before any work, no run directory
+    assert [j.status for j in sweep.jobs] == ["ok", "rejected", "ok", "rejected"]
+    assert all("broken_vehicle.toml" in j.reason for j in sweep.jobs if j.status == "rejected")
     assert sweep.swept_keys == ("env.relevance_ratio", "vehicle.name")
     for job in sweep.ok_jobs:
         metrics = json.loads((real_multirun / job.path / "metrics.json").read_text())
@@ -450,7 +452,7 @@ def test_real_multirun_aggregates_and_marks_the_failure(real_multirun: Path, tmp
     assert report_main([f"sweep_dir={real_multirun}", f"out={out}"]) == 0
     before = _digest(out)
     jobs_md = (out / "jobs.md").read_text()
-    assert "2 ok, 0 unfinished, 2 failed, 0 missing" in jobs_md and "broken_vehicle.toml" in jobs_md
+    assert "2 ok, 0 unfinished, 0 failed, 2 rejected, 0 missing" in jobs_md and "broken_vehicle.toml" in jobs_md
     assert (out / "agent_curves.png").is_file() and (out / "table7_rewards.md").is_file()
     assert report_main([f"sweep_dir={real_multirun}", f"out={out}"]) == 0
     assert _digest(out) == before

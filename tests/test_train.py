@@ -126,6 +126,42 @@ def test_td3_delays_actor_updates() -> None:
     learner.env.close()
 
 
+@pytest.mark.parametrize("system", ["multi", "single", "joint"])
+def test_preact_penalty_pulls_a_saturated_actor_back(system) -> None:
+    """An actor driven deep into tanh saturation gets almost no gradient from the critic; the pre-tanh
+    hinge (agent.preact_penalty) moves it back towards |z| <= 3, through the parameters the actor's
+    optimiser steps. Without the penalty the same updates leave it saturated."""
+    from phev_marl.train.learners import PREACT_BOUND, preact_hinge
+
+    def saturated_run(penalty: float) -> tuple[float, float]:
+        torch.manual_seed(0)
+        learner = build_learner(tiny_cfg("batched", **{"agent.system": system, "agent.preact_penalty": penalty,
+                                                       "agent.actor_lr": 1e-2}))
+        with torch.no_grad():
+            batch = learner.env.rollout(16, learner.exploration, break_when_any_done=False).reshape(-1)
+        batch = batch.select(*learner.keys.replay)
+        params = learner.loss.actor_network_params.flatten_keys()
+        last_bias = [k for k in params.keys() if "bias" in k][-1]
+        with torch.no_grad():
+            params[last_bias].fill_(-12.0)  # every action at its lower bound, tanh'(z) ~ 1e-10
+
+        def hinge() -> float:
+            with torch.no_grad(), learner.loss.actor_network_params.to_module(learner.loss.actor_network):
+                return float(preact_hinge(learner.actor_net(batch[learner.keys.observation])))
+
+        before = hinge()
+        for _ in range(20):
+            learner.update(batch)
+        learner.env.close()
+        return before, hinge()
+
+    before, with_penalty = saturated_run(1.0)
+    _, without = saturated_run(0.0)
+    assert before > (12.0 - PREACT_BOUND - 2.0) ** 2  # saturated to begin with
+    assert with_penalty < 0.5 * before
+    assert without > 0.9 * before
+
+
 def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None:
     """The kept policy is chosen on the validation cases only: replacing every test-cycle result
     (UDDS, WLTC) with random numbers changes nothing about which policy is kept."""

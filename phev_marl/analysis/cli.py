@@ -143,7 +143,7 @@ def _settings_table(sweep: Sweep, level: float, std_from: float) -> tuple[list[s
     cycles, agents = sweep.eval_cycles, sweep.agents
     cols = ["setting", "ok/jobs", "seeds", "not converged", "ct_s", "ce"]
     for c in cycles:
-        cols += [f"fe_{c}", f"fe_corr_{c}", f"soc_end_{c}"]
+        cols += [f"gap_dp_same_soc_{c}", f"fe_{c}", f"fe_corr_{c}", f"soc_end_{c}", f"soc_error_{c}"]
     for a in (*agents, "total"):
         cols += [f"reward_mean_{a}", f"reward_std_{a}"]
     raw_rows: list[list[Any]] = []
@@ -157,9 +157,11 @@ def _settings_table(sweep: Sweep, level: float, std_from: float) -> tuple[list[s
         cis = [mean_ci([j.computation_time_s for j in ok], level),
                mean_ci([j.indicator("ce") for j in ok], level)]
         for c in cycles:
-            cis += [mean_ci([j.indicator("fe_raw", c) for j in ok], level),
+            cis += [mean_ci([j.indicator("gap", c) for j in ok], level),
+                    mean_ci([j.indicator("fe_raw", c) for j in ok], level),
                     mean_ci([j.indicator("fe", c) for j in ok], level),
-                    mean_ci([j.indicator("soc_end", c) for j in ok], level)]
+                    mean_ci([j.indicator("soc_end", c) for j in ok], level),
+                    mean_ci([j.indicator("soc_error", c) for j in ok], level)]
         stats = [j.reward_stats(std_from) for j in ok]
         for a in (*agents, "total"):
             cis += [mean_ci([s[a][0] for s in stats if a in s], level), mean_ci([s[a][1] for s in stats if a in s], level)]
@@ -189,6 +191,9 @@ def _verdicts(sweep: Sweep, level: float, fe_cycle: str | None) -> list[Verdict]
     out.append(verdict_best(vals(lambda j: j.reward_stats()["total"][1] if j.curves else float("nan")),
                             higher_is_better=False, what="reward std after the first 20 % (stability)", level=level))
     if cycle is not None:
+        if any(j.gap for jobs in groups.values() for j in jobs if j.ok):
+            out.append(verdict_best(vals(lambda j: j.indicator("gap", cycle)), higher_is_better=False,
+                                    what=f"same-SoC gap to DP on {cycle}", level=level))
         out.append(verdict_best(vals(lambda j: j.indicator("fe", cycle)), higher_is_better=False,
                                 what=f"SoC-corrected fuel on {cycle}", level=level))
     out.append(verdict_best(vals(lambda j: j.indicator("ct")), higher_is_better=False, what="computation time",
@@ -204,7 +209,7 @@ def _soc_fuel_md(sweep: Sweep, level: float) -> str:
     title = {"learning_rate": "Table 3", "ou_noise": "Table 5"}.get(sweep.name, "Tables 3/5 analogue")
     cols = ["setting", "paper group", "initial SoC"]
     for c in cycles:
-        cols += [f"end SoC {c}", f"FE {c} [L/100km]", f"FE corrected {c}"]
+        cols += [f"gap to DP {c} [%]", f"end SoC {c}", f"SoC error {c} [%]", f"FE {c} [L/100km]", f"FE corrected {c}"]
     cols += ["paper end SoC", "paper FE [L/100km]"]
     rows = []
     for label, jobs in sweep.settings().items():
@@ -213,7 +218,9 @@ def _soc_fuel_md(sweep: Sweep, level: float) -> str:
         soc0 = mean_ci([j.config.get("trainer.eval_initial_soc") or j.initial_soc for j in ok], level)
         row = [label, grp or "-", f"{soc0.mean:.3g}" if soc0.n else "-"]
         for c in cycles:
-            row += [format_ci(mean_ci([j.indicator("soc_end", c) for j in ok], level), 3),
+            row += [format_ci(mean_ci([j.indicator("gap", c) for j in ok], level), 3),
+                    format_ci(mean_ci([j.indicator("soc_end", c) for j in ok], level), 3),
+                    format_ci(mean_ci([j.indicator("soc_error", c) for j in ok], level), 3),
                     format_ci(mean_ci([j.indicator("fe_raw", c) for j in ok], level), 3),
                     format_ci(mean_ci([j.indicator("fe", c) for j in ok], level), 3)]
         p = paper.get(grp or "", (None, None))

@@ -20,7 +20,9 @@ Job status:
   during training); its partial curves are shown but it is left out of every statistic.
 * ``failed``: the run directory exists but has no ``metrics.json`` (the job raised before its first
   evaluation), or ``metrics.json`` says ``"status": "failed"``.
-* ``missing``: expected from ``multirun.yaml`` but no run directory.
+* ``rejected``: expected from ``multirun.yaml``, no run directory, and listed in the sweep's
+  ``rejected.json`` (its config failed validation before any work; the reason is the error).
+* ``missing``: expected from ``multirun.yaml`` but no run directory and not rejected.
 
 Learning curves are read from the TensorBoard event files (``train/reward/<agent>``, the robust
 record: flushed every episode, de-duplicated on resume), falling back to ``metrics.json``
@@ -37,6 +39,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -47,7 +50,7 @@ import numpy as np
 
 from phev_marl._io import write_text_if_changed as write_text  # re-exported: the report writes through it
 from phev_marl.train.convergence import DEFAULT_BAND, DEFAULT_WINDOW, convergence_episode
-from phev_marl.train.rundir import METRICS_FILE, load_yaml, read_run
+from phev_marl.train.rundir import METRICS_FILE, REJECTED_FILE, load_yaml, read_run
 
 __all__ = [
     "JobResult",
@@ -64,7 +67,7 @@ __all__ = [
     "DEFAULT_STD_FROM",
 ]
 
-STATUSES: tuple[str, ...] = ("ok", "unfinished", "failed", "missing")
+STATUSES: tuple[str, ...] = ("ok", "unfinished", "failed", "rejected", "missing")
 """Job states, see the module docstring."""
 
 DEFAULT_STD_FROM: float = 0.2
@@ -171,6 +174,8 @@ class JobResult:
         ce: convergence episode from the logged total-reward curve (None: not converged).
         ce_trainer: the trainer's own ``convergence_episode`` (for comparison).
         eval: final evaluation, ``{cycle: {fuel_l_per_100km, fuel_corrected_l_per_100km, soc_end, soc_error_pct}}``.
+        gap: the kept policy's same-SoC gap to DP per test cycle, % (``metrics.json``
+            ``gap_to_dp_same_soc_pct``; empty for a run trained with ``trainer.compare_baselines=false``).
         curves: per-agent episode rewards, ``{agent: array}``, episode 1 first.
         curve_source: ``"tensorboard"``, ``"metrics.json"`` or ``""``.
         config: the flattened resolved config (``{"agent.actor_lr": 1e-4, ...}``).
@@ -189,6 +194,7 @@ class JobResult:
     ce: int | None = None
     ce_trainer: int | None = None
     eval: dict[str, dict[str, float]] = field(default_factory=dict)
+    gap: dict[str, float] = field(default_factory=dict)
     curves: dict[str, np.ndarray] = field(default_factory=dict)
     curve_source: str = ""
     config: dict[str, Any] = field(default_factory=dict)
@@ -223,15 +229,18 @@ class JobResult:
         return out
 
     def indicator(self, name: str, cycle: str | None = None) -> float:
-        """One number of the job: ``ct``, ``ce``, ``fe``, ``fe_raw``, ``soc_end``, ``soc_error``.
+        """One number of the job: ``ct``, ``ce``, ``fe``, ``fe_raw``, ``gap``, ``soc_end``, ``soc_error``.
 
-        ``fe`` is the SoC-corrected fuel on ``cycle``; a non-converged CE counts as the number of
-        episodes (censored: "at least"). NaN when the job is not ``ok`` or the value is absent.
+        ``fe`` is the SoC-corrected fuel on ``cycle``, ``gap`` the same-SoC gap to DP there (%); a
+        non-converged CE counts as the number of episodes (censored: "at least"). NaN when the job
+        is not ``ok`` or the value is absent.
         """
         if not self.ok:
             return float("nan")
         if name == "ct":
             return self.computation_time_s
+        if name == "gap":
+            return _f(self.gap.get(cycle)) if cycle is not None else float("nan")
         if name == "ce":
             if self.ce is not None:
                 return float(self.ce)
@@ -239,7 +248,8 @@ class JobResult:
         metric = {"fe": "fuel_corrected_l_per_100km", "fe_raw": "fuel_l_per_100km", "soc_end": "soc_end",
                   "soc_error": "soc_error_pct"}.get(name)
         if metric is None:
-            raise ValueError(f"unknown indicator {name!r}; expected one of ct, ce, fe, fe_raw, soc_end, soc_error.")
+            raise ValueError(f"unknown indicator {name!r}; expected one of ct, ce, fe, fe_raw, gap, soc_end, "
+                             "soc_error.")
         if cycle is None or cycle not in self.eval:
             return float("nan")
         return _f(self.eval[cycle].get(metric))
@@ -320,6 +330,7 @@ def _read_job(run_dir: Path, sweep_dir: Path, ce_window: int | None, ce_band: fl
         ce_t = metrics.get("convergence_episode")
         job.ce_trainer = int(ce_t) if isinstance(ce_t, int) else None
         job.eval = {str(c): {str(k): _f(v) for k, v in (m or {}).items()} for c, m in (metrics.get("eval") or {}).items()}
+        job.gap = {str(c): _f(v) for c, v in (metrics.get("gap_to_dp_same_soc_pct") or {}).items()}
     log_dir = str(config.get("logger.log_dir") or "tb")
     curves = read_curves(run_dir, log_dir) if config.get("logger.backend", "tensorboard") != "none" else {}
     if curves:
@@ -522,16 +533,24 @@ def read_sweep(sweep_dir: str | Path, ce_window: int | None = None, ce_band: flo
                          "config.yaml or metrics.json); is it the hydra.sweep.dir of a multirun?")
     jobs = [_read_job(d, root, ce_window, ce_band) for d in run_dirs]
     by_num = {j.job: j for j in jobs if j.job is not None}
+    rejected: dict[int, str] = {}
+    try:  # the jobs `phev-marl train -m` rejected before any work, with their errors
+        for entry in json.loads((root / REJECTED_FILE).read_text()):
+            rejected[int(entry["job"])] = str(entry.get("error", ""))
+    except (OSError, ValueError, TypeError, KeyError):
+        pass
     for num, ovs in enumerate(expected):
         if num in by_num:
             if not by_num[num].overrides:
                 by_num[num].overrides = tuple(ovs)
             continue
         seed = next((_value_of(o) for o in ovs if _key_of(o) == "seed"), None)
-        jobs.append(JobResult(job=num, path="", status="missing", overrides=tuple(ovs),
-                              seed=int(seed) if seed is not None and seed.isdigit() else None,
-                              reason="no run directory: the config was rejected, or the multirun stopped before "
-                                     "this job (see its stderr)"))
+        if num in rejected:
+            status, reason = "rejected", f"the config was rejected before any work: {rejected[num]}"
+        else:
+            status, reason = "missing", "no run directory: the multirun stopped before this job (see its stderr)"
+        jobs.append(JobResult(job=num, path="", status=status, overrides=tuple(ovs),
+                              seed=int(seed) if seed is not None and seed.isdigit() else None, reason=reason))
     swept = _swept_keys(expected or [j.overrides for j in jobs])
     for j in jobs:
         j.setting = _setting_label(j.overrides, swept)

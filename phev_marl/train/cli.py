@@ -24,7 +24,7 @@ from hydra.types import RunMode
 from phev_marl._cli_args import as_bool, default, keys, parse_overrides
 from phev_marl._io import atomic_write_bytes, make_out_dir
 from phev_marl.train.config import ConfigError, check_cycle_name, conf_search_path, register_configs, validate
-from phev_marl.train.rundir import check_run_dir
+from phev_marl.train.rundir import REJECTED_FILE, check_run_dir
 
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]  # conf_search_path: re-exported
 
@@ -79,8 +79,6 @@ def _task(cfg: Any) -> None:
     print(f"run dir: {run_dir}")
 
 
-REJECTED_FILE = "rejected.json"
-"""The sweep dir's list of jobs whose config was rejected before any work (no run dir is left)."""
 _rejected_in_process: list[dict[str, Any]] = []
 
 

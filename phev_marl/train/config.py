@@ -166,6 +166,8 @@ class AgentConfig:
     actor_lr: float = MISSING  # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
     critic_lr: float = MISSING  # Adam learning rate of the critics (Group 2.3), 1
     weight_decay: float = MISSING  # L2 regularisation of both networks (Table 2), 1
+    preact_penalty: float = MISSING  # weight of the actor's pre-tanh hinge penalty, 1 (0 = off, the paper)
+    preact_bound: float = MISSING  # pre-tanh magnitude the hinge penalty tolerates, 1
     gamma: float = MISSING  # discount factor per 1 s step
     tau: float = MISSING  # soft target update: theta' <- tau*theta + (1-tau)*theta'
     batch_size: int = MISSING  # minibatch size, transitions (paper: 64)
@@ -471,6 +473,8 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     _number(cfg, "agent.critic_lr", low=0.0, high=MAX_LR, low_open=True,
             hint="Adam learning rates above 1 diverge at once; e.g. agent.critic_lr=1e-3")
     _number(cfg, "agent.weight_decay", low=0.0)
+    _number(cfg, "agent.preact_penalty", low=0.0)
+    _number(cfg, "agent.preact_bound", low=0.0, low_open=True)
     _number(cfg, "agent.gamma", low=0.0, high=1.0)
     _number(cfg, "agent.tau", low=0.0, high=1.0, low_open=True)
     batch = _integer(cfg, "agent.batch_size", low=1)

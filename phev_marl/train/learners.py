@@ -45,7 +45,7 @@ from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import env_kwargs
 from phev_marl.train.nets import ForeachSoftUpdate, GroupedMLP
 
-__all__ = ["Learner", "LearnerKeys", "build_env", "build_learner"]
+__all__ = ["Learner", "LearnerKeys", "PREACT_BOUND", "build_env", "build_learner", "preact_hinge"]
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {
     "relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU,
@@ -101,6 +101,28 @@ class LearnerKeys:
                 nxt(self.terminated)]
 
 
+PREACT_BOUND = 3.0
+"""Pre-tanh magnitude the actor penalty tolerates: ``tanh(3) = 0.995``, so every action but the last
+half percent of each end of the range stays reachable without a penalty (MG1's EV edge, load fraction
+0.02, lies at a pre-tanh value of -1.95)."""
+
+
+def preact_hinge(preact: torch.Tensor, bound: float = PREACT_BOUND) -> torch.Tensor:
+    """``mean(relu(|z| - bound)^2)`` over a batch of the actor's pre-tanh outputs ``z``.
+
+    DDPG's actor gradient reaches the network through ``1 - tanh(z)^2``, which vanishes once ``|z|``
+    is large: an actor driven to a corner of the action box (MG1 idle, MG2 at full regeneration) stays
+    there whatever the critic learns later (seen in training: pre-tanh values of -5 to -60 for a whole
+    run, docs/training.md). The hinge is zero inside ``[-bound, bound]`` and pulls a saturated output
+    back towards it; added to the actor loss with weight ``agent.preact_penalty``.
+
+    Example:
+        >>> round(float(preact_hinge(torch.tensor([0.5, -5.0, 4.0]))), 4)  # (0 + 4 + 1) / 3
+        1.6667
+    """
+    return torch.relu(preact.abs() - bound).square().mean()
+
+
 @dataclass
 class Learner:
     """Everything one DDPG system needs to act, explore and learn.
@@ -139,6 +161,8 @@ class Learner:
     mg1_map: tuple[float, float] = (0.02, 0.0)  # the env's (mg1_start_threshold, mg1_min_load)
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
+    preact_penalty: float = 0.0  # weight of the pre-tanh hinge penalty on the actor (0: the loss's own actor loss)
+    preact_bound: float = 3.0  # pre-tanh magnitude the hinge tolerates
     _n_updates: int = 0
 
     def actor_copies(self) -> list[nn.Module]:
@@ -187,6 +211,11 @@ class Learner:
         self._n_updates += 1
         actor_step = self._n_updates % self.policy_delay == 0
         total = losses[value_key] + losses["loss_actor"] if actor_step else losses[value_key]
+        if actor_step and self.preact_penalty > 0.0:
+            # through the loss's own actor parameters (what actor_optim steps), as the loss's actor term
+            with self.loss.actor_network_params.to_module(self.loss.actor_network):
+                preact = self.actor_net(batch[self.keys.observation])
+            total = total + self.preact_penalty * preact_hinge(preact, self.preact_bound)
         self.actor_optim.zero_grad(set_to_none=True)
         self.critic_optim.zero_grad(set_to_none=True)
         total.backward()
@@ -374,5 +403,6 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    critic=critic, loss=loss, target_updater=target_updater, actor_optim=actor_optim,
                    critic_optim=critic_optim, keys=keys, observation_features=tuple(cfg.env.observation),
                    actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref),
-                   algorithm=algorithm, policy_delay=policy_delay,
+                   algorithm=algorithm, policy_delay=policy_delay, preact_penalty=float(a.preact_penalty),
+                   preact_bound=float(a.preact_bound),
                    mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load)))

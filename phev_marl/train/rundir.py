@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CHECKPOINT_DIR", "CHECKPOINT_NAME", "CONFIG_FILE", "METRICS_FILE", "RunInfo", "check_run_dir",
+__all__ = ["CHECKPOINT_DIR", "CHECKPOINT_NAME", "CONFIG_FILE", "METRICS_FILE", "REJECTED_FILE", "RunInfo",
+           "check_run_dir",
            "checkpoint_path",
            "load_yaml", "read_run", "run_status"]
 
@@ -34,6 +35,9 @@ CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"
+REJECTED_FILE = "rejected.json"
+"""A sweep dir's list of jobs whose config was rejected before any work (no run dir is left):
+``[{"job": int, "overrides": [str], "error": str}, ...]``, written by ``phev-marl train -m``."""
 
 
 def checkpoint_path(run_dir: str | Path) -> Path:
