@@ -162,6 +162,29 @@ def test_preact_penalty_pulls_a_saturated_actor_back(system) -> None:
     assert without > 0.9 * before
 
 
+def test_actor_warmup_trains_the_critics_first() -> None:
+    """agent.actor_warmup_updates=k: the first k updates leave the actor alone and move the critic and
+    its target; update k + 1 moves the actor."""
+    torch.manual_seed(0)
+    learner = build_learner(tiny_cfg("batched", **{"agent.actor_warmup_updates": 2}))
+    with torch.no_grad():
+        batch = learner.env.rollout(16, learner.exploration, break_when_any_done=False).reshape(-1)
+    batch = batch.select(*learner.keys.replay)
+
+    def actor() -> list[torch.Tensor]:
+        return [p.detach().clone() for p in learner.loss.actor_network_params.flatten_keys().values()]
+
+    start, target = actor(), learner.loss.target_value_network_params.clone()
+    learner.update(batch)
+    learner.update(batch)
+    assert all(torch.equal(a, b) for a, b in zip(start, actor()))
+    moved = learner.loss.target_value_network_params
+    assert any(not torch.equal(target.flatten_keys()[k], moved.flatten_keys()[k]) for k in target.flatten_keys().keys())
+    learner.update(batch)
+    assert any(not torch.equal(a, b) for a, b in zip(start, actor()))
+    learner.env.close()
+
+
 def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None:
     """The kept policy is chosen on the validation cases only: replacing every test-cycle result
     (UDDS, WLTC) with random numbers changes nothing about which policy is kept."""

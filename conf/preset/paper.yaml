@@ -13,7 +13,6 @@ env:
   mg1_min_load: 0.0           # and no minimum load
 agent:
   algorithm: ddpg             # the paper's learner
-  preact_penalty: 0.0         # the paper's actor loss (no pre-tanh penalty)
   actor_lr: 1.0e-4            # Group 2.3
   critic_lr: 1.0e-3           # Group 2.3
   batch_size: 64              # Table 2

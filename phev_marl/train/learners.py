@@ -163,6 +163,7 @@ class Learner:
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
     preact_penalty: float = 0.0  # weight of the pre-tanh hinge penalty on the actor (0: the loss's own actor loss)
     preact_bound: float = 3.0  # pre-tanh magnitude the hinge tolerates
+    actor_warmup_updates: int = 0  # the first k updates train the critics only
     _n_updates: int = 0
 
     def actor_copies(self) -> list[nn.Module]:
@@ -209,7 +210,8 @@ class Learner:
         losses = self.loss(batch)
         value_key = "loss_qvalue" if self.algorithm == "td3" else "loss_value"
         self._n_updates += 1
-        actor_step = self._n_updates % self.policy_delay == 0
+        warming_up = self._n_updates <= self.actor_warmup_updates  # critics only; the targets still follow
+        actor_step = self._n_updates % self.policy_delay == 0 and not warming_up
         total = losses[value_key] + losses["loss_actor"] if actor_step else losses[value_key]
         if actor_step and self.preact_penalty > 0.0:
             # through the loss's own actor parameters (what actor_optim steps), as the loss's actor term
@@ -222,7 +224,7 @@ class Learner:
         if actor_step:
             self.actor_optim.step()
         self.critic_optim.step()
-        if actor_step:
+        if actor_step or warming_up:
             self.target_updater.step()
         return float(losses["loss_actor"].detach()), float(losses[value_key].detach())
 
@@ -404,5 +406,5 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    critic_optim=critic_optim, keys=keys, observation_features=tuple(cfg.env.observation),
                    actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref),
                    algorithm=algorithm, policy_delay=policy_delay, preact_penalty=float(a.preact_penalty),
-                   preact_bound=float(a.preact_bound),
+                   preact_bound=float(a.preact_bound), actor_warmup_updates=int(a.actor_warmup_updates),
                    mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load)))
