@@ -87,7 +87,8 @@ def _metrics(episodes: int, relevance: float, seed: int) -> dict:
     fuel = 4.5 + relevance + 0.01 * seed
     ev = {c: {"fuel_l_per_100km": fuel + k, "fuel_corrected_l_per_100km": fuel - 0.1 + k,
               "soc_end": 0.29, "soc_error_pct": 3.5} for k, c in enumerate(("udds", "wltc"))}
-    return {"episodes": episodes, "computation_time_s": 10.0 + seed, "convergence_episode": 5, "eval": ev}
+    return {"episodes": episodes, "computation_time_s": 10.0 + seed, "convergence_episode": 5, "eval": ev,
+            "gap_to_dp_same_soc_pct": {"udds": 10.0 * relevance + seed, "wltc": 5.0 + seed}}
 
 
 @pytest.fixture()
@@ -174,6 +175,11 @@ def test_report_is_idempotent(synthetic_sweep: Path, tmp_path: Path) -> None:
     before = _digest(out)
     assert {"jobs.csv", "jobs.md", "settings.csv", "settings.md", "table7_rewards.md", "report.md",
             "agent_curves.png", "rewards_by_setting.png", "indicators.png", "fig11_agent_curves.png"} <= set(before)
+    # the same-SoC gap to DP and the SoC error per setting, and a verdict on the gap
+    header = (out / "settings.csv").read_text().splitlines()[0].split(",")
+    assert {"gap_dp_same_soc_udds", "gap_dp_same_soc_wltc", "soc_error_udds"} <= set(header)
+    md = (out / "settings.md").read_text()
+    assert "same-SoC gap to DP on udds" in md and "gap to DP udds [%]" in (out / "soc_fuel.md").read_text()
     second = build_report([synthetic_sweep], out)
     assert _digest(out) == before  # same bytes, files not even rewritten
     assert first.files == second.files
@@ -400,8 +406,20 @@ def test_verdicts_claim_only_what_the_intervals_support() -> None:
 
 
 def test_figures_are_pngs(synthetic_sweep: Path, tmp_path: Path) -> None:
-    p = plot_agent_curves(read_sweep(synthetic_sweep), tmp_path / "f.png")
-    assert p is not None and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from phev_marl.analysis.figures import plot_indicators, plot_sensitivity, plot_soc_traces
+    from phev_marl.analysis.sensitivity import PAPER_TABLE6
+
+    png = b"\x89PNG\r\n\x1a\n"
+    sweep = read_sweep(synthetic_sweep)
+    p = plot_agent_curves(sweep, tmp_path / "f.png")
+    assert p is not None and p.read_bytes()[:8] == png
+    assert plot_indicators(sweep, tmp_path / "i.png").read_bytes()[:8] == png  # with the gap panel
+    g = group_sensitivity(sweep, params=["env.relevance_ratio"])
+    assert plot_sensitivity([g], tmp_path / "t6.png", PAPER_TABLE6).read_bytes()[:8] == png
+    assert plot_sensitivity([], tmp_path / "none.png") is None
+    t = np.arange(1.0, 4.0)
+    assert plot_soc_traces({"best": (t, t * 0.1), "DP optimum": (t, t * 0.1)}, tmp_path / "s.png",
+                           "x").read_bytes()[:8] == png
     m, lo, hi = mean_band([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
     assert m.tolist() == [2.0, 3.0] and (lo < m).all() and (hi > m).all()
 

@@ -17,8 +17,10 @@ Written per sweep (into ``out`` for one sweep, ``out/<name>/`` for several): ``j
 ``jobs.md`` (one row per job, failures included), ``settings.csv`` / ``settings.md`` (mean and 95 %
 t interval over seeds per setting, with verdicts), ``soc_fuel.md`` (Tables 3 and 5),
 ``table7_rewards.md`` (Table 7), ``sensitivity.md`` (its Table 6 rows) and the PNGs
-``rewards_by_setting.png``, ``indicators.png``, ``agent_curves.png`` (``fig11_agent_curves.png``
-for a relevance-ratio sweep). Across sweeps: ``table6.md`` and ``report.md`` (the index).
+``rewards_by_setting.png``, ``indicators.png`` (CT, CE, FE and the same-SoC gap to DP),
+``agent_curves.png`` (``fig11_agent_curves.png`` for a relevance-ratio sweep) and ``soc_traces.png``
+(the best and the worst job's SoC on WLTC beside DP's; it loads those two runs' policies). Across
+sweeps: ``table6.md``, ``table6.png`` (the ``L_s`` bars) and ``report.md`` (the index).
 A re-run on unchanged sweeps rewrites nothing.
 
 Example:
@@ -39,8 +41,14 @@ from typing import Any
 from phev_marl._cli_args import as_float, as_int, parse_overrides
 from phev_marl._io import make_out_dir
 from phev_marl._validate import integer, number
-from phev_marl.analysis.figures import plot_agent_curves, plot_indicators, plot_rewards_by_setting
-from phev_marl.analysis.sensitivity import group_sensitivity, table6_markdown
+from phev_marl.analysis.figures import (
+    plot_agent_curves,
+    plot_indicators,
+    plot_rewards_by_setting,
+    plot_sensitivity,
+    plot_soc_traces,
+)
+from phev_marl.analysis.sensitivity import PAPER_TABLE6, group_sensitivity, table6_markdown
 from phev_marl.analysis.stats import Verdict, format_ci, mean_ci, verdict_best
 from phev_marl.analysis.sweep import (
     DEFAULT_STD_FROM,
@@ -269,6 +277,49 @@ def _settings_md(sweep: Sweep, table: list[list[str]], verdicts: list[Verdict], 
     return "\n".join(lines) + "\n"
 
 
+def _trace_cycle(sweep: Sweep) -> str | None:
+    return "wltc" if "wltc" in sweep.eval_cycles else (sweep.eval_cycles[0] if sweep.eval_cycles else None)
+
+
+def _soc_trace_figure(sweep: Sweep, path: Path) -> Path | None:
+    """SoC traces of the sweep's best and worst finished job on WLTC (else its first test cycle),
+    ranked by the same-SoC gap to DP (by corrected fuel where no gap was logged), beside DP's."""
+    from phev_marl.train.rundir import checkpoint_path
+
+    cycle = _trace_cycle(sweep)
+    ok = [j for j in sweep.ok_jobs if cycle is not None and cycle in j.eval
+          and checkpoint_path(sweep.sweep_dir / j.path).is_file()]  # a policy to drive (not in synthetic sweeps)
+    if not ok:
+        return None
+    ind = "gap" if all(math.isfinite(j.indicator("gap", cycle)) for j in ok) else "fe"
+    ranked = sorted(ok, key=lambda j: (j.indicator(ind, cycle), j.path))
+    from phev_marl.control.dp import solve_dp  # the trained policies and the DP: only for this figure
+    from phev_marl.sim import simulate
+    from phev_marl.train.policy import load_controller
+
+    traces: dict[str, tuple[Any, Any]] = {}
+    unit = "%" if ind == "gap" else "L/100 km"
+    soc0 = float("nan")
+    for tag, job in (("best", ranked[0]), ("worst", ranked[-1])):
+        if tag == "worst" and job is ranked[0]:
+            break
+        soc0 = float(job.config.get("trainer.eval_initial_soc") or job.initial_soc)
+        res = simulate(load_controller(sweep.sweep_dir / job.path), cycle, soc0)
+        label = (f"{tag}: {job.setting or 'job'} seed {job.seed} ({'gap' if ind == 'gap' else 'FE'} "
+                 f"{job.indicator(ind, cycle):.1f} {unit}, end SoC {res.summary['soc_end']:.3f})")
+        traces[label] = _timed(res.trace["soc"])
+    traces["DP optimum"] = _timed(solve_dp(cycle, soc0).result.trace["soc"])
+    return plot_soc_traces(traces, path, f"{sweep.name}: SoC on {cycle} from {soc0:.2f}, best and worst seed "
+                                         f"by the {'same-SoC gap to DP' if ind == 'gap' else 'corrected fuel'}")
+
+
+def _timed(soc: Any) -> tuple[Any, Any]:
+    """``(end time of each 1 s step, SoC after it)``."""
+    import numpy as np
+
+    return np.arange(1, len(soc) + 1, dtype=float), soc
+
+
 # -- the report ---------------------------------------------------------------------------------------
 
 
@@ -293,6 +344,9 @@ def _sweep_report(sweep: Sweep, out: Path, *, level: float, std_from: float, fe_
                   plot_agent_curves(sweep, out / "agent_curves.png", level=level)):
             if p is not None:
                 files.append(p)
+        p = _soc_trace_figure(sweep, out / "soc_traces.png")
+        if p is not None:
+            files.append(p)
         if "env.relevance_ratio" in sweep.varied_params():
             subset = [lab for lab in sweep.settings()
                       if any(abs(_setting_value(sweep, lab, "env.relevance_ratio") - r) < 1e-9 for r in FIG11_RATIOS)]
@@ -370,7 +424,13 @@ def build_report(sweep_dirs: Sequence[str | Path], out: str | Path | None = None
     if groups:
         write_text(out_dir / "table6.md", table6_markdown(groups, level))
         report.files.append(out_dir / "table6.md")
-        index += ["## Table 6", "", "`table6.md`", ""]
+        index += ["## Table 6", "", "`table6.md`"]
+        if figures:
+            p = plot_sensitivity(groups, out_dir / "table6.png", PAPER_TABLE6)
+            if p is not None:
+                report.files.append(p)
+                index.append("`table6.png`")
+        index.append("")
     write_text(out_dir / "report.md", "\n".join(index))
     report.files.append(out_dir / "report.md")
     report.files = sorted(set(report.files))

@@ -4,6 +4,10 @@
   with its 95 % t band (Figs. 7a, 8a/8c and 9: the average reward of each group).
 * :func:`plot_indicators`: CT, CE and FE per setting as bars with 95 % intervals and one dot per
   seed (Figs. 7b and 8b, computation time, with CE and FE beside it).
+* :func:`plot_sensitivity`: the sensitivity level ``L_s`` (eq. 27) of each indicator per parameter
+  group as bars, ours (with the interval of the per-seed ``L_s``) beside the paper's (Table 6).
+* :func:`plot_soc_traces`: SoC over time on one test cycle for the best and the worst seed of a
+  sweep (by the same-SoC gap to DP), beside the DP optimum's trace.
 * :func:`plot_agent_curves`: one panel per setting with the learning curves of both agents, mean
   over seeds with its band and each seed as a thin line (Fig. 10 for R_rel = 0 ... 0.8, Fig. 11 for
   the subset 0, 0.2, 0.6).
@@ -30,7 +34,8 @@ from phev_marl._io import write_bytes_if_changed
 from phev_marl.analysis.stats import mean_ci, t_quantile
 from phev_marl.analysis.sweep import Sweep
 
-__all__ = ["plot_rewards_by_setting", "plot_indicators", "plot_agent_curves", "mean_band"]
+__all__ = ["plot_rewards_by_setting", "plot_indicators", "plot_agent_curves", "plot_sensitivity", "plot_soc_traces",
+           "mean_band"]
 
 _DPI = 100
 
@@ -112,7 +117,8 @@ def plot_rewards_by_setting(sweep: Sweep, path: str | Path, level: float = 0.95)
 
 
 def plot_indicators(sweep: Sweep, path: str | Path, fe_cycle: str | None = None, level: float = 0.95) -> Path | None:
-    """CT, CE and FE per setting: bars of the mean over seeds, t-interval whiskers, seed dots (Figs. 7b, 8b).
+    """CT, CE, FE and (where the runs logged it) the same-SoC gap to DP per setting: bars of the mean
+    over seeds, t-interval whiskers, seed dots (Figs. 7b, 8b).
 
     Returns:
         The PNG path, or None when no job finished.
@@ -122,13 +128,16 @@ def plot_indicators(sweep: Sweep, path: str | Path, fe_cycle: str | None = None,
         return None
     cycle = fe_cycle if fe_cycle is not None else (sweep.eval_cycles[0] if sweep.eval_cycles else None)
     plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    groups = sweep.settings()
+    panels = ["ct", "ce", "fe"]
+    if any(math.isfinite(j.indicator("gap", cycle)) for js in groups.values() for j in js if j.ok):
+        panels.append("gap")
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.4 * len(panels), 4))
     names = {"ct": "computation time CT [s]", "ce": "convergence episode CE",
-             "fe": f"corrected fuel FE on {cycle} [L/100 km]"}
+             "fe": f"corrected fuel FE on {cycle} [L/100 km]", "gap": f"same-SoC gap to DP on {cycle} [%]"}
     if any(j.ok and j.ce is None for j in sweep.jobs):
         names["ce"] += "\n(hatched: some seeds not converged, counted as their episodes)"
-    groups = sweep.settings()
-    for ax, ind in zip(axes, ("ct", "ce", "fe")):
+    for ax, ind in zip(axes, panels):
         for i, lab in enumerate(settings):
             vals = [j.indicator(ind, cycle) for j in groups[lab] if j.ok]
             vals = [v for v in vals if math.isfinite(v)]
@@ -197,3 +206,66 @@ def plot_agent_curves(sweep: Sweep, path: str | Path, settings: Sequence[str] | 
     fig.tight_layout()
     return _save(fig, path)
 
+
+
+def plot_sensitivity(groups: Sequence, path: str | Path, paper: dict | None = None) -> Path | None:
+    """Table 6 as bars: ``L_s`` (eq. 27, %) of CT, CE and FE for each parameter group.
+
+    Args:
+        groups: :class:`~phev_marl.analysis.sensitivity.GroupSensitivity` per sweep.
+        path: the PNG to write.
+        paper: ``{group: {indicator: (worst, best, L_s)}}`` (the paper's Table 6) for hatched bars.
+
+    Returns:
+        The PNG path, or None without groups.
+    """
+    if not groups:
+        return None
+    plt = _plt()
+    inds = ("ct", "ce", "fe")
+    fig, axes = plt.subplots(1, len(inds), figsize=(13, 4))
+    width = 0.38
+    for ax, ind in zip(axes, inds):
+        for i, g in enumerate(groups):
+            sens = g.indicators.get(ind)
+            if sens is not None and math.isfinite(sens.ls_pct):
+                ax.bar(i - width / 2, sens.ls_pct, width, color=f"C{i % 10}", alpha=0.7,
+                       label="ours" if i == 0 else None)
+                ci = sens.ls_per_seed
+                if ci.n > 1 and math.isfinite(ci.low):
+                    ax.errorbar(i - width / 2, ci.mean, yerr=[[ci.mean - ci.low], [ci.high - ci.mean]], color="k",
+                                capsize=4, fmt="o", ms=3)
+            p = (paper or {}).get(g.name, {}).get(ind)
+            if p is not None and p[2] is not None:
+                ax.bar(i + width / 2, p[2], width, color=f"C{i % 10}", alpha=0.3, hatch="//",
+                       label="paper" if i == 0 else None)
+        ax.set_xticks(range(len(groups)))
+        ax.set_xticklabels([g.name for g in groups], rotation=20, ha="right", fontsize=8)
+        ax.set_title(f"L_s of {ind.upper()} [%]", fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+    fig.suptitle("Sensitivity level L_s per parameter group (eq. 27; dot and whiskers: per-seed L_s, mean and 95 % t "
+                 "interval; hatched: the paper's Table 6)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_soc_traces(traces: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path, title: str) -> Path | None:
+    """SoC over time, one line per entry of ``traces`` (``{label: (time_s, soc)}``).
+
+    Returns:
+        The PNG path, or None without traces.
+    """
+    if not traces:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i, (label, (t, soc)) in enumerate(traces.items()):
+        ax.plot(t, soc, color="k" if label.startswith("DP") else f"C{i % 10}", lw=1.2, label=label)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("SoC")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return _save(fig, path)
