@@ -148,7 +148,7 @@ def test_paper_groups(hydra_conf) -> None:
     cfg = _compose(["experiment=critic_depth"], hydra=True)
     assert str(cfg.hydra.sweeper.params["agent.critic_depth"]) == "2,3,4,5,6,7"
     cfg = _compose(["experiment=relevance_ratio"], hydra=True)
-    assert [float(x) for x in str(cfg.hydra.sweeper.params["env.relevance_ratio"]).split(",")] == [0, 0.2, 0.4, 0.6, 0.8]
+    assert [float(x) for x in str(cfg.hydra.sweeper.params["env.relevance_ratio"]).split(",")] == [0, 0.2, 0.4, 0.6, 0.8, 1.0]
 
 
 @pytest.mark.parametrize("override,key", [
