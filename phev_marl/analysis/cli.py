@@ -200,8 +200,9 @@ def _verdicts(sweep: Sweep, level: float, fe_cycle: str | None) -> list[Verdict]
                             higher_is_better=False, what="reward std after the first 20 % (stability)", level=level))
     if cycle is not None:
         if any(j.gap for jobs in groups.values() for j in jobs if j.ok):
-            out.append(verdict_best(vals(lambda j: j.indicator("gap", cycle)), higher_is_better=False,
-                                    what=f"same-SoC gap to DP on {cycle}", level=level))
+            for c in [cycle, *(c for c in sweep.eval_cycles if c != cycle)]:  # the gap on every test cycle
+                out.append(verdict_best(vals(lambda j, c=c: j.indicator("gap", c)), higher_is_better=False,
+                                        what=f"same-SoC gap to DP on {c}", level=level))
         out.append(verdict_best(vals(lambda j: j.indicator("fe", cycle)), higher_is_better=False,
                                 what=f"SoC-corrected fuel on {cycle}", level=level))
     out.append(verdict_best(vals(lambda j: j.indicator("ct")), higher_is_better=False, what="computation time",

@@ -243,7 +243,11 @@ def plot_sensitivity(groups: Sequence, path: str | Path, paper: dict | None = No
         ax.set_xticklabels([g.name for g in groups], rotation=20, ha="right", fontsize=8)
         ax.set_title(f"L_s of {ind.upper()} [%]", fontsize=10)
         ax.grid(alpha=0.3, axis="y")
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+        else:  # e.g. CE when no run converged: L_s is undefined
+            ax.text(0.5, 0.5, "undefined (no finite L_s)", ha="center", va="center", transform=ax.transAxes,
+                    fontsize=9)
     fig.suptitle("Sensitivity level L_s per parameter group (eq. 27; dot and whiskers: per-seed L_s, mean and 95 % t "
                  "interval; hatched: the paper's Table 6)")
     fig.tight_layout()
