@@ -93,16 +93,20 @@ def main(argv: list[str]) -> int:
     if lr is None:
         out.append("- *The learning-rate ranking of Table 3*: not run.")
     else:
-        key = "+agent/lr"
+        key = "agent/lr"
         g21, g22, g23, g25 = (_label(lr, key, g) for g in ("g2_1", "g2_2", "g2_3", "g2_5"))
         for c in CYCLES:
             v = verdict_best(_vals(lr, "gap", c), higher_is_better=False, what=f"same-SoC gap to DP on {c}")
             out.append(f"- *Group 2.3 (actor 1e-4, critic 1e-3) is best* (same-SoC gap on {c.upper()}): "
                        f"**{'holds' if v.settled and v.leader == g23 else 'does not hold' if v.settled else 'not distinguishable'}**. {v.text}")
-            vals = _vals(lr, "gap", c)
             for other in (g21, g25):
+                ind, what = "gap", f"the same-SoC gap on {c}"
+                vals = _vals(lr, ind, c)
+                if not any(v == v for v in vals[other]):  # no DP path to its end SoC (e.g. charged to the window top)
+                    ind, what = "fe", f"SoC-corrected fuel on {c} (the same-SoC gap is undefined: no DP path to its end SoC)"
+                    vals = _vals(lr, ind, c)
                 vc = verdict_compare(vals[g22], vals[other], name_a=g22, name_b=other, higher_is_better=False,
-                                     what=f"the same-SoC gap on {c}")
+                                     what=what)
                 out.append(f"- *Group 2.2 (1e-3 / 1e-3) beats {other.split('=')[-1]}* ({c.upper()}): "
                            f"**{'holds' if vc.settled and vc.leader == g22 else 'does not hold' if vc.settled else 'not distinguishable'}**. {vc.text}")
 
