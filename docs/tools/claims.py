@@ -30,6 +30,11 @@ def _vals(sweep, ind: str, cycle: str) -> dict[str, list[float]]:
     return {lab: [j.indicator(ind, cycle) for j in jobs if j.ok] for lab, jobs in sweep.settings().items()}
 
 
+def _word(v, claimed: str | None) -> str:
+    """``holds`` when the verdict is settled for ``claimed``, ``does not hold`` when settled otherwise."""
+    return "holds" if v.settled and v.leader == claimed else "does not hold" if v.settled else "not distinguishable"
+
+
 def _label(sweep, key: str, value: str) -> str:
     for lab in sweep.settings():
         if lab.endswith(f"{key}={value}") or f"{key}={value}," in lab:
@@ -61,14 +66,15 @@ def main(argv: list[str]) -> int:
     if rr is None:
         out.append("- *R_rel = 0.2 is best*: not run.")
     else:
+        r02 = _label(rr, "env.relevance_ratio", "0.2")
         for c in CYCLES:
             v = verdict_best(_vals(rr, "gap", c), higher_is_better=False, what=f"same-SoC gap to DP on {c}")
             out.append(f"- *R_rel = 0.2 is best* (same-SoC gap on {c.upper()}): "
-                       f"**{'holds' if v.settled and v.leader and v.leader.endswith('=0.2') else 'does not hold' if v.settled else 'not distinguishable'}**. {v.text}")
+                       f"**{_word(v, r02)}**. {v.text}")
         rew = {lab: [j.reward_stats()["total"][0] for j in jobs if j.ok] for lab, jobs in rr.settings().items()}
         v = verdict_best(rew, higher_is_better=True, what="average total episode reward (the paper's Table 7 metric)")
         out.append(f"- *R_rel = 0.2 is best* on the paper's own metric, the average reward: "
-                   f"**{'holds' if v.settled and v.leader and v.leader.endswith('=0.2') else 'does not hold' if v.settled else 'not distinguishable'}**. "
+                   f"**{_word(v, r02)}**. "
                    f"{v.text} (The reward's scale grows with R_rel, which weights the global term, so this metric "
                    "favours small R_rel by construction.)")
 
@@ -98,7 +104,7 @@ def main(argv: list[str]) -> int:
         for c in CYCLES:
             v = verdict_best(_vals(lr, "gap", c), higher_is_better=False, what=f"same-SoC gap to DP on {c}")
             out.append(f"- *Group 2.3 (actor 1e-4, critic 1e-3) is best* (same-SoC gap on {c.upper()}): "
-                       f"**{'holds' if v.settled and v.leader == g23 else 'does not hold' if v.settled else 'not distinguishable'}**. {v.text}")
+                       f"**{_word(v, g23)}**. {v.text}")
             for other in (g21, g25):
                 ind, what = "gap", f"the same-SoC gap on {c}"
                 vals = _vals(lr, ind, c)
@@ -108,7 +114,7 @@ def main(argv: list[str]) -> int:
                 vc = verdict_compare(vals[g22], vals[other], name_a=g22, name_b=other, higher_is_better=False,
                                      what=what)
                 out.append(f"- *Group 2.2 (1e-3 / 1e-3) beats {other.split('=')[-1]}* ({c.upper()}): "
-                           f"**{'holds' if vc.settled and vc.leader == g22 else 'does not hold' if vc.settled else 'not distinguishable'}**. {vc.text}")
+                           f"**{_word(vc, g22)}**. {vc.text}")
 
     sy = sw.get("systems")
     if sy is None:
@@ -119,7 +125,7 @@ def main(argv: list[str]) -> int:
             vc = verdict_compare(vals["agent=iddpg"], vals["agent=single"], name_a="multi-agent (IDDPG)",
                                  name_b="single-agent", higher_is_better=False, what=f"the same-SoC gap on {c}")
             out.append(f"- *Multi-agent beats single-agent* ({c.upper()}): "
-                       f"**{'holds' if vc.settled and vc.leader == 'multi-agent (IDDPG)' else 'does not hold' if vc.settled else 'not distinguishable'}**. {vc.text}")
+                       f"**{_word(vc, 'multi-agent (IDDPG)')}**. {vc.text}")
     print("\n".join(out))
     return 0
 
