@@ -164,6 +164,8 @@ def test_bad_batched_arguments_are_rejected() -> None:
         make_torchrl_env("triple")
     with pytest.raises(ValueError, match="relevance_ratio applies to system='multi' only"):
         make_torchrl_env("joint", relevance_ratio=0.3)
+    with pytest.raises(ValueError, match="mg2_soc_term applies to system='multi' only"):
+        make_torchrl_env("single", mg2_soc_term=True)
     with pytest.raises(ValueError, match="unknown info_keys"):
         make_torchrl_env("multi", info_keys=["speed"])
     with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):

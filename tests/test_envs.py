@@ -331,6 +331,61 @@ def test_reward_can_include_motor_and_brake_losses() -> None:
     assert max(diffs) > 0.1
 
 
+def test_mg2_soc_term_adds_the_soc_term_to_mg2_only() -> None:
+    kw = dict(cycle=MEDIUM, initial_soc=0.3, soc_ref=0.305, beta_low=40.0, beta_high=20.0)
+    paper = multimode_phev_v0.parallel_env(**kw)
+    both = multimode_phev_v0.parallel_env(mg2_soc_term=True, **kw)
+    paper.reset(seed=1)
+    both.reset(seed=1)
+    rng = np.random.default_rng(2)
+    nonzero = 0
+    while paper.agents:
+        u = _random_actions(rng, 1)[0]
+        _, rp, *_, ip = paper.step(_act(float(u[0]), float(u[1])))
+        _, rb, *_, ib = both.step(_act(float(u[0]), float(u[1])))
+        soc_term = ip["mg1"]["r_local"]  # mg1's local term: the SoC term
+        assert rb["mg1"] == rp["mg1"]
+        assert rb["mg2"] == pytest.approx(rp["mg2"] + soc_term, rel=1e-12, abs=1e-12)
+        assert ib["mg2"]["r_local"] == pytest.approx(ip["mg2"]["r_local"] + soc_term, rel=1e-12, abs=1e-12)
+        nonzero += soc_term != 0.0
+    assert nonzero > 10
+
+
+def test_equivalence_factor_prices_cell_energy_like_ecms() -> None:
+    """With every loss in P_loss, -r_global / alpha is ECMS's equivalent fuel power
+    P_fuel + s * P_batt (plus the starts' fuel) less the wheel and auxiliary power, every step; s = 1
+    gives the paper's -alpha * P_loss exactly."""
+    from phev_marl.envs.core import BatchedCore
+    from phev_marl.sim.kernel import FIELD_INDEX as F
+
+    n, alpha, s = 6, 0.1, 2.5
+    paper = BatchedCore(n, cycle=MEDIUM, initial_soc=0.3, alpha=alpha, reward_includes_motor_losses=True)
+    ecms = BatchedCore(n, cycle=MEDIUM, initial_soc=0.3, alpha=alpha, reward_includes_motor_losses=True,
+                       equivalence_factor=s)
+    for core in (paper, ecms):
+        core.reset(np.arange(n), [np.random.default_rng(i) for i in range(n)])
+    rng = np.random.default_rng(3)
+    start_w = ecms._start_loss_w
+    charging = discharging = 0
+    for _ in range(MEDIUM.n_steps):
+        u = rng.uniform(-1.0, 1.0, size=(2, n))
+        was_on = ecms.engine_on.copy()
+        for core in (paper, ecms):
+            core.advance(u[0], u[1])
+        o = ecms.out.buffer
+        np.testing.assert_array_equal(paper.out.buffer, o)  # same physics, another reward
+        np.testing.assert_allclose(paper.r_global, -alpha * paper.p_loss_kw, rtol=1e-12, atol=1e-12)
+        started = ecms.engine_on & ~was_on
+        eq_w = (o[F["p_fuel_w"]] + s * o[F["p_batt_internal_w"]] + started * start_w
+                - o[F["p_wheel_w"]] - o[F["p_aux_w"]])
+        np.testing.assert_allclose(-ecms.r_global / alpha * 1e3, eq_w, rtol=1e-9, atol=1e-6)
+        charging += int((o[F["p_batt_internal_w"]] < -1e3).sum())
+        discharging += int((o[F["p_batt_internal_w"]] > 1e3).sum())
+    assert charging > 0 and discharging > 0  # both signs of the cell power were priced
+    with pytest.raises(ValueError, match="equivalence_factor"):
+        multimode_phev_v0.parallel_env(equivalence_factor=-1.0)
+
+
 @pytest.mark.parametrize("cls", [MultiModePHEVSingleEnv, MultiModePHEVJointEnv])
 def test_gym_rewards_follow_eq_22(cls) -> None:
     env = cls(cycle=SHORT, initial_soc=0.3, soc_ref=0.32, alpha=0.2, beta_low=3.0, soc_shaping=0.0)

@@ -9,6 +9,8 @@ env:
   observation: [t_dem, soc]   # the paper's state (eq. 18)
   soc_shaping: 0.0            # the paper's literal reward (no potential-based shaping)
   beta_high: 0.0              # eq. 23: no SoC term above the target
+  equivalence_factor: 1.0     # eq. 25: r_global = -P_loss
+  reward_includes_motor_losses: false   # the paper's P_loss = Loss_eng + Loss_batt
   mg1_start_threshold: 0.02   # MG1's action as the plain load fraction: no hysteresis
   mg1_min_load: 0.0           # and no minimum load
 agent:

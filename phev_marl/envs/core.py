@@ -63,6 +63,8 @@ DEFAULT_BETA_LOW: float = 300.0
 """SoC-deficit weight of eq. 23 (calibration: docs/env.md)."""
 DEFAULT_BETA_HIGH: float = 0.0
 """SoC-surplus weight; 0 is the paper's eq. 23."""
+DEFAULT_EQUIVALENCE_FACTOR: float = 1.0
+"""Price of cell energy in ``r_global``, J of loss per J (:func:`~phev_marl.envs.rewards.global_term`); 1 is eq. 25."""
 DEFAULT_RELEVANCE_RATIO: float = 0.2
 """R_rel of eq. 24, the paper's best."""
 DEFAULT_SOC_SHAPING: float = 0.99
@@ -93,6 +95,7 @@ _INFO_ROWS: dict[str, tuple[int, float]] = {
     "battery_power_kw": (_F["p_batt_w"], 1e-3),
 }
 _I_SOC, _I_FUEL, _I_P_LOSS, _I_LOSS_ENG = _F["soc"], _F["fuel_rate_g_per_s"], _F["p_loss_w"], _F["loss_eng_w"]
+_I_P_CHEM = _F["p_batt_internal_w"]
 _I_LOSS_MG1, _I_LOSS_MG2, _I_P_BRAKE, _I_MODE = _F["loss_mg1_w"], _F["loss_mg2_w"], _F["p_brake_w"], _F["mode"]
 
 _LEARNING_ORDERS: tuple[tuple[int, ...], ...] = tuple(itertools.permutations(range(len(_cycles.LEARNING_PHASES))))
@@ -224,6 +227,8 @@ class EnvArguments:
     mg1_start_threshold: float
     mg1_min_load: float
     mg1_start_cost: bool
+    equivalence_factor: float
+    mg2_soc_term: bool
 
 
 def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
@@ -232,7 +237,9 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
                         soc_shaping: float = DEFAULT_SOC_SHAPING, mg1_start_threshold: float = MG1_ON_THRESHOLD,
                         mg1_min_load: float = DEFAULT_MG1_MIN_LOAD, mg1_start_cost: bool = False,
-                        beta_high: float = DEFAULT_BETA_HIGH) -> EnvArguments:
+                        beta_high: float = DEFAULT_BETA_HIGH,
+                        equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
+                        mg2_soc_term: bool = False) -> EnvArguments:
     """The one check of the env's arguments (everything but the cycle), used by every env view and by
     the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
 
@@ -254,8 +261,9 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
     beta = arg("beta_low", finite_number, "beta_low", beta_low, low=0.0)
     beta_hi = arg("beta_high", finite_number, "beta_high", beta_high, low=0.0)
     rel = arg("relevance_ratio", finite_number, "relevance_ratio", relevance_ratio, low=0.0, high=1.0)
+    s_eq = arg("equivalence_factor", finite_number, "equivalence_factor", equivalence_factor, low=0.0, high=20.0)
     for flag, value in (("reward_includes_motor_losses", reward_includes_motor_losses),
-                        ("mg1_start_cost", mg1_start_cost)):
+                        ("mg1_start_cost", mg1_start_cost), ("mg2_soc_term", mg2_soc_term)):
         if not isinstance(value, (bool, np.bool_)):
             raise EnvArgumentError(flag, f"{flag} must be True or False, got {value!r}.")
     start = arg("mg1_start_threshold", finite_number, "mg1_start_threshold", mg1_start_threshold,
@@ -271,7 +279,8 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         beta_low=beta, relevance_ratio=rel,
                         reward_includes_motor_losses=bool(reward_includes_motor_losses), layout=layout,
                         beta_high=beta_hi, mg1_start_threshold=start, mg1_min_load=min_load,
-                        mg1_start_cost=bool(mg1_start_cost))
+                        mg1_start_cost=bool(mg1_start_cost), equivalence_factor=s_eq,
+                        mg2_soc_term=bool(mg2_soc_term))
 
 
 class BatchedCore:
@@ -295,7 +304,8 @@ class BatchedCore:
                  relevance_ratio: float = DEFAULT_RELEVANCE_RATIO, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH) -> None:
+                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
+                 equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
@@ -304,7 +314,8 @@ class BatchedCore:
                                    relevance_ratio=relevance_ratio, soc_ref=soc_ref,
                                    reward_includes_motor_losses=reward_includes_motor_losses,
                                    soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold,
-                                   mg1_min_load=mg1_min_load, mg1_start_cost=mg1_start_cost)
+                                   mg1_min_load=mg1_min_load, mg1_start_cost=mg1_start_cost,
+                                   equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term)
         self.vehicle = args.vehicle
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
@@ -317,6 +328,8 @@ class BatchedCore:
         self.beta_high = args.beta_high
         self.mg1_start_threshold, self.mg1_min_load = args.mg1_start_threshold, args.mg1_min_load
         self.mg1_start_cost = args.mg1_start_cost
+        self.equivalence_factor = args.equivalence_factor
+        self.mg2_soc_term = args.mg2_soc_term
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
@@ -369,6 +382,7 @@ class BatchedCore:
         self.r_soc = np.zeros(n)
         self.r_local_mg1 = np.zeros(n)  # MG1's local term: r_soc, plus the start's loss with mg1_start_cost
         self.r_engine = np.zeros(n)
+        self.r_local_mg2 = np.zeros(n)
         self.p_loss_kw = np.zeros(n)
         self.loss_eng_kw = np.zeros(n)
         self.out = StepOutput(n)
@@ -421,7 +435,8 @@ class BatchedCore:
         self.failed[idx] = False
         self.engine_on[idx] = False
         self.engine_starts[idx] = 0
-        for arr in (self.r_global, self.r_soc, self.r_local_mg1, self.r_engine, self.p_loss_kw, self.loss_eng_kw):
+        for arr in (self.r_global, self.r_soc, self.r_local_mg1, self.r_engine, self.r_local_mg2, self.p_loss_kw,
+                    self.loss_eng_kw):
             arr[idx] = 0.0
 
     @property
@@ -493,11 +508,15 @@ class BatchedCore:
         self.loss_eng_kw[:] = (o[_I_LOSS_ENG] + start_loss_w) * 1e-3
         self.r_global[:], self.r_soc[:], self.r_engine[:] = step_reward_terms(
             self.p_loss_kw, self.loss_eng_kw, soc_before, soc, self.soc_ref, self.alpha, self.beta_low,
-            self.soc_shaping, self.beta_high)
+            self.soc_shaping, self.beta_high, o[_I_P_CHEM] * 1e-3, self.equivalence_factor)
         if self.mg1_start_cost:  # MG1 decides the series starts: its own reward sees their whole fuel
             self.r_local_mg1[:] = self.r_soc - self.alpha * 1e-3 * start_loss_w
         else:
             self.r_local_mg1[:] = self.r_soc
+        if self.mg2_soc_term:  # MG2 can charge too (parallel load shifting): its reward sees the SoC term
+            np.add(self.r_engine, self.r_soc, out=self.r_local_mg2)
+        else:
+            self.r_local_mg2[:] = self.r_engine
         self.prev_u[:, 0] = u_mg1
         self.prev_u[:, 1] = u_mg2
         self.k += 1
@@ -513,7 +532,7 @@ class BatchedCore:
     def agent_rewards(self) -> tuple[np.ndarray, np.ndarray]:
         """The two agents' rewards of the last step (eq. 24): ``R_rel * r_global + r_local``."""
         shared = self.relevance_ratio * self.r_global
-        return shared + self.r_local_mg1, shared + self.r_engine
+        return shared + self.r_local_mg1, shared + self.r_local_mg2
 
     def single_reward(self) -> np.ndarray:
         """The single-agent and joint reward of the last step (eq. 22): ``r_global + r_soc``."""

@@ -24,6 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from phev_marl.envs.core import (DEFAULT_ALPHA, DEFAULT_BETA_HIGH, DEFAULT_BETA_LOW, DEFAULT_CYCLE,
+                                 DEFAULT_EQUIVALENCE_FACTOR,
                                  DEFAULT_INITIAL_SOC, DEFAULT_MG1_MIN_LOAD, DEFAULT_SOC_SHAPING, MG1_ON_THRESHOLD,
                                  BatchedCore, finite_number, joint_commands, single_commands)
 from phev_marl.envs.observation import check_one_actor
@@ -40,7 +41,7 @@ _ACTION_NAMES: tuple[str, str] = ("u_mg1 (action[0])", "u_mg2 (action[1])")
 def _vector_core_kwargs(kind: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """The vector envs take their single env's arguments (validated by the core); those that do not
     apply are rejected here, naming the argument."""
-    for name in ("relevance_ratio", "mg1_start_cost", "render_mode"):
+    for name in ("relevance_ratio", "mg1_start_cost", "mg2_soc_term", "render_mode"):
         if name in env_kwargs:
             raise ValueError(f"{name} is not an argument of the {kind} vector env (see MultiModePHEV{kind}Env).")
     return env_kwargs
@@ -107,7 +108,7 @@ class MultiModePHEVSingleEnv(_GymBase):
 
     Args:
         u_mg2_constant: the fixed MG2 command in [-1, 1], default 1.0.
-        Other arguments: as :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio`` or ``mg1_start_cost``).
+        Other arguments: as :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio``, ``mg1_start_cost`` or ``mg2_soc_term``).
 
     Example:
         >>> import gymnasium as gym
@@ -125,14 +126,14 @@ class MultiModePHEVSingleEnv(_GymBase):
                  observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 beta_high: float = DEFAULT_BETA_HIGH,
+                 beta_high: float = DEFAULT_BETA_HIGH, equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
             soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-            beta_high=beta_high,
+            beta_high=beta_high, equivalence_factor=equivalence_factor,
         ), 1)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
@@ -153,7 +154,7 @@ class MultiModePHEVJointEnv(_GymBase):
     ``info["r_local"]`` is the SoC term.
 
     Args:
-        As :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio`` or ``mg1_start_cost``).
+        As :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio``, ``mg1_start_cost`` or ``mg2_soc_term``).
 
     Example:
         >>> import gymnasium as gym
@@ -171,13 +172,13 @@ class MultiModePHEVJointEnv(_GymBase):
                  observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
                  soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 beta_high: float = DEFAULT_BETA_HIGH,
+                 beta_high: float = DEFAULT_BETA_HIGH, equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
                  render_mode: str | None = None) -> None:
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
             soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-            beta_high=beta_high,
+            beta_high=beta_high, equivalence_factor=equivalence_factor,
         ), 2)
         check_one_actor(self.core.observation, "joint env")
 

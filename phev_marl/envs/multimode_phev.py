@@ -18,6 +18,7 @@ from gymnasium.utils import seeding
 from pettingzoo.utils.env import ParallelEnv
 
 from phev_marl.envs.core import (DEFAULT_ALPHA, DEFAULT_BETA_HIGH, DEFAULT_BETA_LOW, DEFAULT_CYCLE,
+                                 DEFAULT_EQUIVALENCE_FACTOR,
                                  DEFAULT_INITIAL_SOC, DEFAULT_MG1_MIN_LOAD, DEFAULT_RELEVANCE_RATIO,
                                  DEFAULT_SOC_SHAPING, AGENTS, INFO_KEYS, MG1_ON_THRESHOLD, BatchedCore, action_array,
                                  sim_commands)
@@ -86,6 +87,14 @@ class MultiModePHEVEnv(ParallelEnv):
             sees a fifth of it through ``r_global``); default False.
         beta_high: SoC weight above ``soc_ref`` (>= 0), default 0 (the paper's eq. 23): a surplus is
             charged like a deficit (see :func:`~phev_marl.envs.rewards.soc_local_term`).
+        equivalence_factor: price ``s`` of the cells' chemical energy in ``r_global``, in [0, 20]:
+            ``r_global = -alpha * (P_loss + (s - 1) * P_batt)``; default 1 (the paper's eq. 25). With
+            ``reward_includes_motor_losses`` it is ECMS's equivalent fuel power less the wheel power
+            (:func:`~phev_marl.envs.rewards.global_term`).
+        mg2_soc_term: add the SoC term (eq. 23, with its shaping and ``beta_high``) to ``r_local_mg2``
+            too; default False (the paper: MG2's local term is the engine loss alone). MG2 charges the
+            battery as well (regenerating, and loading the engine in parallel mode), and without it
+            its reward prices that charge only through ``R_rel * r_global``.
         render_mode: ``None``, ``"ansi"`` (``render()`` returns one status line), ``"rgb_array"`` (a
             (400, 640, 3) uint8 frame: SoC trace, engine operating point on its BSFC map, mode, power
             flow; :mod:`phev_marl.envs.render`) or ``"human"`` (that frame in a matplotlib window).
@@ -116,13 +125,16 @@ class MultiModePHEVEnv(ParallelEnv):
                  relevance_ratio: float = DEFAULT_RELEVANCE_RATIO, soc_ref: float | None = None,
                  reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH, render_mode: str | None = None) -> None:
+                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
+                 equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
+                 render_mode: str | None = None) -> None:
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
                                 reward_includes_motor_losses=reward_includes_motor_losses, soc_shaping=soc_shaping,
                                 mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-                                mg1_start_cost=mg1_start_cost, beta_high=beta_high)
+                                mg1_start_cost=mg1_start_cost, beta_high=beta_high,
+                                equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term)
         self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)
@@ -204,7 +216,7 @@ class MultiModePHEVEnv(ParallelEnv):
         obs = core.observe()[0]
         info1 = core.info(0)
         info2 = dict(info1)
-        info2["r_local"] = float(core.r_engine[0])
+        info2["r_local"] = float(core.r_local_mg2[0])
         failed = bool(core.failed[0])
         end = bool(core.truncated[0])
         if failed or end:

@@ -66,9 +66,28 @@ def soc_term(soc: Number, soc_ref: float, beta_low: float) -> Number:
     return -beta_low * soc_deficit(soc, soc_ref)
 
 
-def global_term(p_loss_kw: Number, alpha: float) -> Number:
-    """``r_global = -alpha * P_loss`` [kW] (eq. 25 scaled by ``alpha`` so it shares the unit of eq. 26)."""
-    return -alpha * p_loss_kw
+def global_term(p_loss_kw: Number, alpha: float, p_batt_internal_kw: Number | float = 0.0,
+                equivalence_factor: float = 1.0) -> Number:
+    """``r_global = -alpha * (P_loss + (s - 1) * P_batt)`` [kW]: eq. 25 scaled by ``alpha`` so it shares
+    the unit of eq. 26; ``s = equivalence_factor = 1`` is the paper's ``-alpha * P_loss``.
+
+    ``P_batt`` is the cells' chemical power (OCV x current, > 0 discharging). Over a step the fuel power
+    is ``P_fuel = P_wheel + P_aux + P_loss_all - P_batt`` (``P_loss_all``: every loss, motors and
+    brakes included), so ``P_loss_all + (s - 1) P_batt = P_fuel + s P_batt - P_wheel - P_aux``: with
+    ``reward_includes_motor_losses`` the global term is ECMS's equivalent fuel power (factor ``s``)
+    less the wheel and auxiliary power, which no controller changes while it follows the cycle
+    (tested every step in ``tests/test_envs.py``). With ``s = 1`` a joule of cell
+    energy costs nothing beyond its losses, although putting it back costs about ``1 / 0.36`` joules of
+    fuel; ``s`` near ECMS's charge-sustaining factor prices it like the fuel it stands for
+    (docs/env.md, "Rewards").
+
+    Example:
+        >>> round(global_term(10.0, 0.1, p_batt_internal_kw=20.0, equivalence_factor=2.5), 6)  # discharging
+        -4.0
+    """
+    if equivalence_factor == 1.0:
+        return -alpha * p_loss_kw
+    return -alpha * (p_loss_kw + (equivalence_factor - 1.0) * p_batt_internal_kw)
 
 
 def engine_loss_term(loss_eng_kw: Number, alpha: float) -> Number:
@@ -112,17 +131,19 @@ def soc_local_term(soc_before: Number, soc_after: Number, soc_ref: Number, beta_
 
 
 def step_reward_terms(p_loss_kw: Number, loss_eng_kw: Number, soc_before: Number, soc_after: Number,
-                      soc_ref: Number, alpha: float, beta_low: float, shaping: float, beta_high: float = 0.0
+                      soc_ref: Number, alpha: float, beta_low: float, shaping: float, beta_high: float = 0.0,
+                      p_batt_internal_kw: Number | float = 0.0, equivalence_factor: float = 1.0
                       ) -> tuple[Number, Number, Number]:
     """The three reward terms of one step: ``(r_global, r_soc, r_engine)``.
 
-    ``r_global = -alpha * P_loss_kW`` (eq. 25), ``r_soc`` = :func:`soc_local_term` (MG1's local term,
+    ``r_global = -alpha * P_loss_kW`` (eq. 25; :func:`global_term` with the cells' chemical power
+    ``p_batt_internal_kw`` priced at ``equivalence_factor``), ``r_soc`` = :func:`soc_local_term` (MG1's local term,
     eq. 26, and the SoC term of eq. 22), ``r_engine = -alpha * Loss_eng_kW`` (MG2's local term,
     eq. 26). The two-agent rewards are ``R_rel * r_global + r_soc`` (mg1) and ``R_rel * r_global +
     r_engine`` (mg2); the single-agent and joint reward is ``r_global + r_soc``. This is the one
     implementation of the rewards: every env view calls it (arrays of N vehicles, or floats).
     """
-    return (global_term(p_loss_kw, alpha), soc_local_term(soc_before, soc_after, soc_ref, beta_low, shaping,
+    return (global_term(p_loss_kw, alpha, p_batt_internal_kw, equivalence_factor), soc_local_term(soc_before, soc_after, soc_ref, beta_low, shaping,
                                                           beta_high),
             engine_loss_term(loss_eng_kw, alpha))
 

@@ -82,7 +82,7 @@ class PHEVTorchRLEnv(EnvBase):
                  device: Any = "cpu", **env_kwargs: Any) -> None:
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
-        for name in ("relevance_ratio", "mg1_start_cost"):
+        for name in ("relevance_ratio", "mg1_start_cost", "mg2_soc_term"):
             if system != "multi" and name in env_kwargs:
                 raise ValueError(f"{name} applies to system='multi' only (the hand-shaking rewards); got it "
                                  f"for system={system!r}: drop it.")

@@ -101,6 +101,7 @@ class EnvConfig:
     alpha: float = MISSING  # reward scale of power losses, 1/kW
     beta_low: float = MISSING  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
     beta_high: float = MISSING  # SoC-surplus weight above soc_ref, 1 (0 = the paper's eq. 23)
+    equivalence_factor: float = MISSING  # price of cell energy in r_global, J per J (1 = the paper's eq. 25)
     soc_ref: Optional[float] = MISSING  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
     observation: list[str] = MISSING  # features; paper: [t_dem, soc]
     reward_includes_motor_losses: bool = MISSING  # add MG1/MG2 and brake losses to P_loss
@@ -108,6 +109,7 @@ class EnvConfig:
     mg1_start_threshold: float = MISSING  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
     mg1_min_load: float = MISSING  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
     mg1_start_cost: bool = MISSING  # mg1's local reward also pays the engine start's fuel (multi only)
+    mg2_soc_term: bool = MISSING  # mg2's local reward also has the SoC term (multi only)
     backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
     num_envs: int = MISSING  # vehicles of the batched backend (1 for pettingzoo)
 
@@ -372,6 +374,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
     kw: dict[str, Any] = dict(
         cycle=str(e.cycle), initial_soc=soc0, observation=list(e.observation),
         alpha=float(e.alpha), beta_low=float(e.beta_low), beta_high=float(e.beta_high),
+        equivalence_factor=float(e.equivalence_factor),
         soc_ref=None if e.soc_ref is None else float(e.soc_ref),
         reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
         soc_shaping=float(e.soc_shaping),
@@ -381,10 +384,11 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
     if every_key or cfg.agent.system == "multi":
         kw["relevance_ratio"] = float(e.relevance_ratio)
         kw["mg1_start_cost"] = bool(e.mg1_start_cost)
+        kw["mg2_soc_term"] = bool(e.mg2_soc_term)
     return kw
 
 
-MULTI_ONLY_KEYS: tuple[str, ...] = ("env.relevance_ratio", "env.mg1_start_cost", "agent.critic")
+MULTI_ONLY_KEYS: tuple[str, ...] = ("env.relevance_ratio", "env.mg1_start_cost", "env.mg2_soc_term", "agent.critic")
 """Keys that only the two-agent system reads; overriding them for another system is an error."""
 TD3_ONLY_PREFIX = "agent.td3."
 
