@@ -661,6 +661,32 @@ def test_joint_actor_rejects_agent_features(make) -> None:
         make(cycle=SHORT, observation=["t_dem", "agent_id"])
 
 
+def test_mg1_min_on_s_keeps_a_started_engine_running() -> None:
+    """``mg1_min_on_s``: once started, the engine runs at least that many steps whatever mg1 asks (it
+    asks for EV most of the time here); without it the same actions stop the engine sooner. (The
+    learned controllers apply the same rule: tests/test_train.py.)"""
+    cyc = cycles.load("udds").segment(0, 400)
+    rng = np.random.default_rng(4)
+    u1 = np.where(rng.uniform(size=cyc.n_steps) < 0.1, 1.0, -1.0)  # a start now and then, EV otherwise
+    runs: dict[int, list[int]] = {}
+    for min_on in (0, 15):
+        env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, mg1_min_on_s=min_on)
+        env.reset(seed=0)
+        modes = []
+        for a in u1:
+            env.step(_act(float(a), 1.0))
+            modes.append(env.core.out.as_dict(0)["mode"] >= 1)
+        on = np.array(modes, dtype=int)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on, [0]])))
+        runs[min_on] = (edges[1::2] - edges[::2]).tolist()  # lengths of the engine's runs
+        info = env.core.info(0)
+        assert info["engine_starts"] == len(runs[min_on]) > 3
+    assert min(runs[15][:-1]) >= 15  # every run but a last one cut by the cycle's end
+    assert min(runs[0]) < 15  # the test can fail: without the hold the runs are shorter
+    with pytest.raises(ValueError, match="mg1_min_on_s must be an integer"):
+        multimode_phev_v0.parallel_env(mg1_min_on_s=2.5)
+
+
 def test_mg1_hysteresis_and_minimum_load_follow_the_engine_state() -> None:
     """``mg1_start_threshold`` / ``mg1_min_load``: a stopped engine starts in series only from
     ``g >= start_threshold``, a running one keeps generating down to ``MG1_ON_THRESHOLD``, and a generating

@@ -651,9 +651,11 @@ def test_tensorboard_hparams_backend_lists_two_runs_with_their_metrics(tmp_path)
             m["fuel_total_corrected_l_per_100km"], rel=1e-6)
 
 
-def test_policy_controller_applies_the_envs_mg1_mapping() -> None:
-    """With the MG1 hysteresis and minimum load, evaluation (PolicyController through simulate) drives
-    exactly the episode the env drives for the same actions: same fuel, SoC and engine starts."""
+@pytest.mark.parametrize("min_on_s", [0, 12])
+def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
+    """With the MG1 hysteresis, minimum load and minimum run time, evaluation (PolicyController through
+    simulate) drives exactly the episode the env drives for the same actions: same fuel, SoC and engine
+    starts."""
     from phev_marl import cycles
     from phev_marl.envs import multimode_phev_v0
     from phev_marl.train.policy import PolicyController
@@ -662,7 +664,7 @@ def test_policy_controller_applies_the_envs_mg1_mapping() -> None:
     rng = np.random.default_rng(6)
     commands = np.stack([rng.uniform(-1.0, -0.5, cyc.n_steps), rng.uniform(0.0, 1.0, cyc.n_steps)], axis=1)
     commands = commands.astype(np.float32).astype(np.float64)  # the env sees float32 actions
-    kw = dict(mg1_start_threshold=0.15, mg1_min_load=0.25)
+    kw = dict(mg1_start_threshold=0.15, mg1_min_load=0.25, mg1_min_on_s=min_on_s)
     env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, **kw)
     env.reset(seed=0)
     for u in commands:
@@ -674,7 +676,7 @@ def test_policy_controller_applies_the_envs_mg1_mapping() -> None:
             return commands[self.k][None, :]
 
     ctrl = Scripted([torch.nn.Identity(), torch.nn.Identity()], "multi", ["t_dem", "soc"], torch.tensor(-1.0),
-                    torch.tensor(1.0), mg1_start_threshold=kw["mg1_start_threshold"], mg1_min_load=kw["mg1_min_load"])
+                    torch.tensor(1.0), **kw)
     summary = simulate(ctrl, cyc, 0.3).summary
     info = infos["mg1"]
     assert summary["engine_starts"] == info["engine_starts"] > 3

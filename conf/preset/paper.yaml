@@ -13,6 +13,7 @@ env:
   reward_includes_motor_losses: false   # the paper's P_loss = Loss_eng + Loss_batt
   mg1_start_threshold: 0.02   # MG1's action as the plain load fraction: no hysteresis
   mg1_min_load: 0.0           # and no minimum load
+  mg1_min_on_s: 0             # and no minimum engine run time
 agent:
   algorithm: ddpg             # the paper's learner
   actor_lr: 1.0e-4            # Group 2.3

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from phev_marl.control.base import BaseController
-from phev_marl.envs.core import MG1_ON_THRESHOLD, sim_commands
+from phev_marl.envs.core import MG1_ON_THRESHOLD, engine_hold, sim_commands
 from phev_marl.envs.observation import (
     ACCEL_REF_MPS2,
     AGENT_FEATURES,
@@ -93,7 +93,8 @@ class LearnedController(BaseController):
         observation: the observation features the policy was trained on.
         soc_ref: the env's fixed SoC target, or None (each drive's initial SoC, the env's default).
         mg2_rule: MG2's fixed command of the single-agent env (used for ``single`` and ``agent="mg1"``).
-        mg1_start_threshold, mg1_min_load: the env's MG1 action mapping (:func:`~phev_marl.envs.core.sim_commands`).
+        mg1_start_threshold, mg1_min_load, mg1_min_on_s: the env's MG1 action mapping
+            (:func:`~phev_marl.envs.core.sim_commands`).
         agent: ``None`` (every learned output) or, for ``multi``, ``"mg1"`` / ``"mg2"``: keep that
             agent's output only; the other machine follows a fixed rule (MG2: ``mg2_rule``; MG1: idle).
     """
@@ -102,7 +103,7 @@ class LearnedController(BaseController):
 
     def __init__(self, system: str, observation: Sequence[str], soc_ref: float | None = None,
                  mg2_rule: float = 0.0, agent: str | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                 mg1_min_load: float = 0.0) -> None:
+                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0) -> None:
         super().__init__()
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
@@ -119,6 +120,7 @@ class LearnedController(BaseController):
         # The env's MG1 action mapping (engine on/off hysteresis and minimum load, sim_commands).
         self.mg1_start_threshold = float(mg1_start_threshold)
         self.mg1_min_load = float(mg1_min_load)
+        self.mg1_min_on_s = int(mg1_min_on_s)
         self._layout: ObservationLayout | None = None
         self._prev = np.zeros((0, 2))
 
@@ -152,6 +154,7 @@ class LearnedController(BaseController):
         self._soc_ref = np.zeros(n)
         self._obs = np.zeros((n, self._layout.size), dtype=np.float32)
         self._engine_on = np.zeros(n, dtype=bool)
+        self._run_s = np.zeros(n, dtype=np.int64)
 
     def _observe_into(self, obs: ControllerInput) -> np.ndarray:
         if obs.step == 0:
@@ -161,8 +164,11 @@ class LearnedController(BaseController):
         self._layout.cycle_features(out, obs.t_dem_nm, obs.speed_mps, obs.accel_mps2, obs.step, self._n_steps)
         if obs.last is None or obs.step == 0:
             self._engine_on[:] = False
-        else:  # the engine ran in the last step (the env's engine_on feature)
+            self._run_s[:] = 0
+        else:  # the engine ran in the last step (the env's engine_on feature), for _run_s steps
             self._engine_on[:] = obs.last.mode >= 1
+            self._run_s += 1
+            self._run_s *= self._engine_on
         self._layout.state_features(out, obs.soc, self._soc_ref, self._prev, self._engine_on)
         return out
 
@@ -185,7 +191,8 @@ class LearnedController(BaseController):
         self._prev[:] = u
         # the env's MG1 mapping, with the engine state the env keeps (set by the observation)
         self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1], self._engine_on, self.mg1_start_threshold,
-                                                self.mg1_min_load)
+                                                self.mg1_min_load,
+                                                engine_hold(self._engine_on, self._run_s, self.mg1_min_on_s))
         return self._u1, self._u2
 
     def __repr__(self) -> str:
@@ -446,7 +453,8 @@ class ExportedPolicy(LearnedController):
                  path: str | Path = "") -> None:
         meta = check_metadata(meta, str(path) or "metadata")
         super().__init__(meta["system"], meta["observation"], soc_ref=meta["soc_ref"], mg2_rule=meta["mg2_rule"],
-                         mg1_start_threshold=meta["mg1_start_threshold"], mg1_min_load=meta["mg1_min_load"])
+                         mg1_start_threshold=meta["mg1_start_threshold"], mg1_min_load=meta["mg1_min_load"],
+                         mg1_min_on_s=int(meta.get("mg1_min_on_s", 0)))  # 0 in files exported before it
         self.meta = meta
         self.format = fmt
         self.path = Path(path)

@@ -119,7 +119,7 @@ def vehicle_seeds(seed: int, n: int) -> list[int]:
 
 
 def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold: float = MG1_ON_THRESHOLD,
-                 min_load: float = 0.0) -> tuple[Any, Any]:
+                 min_load: float = 0.0, hold: Any = None) -> tuple[Any, Any]:
     """The simulator's commands for the agents' actions (both in [-1, 1]; floats or arrays).
 
     MG1's action is a load fraction ``g = (a_mg1 + 1) / 2`` in [0, 1]: -1 means MG1 idle (engine off
@@ -138,6 +138,10 @@ def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold:
       engine never runs on the optimal line below ``min_load`` of MG1's rated power (where it is
       inefficient: 23 % at 5 % load, 36 % at 20 %, docs/env.md); the command still rises with ``g``
       over the whole generating range. In parallel mode the same command is MG1's load on the engine.
+    * **minimum run time** (``mg1_min_on_s``): where ``hold`` is True (an engine that started less
+      than ``mg1_min_on_s`` steps ago; :func:`engine_hold`) MG1 keeps generating, at least at
+      :data:`MG1_ON_THRESHOLD`, so a start buys that much running, as the rule-based and ECMS
+      controllers do.
 
     Example:
         >>> sim_commands(-1.0, 1.0), sim_commands(1.0, 0.5)
@@ -149,6 +153,9 @@ def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold:
         0.24
     """
     g = 0.5 * (a_mg1 + 1.0)
+    if hold is not None:
+        g = np.where(hold, np.maximum(g, MG1_ON_THRESHOLD), g) if isinstance(a_mg1, np.ndarray) else (
+            max(g, MG1_ON_THRESHOLD) if hold else g)
     if isinstance(a_mg1, np.ndarray):
         if engine_on is None or start_threshold == MG1_ON_THRESHOLD:
             on = g >= (start_threshold if engine_on is None else MG1_ON_THRESHOLD)
@@ -160,6 +167,15 @@ def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold:
     if g < thr:
         return 0.0, a_mg2
     return (g if min_load == 0.0 else min_load + (1.0 - min_load) * g), a_mg2
+
+
+def engine_hold(engine_on: np.ndarray, run_s: np.ndarray, min_on_s: int) -> np.ndarray | None:
+    """Which engines must keep running (:func:`sim_commands`' ``hold``): on in the last step and run
+    for fewer than ``min_on_s`` steps (``run_s``, counting the step of the start); None if
+    ``min_on_s == 0``. The env and every learned controller call this one rule."""
+    if min_on_s <= 0:
+        return None
+    return engine_on & (run_s < min_on_s)
 
 
 def _resolve_vehicle(vehicle: Vehicle | str | None, soc_window: Sequence[float] | None) -> Vehicle:
@@ -229,6 +245,7 @@ class EnvArguments:
     mg1_start_cost: bool
     equivalence_factor: float
     mg2_soc_term: bool
+    mg1_min_on_s: int
 
 
 def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
@@ -239,7 +256,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         mg1_min_load: float = DEFAULT_MG1_MIN_LOAD, mg1_start_cost: bool = False,
                         beta_high: float = DEFAULT_BETA_HIGH,
                         equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
-                        mg2_soc_term: bool = False) -> EnvArguments:
+                        mg2_soc_term: bool = False, mg1_min_on_s: int = 0) -> EnvArguments:
     """The one check of the env's arguments (everything but the cycle), used by every env view and by
     the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
 
@@ -269,6 +286,10 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
     start = arg("mg1_start_threshold", finite_number, "mg1_start_threshold", mg1_start_threshold,
                 low=MG1_ON_THRESHOLD, high=0.5)
     min_load = arg("mg1_min_load", finite_number, "mg1_min_load", mg1_min_load, low=0.0, high=0.9)
+    if isinstance(mg1_min_on_s, (bool, np.bool_)) or not isinstance(mg1_min_on_s, (int, np.integer)) or not (
+            0 <= mg1_min_on_s <= 600):
+        raise EnvArgumentError("mg1_min_on_s", f"mg1_min_on_s must be an integer number of 1 s steps in [0, 600] "
+                               f"(0 = no minimum run time), got {mg1_min_on_s!r}.")
     ref: float | None = None
     if soc_ref is not None:
         ref = arg("soc_ref", finite_number, "soc_ref", soc_ref)
@@ -280,7 +301,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         reward_includes_motor_losses=bool(reward_includes_motor_losses), layout=layout,
                         beta_high=beta_hi, mg1_start_threshold=start, mg1_min_load=min_load,
                         mg1_start_cost=bool(mg1_start_cost), equivalence_factor=s_eq,
-                        mg2_soc_term=bool(mg2_soc_term))
+                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=int(mg1_min_on_s))
 
 
 class BatchedCore:
@@ -305,7 +326,8 @@ class BatchedCore:
                  reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
-                 equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False) -> None:
+                 equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
+                 mg1_min_on_s: int = 0) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
@@ -315,7 +337,8 @@ class BatchedCore:
                                    reward_includes_motor_losses=reward_includes_motor_losses,
                                    soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold,
                                    mg1_min_load=mg1_min_load, mg1_start_cost=mg1_start_cost,
-                                   equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term)
+                                   equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
+                                   mg1_min_on_s=mg1_min_on_s)
         self.vehicle = args.vehicle
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
@@ -330,6 +353,7 @@ class BatchedCore:
         self.mg1_start_cost = args.mg1_start_cost
         self.equivalence_factor = args.equivalence_factor
         self.mg2_soc_term = args.mg2_soc_term
+        self.mg1_min_on_s = args.mg1_min_on_s
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
@@ -372,6 +396,7 @@ class BatchedCore:
         self.prev_u = np.zeros((n, 2))
         self.failed = np.zeros(n, dtype=bool)
         self.engine_on = np.zeros(n, dtype=bool)  # the engine ran in the last step
+        self.engine_run_s = np.zeros(n, dtype=np.int64)  # steps it has run since its last start (0: off)
         self.engine_starts = np.zeros(n, dtype=np.int64)
         # Each vehicle's generator state just before its latest reset drew from it: a trainer that
         # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
@@ -434,6 +459,7 @@ class BatchedCore:
         self.prev_u[idx] = 0.0
         self.failed[idx] = False
         self.engine_on[idx] = False
+        self.engine_run_s[idx] = 0
         self.engine_starts[idx] = 0
         for arr in (self.r_global, self.r_soc, self.r_local_mg1, self.r_engine, self.r_local_mg2, self.p_loss_kw,
                     self.loss_eng_kw):
@@ -486,7 +512,8 @@ class BatchedCore:
         np.take(self.speed_mps, flat, out=self._v)
         np.take(self.accel_mps2, flat, out=self._a)
         c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64),
-                              self.engine_on, self.mg1_start_threshold, self.mg1_min_load)
+                              self.engine_on, self.mg1_start_threshold, self.mg1_min_load,
+                              engine_hold(self.engine_on, self.engine_run_s, self.mg1_min_on_s))
         soc_before = self.soc  # read by the kernel and the SoC term, then updated last
         self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
                       soc_before, self.out, check=False)
@@ -502,6 +529,8 @@ class BatchedCore:
         on = o[_I_MODE] >= MODE_SERIES
         start = on & ~self.engine_on
         self.engine_on[:] = on
+        self.engine_run_s += 1  # steps the engine has run without a stop, this one included
+        self.engine_run_s *= on
         self.engine_starts += start
         start_loss_w = start * self._start_loss_w
         self.p_loss_kw[:] = (p_loss_w + start_loss_w) * 1e-3

@@ -82,6 +82,9 @@ class MultiModePHEVEnv(ParallelEnv):
             0.02 (no hysteresis). See :func:`sim_commands`.
         mg1_min_load: MG1's generating command is ``mg1_min_load + (1 - mg1_min_load) * g``, in [0, 0.9];
             default 0 (the load fraction itself).
+        mg1_min_on_s: least run time of a started engine, 1 s steps in [0, 600]: until then MG1
+            keeps generating (at least at ``MG1_ON_THRESHOLD``) whatever ``mg1`` asks; default 0
+            (none, the paper). The rule-based and ECMS controllers hold a started engine 30 s.
         mg1_start_cost: add the start's fuel energy (``-alpha * start loss``) to ``r_local_mg1`` too, so
             that MG1, which decides the series starts, sees their whole cost (with ``R_rel = 0.2`` it
             sees a fifth of it through ``r_global``); default False.
@@ -127,14 +130,15 @@ class MultiModePHEVEnv(ParallelEnv):
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
                  equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 render_mode: str | None = None) -> None:
+                 mg1_min_on_s: int = 0, render_mode: str | None = None) -> None:
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
                                 reward_includes_motor_losses=reward_includes_motor_losses, soc_shaping=soc_shaping,
                                 mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
                                 mg1_start_cost=mg1_start_cost, beta_high=beta_high,
-                                equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term)
+                                equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
+                                mg1_min_on_s=mg1_min_on_s)
         self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)

@@ -108,6 +108,7 @@ class EnvConfig:
     soc_shaping: float = MISSING  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
     mg1_start_threshold: float = MISSING  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
     mg1_min_load: float = MISSING  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
+    mg1_min_on_s: int = MISSING  # least run time of a started engine, s (0 = none)
     mg1_start_cost: bool = MISSING  # mg1's local reward also pays the engine start's fuel (multi only)
     mg2_soc_term: bool = MISSING  # mg2's local reward also has the SoC term (multi only)
     backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
@@ -379,6 +380,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
         reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
         soc_shaping=float(e.soc_shaping),
         mg1_start_threshold=float(e.mg1_start_threshold), mg1_min_load=float(e.mg1_min_load),
+        mg1_min_on_s=int(e.mg1_min_on_s),
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if every_key or cfg.agent.system == "multi":

@@ -158,7 +158,7 @@ class Learner:
     observation_features: tuple[str, ...]
     actor_net: nn.Module
     soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
-    mg1_map: tuple[float, float] = (0.02, 0.0)  # the env's (mg1_start_threshold, mg1_min_load)
+    mg1_map: tuple[float, float, int] = (0.02, 0.0, 0)  # the env's (mg1_start_threshold, mg1_min_load, mg1_min_on_s)
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
     preact_penalty: float = 0.0  # weight of the pre-tanh hinge penalty on the actor (0: the loss's own actor loss)
@@ -407,4 +407,5 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref),
                    algorithm=algorithm, policy_delay=policy_delay, preact_penalty=float(a.preact_penalty),
                    preact_bound=float(a.preact_bound), actor_warmup_updates=int(a.actor_warmup_updates),
-                   mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load)))
+                   mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load),
+                            int(cfg.env.mg1_min_on_s)))

@@ -66,7 +66,8 @@ class PolicyController(LearnedController):
             agent's actor only; the other machine follows a fixed rule (MG2: the single-agent env's
             constant command; MG1: 0, no generation).
         soc_ref: the env's fixed SoC target (None: each drive's initial SoC).
-        mg1_start_threshold, mg1_min_load: the env's MG1 action mapping (:func:`~phev_marl.envs.core.sim_commands`).
+        mg1_start_threshold, mg1_min_load, mg1_min_on_s: the env's MG1 action mapping
+            (:func:`~phev_marl.envs.core.sim_commands`).
 
     Example:
         >>> ctrl = controller_from_learner(learner)  # doctest: +SKIP
@@ -76,9 +77,10 @@ class PolicyController(LearnedController):
     def __init__(self, actor_nets: Sequence[torch.nn.Module], system: str, observation: Sequence[str],
                  low: torch.Tensor, high: torch.Tensor, agent: str | None = None,
                  soc_ref: float | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                 mg1_min_load: float = 0.0) -> None:
+                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0) -> None:
         super().__init__(system, observation, soc_ref=soc_ref, mg2_rule=_single_env_mg2_command(), agent=agent,
-                         mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load)
+                         mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
+                         mg1_min_on_s=mg1_min_on_s)
         expected = 2 if system == "multi" else 1
         if len(actor_nets) != expected:
             raise ValueError(f"a {system!r} policy needs {expected} actor net(s), got {len(actor_nets)}.")
@@ -180,7 +182,7 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
 
 
 LEGACY_ENV_DEFAULTS: dict[str, float] = {"mg1_start_threshold": 0.02, "mg1_min_load": 0.0, "beta_high": 0.0,
-                                         "equivalence_factor": 1.0}
+                                         "equivalence_factor": 1.0, "mg1_min_on_s": 0}
 """The env options a run saved before they existed was trained with (the plain MG1 load fraction and
 the paper's eq. 23); ``load_controller`` fills them in, so old runs evaluate as they were trained."""
 
@@ -238,7 +240,7 @@ def controller_from_learner(learner: Any, agent: str | None = None,
         learner.actor_net.load_state_dict(saved)
     return PolicyController(nets, learner.system, learner.observation_features, low, high,
                             agent=agent, soc_ref=learner.soc_ref, mg1_start_threshold=learner.mg1_map[0],
-                            mg1_min_load=learner.mg1_map[1])
+                            mg1_min_load=learner.mg1_map[1], mg1_min_on_s=learner.mg1_map[2])
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,
