@@ -254,14 +254,17 @@ def test_actor_copies_match_torchrl_policy() -> None:
     """Evaluation runs plain copies of the actor MLPs; they equal TanhDelta's deterministic output."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from phev_marl.envs.observation import OBSERVATION_FEATURES
+
     torch.manual_seed(0)
     for system in ("multi", "single", "joint"):
         learner = build_learner(tiny_cfg(**{"agent.system": system}))
         ctrl = controller_from_learner(learner)
-        x = torch.rand(7, 4) * 2 - 1
+        n_obs = sum(OBSERVATION_FEATURES[name] for name in learner.observation_features)
+        x = torch.rand(7, n_obs) * 2 - 1
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             if system == "multi":
-                td = TensorDict({"agents": TensorDict({"observation": x.unsqueeze(1).expand(7, 2, 4)},
+                td = TensorDict({"agents": TensorDict({"observation": x.unsqueeze(1).expand(7, 2, n_obs)},
                                                       batch_size=[7, 2])}, batch_size=[7])
                 ref = learner.policy(td)["agents", "action"][..., 0]
             else:
