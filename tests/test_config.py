@@ -69,6 +69,19 @@ def test_paper_preset_is_the_papers_setup(hydra_conf) -> None:
     assert cfg.agent.algorithm == "ddpg" and cfg.agent.batch_size == 64 and cfg.agent.buffer_size == 100_000
     assert (cfg.agent.actor_lr, cfg.agent.critic_lr) == (1e-4, 1e-3)
     assert (cfg.agent.noise.theta, cfg.agent.noise.sigma) == (1e-4, 0.2)
+    # eq. 25 and 26 as written, the plain MG1 mapping: none of the options of issue 11
+    assert cfg.env.equivalence_factor == 1.0 and not cfg.env.reward_includes_motor_losses
+    assert cfg.env.mg1_min_on_s == 0 and not cfg.env.mg2_soc_term and cfg.env.beta_high == 0.0
+
+
+def test_default_equivalence_factor_is_ecms_tuned_on_the_training_cycle(hydra_conf) -> None:
+    """The default ``env.equivalence_factor`` is ECMS's charge-sustaining factor on the training cycle
+    (never a test cycle), to the three decimals the config states."""
+    from phev_marl.control.ecms import tune_equivalence_factor
+
+    cfg = _compose()
+    tuned = tune_equivalence_factor("learning_fixed", float(cfg.env.initial_soc)).equivalence_factor
+    assert cfg.env.equivalence_factor == pytest.approx(tuned, abs=5e-4)
 
 
 def test_pettingzoo_preset_composes_and_validates(hydra_conf) -> None:

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from phev_marl.control.base import BaseController
-from phev_marl.envs.core import MG1_ON_THRESHOLD, engine_hold, sim_commands
+from phev_marl.envs.core import MG1_ON_THRESHOLD, engine_hold, sim_commands, track_engine
 from phev_marl.envs.observation import (
     ACCEL_REF_MPS2,
     AGENT_FEATURES,
@@ -166,9 +166,7 @@ class LearnedController(BaseController):
             self._engine_on[:] = False
             self._run_s[:] = 0
         else:  # the engine ran in the last step (the env's engine_on feature), for _run_s steps
-            self._engine_on[:] = obs.last.mode >= 1
-            self._run_s += 1
-            self._run_s *= self._engine_on
+            track_engine(obs.last.mode >= 1, self._engine_on, self._run_s)
         self._layout.state_features(out, obs.soc, self._soc_ref, self._prev, self._engine_on)
         return out
 

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from phev_marl import cycles as _cycles
+from phev_marl._validate import integer
 from phev_marl._validate import number as finite_number  # the project's one number validator
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.envs.rewards import step_reward_terms
@@ -43,7 +44,7 @@ from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "BatchedCore", "EnvArgumentError", "EnvArguments",
-           "action_array", "check_env_arguments", "finite_number",
+           "action_array", "check_env_arguments", "engine_hold", "finite_number", "track_engine",
            "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
@@ -169,6 +170,15 @@ def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold:
     return (g if min_load == 0.0 else min_load + (1.0 - min_load) * g), a_mg2
 
 
+def track_engine(on: np.ndarray, engine_on: np.ndarray, run_s: np.ndarray) -> None:
+    """After a step, in place: ``engine_on`` = whether the engine ran (``on``), ``run_s`` = steps it has
+    run since its last start, this one included (0 when off). The env and every learned controller
+    keep their engine state with this one update."""
+    engine_on[:] = on
+    run_s += 1
+    run_s *= on
+
+
 def engine_hold(engine_on: np.ndarray, run_s: np.ndarray, min_on_s: int) -> np.ndarray | None:
     """Which engines must keep running (:func:`sim_commands`' ``hold``): on in the last step and run
     for fewer than ``min_on_s`` steps (``run_s``, counting the step of the start); None if
@@ -286,10 +296,8 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
     start = arg("mg1_start_threshold", finite_number, "mg1_start_threshold", mg1_start_threshold,
                 low=MG1_ON_THRESHOLD, high=0.5)
     min_load = arg("mg1_min_load", finite_number, "mg1_min_load", mg1_min_load, low=0.0, high=0.9)
-    if isinstance(mg1_min_on_s, (bool, np.bool_)) or not isinstance(mg1_min_on_s, (int, np.integer)) or not (
-            0 <= mg1_min_on_s <= 600):
-        raise EnvArgumentError("mg1_min_on_s", f"mg1_min_on_s must be an integer number of 1 s steps in [0, 600] "
-                               f"(0 = no minimum run time), got {mg1_min_on_s!r}.")
+    min_on = arg("mg1_min_on_s", integer, "mg1_min_on_s", mg1_min_on_s, low=0, high=600,
+                 hint="1 s steps, 0 = no minimum run time")
     ref: float | None = None
     if soc_ref is not None:
         ref = arg("soc_ref", finite_number, "soc_ref", soc_ref)
@@ -301,7 +309,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         reward_includes_motor_losses=bool(reward_includes_motor_losses), layout=layout,
                         beta_high=beta_hi, mg1_start_threshold=start, mg1_min_load=min_load,
                         mg1_start_cost=bool(mg1_start_cost), equivalence_factor=s_eq,
-                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=int(mg1_min_on_s))
+                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=min_on)
 
 
 class BatchedCore:
@@ -528,9 +536,7 @@ class BatchedCore:
         # energy in this step, in P_loss and Loss_eng (docs/env.md, "Rewards").
         on = o[_I_MODE] >= MODE_SERIES
         start = on & ~self.engine_on
-        self.engine_on[:] = on
-        self.engine_run_s += 1  # steps the engine has run without a stop, this one included
-        self.engine_run_s *= on
+        track_engine(on, self.engine_on, self.engine_run_s)
         self.engine_starts += start
         start_loss_w = start * self._start_loss_w
         self.p_loss_kw[:] = (p_loss_w + start_loss_w) * 1e-3

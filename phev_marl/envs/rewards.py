@@ -85,8 +85,6 @@ def global_term(p_loss_kw: Number, alpha: float, p_batt_internal_kw: Number | fl
         >>> round(global_term(10.0, 0.1, p_batt_internal_kw=20.0, equivalence_factor=2.5), 6)  # discharging
         -4.0
     """
-    if equivalence_factor == 1.0:
-        return -alpha * p_loss_kw
     return -alpha * (p_loss_kw + (equivalence_factor - 1.0) * p_batt_internal_kw)
 
 
@@ -143,8 +141,8 @@ def step_reward_terms(p_loss_kw: Number, loss_eng_kw: Number, soc_before: Number
     r_engine`` (mg2); the single-agent and joint reward is ``r_global + r_soc``. This is the one
     implementation of the rewards: every env view calls it (arrays of N vehicles, or floats).
     """
-    return (global_term(p_loss_kw, alpha, p_batt_internal_kw, equivalence_factor), soc_local_term(soc_before, soc_after, soc_ref, beta_low, shaping,
-                                                          beta_high),
+    return (global_term(p_loss_kw, alpha, p_batt_internal_kw, equivalence_factor),
+            soc_local_term(soc_before, soc_after, soc_ref, beta_low, shaping, beta_high),
             engine_loss_term(loss_eng_kw, alpha))
 
 
