@@ -43,11 +43,13 @@ from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "BatchedCore", "EnvArgumentError", "EnvArguments",
+__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "MULTI_ONLY_ARGUMENTS", "BatchedCore", "EnvArgumentError", "EnvArguments",
            "action_array", "check_env_arguments", "engine_hold", "finite_number", "track_engine",
            "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
+MULTI_ONLY_ARGUMENTS: tuple[str, ...] = ("relevance_ratio", "mg1_start_cost", "mg2_soc_term")
+"""Env arguments of the two-agent hand-shaking rewards only: the single-agent and joint views refuse them."""
 """Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
 
 MG1_ON_THRESHOLD: float = 0.02

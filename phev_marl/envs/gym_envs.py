@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from phev_marl.envs.core import (DEFAULT_ALPHA, DEFAULT_BETA_HIGH, DEFAULT_BETA_LOW, DEFAULT_CYCLE,
-                                 DEFAULT_EQUIVALENCE_FACTOR,
+                                 DEFAULT_EQUIVALENCE_FACTOR, MULTI_ONLY_ARGUMENTS,
                                  DEFAULT_INITIAL_SOC, DEFAULT_MG1_MIN_LOAD, DEFAULT_SOC_SHAPING, MG1_ON_THRESHOLD,
                                  BatchedCore, finite_number, joint_commands, single_commands)
 from phev_marl.envs.observation import check_one_actor
@@ -41,7 +41,7 @@ _ACTION_NAMES: tuple[str, str] = ("u_mg1 (action[0])", "u_mg2 (action[1])")
 def _vector_core_kwargs(kind: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """The vector envs take their single env's arguments (validated by the core); those that do not
     apply are rejected here, naming the argument."""
-    for name in ("relevance_ratio", "mg1_start_cost", "mg2_soc_term", "render_mode"):
+    for name in (*MULTI_ONLY_ARGUMENTS, "render_mode"):
         if name in env_kwargs:
             raise ValueError(f"{name} is not an argument of the {kind} vector env (see MultiModePHEV{kind}Env).")
     return env_kwargs

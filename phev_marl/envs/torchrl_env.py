@@ -42,8 +42,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from phev_marl.envs.core import (AGENTS, INFO_KEYS, BatchedCore, finite_number, joint_commands, single_commands,
-                                 vehicle_seeds)
+from phev_marl.envs.core import (AGENTS, INFO_KEYS, MULTI_ONLY_ARGUMENTS, BatchedCore, finite_number,
+                                 joint_commands, single_commands, vehicle_seeds)
 from phev_marl.envs.observation import check_one_actor
 
 __all__ = ["GROUP", "SYSTEMS", "PHEVTorchRLEnv"]
@@ -82,7 +82,7 @@ class PHEVTorchRLEnv(EnvBase):
                  device: Any = "cpu", **env_kwargs: Any) -> None:
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
-        for name in ("relevance_ratio", "mg1_start_cost", "mg2_soc_term"):
+        for name in MULTI_ONLY_ARGUMENTS:
             if system != "multi" and name in env_kwargs:
                 raise ValueError(f"{name} applies to system='multi' only (the hand-shaking rewards); got it "
                                  f"for system={system!r}: drop it.")

@@ -34,7 +34,7 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 from phev_marl import cycles as _cycles
 from phev_marl._validate import choice, integer, number
-from phev_marl.envs.core import EnvArgumentError, check_env_arguments
+from phev_marl.envs.core import MULTI_ONLY_ARGUMENTS, EnvArgumentError, check_env_arguments
 from phev_marl.sim.vehicle import available_vehicles
 
 __all__ = [
@@ -384,13 +384,11 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if every_key or cfg.agent.system == "multi":
-        kw["relevance_ratio"] = float(e.relevance_ratio)
-        kw["mg1_start_cost"] = bool(e.mg1_start_cost)
-        kw["mg2_soc_term"] = bool(e.mg2_soc_term)
+        kw.update({name: e[name] for name in MULTI_ONLY_ARGUMENTS})  # the core checks their types
     return kw
 
 
-MULTI_ONLY_KEYS: tuple[str, ...] = ("env.relevance_ratio", "env.mg1_start_cost", "env.mg2_soc_term", "agent.critic")
+MULTI_ONLY_KEYS: tuple[str, ...] = (*(f"env.{name}" for name in MULTI_ONLY_ARGUMENTS), "agent.critic")
 """Keys that only the two-agent system reads; overriding them for another system is an error."""
 TD3_ONLY_PREFIX = "agent.td3."
 
