@@ -3,15 +3,16 @@
     PYTHONPATH=. python benchmarks/bench_policy.py [--run-dir outputs/<run>] [--rounds 15]
 
 For each export format (numpy, onnx through onnxruntime, torchscript) and, as the baseline in the same
-run, torch's own forward (the evaluation controller ``PolicyController.actions``, per-agent
-``nn.Sequential`` copies, and the single ``DeployedActor`` module that the torchscript and onnx files
-hold), it prints the medians over interleaved rounds of
+run, torch's own forward (the single ``DeployedActor`` module that the torchscript and onnx files
+hold), and the evaluation controller ``PolicyController.actions`` (numpy since issue 11, the exported
+numpy policy's ``NumpyActor``), it prints the medians over interleaved rounds of
 
 * the latency of one decision of both agents at N = 1 (observation ``(1, F)`` float32 -> the two
   actions), in microseconds: wall time per call (median of the rounds' means, and the fastest round)
   and this thread's CPU time per call (what the decision costs when no other job holds the core);
 * decisions per second at N = 1024 (one call for 1024 vehicles);
-* for the numpy policy and the torch controller, the whole controller step on a UDDS drive
+* for the numpy policy, the evaluation controller and the same controller deciding with torch's
+  ``DeployedActor`` (what evaluation did before issue 11), the whole controller step on a UDDS drive
   (building the observation, the decision, the simulator's commands), median per step.
 
 Everything runs on one thread (``OPENBLAS_NUM_THREADS=1`` etc. are set before numpy is imported,
@@ -31,6 +32,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import copy  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -98,7 +100,7 @@ def main() -> None:
     x1 = rng.uniform(-1, 1, (1, f)).astype(np.float32)
     xb = rng.uniform(-1, 1, (1024, f)).astype(np.float32)
     candidates = {f"{fmt} (ExportedPolicy.act)": p.act for fmt, p in policies.items()}
-    candidates["torch: PolicyController.actions (evaluation)"] = ctrl.actions
+    candidates["PolicyController.actions (evaluation, numpy)"] = ctrl.actions
     candidates["torch: DeployedActor forward"] = torch_module
     for fn in candidates.values():  # warm-up
         for _ in range(200):
@@ -114,7 +116,14 @@ def main() -> None:
             cpu[name].append(busy)
             thr[name].append(1024 / (_mean_us(fn, xb, 20)[0] * 1e-6))
     step: dict[str, float] = {}
-    for name, c in (("numpy (ExportedPolicy)", policies["numpy"]), ("torch (PolicyController)", ctrl)):
+    class TorchDecisions(type(ctrl)):  # the evaluation controller, deciding with torch's forward
+        def actions(self, x: np.ndarray) -> np.ndarray:
+            return self._fixed_rules(torch_module(x).double().numpy())
+
+    torch_ctrl = copy.copy(ctrl)
+    torch_ctrl.__class__ = TorchDecisions
+    for name, c in (("numpy (ExportedPolicy)", policies["numpy"]), ("PolicyController (numpy)", ctrl),
+                    ("PolicyController deciding with torch", torch_ctrl)):
         timed = TimedController(c)
         samples = []
         for _ in range(3):

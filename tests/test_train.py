@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from phev_marl.sim import simulate
+from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import default_config, validate
 from phev_marl.train.learners import build_learner
 from phev_marl.train.policy import SUMMARY_KEYS, controller_from_learner, load_controller
@@ -276,6 +277,30 @@ def test_actor_copies_match_torchrl_policy() -> None:
         else:
             assert torch.allclose(fast, ref.double(), atol=1e-6), system
         learner.env.close()
+
+
+def test_policy_controller_runs_each_agent_on_its_own_observation() -> None:
+    """With agent features observed the two agents see different inputs; the numpy inference of
+    PolicyController gives each its own (NumpyActor.per_agent), as the TorchRL policy does."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from phev_marl import cycles
+
+    torch.manual_seed(0)
+    learner = build_learner(tiny_cfg(**{"env.observation": ["t_dem", "soc", "agent_id", "own_prev_action"]}))
+    ctrl = controller_from_learner(learner)
+    ctrl.reset(7, cycles.load("udds").segment(0, 10), load_vehicle())
+    ctrl._prev[:] = np.random.default_rng(0).uniform(-1, 1, (7, 2))
+    x = (np.random.default_rng(1).uniform(-1, 1, (7, 4))).astype(np.float32)
+    x[:] = ctrl.agent_observation(x, 0)
+    x2 = ctrl.agent_observation(x, 1)
+    assert not np.array_equal(x, x2)
+    obs = torch.from_numpy(np.stack([x, x2], axis=1))
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = TensorDict({"agents": TensorDict({"observation": obs}, batch_size=[7, 2])}, batch_size=[7])
+        ref = learner.policy(td)["agents", "action"][..., 0]
+    assert torch.allclose(torch.as_tensor(ctrl.actions(x)), ref.double(), atol=1e-6)
+    learner.env.close()
 
 
 def test_actor_loss_leaves_critic_gradients_zero_and_targets_move_by_tau() -> None:
@@ -585,7 +610,7 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
 
     class Probe(PolicyController):
         def __init__(self) -> None:
-            super().__init__([torch.nn.Identity(), torch.nn.Identity()], "multi", features, torch.tensor(-1.0),
+            super().__init__([torch.nn.Linear(10, 1), torch.nn.Linear(10, 1)], "multi", features, torch.tensor(-1.0),
                              torch.tensor(1.0))
             self.seen: list[np.ndarray] = []
             self.seen2: list[np.ndarray] = []
@@ -678,7 +703,7 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
             self.k = getattr(self, "k", -1) + 1
             return commands[self.k][None, :]
 
-    ctrl = Scripted([torch.nn.Identity(), torch.nn.Identity()], "multi", ["t_dem", "soc"], torch.tensor(-1.0),
+    ctrl = Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"], torch.tensor(-1.0),
                     torch.tensor(1.0), **kw)
     summary = simulate(ctrl, cyc, 0.3).summary
     info = infos["mg1"]
@@ -686,6 +711,6 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
     assert summary["soc_end"] == info["soc"]
     assert summary["fuel_total_g"] == pytest.approx(info["fuel_total_g"], rel=1e-12)
     # The plain mapping drives a different episode with the same actions (the test can fail).
-    plain = simulate(Scripted([torch.nn.Identity(), torch.nn.Identity()], "multi", ["t_dem", "soc"],
+    plain = simulate(Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"],
                               torch.tensor(-1.0), torch.tensor(1.0)), cyc, 0.3).summary
     assert plain["engine_starts"] != info["engine_starts"]

@@ -354,6 +354,23 @@ class NumpyActor:
             h_in = h
         return h_in
 
+    def per_agent(self, xs: Sequence[np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
+        """Env actions ``(N, 2)`` of a ``multi`` policy whose agents see different observations
+        (``xs[i]``: agent ``i``'s ``(N, F)``, e.g. with ``agent_id`` observed): each agent's own MLP."""
+        if self.system != "multi" or len(xs) != 2:
+            raise ValueError(f"per_agent needs a 'multi' policy and two observations, got {self.system!r} and {len(xs)}.")
+        n = xs[0].shape[0]
+        if out is None:
+            out = np.empty((n, 2))
+        z = np.empty((n, 2), np.float32)
+        for i, (x, net) in enumerate(zip(xs, self._agent_layers)):
+            if x.ndim != 2 or x.shape != (n, self.n_features):
+                raise ValueError(f"observations must have shape ({n}, {self.n_features}), got {x.shape}.")
+            h_in = np.concatenate([x, np.ones((n, 1), x.dtype)], axis=1).astype(np.float32) if self._fold else (
+                x.astype(np.float32))
+            z[:, i] = self._run(self._plan(net, n), h_in)[:, 0]
+        return self._squash(z, out)
+
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Env actions ``(N, 2)`` (float64, written into ``out`` when given) for observations ``x`` (N, F)."""
         if x.ndim != 2 or x.shape[1] != self.n_features:
@@ -368,7 +385,6 @@ class NumpyActor:
             h_in = x if x.dtype == np.float32 else x.astype(np.float32)
         if out is None:
             out = np.empty((n, 2))
-        cols = self._cols
         plans = self._plans
         if len(plans) == 1:  # _run, inlined (a decision for one vehicle is a few microseconds)
             for w, b, h, tmp, hidden in plans[0]:
@@ -386,6 +402,11 @@ class NumpyActor:
             z = self._z2
             for i, plan in enumerate(plans):
                 z[:, i] = self._run(plan, h_in)[:, 0]
+        return self._squash(z, out)
+
+    def _squash(self, z: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``TanhDelta``'s deterministic value of the last layer's ``z`` into ``out`` (N, 2)."""
+        cols = self._cols
         if self._identity:
             np.tanh(z, out=out if cols == 2 else out[:, :1])
         else:

@@ -47,52 +47,10 @@ from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.policy import POLICIES, PolicyController, load_controller
 from phev_marl.train.rundir import check_run_dir
 
-__all__ = ["DeployedActor", "export_controller", "export_main", "export_policy", "metadata", "mlp_layers"]
+__all__ = ["DeployedActor", "export_controller", "export_main", "export_policy", "metadata"]
 
 ONNX_OPSET = 17
 """The ONNX opset of exported graphs (onnxruntime 1.16+ runs it)."""
-
-_ACTIVATION_NAMES: dict[type[nn.Module], str] = {nn.ReLU: "relu", nn.Tanh: "tanh", nn.ELU: "elu",
-                                                 nn.LeakyReLU: "leaky_relu"}
-
-
-def mlp_layers(net: nn.Module) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, float]:
-    """The layers of a plain actor MLP (``Linear``, activation, ..., ``Linear``) as float32 ``(W (in, out), b)``
-    pairs, and its hidden activation's name and parameter (``leaky_relu``'s slope, ``elu``'s alpha, else 0).
-
-    Raises:
-        ValueError: the net has another layer type, mixed activations or not that pattern.
-    """
-    mods = [m for m in net.modules() if not isinstance(m, nn.Sequential)] if isinstance(net, nn.Sequential) else [net]
-    layers: list[tuple[np.ndarray, np.ndarray]] = []
-    acts: set[tuple[str, float]] = set()
-    expect_linear = True
-    for m in mods:
-        if isinstance(m, nn.Linear):
-            if not expect_linear:
-                raise ValueError(f"cannot export {type(net).__name__}: two Linear layers without an activation between.")
-            w = m.weight.detach().to(torch.float32).cpu().numpy().T.copy()
-            b = (m.bias.detach().to(torch.float32).cpu().numpy().copy() if m.bias is not None
-                 else np.zeros(w.shape[1], np.float32))
-            layers.append((w, b))
-            expect_linear = False
-        elif type(m) in _ACTIVATION_NAMES:
-            if expect_linear:
-                raise ValueError(f"cannot export {type(net).__name__}: an activation that follows no Linear layer.")
-            name = _ACTIVATION_NAMES[type(m)]
-            param = float(m.negative_slope) if name == "leaky_relu" else float(m.alpha) if name == "elu" else 0.0
-            acts.add((name, param))
-            expect_linear = True
-        else:
-            raise ValueError(f"cannot export a {type(m).__name__} layer; exported actors are MLPs of Linear layers "
-                             f"and one of {sorted(set(_ACTIVATION_NAMES.values()))}.")
-    if not layers or expect_linear:
-        raise ValueError(f"cannot export {type(net).__name__}: an actor MLP must end with a Linear layer.")
-    if len(acts) > 1:
-        raise ValueError(f"cannot export an MLP with several hidden activations {sorted(acts)}.")
-    name, param = acts.pop() if acts else ("relu", 0.0)  # one layer: no hidden activation
-    return layers, name, param
-
 
 class DeployedActor(nn.Module):
     """The deterministic policy as one module: observations ``(N, F)`` -> env actions ``(N, 2)``.
@@ -173,18 +131,13 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
         raise ValueError(f"the policy observes {[n for n in ctrl.observation if n in ('agent_id', 'own_prev_action')]}: "
                          "its two agents see different observations, which the exported formats (one input for both "
                          "agents) do not carry yet; export a policy trained without agent_id / own_prev_action.")
-    nets = [mlp_layers(n) for n in ctrl.actor_nets]
-    acts = {(a, p) for _, a, p in nets}
-    if len(acts) > 1:
-        raise ValueError(f"the agents' actors use different activations {sorted(acts)}; cannot export them as one.")
-    activation, param = acts.pop()
-    meta = metadata(ctrl, vehicle, vehicle_name, activation, param, source)
+    meta = metadata(ctrl, vehicle, vehicle_name, ctrl.activation, ctrl.activation_param, source)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(meta)
     if fmt == "numpy":
-        arrays: dict[str, np.ndarray] = {METADATA_KEY: np.array(text), "n_nets": np.array(len(nets)),
-                                         "n_layers": np.array(len(nets[0][0]))}
-        for i, (layers, _, _) in enumerate(nets):
+        arrays: dict[str, np.ndarray] = {METADATA_KEY: np.array(text), "n_nets": np.array(len(ctrl.layers)),
+                                         "n_layers": np.array(len(ctrl.layers[0]))}
+        for i, layers in enumerate(ctrl.layers):
             for j, (w, b) in enumerate(layers):
                 arrays[f"net{i}_w{j}"] = w
                 arrays[f"net{i}_b{j}"] = b

@@ -39,14 +39,54 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 from torchrl.objectives import SoftUpdate
 
-__all__ = ["ForeachSoftUpdate", "GroupedMLP"]
+__all__ = ["ForeachSoftUpdate", "GroupedMLP", "mlp_layers"]
 
 _INPLACE: dict[type[nn.Module], str] = {nn.ReLU: "relu", nn.Tanh: "tanh", nn.ELU: "elu", nn.LeakyReLU: "leaky_relu"}
-"""Activation classes whose in-place form is autograd-safe (the backward reads the output)."""
+"""Activation classes whose in-place form is autograd-safe (the backward reads the output), and their
+names in an exported policy (:func:`mlp_layers`)."""
+
+
+def mlp_layers(net: nn.Module) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, float]:
+    """The layers of a plain actor MLP (``Linear``, activation, ..., ``Linear``) as float32 ``(W (in, out), b)``
+    pairs, and its hidden activation's name and parameter (``leaky_relu``'s slope, ``elu``'s alpha, else 0).
+
+    Raises:
+        ValueError: the net has another layer type, mixed activations or not that pattern.
+    """
+    mods = [m for m in net.modules() if not isinstance(m, nn.Sequential)] if isinstance(net, nn.Sequential) else [net]
+    layers: list[tuple[np.ndarray, np.ndarray]] = []
+    acts: set[tuple[str, float]] = set()
+    expect_linear = True
+    for m in mods:
+        if isinstance(m, nn.Linear):
+            if not expect_linear:
+                raise ValueError(f"cannot export {type(net).__name__}: two Linear layers without an activation between.")
+            w = m.weight.detach().to(torch.float32).cpu().numpy().T.copy()
+            b = (m.bias.detach().to(torch.float32).cpu().numpy().copy() if m.bias is not None
+                 else np.zeros(w.shape[1], np.float32))
+            layers.append((w, b))
+            expect_linear = False
+        elif type(m) in _INPLACE:
+            if expect_linear:
+                raise ValueError(f"cannot export {type(net).__name__}: an activation that follows no Linear layer.")
+            name = _INPLACE[type(m)]
+            param = float(m.negative_slope) if name == "leaky_relu" else float(m.alpha) if name == "elu" else 0.0
+            acts.add((name, param))
+            expect_linear = True
+        else:
+            raise ValueError(f"cannot export a {type(m).__name__} layer; exported actors are MLPs of Linear layers "
+                             f"and one of {sorted(set(_INPLACE.values()))}.")
+    if not layers or expect_linear:
+        raise ValueError(f"cannot export {type(net).__name__}: an actor MLP must end with a Linear layer.")
+    if len(acts) > 1:
+        raise ValueError(f"cannot export an MLP with several hidden activations {sorted(acts)}.")
+    name, param = acts.pop() if acts else ("relu", 0.0)  # one layer: no hidden activation
+    return layers, name, param
 
 
 class GroupedMLP(nn.Module):

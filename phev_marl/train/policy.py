@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from phev_marl.control.exported import LearnedController
+from phev_marl.control.exported import LearnedController, NumpyActor
 from phev_marl.envs.core import MG1_ON_THRESHOLD
 from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
 from phev_marl.sim.core import Simulator
@@ -30,6 +30,7 @@ from phev_marl.sim.simulate import simulate
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import default_config
 from phev_marl.train.learners import build_learner
+from phev_marl.train.nets import mlp_layers
 from phev_marl.train.rundir import CONFIG_FILE, check_run_dir, checkpoint_path  # checkpoint_path: re-exported
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "CheckpointError", "PolicyController", "SUMMARY_KEYS",
@@ -51,14 +52,19 @@ def _single_env_mg2_command() -> float:
 class PolicyController(LearnedController):
     """A deterministic learned policy as a simulator controller ``(ControllerInput) -> (u_mg1, u_mg2)``.
 
-    The actor is run as plain per-agent MLPs (copies of the trained weights, see
-    :meth:`~phev_marl.train.learners.Learner.actor_copies`) with ``TanhDelta``'s deterministic
-    output ``low + (high - low) * (tanh(x) + 1) / 2``; a test checks it against the TorchRL policy.
-    The observation, the commands and the fixed rules are those of every learned controller
-    (:class:`phev_marl.control.exported.LearnedController`, shared with the exported policies).
+    The actor's trained weights (per-agent MLPs, see
+    :meth:`~phev_marl.train.learners.Learner.actor_copies`) run in numpy, through the exported
+    policy's :class:`~phev_marl.control.exported.NumpyActor`: ``TanhDelta``'s deterministic output
+    ``low + (high - low) * (tanh(x) + 1) / 2`` of the same MLPs, in float32, so validation, evaluation
+    and a ``phev-marl export format=numpy`` file take the same decisions. A decision is about 10 us
+    instead of the torch modules' 100 us (``benchmarks/bench_policy.py``); tests check it against the
+    TorchRL policy and the torch modules. The observation, the commands and the fixed rules are those
+    of every learned controller (:class:`phev_marl.control.exported.LearnedController`, shared with the
+    exported policies). ``actor_nets`` stays the source of the TorchScript and ONNX exports.
 
     Args:
-        actor_nets: one module per agent (``multi``: mg1, mg2) or one module (``single``, ``joint``).
+        actor_nets: one plain MLP (``Linear`` and one activation) per agent (``multi``: mg1, mg2) or
+            one (``single``, ``joint``).
         system: ``multi`` (two agents), ``single`` (u_mg1; MG2 by the env's rule) or ``joint``.
         observation: the observation features the policy was trained on.
         low, high: action bounds, broadcastable to each net's output.
@@ -68,6 +74,9 @@ class PolicyController(LearnedController):
         soc_ref: the env's fixed SoC target (None: each drive's initial SoC).
         mg1_start_threshold, mg1_min_load, mg1_min_on_s: the env's MG1 action mapping
             (:func:`~phev_marl.envs.core.sim_commands`).
+
+    Raises:
+        ValueError: a net is not such an MLP, or the agents' nets differ in depth or activation.
 
     Example:
         >>> ctrl = controller_from_learner(learner)  # doctest: +SKIP
@@ -87,28 +96,27 @@ class PolicyController(LearnedController):
         self.actor_nets = list(actor_nets)
         self._low = low.detach().float()
         self._high = high.detach().float()
+        nets = [mlp_layers(n) for n in self.actor_nets]
+        acts = {(a, p) for _, a, p in nets}
+        if len(acts) > 1:
+            raise ValueError(f"the agents' actors use different activations {sorted(acts)}.")
+        self.activation, self.activation_param = acts.pop()
+        self.layers = [layers for layers, _, _ in nets]
+        """Per net, its ``(W (in, out), b)`` float32 layers (what ``phev-marl export`` writes)."""
+        cols = 1 if system == "single" else 2
+        low_np, high_np = (np.broadcast_to(b.reshape(-1).numpy(), (cols,)) if b.numel() == 1 else
+                           b.reshape(-1)[:cols].numpy() for b in (self._low, self._high))
+        self._actor = NumpyActor(self.layers, self.activation, self.activation_param, system, low_np, high_np,
+                                 self._mg2_rule)
 
-    @torch.no_grad()
     def actions(self, x: np.ndarray) -> np.ndarray:
         """Deterministic actions for observations ``x`` (N, features): (N, 2) as [u_mg1, u_mg2]."""
-        n = x.shape[0]
-        obs = torch.from_numpy(x)
-        out = np.empty((n, 2))
-        if self.system == "multi":
-            low, high = self._low.reshape(-1), self._high.reshape(-1)
-            for i, net in enumerate(self.actor_nets):
-                # Each agent's own observation: they differ in the agent features (agent_id, own_prev_action).
-                xi = obs if i == 0 or not self.agent_specific else torch.from_numpy(self.agent_observation(x, i))
-                y = torch.tanh(net(xi)[:, 0])
-                out[:, i] = (low[i] + (high[i] - low[i]) * (y + 1.0) / 2.0).numpy()
+        if self.system == "multi" and self.agent_specific:
+            # Each agent's own observation: they differ in the agent features (agent_id, own_prev_action).
+            a = self._actor.per_agent([x, self.agent_observation(x, 1)])
         else:
-            y = torch.tanh(self.actor_nets[0](obs))
-            a = (self._low + (self._high - self._low) * (y + 1.0) / 2.0).numpy()
-            if self.system == "single":
-                out[:, 0] = a[:, 0]
-            else:
-                out[:, :] = a[:, :2]
-        return self._fixed_rules(out)
+            a = self._actor(x)
+        return self._fixed_rules(a)
 
 
 def summary_of(summary: dict[str, Any]) -> dict[str, float]:
