@@ -293,6 +293,7 @@ class NumpyActor:
         # Per agent (multi): for large batches, where the fused layers' zero blocks would double the flops.
         self._agent_layers = [prep(list(net)) for net in nets] if system == "multi" else []
         self._n = -1
+        self._pa_n = -1  # per_agent's batch size
 
     @staticmethod
     def _fuse(layers: list[tuple[np.ndarray, np.ndarray]], first: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -362,13 +363,20 @@ class NumpyActor:
         n = xs[0].shape[0]
         if out is None:
             out = np.empty((n, 2))
-        z = np.empty((n, 2), np.float32)
-        for i, (x, net) in enumerate(zip(xs, self._agent_layers)):
+        if self._pa_n != n:  # buffers once per batch size: per agent, its input and its layers' outputs
+            self._pa_n = n
+            self._pa = [(np.ones((n, self.n_features + 1), np.float32), self._plan(net, n)) for net in self._agent_layers]
+            self._pa_z = np.empty((n, 2), np.float32)
+        z = self._pa_z
+        for i, (x, (buf, plan)) in enumerate(zip(xs, self._pa)):
             if x.ndim != 2 or x.shape != (n, self.n_features):
                 raise ValueError(f"observations must have shape ({n}, {self.n_features}), got {x.shape}.")
-            h_in = np.concatenate([x, np.ones((n, 1), x.dtype)], axis=1).astype(np.float32) if self._fold else (
-                x.astype(np.float32))
-            z[:, i] = self._run(self._plan(net, n), h_in)[:, 0]
+            if self._fold:
+                buf[:, :-1] = x
+                h_in = buf
+            else:
+                h_in = x if x.dtype == np.float32 else x.astype(np.float32)
+            z[:, i] = self._run(plan, h_in)[:, 0]
         return self._squash(z, out)
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
