@@ -20,6 +20,6 @@ mg1_start_threshold: 0.1      # MG1 load fraction that starts a stopped engine (
 mg1_min_load: 0.2             # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g itself, the paper's)
 mg1_min_on_s: 30              # least run time of a started engine, s: MG1 keeps generating until then (0 = none, the paper; rule-based and ECMS: 30)
 mg1_start_cost: false         # mg1's local reward also pays the whole engine-start fuel (multi only)
-mg2_soc_term: true            # mg2's local reward also has the SoC term (multi only; false = the paper: engine loss alone)
+mg2_soc_term: false           # mg2's local reward also has the SoC term (multi only; false = the paper: engine loss alone; docs/training.md, round 4)
 backend: batched              # batched: env.num_envs vehicles in one native TorchRL env | pettingzoo: one vehicle through PettingZooWrapper (reference)
 num_envs: 64                  # vehicles of the batched backend (must be 1 for pettingzoo)
