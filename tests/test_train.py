@@ -714,3 +714,20 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
     plain = simulate(Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"],
                               torch.tensor(-1.0), torch.tensor(1.0)), cyc, 0.3).summary
     assert plain["engine_starts"] != info["engine_starts"]
+
+
+def test_set_threads_limits_torch_numba_and_numpys_blas() -> None:
+    """Training's thread settings reach numpy's BLAS too (the validation's NumpyActor runs on it)."""
+    import numba
+    from threadpoolctl import threadpool_info
+
+    from phev_marl.train.trainer import set_threads
+
+    before = torch.get_num_threads()
+    try:
+        set_threads(1)
+        assert torch.get_num_threads() == 1 and numba.get_num_threads() == 1
+        blas = [d for d in threadpool_info() if d["user_api"] == "blas"]
+        assert blas and all(d["num_threads"] == 1 for d in blas)
+    finally:
+        torch.set_num_threads(before)

@@ -49,6 +49,7 @@ import numba
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from threadpoolctl import threadpool_limits
 
 from phev_marl import cycles as _cycles
 from phev_marl._io import atomic_write_bytes as _atomic_write
@@ -267,14 +268,17 @@ def selection_key(cases: dict[str, dict[str, float]]) -> tuple[int, float, float
 
 
 def set_threads(n: int) -> None:
-    """Use ``n`` CPU threads for torch and for the simulator's numba kernel, and flush denormals.
+    """Use ``n`` CPU threads for torch, the simulator's numba kernel and numpy's BLAS, and flush denormals.
 
     numba first: launching its OpenMP threading layer resets the OpenMP thread count that torch
     shares (measured: torch went from 1 to 2 threads, and a 2-thread update on a loaded 2-core machine
-    ran 10-20 times slower than on one thread).
+    ran 10-20 times slower than on one thread). numpy's BLAS (the validation's ``NumpyActor``) is
+    limited through threadpoolctl: with its default two OpenBLAS threads the updates of a 192-episode
+    run took 30.2-30.7 s, with one 26.8-29.0 s (docs/training.md, Performance).
     """
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
     torch.set_num_threads(n)
+    threadpool_limits(limits=n, user_api="blas")  # applies now and stays (no context manager)
     # Denormal floats appear in the trained networks (Adam's moments, small weights) and slow every
     # CPU matmul down: one update of a trained two-agent DDPG at batch 1024 took 157-196 ms, 14-17 ms
     # with denormals flushed to zero (measured on a checkpoint of the default run).
