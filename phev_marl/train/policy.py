@@ -56,9 +56,9 @@ class PolicyController(LearnedController):
     :meth:`~phev_marl.train.learners.Learner.actor_copies`) run in numpy, through the exported
     policy's :class:`~phev_marl.control.exported.NumpyActor`: ``TanhDelta``'s deterministic output
     ``low + (high - low) * (tanh(x) + 1) / 2`` of the same MLPs, in float32, so validation, evaluation
-    and a ``phev-marl export format=numpy`` file take the same decisions. A decision is about 10 us
-    instead of the torch modules' 100 us (``benchmarks/bench_policy.py``); tests check it against the
-    TorchRL policy and the torch modules. The observation, the commands and the fixed rules are those
+    and a ``phev-marl export format=numpy`` file take the same decisions. A decision costs about 13 us
+    of CPU time against about 100 us for torch's forward of the same MLPs (``benchmarks/bench_policy.py``);
+    tests check it against the TorchRL policy. The observation, the commands and the fixed rules are those
     of every learned controller (:class:`phev_marl.control.exported.LearnedController`, shared with the
     exported policies). ``actor_nets`` stays the source of the TorchScript and ONNX exports.
 
