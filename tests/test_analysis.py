@@ -462,9 +462,15 @@ def test_real_multirun_aggregates_and_marks_the_failure(real_multirun: Path, tmp
     for job in sweep.ok_jobs:
         metrics = json.loads((real_multirun / job.path / "metrics.json").read_text())
         assert job.curve_source == "tensorboard" and job.episodes == metrics["episodes"]
-        for agent in ("mg1", "mg2"):  # the TensorBoard curves are the trainer's per-episode rewards
-            np.testing.assert_allclose(job.curves[agent], [h["reward"][agent] for h in metrics["history"]],
-                                       rtol=1e-6)
+        # The TensorBoard curves are the trainer's per-episode rewards, one point per group of episodes
+        # that ended at the same step (the batched backend's vehicles: their mean, Trainer._log_episode).
+        groups: dict[int, list[dict]] = {}
+        for h in metrics["history"]:
+            groups.setdefault(h["frames"], []).append(h)
+        assert len(groups) < len(metrics["history"])  # smoke: 3 episodes of the 64 vehicles end together
+        for agent in ("mg1", "mg2"):
+            np.testing.assert_allclose(job.curves[agent], [np.mean([h["reward"][agent] for h in g])
+                                                           for g in groups.values()], rtol=1e-6)
         assert math.isfinite(job.indicator("fe", "udds")) and job.computation_time_s > 0
     out = tmp_path / "report"
     assert report_main([f"sweep_dir={real_multirun}", f"out={out}"]) == 0
