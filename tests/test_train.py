@@ -279,7 +279,8 @@ def test_actor_copies_match_torchrl_policy() -> None:
         learner.env.close()
 
 
-def test_policy_controller_runs_each_agent_on_its_own_observation() -> None:
+@pytest.mark.parametrize("activation", ["relu", "tanh"])  # biases folded into the weights, and not
+def test_policy_controller_runs_each_agent_on_its_own_observation(activation: str) -> None:
     """With agent features observed the two agents see different inputs; the numpy inference of
     PolicyController gives each its own (NumpyActor.per_agent), as the TorchRL policy does."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -287,7 +288,8 @@ def test_policy_controller_runs_each_agent_on_its_own_observation() -> None:
     from phev_marl import cycles
 
     torch.manual_seed(0)
-    learner = build_learner(tiny_cfg(**{"env.observation": ["t_dem", "soc", "agent_id", "own_prev_action"]}))
+    learner = build_learner(tiny_cfg(**{"env.observation": ["t_dem", "soc", "agent_id", "own_prev_action"],
+                                        "agent.activation": activation}))
     ctrl = controller_from_learner(learner)
     ctrl.reset(7, cycles.load("udds").segment(0, 10), load_vehicle())
     ctrl._prev[:] = np.random.default_rng(0).uniform(-1, 1, (7, 2))
