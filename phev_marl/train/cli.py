@@ -65,8 +65,20 @@ def _task(cfg: Any) -> None:
         if multirun:
             raise
         raise _Exit(EXIT_BAD_CONFIG) from None
+    worker = None
+    if cfg.trainer.compare_baselines:  # the rule-based and DP rows do not depend on the policy: computed meanwhile
+        from phev_marl.train.baselines import BaselineWorker
+        from phev_marl.train.policy import SUMMARY_KEYS
+
+        worker = BaselineWorker([str(c) for c in cfg.trainer.eval_cycles], trainer.eval_soc, str(cfg.vehicle.name),
+                                SUMMARY_KEYS)
     try:
-        result = trainer.train()
+        try:
+            result = trainer.train()
+        except BaseException:
+            if worker is not None:  # a run that stops early prints no baselines
+                worker.stop()
+            raise
     except TrainingInterrupted as exc:
         print(f"phev-marl train: interrupted: {exc}", file=sys.stderr)
         raise _Exit(exc.exit_code) from None
@@ -74,8 +86,11 @@ def _task(cfg: Any) -> None:
         print(f"phev-marl train: stopped: {exc}", file=sys.stderr)
         raise _Exit(1) from None
     print(result.table())
-    if cfg.trainer.compare_baselines:
-        print(result.baseline_table())
+    if worker is not None:
+        rows = worker.result()
+        if rows is None:
+            print(f"phev-marl train: baseline rows computed here ({worker.error})", file=sys.stderr)
+        print(result.baseline_table(rows))
     print(f"run dir: {run_dir}")
 
 

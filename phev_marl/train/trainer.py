@@ -53,18 +53,18 @@ from threadpoolctl import threadpool_limits
 
 from phev_marl import cycles as _cycles
 from phev_marl._io import atomic_write_bytes as _atomic_write
-from phev_marl.control import RuleBasedController, dp_fuel_to_end_soc, solve_dp
 from phev_marl.envs.core import DEFAULT_INITIAL_SOC
 from phev_marl.sim import simulate
 from phev_marl.sim.core import Simulator
-from phev_marl.sim.metrics import fuel_l_per_100km, gap_to_optimum_pct, soc_error_pct
+from phev_marl.sim.metrics import fuel_l_per_100km, soc_error_pct
 from phev_marl.sim.vehicle import load_vehicle
+from phev_marl.train.baselines import baseline_rows, same_soc_gaps
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.convergence import convergence_episode as _convergence_episode
 from phev_marl.train.learners import build_learner
 from phev_marl.train.logging import RunLogger, eval_figure, summary_table
 from phev_marl.train.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, controller_from_learner,
-                                    read_checkpoint, summary_of)
+                                    SUMMARY_KEYS, read_checkpoint, summary_of)
 from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE, checkpoint_path
 
 __all__ = ["HPARAM_METRICS", "EpisodeRecord", "NonFiniteError", "TrainResult", "Trainer", "TrainerError",
@@ -171,12 +171,14 @@ class TrainResult:
                 f"convergence episode: {self.convergence_episode}; kept the policy of episode {self.best_episode} "
                 f"(best on the validation cases, not on these test cycles)\n" + summary_table(rows))
 
-    def baseline_table(self) -> str:
-        """The learned system beside the rule-based and DP baselines (``phev_marl.control``)."""
+    def baseline_table(self, precomputed: tuple[dict[str, dict[str, dict[str, float]]], dict[str, float]] | None
+                       = None) -> str:
+        """The learned system beside the rule-based and DP baselines (``phev_marl.control``); their rows are
+        computed here unless ``precomputed`` (:func:`~phev_marl.train.baselines.baseline_rows`) gives them."""
         label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
         rows: dict[str, dict[str, dict[str, float]]] = {}
         baselines, gaps = _baselines(list(self.eval), self.eval_initial_soc, self.vehicle_name, self.eval, label,
-                                      self.gap_to_dp_same_soc_pct)
+                                      self.gap_to_dp_same_soc_pct, precomputed)
         rows.update(baselines)
         rows[label] = self.eval
         text = ("Same-SoC gap to DP (raw fuel with starts against the DP optimum from the same initial SoC to the "
@@ -193,33 +195,17 @@ class TrainResult:
 
 def _baselines(cycles: list[str], soc0: float, vehicle_name: str, learned: dict[str, dict[str, float]],
                label: str, learned_gaps: dict[str, float] | None = None,
+               precomputed: tuple[dict[str, dict[str, dict[str, float]]], dict[str, float]] | None = None,
                ) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
     """Rule-based and DP on the test cycles, and the same-SoC gap to DP of rule-based and the learned
-    policy (per cycle, %; ``learned_gaps``: the learned policy's, if the trainer already has them)."""
-    sim = Simulator(load_vehicle(vehicle_name))
-    out: dict[str, dict[str, dict[str, float]]] = {"rule-based": {}, "DP optimum": {}}
-    for c in cycles:
-        out["rule-based"][c] = summary_of(simulate(RuleBasedController(), c, soc0, simulator=sim).summary)
-        out["DP optimum"][c] = summary_of(solve_dp(c, soc0, simulator=sim).result.summary)
-    gaps = {"rule-based": same_soc_gaps(out["rule-based"], soc0, sim)}
-    gaps[label] = dict(learned_gaps) if learned_gaps else same_soc_gaps(learned, soc0, sim)
+    policy (per cycle, %; ``learned_gaps``: the learned policy's, if the trainer already has them;
+    ``precomputed``: :func:`~phev_marl.train.baselines.baseline_rows`'s result, e.g. from a
+    :class:`~phev_marl.train.baselines.BaselineWorker`)."""
+    out, rule_gaps = precomputed or baseline_rows(cycles, soc0, vehicle_name, SUMMARY_KEYS)
+    gaps = {"rule-based": rule_gaps}
+    gaps[label] = dict(learned_gaps) if learned_gaps else same_soc_gaps(
+        learned, soc0, Simulator(load_vehicle(vehicle_name)))
     return out, gaps
-
-
-def same_soc_gaps(per_cycle: dict[str, dict[str, float]], soc0: float, simulator: Any) -> dict[str, float]:
-    """The same-SoC gap to DP per cycle, %: raw fuel with starts against the DP optimum from ``soc0`` to
-    the method's own end SoC (docs/metrics.md, ``gap_to_dp_same_soc_pct``). NaN where the DP finds no
-    action sequence that ends at that SoC (e.g. a policy that charged to the window's edge faster than
-    the DP's action grid can): the gap is not defined there."""
-    out: dict[str, float] = {}
-    for c, m in per_cycle.items():
-        try:
-            dp = dp_fuel_to_end_soc(c, soc0, m["soc_end"], simulator=simulator)
-        except ValueError:  # no DP path to that end SoC
-            out[c] = float("nan")
-            continue
-        out[c] = float(gap_to_optimum_pct(m["fuel_total_l_per_100km"], dp))
-    return out
 
 
 HPARAM_METRICS: tuple[str, ...] = ("gap_to_dp_same_soc_pct", "fuel_total_corrected_l_per_100km", "soc_error_pct")
