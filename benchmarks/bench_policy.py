@@ -116,12 +116,8 @@ def main() -> None:
             cpu[name].append(busy)
             thr[name].append(1024 / (_mean_us(fn, xb, 20)[0] * 1e-6))
     step: dict[str, float] = {}
-    class TorchDecisions(type(ctrl)):  # the evaluation controller, deciding with torch's forward
-        def actions(self, x: np.ndarray) -> np.ndarray:
-            return self._fixed_rules(torch_module(x).double().numpy())
-
-    torch_ctrl = copy.copy(ctrl)
-    torch_ctrl.__class__ = TorchDecisions
+    torch_ctrl = copy.copy(ctrl)  # the evaluation controller, deciding with torch's forward
+    torch_ctrl.actions = lambda x: torch_ctrl._fixed_rules(torch_module(x).double().numpy())
     for name, c in (("numpy (ExportedPolicy)", policies["numpy"]), ("PolicyController (numpy)", ctrl),
                     ("PolicyController deciding with torch", torch_ctrl)):
         timed = TimedController(c)

@@ -48,9 +48,10 @@ __all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "MULTI_ONLY_ARGUMENTS", "B
            "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
+"""Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
+
 MULTI_ONLY_ARGUMENTS: tuple[str, ...] = ("relevance_ratio", "mg1_start_cost", "mg2_soc_term")
 """Env arguments of the two-agent hand-shaking rewards only: the single-agent and joint views refuse them."""
-"""Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
 
 MG1_ON_THRESHOLD: float = 0.02
 """Smallest MG1 load fraction that turns the engine on in series mode; below it MG1 is idle."""

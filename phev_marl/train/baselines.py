@@ -23,9 +23,10 @@ from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import gap_to_optimum_pct
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["BaselineWorker", "baseline_rows", "same_soc_gaps"]
+__all__ = ["BaselineWorker", "Rows", "baseline_rows", "same_soc_gaps"]
 
 Rows = dict[str, dict[str, dict[str, float]]]
+"""Method -> cycle -> summary metric -> value (the rows of the end-of-run table)."""
 
 
 def same_soc_gaps(per_cycle: dict[str, dict[str, float]], soc0: float, simulator: Any) -> dict[str, float]:

@@ -72,19 +72,18 @@ def _task(cfg: Any) -> None:
 
         worker = BaselineWorker([str(c) for c in cfg.trainer.eval_cycles], trainer.eval_soc, str(cfg.vehicle.name),
                                 SUMMARY_KEYS)
+    result = None
     try:
-        try:
-            result = trainer.train()
-        except BaseException:
-            if worker is not None:  # a run that stops early prints no baselines
-                worker.stop()
-            raise
+        result = trainer.train()
     except TrainingInterrupted as exc:
         print(f"phev-marl train: interrupted: {exc}", file=sys.stderr)
         raise _Exit(exc.exit_code) from None
     except NonFiniteError as exc:
         print(f"phev-marl train: stopped: {exc}", file=sys.stderr)
         raise _Exit(1) from None
+    finally:
+        if worker is not None and result is None:  # a run that stops early prints no baselines
+            worker.stop()
     print(result.table())
     if worker is not None:
         rows = worker.result()

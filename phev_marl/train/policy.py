@@ -101,8 +101,7 @@ class PolicyController(LearnedController):
         if len(acts) > 1:
             raise ValueError(f"the agents' actors use different activations {sorted(acts)}.")
         self.activation, self.activation_param = acts.pop()
-        self.layers = [layers for layers, _, _ in nets]
-        """Per net, its ``(W (in, out), b)`` float32 layers (what ``phev-marl export`` writes)."""
+        self.layers = [layers for layers, _, _ in nets]  # per net, (W (in, out), b) float32: what export writes
         cols = 1 if system == "single" else 2
         low_np, high_np = (np.broadcast_to(b.reshape(-1).numpy(), (cols,)) if b.numel() == 1 else
                            b.reshape(-1)[:cols].numpy() for b in (self._low, self._high))

@@ -58,7 +58,7 @@ from phev_marl.sim import simulate
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import fuel_l_per_100km, soc_error_pct
 from phev_marl.sim.vehicle import load_vehicle
-from phev_marl.train.baselines import baseline_rows, same_soc_gaps
+from phev_marl.train.baselines import Rows, baseline_rows, same_soc_gaps
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.convergence import convergence_episode as _convergence_episode
 from phev_marl.train.learners import build_learner
@@ -171,8 +171,7 @@ class TrainResult:
                 f"convergence episode: {self.convergence_episode}; kept the policy of episode {self.best_episode} "
                 f"(best on the validation cases, not on these test cycles)\n" + summary_table(rows))
 
-    def baseline_table(self, precomputed: tuple[dict[str, dict[str, dict[str, float]]], dict[str, float]] | None
-                       = None) -> str:
+    def baseline_table(self, precomputed: tuple[Rows, dict[str, float]] | None = None) -> str:
         """The learned system beside the rule-based and DP baselines (``phev_marl.control``); their rows are
         computed here unless ``precomputed`` (:func:`~phev_marl.train.baselines.baseline_rows`) gives them."""
         label = {"multi": "multi-agent", "single": "single-agent", "joint": "joint"}.get(self.system, self.system)
@@ -195,8 +194,7 @@ class TrainResult:
 
 def _baselines(cycles: list[str], soc0: float, vehicle_name: str, learned: dict[str, dict[str, float]],
                label: str, learned_gaps: dict[str, float] | None = None,
-               precomputed: tuple[dict[str, dict[str, dict[str, float]]], dict[str, float]] | None = None,
-               ) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
+               precomputed: tuple[Rows, dict[str, float]] | None = None) -> tuple[Rows, dict[str, dict[str, float]]]:
     """Rule-based and DP on the test cycles, and the same-SoC gap to DP of rule-based and the learned
     policy (per cycle, %; ``learned_gaps``: the learned policy's, if the trainer already has them;
     ``precomputed``: :func:`~phev_marl.train.baselines.baseline_rows`'s result, e.g. from a
