@@ -61,13 +61,18 @@ def _compare(batched, refs, system: str, i: int) -> None:
         assert bool(batched[key][i]) == bool(ref[key].reshape(-1)[0]), key
 
 
-@pytest.mark.parametrize("system", ["multi", "single", "joint", "multi_agent_features"])
+@pytest.mark.parametrize("system", ["multi", "single", "joint", "multi_agent_features", "multi_cycle_mix",
+                                    "joint_cycle_mix"])
 def test_batched_torchrl_env_equals_separate_wrapped_envs(system: str) -> None:
     n, seed, steps = 3, 11, 2 * SHORT.n_steps + 15
     kw = dict(KW, relevance_ratio=0.4) if system.startswith("multi") else dict(KW)
     if system == "multi_agent_features":  # the agents' observations differ: agent_id, own_prev_action
         system = "multi"
         kw["observation"] = [*KW["observation"], "agent_id", "own_prev_action"]
+    if system.endswith("_cycle_mix"):  # cycles of different lengths: the vehicles' episodes end apart
+        system = system.removesuffix("_cycle_mix")
+        kw["cycle"] = [SHORT, cycles.load("us06").segment(40, 65)]
+        kw["observation"] = [*KW["observation"], "progress"]
     env = make_torchrl_env(system, num_envs=n, seed=seed, **kw)
     refs = _reference_envs(system, n, seed, **kw)
     if system != "multi":
@@ -78,6 +83,8 @@ def test_batched_torchrl_env_equals_separate_wrapped_envs(system: str) -> None:
     ref_tds = [r.reset(seed=s) for r, s in refs]
     for i in range(n):
         _compare(td, ref_tds, system, i)
+    if isinstance(kw["cycle"], list):
+        assert len(set(env.core.episode_steps.tolist())) == 2  # both cycles drawn: the episodes end apart
     rng = np.random.default_rng(0)
     akey = ("agents", "action") if system == "multi" else "action"
     for t in range(steps):
@@ -157,6 +164,45 @@ def test_reset_redraws_phase_order_per_vehicle() -> None:
     assert len(seen) > 8
     names = {core.cycle_of(i).name for i in range(8)}
     assert all(name.startswith("learning[") for name in names)
+
+
+def test_cycle_mix_draws_every_entry_and_each_episode_drives_its_own_cycle() -> None:
+    mix = ["learning", "us06", SHORT]
+    core = BatchedCore(300, cycle=mix)
+    rngs = [np.random.default_rng(s) for s in range(300)]
+    core.reset(np.arange(300), rngs)
+    names = [core.cycle_of(i).name for i in range(300)]
+    learning = sum(name.startswith("learning[") for name in names)
+    us06, short = names.count("us06"), names.count(SHORT.name)
+    assert learning + us06 + short == 300 and min(learning, us06, short) > 70  # uniform: 100 each expected
+    assert len({name for name in names if name.startswith("learning[")}) > 5  # learning orders reshuffled too
+    for i in range(300):
+        assert core.episode_steps[i] == core.cycle_of(i).n_steps
+    # After SHORT's 40 steps its vehicles' episodes end, at SHORT's distance; the others drive on.
+    for _ in range(SHORT.n_steps):
+        core.advance(np.zeros(300), np.zeros(300))
+    is_short = np.array([name == SHORT.name for name in names])
+    assert core.done[is_short].all() and not core.done[~is_short].any()
+    dist = core.info_arrays(["distance_km"])["distance_km"]
+    np.testing.assert_allclose(dist[is_short], SHORT.distance_km, rtol=1e-12)
+    with pytest.raises(ValueError, match="outside its episode"):
+        core.advance(np.zeros(300), np.zeros(300))
+
+
+def test_a_mix_of_one_cycle_is_that_cycle() -> None:
+    """A one-entry mix draws nothing more than the plain cycle: the same seed gives the same episodes."""
+    for cycle in ("learning", SHORT):
+        a, b = BatchedCore(4, cycle=cycle, initial_soc=(0.25, 0.3)), BatchedCore(4, cycle=[cycle], initial_soc=(0.25, 0.3))
+        for core in (a, b):
+            core.reset(np.arange(4), [np.random.default_rng(s) for s in range(4)])
+        assert a.variant.tolist() == b.variant.tolist() and a.initial_soc.tolist() == b.initial_soc.tolist()
+
+
+def test_bad_cycle_mixes_are_rejected() -> None:
+    with pytest.raises(ValueError, match="cycle is an empty list"):
+        BatchedCore(2, cycle=[])
+    with pytest.raises(ValueError, match=r"cycle\[1\]: .*atlantis"):
+        BatchedCore(2, cycle=["learning", "atlantis"])
 
 
 def test_bad_batched_arguments_are_rejected() -> None:

@@ -173,6 +173,8 @@ def test_paper_groups(hydra_conf) -> None:
     ("agent.critic_depth=0", "agent.critic_depth"),
     ("agent.critic_depth=8", "agent.critic_depth"),
     ("env.cycle=nowhere", "env.cycle"),
+    ("env.cycle=[learning,nowhere]", r"env.cycle\[1\]"),
+    ("env.cycle=[]", "env.cycle"),
     ("trainer.eval_cycles=[udds,nowhere]", r"trainer.eval_cycles\[1\]"),
     ("agent.system=triple", "agent.system"),
     ("agent.noise.dt=0", "agent.noise.dt"),

@@ -351,6 +351,33 @@ def test_mg2_soc_term_adds_the_soc_term_to_mg2_only() -> None:
     assert nonzero > 10
 
 
+def test_braking_soc_adds_what_a_stop_returns_to_the_soc_term_only() -> None:
+    """With braking_soc the SoC term (eq. 23, surplus and shaping) sees ``soc + braking_soc(v)`` at the
+    sample speed before and after each step; the physics and the other terms are those of the plain env."""
+    kw = dict(cycle=MEDIUM, initial_soc=0.3, beta_low=40.0, beta_high=20.0, soc_shaping=0.9)
+    plain = multimode_phev_v0.parallel_env(**kw)
+    seen = multimode_phev_v0.parallel_env(braking_soc=True, **kw)
+    plain.reset(seed=1)
+    seen.reset(seed=1)
+    veh = seen.core.vehicle
+    v = MEDIUM.speed_mps
+    rng = np.random.default_rng(2)
+    soc_before, k, differ = 0.3, 0, 0
+    while plain.agents:
+        u = _random_actions(rng, 1)[0]
+        _, rp, *_, ip = plain.step(_act(float(u[0]), float(u[1])))
+        _, rs, *_, i_s = seen.step(_act(float(u[0]), float(u[1])))
+        assert i_s["mg1"]["soc"] == ip["mg1"]["soc"] and i_s["mg1"]["fuel_g"] == ip["mg1"]["fuel_g"]
+        assert rs["mg2"] == rp["mg2"]  # mg2's local term is the engine loss: unchanged
+        soc = ip["mg1"]["soc"]
+        expect = rewards.soc_local_term(soc_before + veh.braking_soc(v[k]), soc + veh.braking_soc(v[k + 1]), 0.3,
+                                        40.0, 0.9, beta_high=20.0)
+        assert i_s["mg1"]["r_local"] == pytest.approx(float(expect), rel=1e-12, abs=1e-12)
+        differ += i_s["mg1"]["r_local"] != ip["mg1"]["r_local"]
+        soc_before, k = soc, k + 1
+    assert differ > 10
+
+
 def test_equivalence_factor_prices_cell_energy_like_ecms() -> None:
     """With every loss in P_loss, -r_global / alpha is ECMS's equivalent fuel power
     P_fuel + s * P_batt (plus the starts' fuel) less the wheel and auxiliary power, every step; s = 1

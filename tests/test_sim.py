@@ -349,6 +349,33 @@ def test_engine_efficiency_and_optimal_line_are_physical():
     assert 0.30 < VEH.charge_equivalent_efficiency < eff.max()
 
 
+def test_braking_soc_is_a_share_of_the_kinetic_energy_and_matches_a_simulated_stop():
+    """What an electric stop returns: zero at rest, rising with speed, never more than the kinetic energy
+    (in SoC), 0.55-0.95 of it above 50 km/h (MG2's and the cells' losses and the road loads take the
+    rest, the drag a larger share the faster), and the SoC gain of a stop driven through ``simulate`` on a cycle over standing as long."""
+    from phev_marl.cycles import DriveCycle
+    from phev_marl.sim.simulate import ConstantController, simulate
+
+    bat, body = VEH.battery, VEH.body
+    e_cell_j = bat.capacity_ah * 3600.0 * bat.open_circuit_voltage_v
+    v = np.linspace(0.0, VEH.max_vehicle_speed_mps, 60)
+    gain = VEH.braking_soc(v)
+    kinetic = 0.5 * body.mass_kg * (1.0 + body.rotating_mass_factor) * v ** 2 / e_cell_j
+    assert gain[0] == 0.0 and np.all(np.diff(gain) >= -1e-12)
+    assert np.all(gain <= kinetic + 1e-12)
+    fast = v > 50 / 3.6
+    share = gain[fast] / kinetic[fast]
+    assert np.all((share > 0.55) & (share < 0.95))
+    assert np.all(np.diff(gain[v > 60 / 3.6] / kinetic[v > 60 / 3.6]) < 0)  # the drag takes more, faster
+    # A stop from 100 km/h at 1 m/s^2 on a cycle, EV (MG1 idle, MG2 meets the demand).
+    v0 = 100 / 3.6
+    speed = np.concatenate([np.maximum(v0 - np.arange(0.0, 29.0), 0.0), [0.0]])
+    cyc = DriveCycle("stop", np.arange(speed.size, dtype=float), speed)
+    standing = DriveCycle("stand", cyc.time_s, np.zeros(speed.size))
+    soc_stop, soc_stand = (simulate(ConstantController(0.0, 1.0), c, 0.5).summary["soc_end"] for c in (cyc, standing))
+    assert soc_stop - soc_stand == pytest.approx(float(VEH.braking_soc(v0)), rel=0.02)
+
+
 def test_modes_and_limits_behave():
     out = SIM.step([20.0] * 4, [0.0] * 4, [0.0, 0.5, -1.0, 0.0], [1.0, 1.0, 0.0, -1.0], [0.3] * 4)
     assert list(out.mode) == [0, 1, 2, 2]

@@ -587,10 +587,12 @@ def test_submitit_local_sweep(tmp_path) -> None:
     assert "%j" not in files and sum(name.endswith("_log.out") for name in files) == 2, files
 
 
-def test_policy_controller_sees_exactly_the_env_observation() -> None:
+@pytest.mark.parametrize("braking_soc", [False, True])
+def test_policy_controller_sees_exactly_the_env_observation(braking_soc: bool) -> None:
     """Evaluation (PolicyController through simulate) builds the same observations as the env, for every
-    feature and both agents, including the SoC, the previous actions, the engine's on/off state and the
-    agent features (agent_id, own_prev_action), which differ between mg1 and mg2."""
+    feature and both agents, including the SoC (with ``braking_soc``, plus what a stop would return),
+    the previous actions, the engine's on/off state and the agent features (agent_id,
+    own_prev_action), which differ between mg1 and mg2."""
     from phev_marl import cycles
     from phev_marl.envs import multimode_phev_v0
     from phev_marl.envs.core import sim_commands
@@ -602,7 +604,7 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
     rng = np.random.default_rng(4)
     commands = rng.uniform(-1, 1, size=(cyc.n_steps, 2))
     commands[::5, 0] = -1.0  # the engine stops now and then
-    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, observation=features)
+    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, observation=features, braking_soc=braking_soc)
     obs, _ = env.reset(seed=0)
     seen_env, seen_env2 = [], []
     for u in commands:
@@ -613,7 +615,7 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
     class Probe(PolicyController):
         def __init__(self) -> None:
             super().__init__([torch.nn.Linear(10, 1), torch.nn.Linear(10, 1)], "multi", features, torch.tensor(-1.0),
-                             torch.tensor(1.0))
+                             torch.tensor(1.0), braking_soc=braking_soc)
             self.seen: list[np.ndarray] = []
             self.seen2: list[np.ndarray] = []
 
@@ -636,6 +638,18 @@ def test_policy_controller_sees_exactly_the_env_observation() -> None:
     np.testing.assert_array_equal(env2[:, 9], env2[:, 5])  # ... and mg2's
     np.testing.assert_array_equal(np.delete(env1, [8, 9], axis=1), np.delete(env2, [8, 9], axis=1))
     assert not np.array_equal(env1[1:, 9], env2[1:, 9])
+    # The soc column with braking_soc: the plain env's feature plus the braking SoC of the sample speed.
+    v = cyc.speed_mps[:cyc.n_steps]
+    moving = v > 10.0
+    if braking_soc:  # the stop's SoC (0.0005-0.002 here) shows in the feature
+        plain = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, observation=features)
+        o, _ = plain.reset(seed=0)
+        first_moving = int(np.flatnonzero(moving)[0])
+        for k, u in enumerate(commands[:first_moving]):
+            o, *_ = plain.step({"mg1": np.array([u[0]], np.float32), "mg2": np.array([u[1]], np.float32)})
+        expect = o["mg1"][1] + np.float32(env.core.vehicle.braking_soc(v[first_moving]) / 0.1)
+        assert seen_env[first_moving][1] == pytest.approx(float(expect), abs=1e-6)
+        assert seen_env[first_moving][1] != o["mg1"][1]
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ soc_shaping: 0.99             # discount of the potential-based SoC shaping, 1; 
 mg1_start_threshold: 0.1      # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none, the paper's; docs/env.md)
 mg1_min_load: 0.35            # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g itself, the paper's; 0.35: 37 kW, docs/training.md, round 4)
 mg1_min_on_s: 30              # least run time of a started engine, s: MG1 keeps generating until then (0 = none, the paper; rule-based and ECMS: 30)
+braking_soc: false            # the SoC term and soc feature add the SoC an electric stop from the current speed returns (false = the SoC itself, the paper; docs/env.md)
 mg1_start_cost: false         # mg1's local reward also pays the whole engine-start fuel (multi only)
 mg2_soc_term: false           # mg2's local reward also has the SoC term (multi only; false = the paper: engine loss alone; docs/training.md, round 4)
 backend: batched              # batched: env.num_envs vehicles in one native TorchRL env | pettingzoo: one vehicle through PettingZooWrapper (reference)

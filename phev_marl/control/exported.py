@@ -95,6 +95,8 @@ class LearnedController(BaseController):
         mg2_rule: MG2's fixed command of the single-agent env (used for ``single`` and ``agent="mg1"``).
         mg1_start_threshold, mg1_min_load, mg1_min_on_s: the env's MG1 action mapping
             (:func:`~phev_marl.envs.core.sim_commands`).
+        braking_soc: the env's option of that name: the ``soc`` feature adds the SoC an electric
+            stop from the current speed would return.
         agent: ``None`` (every learned output) or, for ``multi``, ``"mg1"`` / ``"mg2"``: keep that
             agent's output only; the other machine follows a fixed rule (MG2: ``mg2_rule``; MG1: idle).
     """
@@ -103,7 +105,7 @@ class LearnedController(BaseController):
 
     def __init__(self, system: str, observation: Sequence[str], soc_ref: float | None = None,
                  mg2_rule: float = 0.0, agent: str | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0) -> None:
+                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False) -> None:
         super().__init__()
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
@@ -121,6 +123,7 @@ class LearnedController(BaseController):
         self.mg1_start_threshold = float(mg1_start_threshold)
         self.mg1_min_load = float(mg1_min_load)
         self.mg1_min_on_s = int(mg1_min_on_s)
+        self.braking_soc = bool(braking_soc)  # the env's soc feature adds the SoC a stop would return
         self._layout: ObservationLayout | None = None
         self._prev = np.zeros((0, 2))
 
@@ -150,6 +153,9 @@ class LearnedController(BaseController):
         self._layout = ObservationLayout(self.observation, vehicle)
         self.check_layout(self._layout)
         self._n_steps = int(cycle.n_steps)
+        # The SoC an electric stop from each sample's speed returns (0 without braking_soc), as the env's.
+        self._braking = vehicle.braking_soc(cycle.speed_mps) if self.braking_soc else np.zeros(cycle.n_steps + 1)
+        self._soc_seen = np.zeros(n)
         self._prev = np.zeros((n, 2))
         self._soc_ref = np.zeros(n)
         self._obs = np.zeros((n, self._layout.size), dtype=np.float32)
@@ -167,7 +173,10 @@ class LearnedController(BaseController):
             self._run_s[:] = 0
         else:  # the engine ran in the last step (the env's engine_on feature), for _run_s steps
             track_engine(obs.last.mode >= 1, self._engine_on, self._run_s)
-        self._layout.state_features(out, obs.soc, self._soc_ref, self._prev, self._engine_on)
+        soc = obs.soc
+        if self.braking_soc:
+            soc = np.add(obs.soc, self._braking[obs.step], out=self._soc_seen)
+        self._layout.state_features(out, soc, self._soc_ref, self._prev, self._engine_on)
         return out
 
     def observe(self, obs: ControllerInput) -> np.ndarray:
@@ -481,7 +490,8 @@ class ExportedPolicy(LearnedController):
         meta = check_metadata(meta, str(path) or "metadata")
         super().__init__(meta["system"], meta["observation"], soc_ref=meta["soc_ref"], mg2_rule=meta["mg2_rule"],
                          mg1_start_threshold=meta["mg1_start_threshold"], mg1_min_load=meta["mg1_min_load"],
-                         mg1_min_on_s=int(meta.get("mg1_min_on_s", 0)))  # 0 in files exported before it
+                         mg1_min_on_s=int(meta.get("mg1_min_on_s", 0)),  # 0 in files exported before it
+                         braking_soc=bool(meta.get("braking_soc", False)))  # False in files exported before it
         self.meta = meta
         self.format = fmt
         self.path = Path(path)

@@ -7,9 +7,11 @@ info. The PettingZoo env and the Gymnasium envs are its N = 1 views; the batched
 (:mod:`phev_marl.envs.torchrl_env`) and the Gymnasium vector envs its N-vehicle views. No physics
 lives here.
 
-Each vehicle has its own episode: its own learning-cycle phase order (reshuffled at each of its
-resets; all 24 orders have the same 1128 steps, so the demand fits one table per order), its own
-initial SoC (fixed, or uniform in a range) and its own random stream. A batched view seeded with
+Each vehicle has its own episode: its own cycle (with a cycle mix, one entry of the mix drawn at
+each of its resets; the learning cycle with its phase order reshuffled at each reset), its own
+initial SoC (fixed, or uniform in a range) and its own random stream. Every cycle variant (a phase
+order, or a cycle of the mix) has one row of the demand and observation table, padded to the longest
+variant; each vehicle's episode ends after its own variant's steps. A batched view seeded with
 ``seed`` gives vehicle ``i`` the stream of a single env reset with ``seed=vehicle_seeds(seed, N)[i]``,
 so N separate envs reproduce a batch exactly.
 
@@ -44,7 +46,7 @@ from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "MULTI_ONLY_ARGUMENTS", "BatchedCore", "EnvArgumentError", "EnvArguments",
-           "action_array", "check_env_arguments", "engine_hold", "finite_number", "track_engine",
+           "action_array", "check_env_arguments", "cycle_mix", "engine_hold", "finite_number", "track_engine",
            "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
@@ -80,6 +82,7 @@ INFO_KEYS: tuple[str, ...] = (
     "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
     "wheel_power_kw", "shortfall_nm", "eng_speed_rpm", "eng_torque_nm", "mg1_torque_nm", "mg2_torque_nm",
     "battery_power_kw", "r_global", "r_local", "action_clipped", "soc_initial", "engine_starts", "fuel_total_g",
+    "distance_km",
 )
 """Keys of every ``info`` dict, at reset and at every step; every value is a Python float (one vehicle)
 or a float array (a batch)."""
@@ -105,6 +108,35 @@ _I_LOSS_MG1, _I_LOSS_MG2, _I_P_BRAKE, _I_MODE = _F["loss_mg1_w"], _F["loss_mg2_w
 _LEARNING_ORDERS: tuple[tuple[int, ...], ...] = tuple(itertools.permutations(range(len(_cycles.LEARNING_PHASES))))
 """Every phase order of the learning cycle; a vehicle's cycle variant is its order's index here."""
 _ORDER_INDEX: dict[tuple[int, ...], int] = {o: i for i, o in enumerate(_LEARNING_ORDERS)}
+
+
+def cycle_mix(cycle: Any) -> list[_cycles.DriveCycle | None]:
+    """The entries of an env's ``cycle`` argument: one cycle, or a mix of them (each episode draws one).
+
+    ``cycle`` is ``"learning"`` (the learning cycle, its phases reshuffled at every reset: ``None``
+    here), any other name or CSV path :func:`phev_marl.cycles.load` takes, a
+    :class:`~phev_marl.cycles.DriveCycle`, or a non-empty list of those (an entry named twice is
+    drawn twice as often). ValueError naming the entry otherwise.
+
+    Example:
+        >>> [None if e is None else e.name for e in cycle_mix(["learning", "us06"])]
+        [None, 'us06']
+    """
+    many = isinstance(cycle, Sequence) and not isinstance(cycle, str)
+    items = list(cycle) if many else [cycle]
+    if not items:
+        raise ValueError("cycle is an empty list; give a cycle name such as 'learning', or a list of them "
+                         "such as ['learning', 'us06'].")
+    entries: list[_cycles.DriveCycle | None] = []
+    for n, item in enumerate(items):
+        if isinstance(item, str) and item.strip().lower() == "learning":
+            entries.append(None)
+            continue
+        try:
+            entries.append(_cycles.load(item))  # ValueError for an unknown name, a bad file or a wrong type
+        except (ValueError, OSError) as exc:
+            raise ValueError(f"cycle[{n}]: {exc}" if many else str(exc)) from None
+    return entries
 
 
 def vehicle_seeds(seed: int, n: int) -> list[int]:
@@ -259,6 +291,7 @@ class EnvArguments:
     equivalence_factor: float
     mg2_soc_term: bool
     mg1_min_on_s: int
+    braking_soc: bool
 
 
 def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
@@ -269,7 +302,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         mg1_min_load: float = DEFAULT_MG1_MIN_LOAD, mg1_start_cost: bool = False,
                         beta_high: float = DEFAULT_BETA_HIGH,
                         equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
-                        mg2_soc_term: bool = False, mg1_min_on_s: int = 0) -> EnvArguments:
+                        mg2_soc_term: bool = False, mg1_min_on_s: int = 0, braking_soc: bool = False) -> EnvArguments:
     """The one check of the env's arguments (everything but the cycle), used by every env view and by
     the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
 
@@ -293,7 +326,8 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
     rel = arg("relevance_ratio", finite_number, "relevance_ratio", relevance_ratio, low=0.0, high=1.0)
     s_eq = arg("equivalence_factor", finite_number, "equivalence_factor", equivalence_factor, low=0.0, high=20.0)
     for flag, value in (("reward_includes_motor_losses", reward_includes_motor_losses),
-                        ("mg1_start_cost", mg1_start_cost), ("mg2_soc_term", mg2_soc_term)):
+                        ("mg1_start_cost", mg1_start_cost), ("mg2_soc_term", mg2_soc_term),
+                        ("braking_soc", braking_soc)):
         if not isinstance(value, (bool, np.bool_)):
             raise EnvArgumentError(flag, f"{flag} must be True or False, got {value!r}.")
     start = arg("mg1_start_threshold", finite_number, "mg1_start_threshold", mg1_start_threshold,
@@ -312,7 +346,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         reward_includes_motor_losses=bool(reward_includes_motor_losses), layout=layout,
                         beta_high=beta_hi, mg1_start_threshold=start, mg1_min_load=min_load,
                         mg1_start_cost=bool(mg1_start_cost), equivalence_factor=s_eq,
-                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=min_on)
+                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=min_on, braking_soc=bool(braking_soc))
 
 
 class BatchedCore:
@@ -338,7 +372,7 @@ class BatchedCore:
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
                  equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 mg1_min_on_s: int = 0) -> None:
+                 mg1_min_on_s: int = 0, braking_soc: bool = False) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
@@ -349,7 +383,7 @@ class BatchedCore:
                                    soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold,
                                    mg1_min_load=mg1_min_load, mg1_start_cost=mg1_start_cost,
                                    equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
-                                   mg1_min_on_s=mg1_min_on_s)
+                                   mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc)
         self.vehicle = args.vehicle
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
@@ -365,39 +399,53 @@ class BatchedCore:
         self.equivalence_factor = args.equivalence_factor
         self.mg2_soc_term = args.mg2_soc_term
         self.mg1_min_on_s = args.mg1_min_on_s
+        self.braking_soc = args.braking_soc
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
 
-        # Cycle variants: the 24 phase orders of the reshuffled learning cycle, or the one fixed cycle.
-        if isinstance(cycle, str) and cycle.strip().lower() == "learning":
-            self.reshuffled = True
-            self.cycle_spec: str | _cycles.DriveCycle = "learning"
-            template = _cycles.learning_cycle_fixed()
-            n_variants = len(_LEARNING_ORDERS)
-        else:
-            self.reshuffled = False
-            template = _cycles.load(cycle)  # ValueError for an unknown name, a bad file or a wrong type
-            self.cycle_spec = cycle if isinstance(cycle, str) and cycle.strip().lower() in _cycles.LEARNING_NAMES \
-                else template
-            n_variants = 1
-        if abs(template.dt_s - self.vehicle.dt_s) > 1e-12:
-            raise ValueError(f"cycle step {template.dt_s} s differs from the vehicle's dt_s {self.vehicle.dt_s} s.")
-        self.n_steps = steps = int(template.n_steps)
+        # Cycle variants: per entry of the mix, the 24 phase orders of the reshuffled learning cycle
+        # (built at their first draw) or the one fixed cycle (built here).
+        entries = cycle_mix(cycle)
+        self.reshuffled = any(e is None for e in entries)
+        self._entry_first: list[int] = []  # the entry's first variant index
+        fixed: dict[int, _cycles.DriveCycle] = {}
+        n_variants = 0
+        for entry in entries:
+            self._entry_first.append(n_variants)
+            if entry is None:
+                n_variants += len(_LEARNING_ORDERS)
+            else:
+                fixed[n_variants] = entry
+                n_variants += 1
+        templates = [_cycles.learning_cycle_fixed() if e is None else e for e in entries]
+        for template in templates:
+            if abs(template.dt_s - self.vehicle.dt_s) > 1e-12:
+                raise ValueError(f"cycle {template.name!r}: its step {template.dt_s} s differs from the vehicle's "
+                                 f"dt_s {self.vehicle.dt_s} s.")
+        self._entries = entries
+        self.n_steps = steps = max(int(t.n_steps) for t in templates)
+        """The longest cycle's steps (each vehicle's episode lasts its own cycle's: :attr:`episode_steps`)."""
         self.dt_s = float(self.vehicle.dt_s)
         self.sim = Simulator(self.vehicle)
         self.vehicle.charge_equivalent_efficiency  # derive (and cache on the vehicle) before the first step
         self.cycles: list[_cycles.DriveCycle | None] = [None] * n_variants
+        self.variant_steps = np.full(n_variants, _cycles.learning_cycle_fixed().n_steps if self.reshuffled else 0,
+                                     dtype=np.int64)
         self.speed_mps = np.zeros((n_variants, steps))
         self.accel_mps2 = np.zeros((n_variants, steps))
         self.t_dem_nm = np.zeros((n_variants, steps))
+        self.distance_km = np.zeros((n_variants, steps + 1))  # distance driven before step k, km
+        # With braking_soc: the SoC a stop from sample k's speed returns (what the SoC term and feature add).
+        self.braking_soc_k = np.zeros((n_variants, steps + 1))
         self.table = np.zeros((n_variants, steps + 1, self.obs_size), dtype=np.float32)
-        if not self.reshuffled:
-            self._build_variant(0, template)
+        for j, template in fixed.items():
+            self._build_variant(j, template)
 
         # Per-vehicle episode state (set by reset).
         self.variant = np.zeros(n, dtype=np.int64)
         self.k = np.zeros(n, dtype=np.int64)
+        self.episode_steps = np.full(n, int(self.variant_steps[0]) or steps, dtype=np.int64)  # of each one's cycle
         self.started = np.zeros(n, dtype=bool)
         self.soc = np.full(n, self.initial_soc_range[0])
         self.initial_soc = self.soc.copy()
@@ -424,17 +472,22 @@ class BatchedCore:
         self.out = StepOutput(n)
         self.out.buffer[:] = 0.0
         self._v, self._a = np.zeros(n), np.zeros(n)
+        self._soc_seen = (np.zeros(n), np.zeros(n))  # with braking_soc: the SoC before and after, as rewarded
 
     # -- cycles ----------------------------------------------------------------------------------
 
     def _build_variant(self, j: int, cyc: _cycles.DriveCycle) -> None:
-        if cyc.n_steps != self.n_steps:  # never for the learning cycle: every order has the same phases
-            raise ValueError(f"cycle {cyc.name!r} has {cyc.n_steps} steps, expected {self.n_steps}.")
+        """Fill variant ``j``'s rows (steps beyond its cycle's stay zero: no vehicle reaches them)."""
+        m = int(cyc.n_steps)
         speed = np.ascontiguousarray(cyc.step_speed_mps, dtype=np.float64)
         accel = np.ascontiguousarray(cyc.accel_mps2, dtype=np.float64)
         t_dem, _ = self.sim.wheel_demand(speed, accel)
-        self.speed_mps[j], self.accel_mps2[j], self.t_dem_nm[j] = speed, accel, t_dem
-        self.table[j] = self.layout.cycle_table(t_dem, speed, accel, float(cyc.speed_mps[-1]))
+        self.speed_mps[j, :m], self.accel_mps2[j, :m], self.t_dem_nm[j, :m] = speed, accel, t_dem
+        self.distance_km[j, 1:m + 1] = np.cumsum(speed * self.dt_s) * 1e-3
+        if self.braking_soc:
+            self.braking_soc_k[j, :m + 1] = self.vehicle.braking_soc(cyc.speed_mps)
+        self.table[j, :m + 1] = self.layout.cycle_table(t_dem, speed, accel, float(cyc.speed_mps[-1]))
+        self.variant_steps[j] = m
         self.cycles[j] = cyc
 
     def cycle_of(self, i: int) -> _cycles.DriveCycle | None:
@@ -446,19 +499,25 @@ class BatchedCore:
     def reset(self, indices: np.ndarray | Sequence[int], rngs: Sequence[np.random.Generator]) -> None:
         """Start a new episode for the vehicles ``indices``, drawing from ``rngs`` (one per index, in order).
 
-        Each draws, in this order, the learning cycle's phase order (``rng.permutation(4)``, as
-        :func:`phev_marl.cycles.learning_cycle`) if the cycle is reshuffled, then the initial SoC
-        (``rng.uniform(low, high)``) if it is a range. The other vehicles are left untouched.
+        Each draws, in this order, the entry of a cycle mix (``rng.integers(len(mix))``; nothing for one
+        cycle), the learning cycle's phase order (``rng.permutation(4)``, as
+        :func:`phev_marl.cycles.learning_cycle`) if that entry is the reshuffled learning cycle, then
+        the initial SoC (``rng.uniform(low, high)``) if it is a range. The other vehicles are left
+        untouched.
         """
         lo, hi = self.initial_soc_range
+        entries = self._entries
         for i, rng in zip(np.asarray(indices, dtype=np.int64).tolist(), rngs):
             self.rng_state_at_reset[i] = rng.bit_generator.state  # to replay this reset (exact resume)
-            if self.reshuffled:
+            e = int(rng.integers(len(entries))) if len(entries) > 1 else 0
+            j = self._entry_first[e]
+            if entries[e] is None:
                 order = tuple(int(x) for x in rng.permutation(len(_cycles.LEARNING_PHASES)))
-                j = _ORDER_INDEX[order]
+                j += _ORDER_INDEX[order]
                 if self.cycles[j] is None:
                     self._build_variant(j, _cycles.learning_cycle_for_order(order))
-                self.variant[i] = j
+            self.variant[i] = j
+            self.episode_steps[i] = self.variant_steps[j]
             soc0 = lo if lo == hi else float(rng.uniform(lo, hi))
             self.initial_soc[i] = self.soc[i] = soc0
             self.soc_ref[i] = soc0 if self.soc_ref_fixed is None else self.soc_ref_fixed
@@ -479,7 +538,7 @@ class BatchedCore:
     @property
     def done(self) -> np.ndarray:
         """Per vehicle: the last step of the cycle was driven, or the state failed."""
-        return (self.k >= self.n_steps) | self.failed
+        return (self.k >= self.episode_steps) | self.failed
 
     @property
     def stepped(self) -> np.ndarray:
@@ -489,7 +548,7 @@ class BatchedCore:
     @property
     def truncated(self) -> np.ndarray:
         """Per vehicle: the cycle ended (a truncation, not a termination)."""
-        return (self.k >= self.n_steps) & ~self.failed
+        return (self.k >= self.episode_steps) & ~self.failed
 
     # -- actions ---------------------------------------------------------------------------------
 
@@ -517,7 +576,7 @@ class BatchedCore:
         """Drive every vehicle's step ``k`` with actions already in [-1, 1] (mapped by :func:`sim_commands`);
         update SoC, fuel and the reward terms. Every vehicle must be inside its episode."""
         k = self.k
-        if k.max() >= self.n_steps or not self.started.all():
+        if (k >= self.episode_steps).any() or not self.started.all():
             raise ValueError("advance() called for a vehicle outside its episode; reset it first.")
         flat = self.variant * self.n_steps + k
         np.take(self.speed_mps, flat, out=self._v)
@@ -544,8 +603,15 @@ class BatchedCore:
         start_loss_w = start * self._start_loss_w
         self.p_loss_kw[:] = (p_loss_w + start_loss_w) * 1e-3
         self.loss_eng_kw[:] = (o[_I_LOSS_ENG] + start_loss_w) * 1e-3
+        seen_before, seen_after = soc_before, soc
+        if self.braking_soc:  # the SoC term counts the charge a stop from the speed would bring back
+            rows = self.variant * (self.n_steps + 1) + k
+            bs = self.braking_soc_k.reshape(-1)
+            seen_before, seen_after = self._soc_seen
+            np.add(soc_before, bs[rows], out=seen_before)
+            np.add(soc, bs[rows + 1], out=seen_after)
         self.r_global[:], self.r_soc[:], self.r_engine[:] = step_reward_terms(
-            self.p_loss_kw, self.loss_eng_kw, soc_before, soc, self.soc_ref, self.alpha, self.beta_low,
+            self.p_loss_kw, self.loss_eng_kw, seen_before, seen_after, self.soc_ref, self.alpha, self.beta_low,
             self.soc_shaping, self.beta_high, o[_I_P_CHEM] * 1e-3, self.equivalence_factor)
         if self.mg1_start_cost:  # MG1 decides the series starts: its own reward sees their whole fuel
             self.r_local_mg1[:] = self.r_soc - self.alpha * 1e-3 * start_loss_w
@@ -580,7 +646,8 @@ class BatchedCore:
         """Fresh float32 observations (N, obs_size) for the step each vehicle is about to drive."""
         rows = self.variant * (self.n_steps + 1) + self.k
         obs = self.table.reshape(-1, self.obs_size)[rows]
-        self.layout.state_features(obs, self.soc, self.soc_ref, self.prev_u, self.engine_on)
+        soc = self.soc + self.braking_soc_k.reshape(-1)[rows] if self.braking_soc else self.soc
+        self.layout.state_features(obs, soc, self.soc_ref, self.prev_u, self.engine_on)
         return obs
 
     @property
@@ -620,6 +687,8 @@ class BatchedCore:
                 v = self.engine_starts.astype(np.float64)
             elif key == "fuel_total_g":
                 v = self.fuel_g + self.engine_starts * self.vehicle.engine.start_fuel_g
+            elif key == "distance_km":
+                v = self.distance_km.reshape(-1)[self.variant * (self.n_steps + 1) + self.k]
             else:
                 row, scale = _INFO_ROWS[key]
                 v = o[row] * scale if scale != 1.0 else o[row].copy()
@@ -638,7 +707,7 @@ class BatchedCore:
         k = int(self.k[i])
         v_kmh = (float(self.speed_mps[self.variant[i], k - 1]) if k > 0 else 0.0) * 3.6
         mode = MODE_NAMES[int(self.out.buffer[_I_MODE, i])] if self.stepped[i] else "-"
-        return (f"t={k:5d}/{self.n_steps} s  v={v_kmh:6.1f} km/h  mode={mode:<8}  SoC={float(self.soc[i]):.4f}  "
+        return (f"t={k:5d}/{int(self.episode_steps[i])} s  v={v_kmh:6.1f} km/h  mode={mode:<8}  SoC={float(self.soc[i]):.4f}  "
                 f"fuel={float(self.fuel_g[i]):8.2f} g  P_loss={float(self.p_loss_kw[i]):6.2f} kW  "
                 f"clipped={int(self.n_clipped[i])}")
 

@@ -85,6 +85,10 @@ class MultiModePHEVEnv(ParallelEnv):
         mg1_min_on_s: least run time of a started engine, 1 s steps in [0, 600]: until then MG1
             keeps generating (at least at ``MG1_ON_THRESHOLD``) whatever ``mg1`` asks; default 0
             (none, the paper). The rule-based and ECMS controllers hold a started engine 30 s.
+        braking_soc: the SoC term and the ``soc`` feature see the SoC plus what an all-electric stop
+            from the current speed would return (:meth:`~phev_marl.sim.Vehicle.braking_soc`; 0.0105 at
+            120 km/h for the reference car), so a policy holds the charge that braking brings back and
+            ends a cycle, at a standstill, at its target; default False (the paper: the SoC itself).
         mg1_start_cost: add the start's fuel energy (``-alpha * start loss``) to ``r_local_mg1`` too, so
             that MG1, which decides the series starts, sees their whole cost (with ``R_rel = 0.2`` it
             sees a fifth of it through ``r_global``); default False.
@@ -130,7 +134,7 @@ class MultiModePHEVEnv(ParallelEnv):
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
                  equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 mg1_min_on_s: int = 0, render_mode: str | None = None) -> None:
+                 mg1_min_on_s: int = 0, braking_soc: bool = False, render_mode: str | None = None) -> None:
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
@@ -138,7 +142,7 @@ class MultiModePHEVEnv(ParallelEnv):
                                 mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
                                 mg1_start_cost=mg1_start_cost, beta_high=beta_high,
                                 equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
-                                mg1_min_on_s=mg1_min_on_s)
+                                mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc)
         self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)

@@ -274,14 +274,15 @@ class FrameRenderer:
 
     def _step_x(self, k: np.ndarray | int) -> np.ndarray:
         x0, _, x1, _ = self._bg.soc_box
-        return np.round(x0 + np.asarray(k) / self.core.n_steps * (x1 - x0 - 2)).astype(int)
+        steps = int(self.core.episode_steps[self.i])  # this episode's cycle (a cycle mix has several lengths)
+        return np.round(x0 + np.asarray(k) / steps * (x1 - x0 - 2)).astype(int)
 
     def _new_canvas(self) -> np.ndarray:
         """The background with this episode's speed trace."""
         img = self._bg.image.copy()
         c, i = self.core, self.i
         x0, y0, x1, y1 = self._bg.soc_box
-        v = c.speed_mps[int(c.variant[i])]
+        v = c.speed_mps[int(c.variant[i]), :int(c.episode_steps[i])]
         vmax = max(1.1 * float(np.max(v)), 1.0)
         ys = np.round(y1 - np.clip(v / vmax, 0.0, 1.0) * (y1 - y0)).astype(int)
         xs = self._step_x(np.arange(1, v.size + 1))
@@ -348,7 +349,7 @@ class FrameRenderer:
             g.draw(img, (x0 + x1) // 2 - 4 * len(text), y0 + 17, text)
         # Top bar.
         v_kmh = (float(c.speed_mps[c.variant[i], k - 1]) if k > 0 else 0.0) * 3.6
-        g.draw(img, 8, 5, f"t {k:4d}/{c.n_steps} s   v {v_kmh:5.1f} km/h   SoC {float(c.soc[i]):.4f}   "
+        g.draw(img, 8, 5, f"t {k:4d}/{int(c.episode_steps[i])} s   v {v_kmh:5.1f} km/h   SoC {float(c.soc[i]):.4f}   "
                           f"fuel {float(c.fuel_g[i]):7.1f} g")
         mode = int(b[_F["mode"]]) if k > 0 else -1
         rgb = _MODE_RGB.get(mode, (150, 150, 150))

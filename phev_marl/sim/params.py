@@ -19,7 +19,7 @@ from typing import Any, Literal
 import numpy as np
 
 from phev_marl._validate import number
-from phev_marl.sim.kernel import best_charge_efficiency
+from phev_marl.sim.kernel import best_charge_efficiency, braking_soc_table
 
 GRAVITY_MPS2 = 9.80665
 RPM_PER_RAD_PER_S = 60.0 / (2.0 * math.pi)
@@ -398,6 +398,26 @@ class Vehicle:
             cached = best_charge_efficiency(self)
             object.__setattr__(self, "_charge_equivalent_efficiency", cached)  # derived once per vehicle
         return cached
+
+    def braking_soc(self, speed_mps: Any) -> Any:
+        """The SoC an all-electric stop from ``speed_mps`` (float or array) would return to the battery, 1.
+
+        Interpolated in :func:`~phev_marl.sim.kernel.braking_soc_table` (the kernel brakes the car to
+        a standstill at 1 m/s^2 with MG2 regenerating; derived once per vehicle). The env's
+        ``braking_soc`` option adds it to the SoC that its SoC term and ``soc`` feature see, so a
+        policy holds the charge that braking will bring back (docs/env.md, "Rewards").
+
+        Example:
+            >>> from phev_marl.sim import load_vehicle
+            >>> round(float(load_vehicle().braking_soc(120 / 3.6)), 4)
+            0.0105
+        """
+        table = self.__dict__.get("_braking_soc_table")
+        if table is None:
+            table = braking_soc_table(self)
+            object.__setattr__(self, "_braking_soc_table", table)  # derived once per vehicle
+        # in v^2: the gain is close to linear in the kinetic energy, so this never overshoots it
+        return np.interp(np.square(speed_mps), np.square(table[0]), table[1])
 
     @property
     def max_vehicle_speed_mps(self) -> float:

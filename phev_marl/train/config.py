@@ -94,7 +94,7 @@ class ConfigError(ValueError):
 class EnvConfig:
     """The environment (``multimode_phev_v0`` or the Gymnasium ids), see ``docs/configs.md``."""
 
-    cycle: str = MISSING  # training cycle: learning (reshuffled), learning_fixed, a shipped name or a CSV path
+    cycle: Any = MISSING  # training cycle: learning (reshuffled), learning_fixed, a shipped name, a CSV path, or a list of them (a mix: each episode draws one)
     initial_soc: float = MISSING  # SoC at the start of each training episode, 1
     initial_soc_range: Optional[list[float]] = MISSING  # [low, high]: each episode's SoC drawn uniformly; overrides initial_soc
     relevance_ratio: float = MISSING  # R_rel of eq. 24, in [0, 1]
@@ -109,6 +109,7 @@ class EnvConfig:
     mg1_start_threshold: float = MISSING  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
     mg1_min_load: float = MISSING  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
     mg1_min_on_s: int = MISSING  # least run time of a started engine, s (0 = none)
+    braking_soc: bool = MISSING  # the SoC term and soc feature add the SoC a stop from the current speed returns
     mg1_start_cost: bool = MISSING  # mg1's local reward also pays the engine start's fuel (multi only)
     mg2_soc_term: bool = MISSING  # mg2's local reward also has the SoC term (multi only)
     backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
@@ -357,6 +358,18 @@ def check_cycle_name(key: str, name: Any) -> None:
                           f"valid CSV file ({exc}).") from None
 
 
+def check_cycle_mix(key: str, value: Any) -> None:
+    """ConfigError unless ``value`` is a cycle name (:func:`check_cycle_name`) or a non-empty list of them."""
+    if isinstance(value, (list, tuple, ListConfig)):
+        if len(value) == 0:
+            raise ConfigError(f"{key} is an empty list; give a cycle name or a list of them, e.g. {key}=learning "
+                              f"or '{key}=[learning,us06]'.")
+        for n, name in enumerate(value):
+            check_cycle_name(f"{key}[{n}]", name)
+    else:
+        check_cycle_name(key, value)
+
+
 def _soc(battery: Any, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{key} must be a number (a SoC), got {value!r}; e.g. {key}=0.28.")
@@ -373,7 +386,8 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
     e = cfg.env
     soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
     kw: dict[str, Any] = dict(
-        cycle=str(e.cycle), initial_soc=soc0, observation=list(e.observation),
+        cycle=[str(x) for x in e.cycle] if isinstance(e.cycle, (list, tuple, ListConfig)) else str(e.cycle),
+        initial_soc=soc0, observation=list(e.observation),
         alpha=float(e.alpha), beta_low=float(e.beta_low), beta_high=float(e.beta_high),
         equivalence_factor=float(e.equivalence_factor),
         soc_ref=None if e.soc_ref is None else float(e.soc_ref),
@@ -381,6 +395,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
         soc_shaping=float(e.soc_shaping),
         mg1_start_threshold=float(e.mg1_start_threshold), mg1_min_load=float(e.mg1_min_load),
         mg1_min_on_s=int(e.mg1_min_on_s),
+        braking_soc=bool(e.braking_soc),
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if every_key or cfg.agent.system == "multi":
@@ -423,7 +438,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     """
     check_overrides(cfg, overrides)
     # env: types here, values by the env's own check (phev_marl.envs.core.check_env_arguments), the one rule
-    check_cycle_name("env.cycle", _get(cfg, "env.cycle"))
+    check_cycle_mix("env.cycle", _get(cfg, "env.cycle"))
     backend = _choice(cfg, "env.backend", BACKENDS)
     num_envs = _integer(cfg, "env.num_envs", low=1, hint="e.g. env.num_envs=64")
     if backend == "pettingzoo" and num_envs != 1:

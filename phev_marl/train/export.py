@@ -105,6 +105,7 @@ def metadata(ctrl: PolicyController, vehicle: Any, vehicle_name: str, activation
         "mg1_start_threshold": ctrl.mg1_start_threshold,
         "mg1_min_load": ctrl.mg1_min_load,
         "mg1_min_on_s": ctrl.mg1_min_on_s,
+        "braking_soc": ctrl.braking_soc,
         "low": ctrl._low.reshape(-1)[:cols].tolist(),
         "high": ctrl._high.reshape(-1)[:cols].tolist(),
         "activation": activation,

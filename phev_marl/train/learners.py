@@ -60,7 +60,8 @@ GROUP = "agents"
 """The one TorchRL group holding both agents (``ALL_IN_ONE_GROUP``)."""
 
 
-EPISODE_INFO_KEYS: tuple[str, ...] = ("fuel_g", "fuel_corrected_g", "soc", "soc_initial", "action_clipped")
+EPISODE_INFO_KEYS: tuple[str, ...] = ("fuel_g", "fuel_corrected_g", "soc", "soc_initial", "action_clipped",
+                                      "distance_km")
 """Env info entries the trainer reads (at episode ends) for the Gymnasium systems."""
 
 
@@ -159,6 +160,7 @@ class Learner:
     actor_net: nn.Module
     soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
     mg1_map: tuple[float, float, int] = (0.02, 0.0, 0)  # the env's (mg1_start_threshold, mg1_min_load, mg1_min_on_s)
+    braking_soc: bool = False  # the env's braking_soc option (the soc feature adds the SoC a stop returns)
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
     preact_penalty: float = 0.0  # weight of the pre-tanh hinge penalty on the actor (0: the loss's own actor loss)
@@ -408,4 +410,4 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    algorithm=algorithm, policy_delay=policy_delay, preact_penalty=float(a.preact_penalty),
                    preact_bound=float(a.preact_bound), actor_warmup_updates=int(a.actor_warmup_updates),
                    mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load),
-                            int(cfg.env.mg1_min_on_s)))
+                            int(cfg.env.mg1_min_on_s)), braking_soc=bool(cfg.env.braking_soc))

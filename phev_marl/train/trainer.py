@@ -359,10 +359,6 @@ class Trainer:
         a = cfg.agent
         self.buffer = self.learner.make_replay_buffer(int(a.buffer_size))
         self.eval_soc = float(t.eval_initial_soc if t.eval_initial_soc is not None else cfg.env.initial_soc)
-        # Distance of one training episode, for L/100 km (the learning cycle's phases always add up
-        # to the same distance; truncated episodes use the mean distance per step of the cycle).
-        spec = str(cfg.env.cycle)
-        self._train_cycle = _cycles.load(spec)
 
         self.episode = 0
         self.frames = 0
@@ -636,8 +632,7 @@ class Trainer:
             return float(nxt.get(keys.info(name)).reshape(-1)[0])
 
         steps = frames_in_episode
-        cyc = self._train_cycle
-        distance = cyc.distance_km if steps == cyc.n_steps else cyc.distance_km * steps / cyc.n_steps
+        distance = info("distance_km")  # driven this episode (its own cycle of a mix, truncated or not)
         soc_end = info("soc")
         soc0 = info("soc_initial")
         return EpisodeRecord(
