@@ -175,6 +175,7 @@ def test_paper_groups(hydra_conf) -> None:
     ("env.cycle=nowhere", "env.cycle"),
     ("env.cycle=[learning,nowhere]", r"env.cycle\[1\]"),
     ("env.cycle=[]", "env.cycle"),
+    ("trainer.selection_soc_error_pct=0", "trainer.selection_soc_error_pct"),
     ("trainer.eval_cycles=[udds,nowhere]", r"trainer.eval_cycles\[1\]"),
     ("agent.system=triple", "agent.system"),
     ("agent.noise.dt=0", "agent.noise.dt"),

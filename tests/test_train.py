@@ -186,6 +186,17 @@ def test_actor_warmup_trains_the_critics_first() -> None:
     learner.env.close()
 
 
+def test_selection_limit_decides_what_counts_as_charge_sustaining() -> None:
+    """trainer.selection_soc_error_pct: a policy whose worst validation SoC error exceeds it loses to any
+    that stays within it, whatever their fuel; the default is the paper's 5 %."""
+    from phev_marl.train.trainer import selection_key
+
+    frugal = {"a": {"soc_error_pct": 3.0, "fuel_corrected_l_per_100km": 2.9}}
+    tight = {"a": {"soc_error_pct": 1.0, "fuel_corrected_l_per_100km": 3.1}}
+    assert selection_key(frugal) < selection_key(tight)  # both sustain at 5 %: the lower fuel wins
+    assert selection_key(tight, 2.5) < selection_key(frugal, 2.5) == (1, 3.0, 2.9)
+
+
 def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None:
     """The kept policy is chosen on the validation cases only: replacing every test-cycle result
     (UDDS, WLTC) with random numbers changes nothing about which policy is kept."""

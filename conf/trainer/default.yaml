@@ -15,6 +15,7 @@ init_random_frames: 0         # frames of uniformly random actions at the start
 eval_every: 64                # validate the deterministic policy every k episodes, keep the best (0: only before and after training)
 validation_cycles: [learning_fixed, "learning[3,2,1,0]", "learning[1,3,0,2]"]   # policy selection: three phase orders of the training cycle, never the test cycles
 validation_socs: [0.25, 0.28, 0.3]    # initial SoCs of the validation cases, 1
+selection_soc_error_pct: 5.0  # a kept policy's worst validation SoC error counts as charge-sustaining up to this, % (eq. 28; the paper's 5 %)
 eval_cycles: [udds, wltc]     # test cycles: before training and at the end (best and last policy)
 eval_initial_soc: null        # SoC at the start of each evaluation, 1; null = env.initial_soc
 checkpoint_every: 1           # checkpoint every k episodes (and at the end)

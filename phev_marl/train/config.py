@@ -196,6 +196,7 @@ class TrainerConfig:
     eval_every: int = MISSING  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
     validation_cycles: list[str] = MISSING  # selection cycles (the training distribution, never the test cycles)
     validation_socs: list[float] = MISSING  # initial SoCs of the validation, 1
+    selection_soc_error_pct: float = MISSING  # worst validation SoC error of a policy that counts as charge-sustaining, %
     eval_cycles: list[str] = MISSING  # test cycles: before training and at the end
     eval_initial_soc: Optional[float] = MISSING  # SoC at the start of each evaluation, 1; null = env.initial_soc
     checkpoint_every: int = MISSING  # save a checkpoint every k episodes (and at the end)
@@ -535,6 +536,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
             raise ConfigError(f"trainer.validation_cycles[{i}]={c!r} is a test cycle of Table 8: selecting the "
                               "policy on it would report a tuned result; validate on the training distribution "
                               "(e.g. [learning_fixed]).")
+    _number(cfg, "trainer.selection_soc_error_pct", low=0.0, high=100.0, low_open=True)
     vs = _get(cfg, "trainer.validation_socs")
     if not isinstance(vs, (list, tuple, ListConfig)) or not vs:
         raise ConfigError(f"trainer.validation_socs must be a non-empty list of SoCs, got {vs!r}; e.g. [0.25,0.28,0.3].")

@@ -76,8 +76,9 @@ REPLAY_NAME = "replay.pt"
 SELECTION_RULE = (
     "the kept policy is the best-validated one: validated before training and every trainer.eval_every "
     "episodes on trainer.validation_cycles x trainer.validation_socs (the training distribution, never "
-    "the test cycles trainer.eval_cycles); charge-sustaining in every case (SoC error <= 5 %) beats not; "
-    "then the lower mean SoC-corrected fuel; else the smaller worst SoC error (trainer.selection_key)"
+    "the test cycles trainer.eval_cycles); charge-sustaining in every case (SoC error <= "
+    "trainer.selection_soc_error_pct) beats not; then the lower mean SoC-corrected fuel; else the smaller worst "
+    "SoC error (trainer.selection_key)"
 )
 CONVERGENCE_CRITERION = (
     "first episode e such that the moving average (window trainer.convergence_window, ending at each "
@@ -229,11 +230,11 @@ def convergence_episode(rewards: list[float], window: int, band: float) -> int |
     return _convergence_episode(rewards, window=window, band=band).episode
 
 
-def selection_key(cases: dict[str, dict[str, float]]) -> tuple[int, float, float]:
+def selection_key(cases: dict[str, dict[str, float]], limit_pct: float = SOC_ERROR_LIMIT_PCT) -> tuple[int, float, float]:
     """How the trainer ranks policies on the validation cases (smaller is better).
 
-    A policy that is charge-sustaining in every case (SoC error of eq. 28 at most
-    :data:`SOC_ERROR_LIMIT_PCT`) beats one that is not; among charge-sustaining policies the lower
+    A policy that is charge-sustaining in every case (SoC error of eq. 28 at most ``limit_pct``,
+    ``trainer.selection_soc_error_pct``; :data:`SOC_ERROR_LIMIT_PCT` by default) beats one that is not; among charge-sustaining policies the lower
     mean SoC-corrected fuel wins; among the others the smaller worst SoC error. Returns ``(0,
     worst SoC error or 0, mean corrected fuel)`` for a sustaining policy, ``(1, worst SoC error,
     mean corrected fuel)`` otherwise (the last entry is logged either way). The fuel includes the
@@ -246,7 +247,7 @@ def selection_key(cases: dict[str, dict[str, float]]) -> tuple[int, float, float
     worst = max(m["soc_error_pct"] for m in cases.values())
     key = "fuel_total_corrected_l_per_100km"  # with the engine starts' fuel, when the summary has it
     fuel = float(np.mean([m.get(key, m["fuel_corrected_l_per_100km"]) for m in cases.values()]))
-    if worst <= SOC_ERROR_LIMIT_PCT:
+    if worst <= limit_pct:
         return (0, 0.0, fuel)
     return (1, float(worst), fuel)
 
@@ -608,7 +609,7 @@ class Trainer:
             res = simulate(ctrl, str(name), socs, simulator=self.simulator, record="summary")
             for soc0, summ in zip(socs.tolist(), res.summary):
                 cases[f"{name}@{soc0:g}"] = summary_of(summ)
-        key = selection_key(cases)
+        key = selection_key(cases, float(self.cfg.trainer.selection_soc_error_pct))
         scalars = {f"val/{case}/{k}": v for case, m in cases.items() for k, v in m.items()}
         scalars["val/fuel_corrected_l_per_100km"] = key[2]
         scalars["val/soc_error_max_pct"] = max(m["soc_error_pct"] for m in cases.values())
