@@ -198,6 +198,22 @@ def test_a_mix_of_one_cycle_is_that_cycle() -> None:
         assert a.variant.tolist() == b.variant.tolist() and a.initial_soc.tolist() == b.initial_soc.tolist()
 
 
+def test_soc_ref_offset_opens_each_episode_off_its_target() -> None:
+    """soc_ref_offset=d: each episode's target is its initial SoC plus U(-d, d), drawn after the initial
+    SoC (so d = 0 draws nothing more); the soc feature shows the deviation; a fixed soc_ref refuses it."""
+    core = BatchedCore(200, initial_soc=(0.25, 0.3), soc_ref_offset=0.02)
+    plain = BatchedCore(200, initial_soc=(0.25, 0.3))
+    for c in (core, plain):
+        c.reset(np.arange(200), [np.random.default_rng(s) for s in range(200)])
+    np.testing.assert_array_equal(core.initial_soc, plain.initial_soc)  # same draws before the offset
+    np.testing.assert_array_equal(plain.soc_ref, plain.initial_soc)
+    off = core.soc_ref - core.initial_soc
+    assert np.all(np.abs(off) <= 0.02) and off.min() < -0.015 and off.max() > 0.015
+    np.testing.assert_allclose(core.observe()[:, 1], np.clip(-off / 0.1, -1, 1), rtol=1e-6)
+    with pytest.raises(ValueError, match="soc_ref_offset"):
+        BatchedCore(1, soc_ref=0.3, soc_ref_offset=0.01)
+
+
 def test_bad_cycle_mixes_are_rejected() -> None:
     with pytest.raises(ValueError, match="cycle is an empty list"):
         BatchedCore(2, cycle=[])

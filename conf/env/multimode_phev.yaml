@@ -13,6 +13,7 @@ beta_low: 300.0               # SoC-deficit weight of eq. 23 below soc_ref, 1 (c
 equivalence_factor: 2.655     # price of cell energy in r_global, J of fuel per J: ECMS's factor tuned on learning_fixed (1 = the paper's eq. 25; docs/env.md, Rewards)
 beta_high: 100.0              # SoC-surplus weight above soc_ref, 1 (paper's eq. 23: 0; 3-seed evidence: docs/training.md)
 soc_ref: null                 # SoC target, 1; null = the episode's initial SoC
+soc_ref_offset: 0.0           # each training episode's target is its initial SoC + U(-d, d), 1 (0 = the initial SoC itself)
 observation: [t_dem, soc, speed, accel, engine_on]   # observed features (paper eq. 18: [t_dem, soc]); also prev_actions, progress, engine_on, agent_id, own_prev_action
 reward_includes_motor_losses: true    # add MG1/MG2 and friction-brake losses to P_loss (false = the paper's Loss_eng + Loss_batt)
 soc_shaping: 0.99             # discount of the potential-based SoC shaping, 1; 0 = off (paper)

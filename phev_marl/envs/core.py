@@ -292,6 +292,7 @@ class EnvArguments:
     mg2_soc_term: bool
     mg1_min_on_s: int
     braking_soc: bool
+    soc_ref_offset: float
 
 
 def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
@@ -302,7 +303,8 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         mg1_min_load: float = DEFAULT_MG1_MIN_LOAD, mg1_start_cost: bool = False,
                         beta_high: float = DEFAULT_BETA_HIGH,
                         equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
-                        mg2_soc_term: bool = False, mg1_min_on_s: int = 0, braking_soc: bool = False) -> EnvArguments:
+                        mg2_soc_term: bool = False, mg1_min_on_s: int = 0, braking_soc: bool = False,
+                        soc_ref_offset: float = 0.0) -> EnvArguments:
     """The one check of the env's arguments (everything but the cycle), used by every env view and by
     the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
 
@@ -335,6 +337,10 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
     min_load = arg("mg1_min_load", finite_number, "mg1_min_load", mg1_min_load, low=0.0, high=0.9)
     min_on = arg("mg1_min_on_s", integer, "mg1_min_on_s", mg1_min_on_s, low=0, high=600,
                  hint="1 s steps, 0 = no minimum run time")
+    offset = arg("soc_ref_offset", finite_number, "soc_ref_offset", soc_ref_offset, low=0.0, high=0.1)
+    if offset > 0.0 and soc_ref is not None:
+        raise EnvArgumentError("soc_ref_offset", f"soc_ref_offset={offset} moves each episode's target away from its "
+                               f"initial SoC, but soc_ref={soc_ref} fixes the target; set one of them.")
     ref: float | None = None
     if soc_ref is not None:
         ref = arg("soc_ref", finite_number, "soc_ref", soc_ref)
@@ -346,7 +352,8 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         reward_includes_motor_losses=bool(reward_includes_motor_losses), layout=layout,
                         beta_high=beta_hi, mg1_start_threshold=start, mg1_min_load=min_load,
                         mg1_start_cost=bool(mg1_start_cost), equivalence_factor=s_eq,
-                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=min_on, braking_soc=bool(braking_soc))
+                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=min_on, braking_soc=bool(braking_soc),
+                        soc_ref_offset=offset)
 
 
 class BatchedCore:
@@ -372,7 +379,7 @@ class BatchedCore:
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
                  equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 mg1_min_on_s: int = 0, braking_soc: bool = False) -> None:
+                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
@@ -383,7 +390,8 @@ class BatchedCore:
                                    soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold,
                                    mg1_min_load=mg1_min_load, mg1_start_cost=mg1_start_cost,
                                    equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
-                                   mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc)
+                                   mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc,
+                                   soc_ref_offset=soc_ref_offset)
         self.vehicle = args.vehicle
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
@@ -400,6 +408,7 @@ class BatchedCore:
         self.mg2_soc_term = args.mg2_soc_term
         self.mg1_min_on_s = args.mg1_min_on_s
         self.braking_soc = args.braking_soc
+        self.soc_ref_offset = args.soc_ref_offset
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
@@ -502,7 +511,8 @@ class BatchedCore:
         Each draws, in this order, the entry of a cycle mix (``rng.integers(len(mix))``; nothing for one
         cycle), the learning cycle's phase order (``rng.permutation(4)``, as
         :func:`phev_marl.cycles.learning_cycle`) if that entry is the reshuffled learning cycle, then
-        the initial SoC (``rng.uniform(low, high)``) if it is a range. The other vehicles are left
+        the initial SoC (``rng.uniform(low, high)``) if it is a range, then the target's offset from
+        it (``rng.uniform(-d, d)``) if ``soc_ref_offset = d > 0``. The other vehicles are left
         untouched.
         """
         lo, hi = self.initial_soc_range
@@ -521,6 +531,9 @@ class BatchedCore:
             soc0 = lo if lo == hi else float(rng.uniform(lo, hi))
             self.initial_soc[i] = self.soc[i] = soc0
             self.soc_ref[i] = soc0 if self.soc_ref_fixed is None else self.soc_ref_fixed
+            if self.soc_ref_offset > 0.0:  # a target off the start: the episode opens with a deviation to correct
+                ref = soc0 + float(rng.uniform(-self.soc_ref_offset, self.soc_ref_offset))
+                self.soc_ref[i] = min(max(ref, self.soc_min), self.soc_max)
         idx = np.asarray(indices, dtype=np.int64)
         self.k[idx] = 0
         self.started[idx] = True

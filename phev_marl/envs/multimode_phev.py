@@ -74,6 +74,9 @@ class MultiModePHEVEnv(ParallelEnv):
         beta_low: SoC weight below ``soc_ref`` (>= 0), default 300.
         relevance_ratio: ``R_rel`` (>= 0), default 0.2 (the paper's best).
         soc_ref: SoC target inside the window; ``None`` = the episode's initial SoC.
+        soc_ref_offset: with ``soc_ref=None``, each episode's target is its initial SoC plus a uniform
+            draw in ``[-soc_ref_offset, soc_ref_offset]`` (in [0, 0.1]; a training aid: every episode
+            opens with a deviation to correct); default 0.
         reward_includes_motor_losses: add MG1, MG2 and brake losses to ``P_loss``; default False (paper).
         soc_shaping: discount ``g`` of the potential-based shaping of the SoC term (0 = off, the
             paper's literal reward); default 0.99, the learners' ``gamma``.
@@ -134,7 +137,8 @@ class MultiModePHEVEnv(ParallelEnv):
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
                  equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 mg1_min_on_s: int = 0, braking_soc: bool = False, render_mode: str | None = None) -> None:
+                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
+                 render_mode: str | None = None) -> None:
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
@@ -142,7 +146,7 @@ class MultiModePHEVEnv(ParallelEnv):
                                 mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
                                 mg1_start_cost=mg1_start_cost, beta_high=beta_high,
                                 equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
-                                mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc)
+                                mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_offset=soc_ref_offset)
         self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)
