@@ -163,6 +163,25 @@ def test_preact_penalty_pulls_a_saturated_actor_back(system) -> None:
     assert without > 0.9 * before
 
 
+def test_learning_rates_decay_linearly_over_the_configured_frames() -> None:
+    """agent.lr_decay_frames=F, agent.lr_end_fraction=e: both Adam rates fall linearly from their configured
+    values to e times them at F frames, then stay; F = 0 leaves them alone."""
+    learner = build_learner(tiny_cfg("batched", **{"agent.lr_decay_frames": 100, "agent.lr_end_fraction": 0.1,
+                                                   "agent.actor_lr": 2e-4, "agent.critic_lr": 1e-3}))
+
+    def rates() -> tuple[float, float]:
+        return learner.actor_optim.param_groups[0]["lr"], learner.critic_optim.param_groups[0]["lr"]
+
+    for frames, factor in ((0, 1.0), (50, 0.55), (100, 0.1), (400, 0.1), (25, 0.775)):
+        learner.anneal_lr(frames)
+        assert rates() == pytest.approx((2e-4 * factor, 1e-3 * factor), rel=1e-12)
+    learner.env.close()
+    constant = build_learner(tiny_cfg("batched", **{"agent.actor_lr": 2e-4}))
+    constant.anneal_lr(10_000)
+    assert constant.actor_optim.param_groups[0]["lr"] == 2e-4
+    constant.env.close()
+
+
 def test_actor_warmup_trains_the_critics_first() -> None:
     """agent.actor_warmup_updates=k: the first k updates leave the actor alone and move the critic and
     its target; update k + 1 moves the actor."""

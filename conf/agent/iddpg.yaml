@@ -15,6 +15,8 @@ activation: relu              # relu | tanh | elu | leaky_relu
 actor_lr: 3.0e-4              # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
 critic_lr: 1.0e-3             # Adam learning rate of the critics, 1
 weight_decay: 1.0e-4          # L2 regularisation of both networks (Adam weight_decay), 1
+lr_decay_frames: 0            # frames over which both learning rates fall linearly to lr_end_fraction; 0 = constant (the paper)
+lr_end_fraction: 0.1          # the learning rates' fraction at the end of the decay, 1
 preact_penalty: 0.0           # actor loss + w * mean(relu(|pre-tanh| - preact_bound)^2): keeps the actors out of tanh saturation (0 = off, the paper)
 preact_bound: 3.0             # pre-tanh magnitude the penalty tolerates (tanh(3) = 0.995), 1
 actor_warmup_updates: 0       # the first k gradient updates train the critics only, updates (0 = none, the paper)

@@ -171,6 +171,8 @@ class AgentConfig:
     actor_lr: float = MISSING  # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
     critic_lr: float = MISSING  # Adam learning rate of the critics (Group 2.3), 1
     weight_decay: float = MISSING  # L2 regularisation of both networks (Table 2), 1
+    lr_decay_frames: int = MISSING  # frames over which both learning rates fall linearly to lr_end_fraction of their value; 0 = constant
+    lr_end_fraction: float = MISSING  # the learning rates' fraction after lr_decay_frames, 1
     preact_penalty: float = MISSING  # weight of the actor's pre-tanh hinge penalty, 1 (0 = off, the paper)
     preact_bound: float = MISSING  # pre-tanh magnitude the hinge penalty tolerates, 1
     actor_warmup_updates: int = MISSING  # the first k updates train the critics only (0 = none, the paper)
@@ -512,6 +514,8 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     _number(cfg, "agent.noise.eps_init", low=0.0)
     _number(cfg, "agent.noise.eps_end", low=0.0)
     _integer(cfg, "agent.noise.annealing_frames", low=1)
+    _integer(cfg, "agent.lr_decay_frames", low=0, hint="0 = constant learning rates")
+    _number(cfg, "agent.lr_end_fraction", low=0.0, high=1.0)
     # trainer
     _integer(cfg, "trainer.episodes", low=1)
     if _get(cfg, "trainer.max_episode_steps") is not None:

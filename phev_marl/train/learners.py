@@ -161,6 +161,7 @@ class Learner:
     soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
     mg1_map: tuple[float, float, int] = (0.02, 0.0, 0)  # the env's (mg1_start_threshold, mg1_min_load, mg1_min_on_s)
     braking_soc: bool = False  # the env's braking_soc option (the soc feature adds the SoC a stop returns)
+    lr_decay: tuple[int, float] = (0, 1.0)  # (agent.lr_decay_frames, agent.lr_end_fraction): 0 frames = constant
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
     preact_penalty: float = 0.0  # weight of the pre-tanh hinge penalty on the actor (0: the loss's own actor loss)
@@ -257,6 +258,18 @@ class Learner:
     def eps(self) -> float:
         """The current OU noise scale."""
         return float(self.ou.eps)
+
+    def anneal_lr(self, frames: int) -> None:
+        """Set both optimisers' learning rates for ``frames`` collected frames: linear from the configured
+        rates to ``lr_end_fraction`` of them over ``lr_decay_frames`` frames, then constant (nothing
+        with ``lr_decay_frames = 0``). A closed form of the frame count, so a resumed run continues it."""
+        decay_frames, end = self.lr_decay
+        if decay_frames <= 0:
+            return
+        factor = 1.0 + (end - 1.0) * min(1.0, frames / float(decay_frames))
+        for optim in (self.actor_optim, self.critic_optim):
+            for group in optim.param_groups:
+                group["lr"] = group.setdefault("initial_lr", group["lr"]) * factor
 
     def anneal_noise(self, frames: int) -> None:
         """Set the OU noise scale for ``frames`` collected frames: linear from ``eps_init`` to
@@ -410,4 +423,5 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    algorithm=algorithm, policy_delay=policy_delay, preact_penalty=float(a.preact_penalty),
                    preact_bound=float(a.preact_bound), actor_warmup_updates=int(a.actor_warmup_updates),
                    mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load),
-                            int(cfg.env.mg1_min_on_s)), braking_soc=bool(cfg.env.braking_soc))
+                            int(cfg.env.mg1_min_on_s)), braking_soc=bool(cfg.env.braking_soc),
+                   lr_decay=(int(a.lr_decay_frames), float(a.lr_end_fraction)))

@@ -802,6 +802,7 @@ class Trainer:
                 self.buffer.extend(batch.select(*keys.replay).reshape(-1))
                 self.frames += n
                 learner.anneal_noise(self.frames)
+                learner.anneal_lr(self.frames)
                 if t.update_schedule == "step":
                     if t.updates_per_batch is not None:
                         k = int(t.updates_per_batch)
