@@ -416,7 +416,6 @@ class BatchedCore:
         # Cycle variants: per entry of the mix, the 24 phase orders of the reshuffled learning cycle
         # (built at their first draw) or the one fixed cycle (built here).
         entries = cycle_mix(cycle)
-        self.reshuffled = any(e is None for e in entries)
         self._entry_first: list[int] = []  # the entry's first variant index
         fixed: dict[int, _cycles.DriveCycle] = {}
         n_variants = 0
@@ -439,8 +438,9 @@ class BatchedCore:
         self.sim = Simulator(self.vehicle)
         self.vehicle.charge_equivalent_efficiency  # derive (and cache on the vehicle) before the first step
         self.cycles: list[_cycles.DriveCycle | None] = [None] * n_variants
-        self.variant_steps = np.full(n_variants, _cycles.learning_cycle_fixed().n_steps if self.reshuffled else 0,
-                                     dtype=np.int64)
+        # Every phase order has the learning cycle's steps; a fixed cycle's are set when it is built.
+        learning_steps = next((t.n_steps for t, e in zip(templates, entries) if e is None), 0)
+        self.variant_steps = np.full(n_variants, learning_steps, dtype=np.int64)
         self.speed_mps = np.zeros((n_variants, steps))
         self.accel_mps2 = np.zeros((n_variants, steps))
         self.t_dem_nm = np.zeros((n_variants, steps))
