@@ -925,8 +925,8 @@ def best_charge_efficiency(vehicle) -> float:
 
 
 BRAKING_DECEL_MPS2: float = 1.0
-"""Deceleration of the braking behind :func:`braking_soc_table`, m/s^2 (the test cycles' stops brake at
-about 1 m/s^2; the recovered share varies by a few points between 0.7 and 1.5 m/s^2)."""
+"""Deceleration of the braking behind :func:`braking_soc_table`, m/s^2 (the drive cycles' stops brake at
+about 1 m/s^2; a slower stop gives the road loads more time, a faster one meets MG2's limit)."""
 
 
 def braking_soc_table(vehicle, speed_step_mps: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

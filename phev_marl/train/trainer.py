@@ -234,8 +234,8 @@ def selection_key(cases: dict[str, dict[str, float]], limit_pct: float = SOC_ERR
     """How the trainer ranks policies on the validation cases (smaller is better).
 
     A policy that is charge-sustaining in every case (SoC error of eq. 28 at most ``limit_pct``,
-    ``trainer.selection_soc_error_pct``; :data:`SOC_ERROR_LIMIT_PCT` by default) beats one that is not; among charge-sustaining policies the lower
-    mean SoC-corrected fuel wins; among the others the smaller worst SoC error. Returns ``(0,
+    ``trainer.selection_soc_error_pct``; :data:`SOC_ERROR_LIMIT_PCT` by default) beats one that is
+    not; among charge-sustaining policies the lower mean SoC-corrected fuel wins; among the others the smaller worst SoC error. Returns ``(0,
     worst SoC error or 0, mean corrected fuel)`` for a sustaining policy, ``(1, worst SoC error,
     mean corrected fuel)`` otherwise (the last entry is logged either way). The fuel includes the
     engine starts' fuel (``fuel_total_corrected_l_per_100km``) where the summary has it.
