@@ -216,6 +216,20 @@ def test_selection_limit_decides_what_counts_as_charge_sustaining() -> None:
     assert selection_key(tight, 2.5) < selection_key(frugal, 2.5) == (1, 3.0, 2.9)
 
 
+def test_eval_every_frames_validates_between_episode_ends(tmp_path) -> None:
+    """trainer.eval_every_frames=k: besides the start and the end (and trainer.eval_every), the policy is
+    validated after the round of updates of every batch that crosses a multiple of k frames, also in the
+    middle of the vehicles' episodes; the history records the frames of each validation."""
+    over = {"trainer.episodes": 8, "trainer.eval_every_frames": 100, "logger.backend": "none",
+            "trainer.validation_cycles": ["learning_fixed"], "trainer.validation_socs": [0.28]}
+    Trainer(tiny_cfg("batched", **over), tmp_path / "run").train()
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    hist = m["validation_history"]
+    assert [h["frames"] for h in hist] == [0, 100, 200, 300, 320]  # 4 vehicles x 40 steps = 160 frames a round
+    assert [h["episode"] for h in hist] == [0, 0, 4, 4, 8]
+    assert m["best_episode"] in {h["episode"] for h in hist}
+
+
 def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None:
     """The kept policy is chosen on the validation cases only: replacing every test-cycle result
     (UDDS, WLTC) with random numbers changes nothing about which policy is kept."""

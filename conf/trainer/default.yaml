@@ -13,6 +13,7 @@ updates_per_batch: 24         # gradient updates per collected batch; null = fra
 learning_starts: 5000         # frames collected before the first update
 init_random_frames: 0         # frames of uniformly random actions at the start
 eval_every: 64                # validate the deterministic policy every k episodes, keep the best (0: only before and after training)
+eval_every_frames: 0          # also validate every k collected frames, after that batch's updates (0: only at episode ends); the batched vehicles end their episodes together
 validation_cycles: [learning_fixed, "learning[3,2,1,0]", "learning[1,3,0,2]"]   # policy selection: three phase orders of the training cycle, never the test cycles
 validation_socs: [0.25, 0.28, 0.3]    # initial SoCs of the validation cases, 1
 selection_soc_error_pct: 5.0  # a kept policy's worst validation SoC error counts as charge-sustaining up to this, % (eq. 28; the paper's 5 %)

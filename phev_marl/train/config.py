@@ -197,6 +197,7 @@ class TrainerConfig:
     learning_starts: int = MISSING  # frames collected before the first update
     init_random_frames: int = MISSING  # frames of uniformly random actions at the start
     eval_every: int = MISSING  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
+    eval_every_frames: int = MISSING  # also validate every k collected frames, after that batch's updates; 0 = off
     validation_cycles: list[str] = MISSING  # selection cycles (the training distribution, never the test cycles)
     validation_socs: list[float] = MISSING  # initial SoCs of the validation, 1
     selection_soc_error_pct: float = MISSING  # worst validation SoC error of a policy that counts as charge-sustaining, %
@@ -532,6 +533,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     _integer(cfg, "trainer.learning_starts", low=0)
     _integer(cfg, "trainer.init_random_frames", low=0)
     _integer(cfg, "trainer.eval_every", low=0)
+    _integer(cfg, "trainer.eval_every_frames", low=0, hint="0 = only at episode ends (trainer.eval_every)")
     vc = _get(cfg, "trainer.validation_cycles")
     if not isinstance(vc, (list, tuple, ListConfig)) or not vc:
         raise ConfigError(f"trainer.validation_cycles must be a non-empty list of cycle names, got {vc!r}; e.g. "

@@ -614,7 +614,7 @@ class Trainer:
         scalars["val/fuel_corrected_l_per_100km"] = key[2]
         scalars["val/soc_error_max_pct"] = max(m["soc_error_pct"] for m in cases.values())
         self.log.scalars(scalars, step)
-        self.eval_history.append({"episode": step, "score": list(key), **cases})
+        self.eval_history.append({"episode": step, "frames": self.frames, "score": list(key), **cases})
         if self.best is None or key < tuple(self.best["score"]):
             actor = {k: v.detach().clone() for k, v in self.learner.actor_net.state_dict().items()}
             self.best = {"episode": step, "score": list(key), "actor": actor, "cases": cases}
@@ -813,6 +813,7 @@ class Trainer:
                     n_done = self._do_updates(k, losses)
                     episode_updates += n_done
                     self._check_finite(batch, losses, n_done)
+                validated = False  # in this batch (at most one validation a batch)
                 dones = batch.get(done_key).reshape(n_envs, steps, -1).any(-1)
                 ends = sorted((int(j), int(i)) for i, j in dones.nonzero().tolist())  # (step, vehicle), time order
                 last_end = np.full(n_envs, -1, dtype=np.int64)
@@ -843,6 +844,7 @@ class Trainer:
                     self._log_episode(records[0] if len(records) == 1 else _mean_record(records))
                     if final or _crossed(episode_before, self.episode, int(t.eval_every)):
                         self.validate(self.episode)
+                        validated = True
                         self.computation_time_s = base_time + time.perf_counter() - t_start
                     if final:
                         self._final_evaluation()
@@ -861,6 +863,9 @@ class Trainer:
                         break
                 if final:
                     break
+                if not validated and _crossed(frames_before, self.frames, int(t.eval_every_frames)):
+                    self.validate(self.episode)  # between episode ends: more candidates for the selection
+                    self.computation_time_s = base_time + time.perf_counter() - t_start
                 episode_frames += steps - 1 - last_end
                 if self._stop_signal is not None:
                     self._interrupt()
