@@ -106,6 +106,20 @@ def test_every_system_exports_to_every_format_and_acts_as_trained(tmp_path, syst
         _check_same_policy(reference, policy)
 
 
+def test_an_export_keeps_the_braking_soc_feature(tmp_path) -> None:
+    """A policy trained with env.braking_soc exports it in its metadata and builds the same soc feature
+    (the SoC plus what a stop from the current speed returns): the same actions and drive."""
+    cfg = tiny_cfg("batched", **{"env.braking_soc": True, "env.observation": ALL_FEATURES})
+    learner = build_learner(cfg, seed=2)
+    learner.env.close()
+    ctrl = controller_from_learner(learner)
+    assert ctrl.braking_soc
+    path = export_controller(ctrl, "numpy", tmp_path / "policy.npz", load_vehicle(), "immd_phev")
+    policy = ExportedPolicy.load(path)
+    assert policy.braking_soc and policy.meta["braking_soc"] is True
+    _check_same_policy(_reference(ctrl), policy)
+
+
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory) -> Path:
     """A tiny trained multi-agent run (3 episodes of 40 steps, validated before and after)."""
