@@ -153,8 +153,8 @@ class LearnedController(BaseController):
         self._layout = ObservationLayout(self.observation, vehicle)
         self.check_layout(self._layout)
         self._n_steps = int(cycle.n_steps)
-        # The SoC an electric stop from each sample's speed returns (0 without braking_soc), as the env's.
-        self._braking = vehicle.braking_soc(cycle.speed_mps) if self.braking_soc else np.zeros(cycle.n_steps + 1)
+        # With braking_soc: the SoC an electric stop from each sample's speed returns, as the env's.
+        self._braking = vehicle.braking_soc(cycle.speed_mps) if self.braking_soc else None
         self._soc_seen = np.zeros(n)
         self._prev = np.zeros((n, 2))
         self._soc_ref = np.zeros(n)
@@ -174,7 +174,7 @@ class LearnedController(BaseController):
         else:  # the engine ran in the last step (the env's engine_on feature), for _run_s steps
             track_engine(obs.last.mode >= 1, self._engine_on, self._run_s)
         soc = obs.soc
-        if self.braking_soc:
+        if self._braking is not None:
             soc = np.add(obs.soc, self._braking[obs.step], out=self._soc_seen)
         self._layout.state_features(out, soc, self._soc_ref, self._prev, self._engine_on)
         return out

@@ -426,7 +426,8 @@ class BatchedCore:
             else:
                 fixed[n_variants] = entry
                 n_variants += 1
-        templates = [_cycles.learning_cycle_fixed() if e is None else e for e in entries]
+        learning = _cycles.learning_cycle_fixed()  # every phase order has its steps
+        templates = [learning if e is None else e for e in entries]
         for template in templates:
             if abs(template.dt_s - self.vehicle.dt_s) > 1e-12:
                 raise ValueError(f"cycle {template.name!r}: its step {template.dt_s} s differs from the vehicle's "
@@ -438,9 +439,8 @@ class BatchedCore:
         self.sim = Simulator(self.vehicle)
         self.vehicle.charge_equivalent_efficiency  # derive (and cache on the vehicle) before the first step
         self.cycles: list[_cycles.DriveCycle | None] = [None] * n_variants
-        # Every phase order has the learning cycle's steps; a fixed cycle's are set when it is built.
-        learning_steps = next((t.n_steps for t, e in zip(templates, entries) if e is None), 0)
-        self.variant_steps = np.full(n_variants, learning_steps, dtype=np.int64)
+        # A phase order's steps are the learning cycle's; a fixed cycle's are set when it is built.
+        self.variant_steps = np.full(n_variants, learning.n_steps, dtype=np.int64)
         self.speed_mps = np.zeros((n_variants, steps))
         self.accel_mps2 = np.zeros((n_variants, steps))
         self.t_dem_nm = np.zeros((n_variants, steps))
@@ -454,7 +454,7 @@ class BatchedCore:
         # Per-vehicle episode state (set by reset).
         self.variant = np.zeros(n, dtype=np.int64)
         self.k = np.zeros(n, dtype=np.int64)
-        self.episode_steps = np.full(n, int(self.variant_steps[0]) or steps, dtype=np.int64)  # of each one's cycle
+        self.episode_steps = np.full(n, int(self.variant_steps[0]), dtype=np.int64)  # of each one's cycle
         self.started = np.zeros(n, dtype=bool)
         self.soc = np.full(n, self.initial_soc_range[0])
         self.initial_soc = self.soc.copy()
@@ -618,7 +618,7 @@ class BatchedCore:
         self.loss_eng_kw[:] = (o[_I_LOSS_ENG] + start_loss_w) * 1e-3
         seen_before, seen_after = soc_before, soc
         if self.braking_soc:  # the SoC term counts the charge a stop from the speed would bring back
-            rows = self.variant * (self.n_steps + 1) + k
+            rows = self._sample_rows()
             bs = self.braking_soc_k.reshape(-1)
             seen_before, seen_after = self._soc_seen
             np.add(soc_before, bs[rows], out=seen_before)
@@ -655,9 +655,14 @@ class BatchedCore:
         """The single-agent and joint reward of the last step (eq. 22): ``r_global + r_soc``."""
         return self.r_global + self.r_soc
 
+    def _sample_rows(self) -> np.ndarray:
+        """Each vehicle's row ``k`` (the instant before step ``k``) in the flattened per-sample tables
+        (``table``, ``distance_km``, ``braking_soc_k``: ``n_steps + 1`` rows per variant)."""
+        return self.variant * (self.n_steps + 1) + self.k
+
     def observe(self) -> np.ndarray:
         """Fresh float32 observations (N, obs_size) for the step each vehicle is about to drive."""
-        rows = self.variant * (self.n_steps + 1) + self.k
+        rows = self._sample_rows()
         obs = self.table.reshape(-1, self.obs_size)[rows]
         soc = self.soc + self.braking_soc_k.reshape(-1)[rows] if self.braking_soc else self.soc
         self.layout.state_features(obs, soc, self.soc_ref, self.prev_u, self.engine_on)
@@ -701,7 +706,7 @@ class BatchedCore:
             elif key == "fuel_total_g":
                 v = self.fuel_g + self.engine_starts * self.vehicle.engine.start_fuel_g
             elif key == "distance_km":
-                v = self.distance_km.reshape(-1)[self.variant * (self.n_steps + 1) + self.k]
+                v = self.distance_km.reshape(-1)[self._sample_rows()]
             else:
                 row, scale = _INFO_ROWS[key]
                 v = o[row] * scale if scale != 1.0 else o[row].copy()
