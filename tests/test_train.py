@@ -205,6 +205,56 @@ def test_actor_warmup_trains_the_critics_first() -> None:
     learner.env.close()
 
 
+def test_policy_ema_averages_the_actor_steps_and_is_what_validation_keeps(tmp_path) -> None:
+    """agent.policy_ema_tau=t: after each actor step the averaged weights move t of the way to the
+    actor's (w_avg <- w_avg + t (w - w_avg), from the initial actor); tau 0 keeps none. The trainer
+    validates and keeps that average, not the online actor."""
+    torch.manual_seed(0)
+    learner = build_learner(tiny_cfg("batched", **{"agent.policy_ema_tau": 0.25}))
+    with torch.no_grad():
+        batch = learner.env.rollout(16, learner.exploration, break_when_any_done=False).reshape(-1)
+    batch = batch.select(*learner.keys.replay)
+
+    def actor() -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in learner.actor_net.state_dict().items()}
+
+    expected = actor()
+    for _ in range(3):
+        learner.update(batch)
+        expected = {k: v + 0.25 * (actor()[k] - v) for k, v in expected.items()}
+    averaged = learner.policy_state()
+    assert averaged is not None and averaged.keys() == expected.keys()
+    for k in expected:
+        torch.testing.assert_close(averaged[k], expected[k], rtol=1e-6, atol=1e-7)
+    assert any(not torch.equal(averaged[k], actor()[k]) for k in expected)  # an average, not the actor
+    # a checkpoint round trip keeps it
+    clone = build_learner(tiny_cfg("batched", **{"agent.policy_ema_tau": 0.25}))
+    clone.load_state_dict(learner.state_dict())
+    assert all(torch.equal(clone.policy_state()[k], averaged[k]) for k in averaged)
+    for built in (learner, clone):
+        built.env.close()
+    off = build_learner(tiny_cfg("batched"))
+    assert off.policy_state() is None and "policy_ema" not in off.state_dict()
+    off.env.close()
+
+    over = {"agent.policy_ema_tau": 0.05, "trainer.validation_cycles": ["learning_fixed"],
+            "trainer.validation_socs": [0.28]}
+    trainer = Trainer(tiny_cfg("batched", **over), tmp_path / "run")
+    trainer.train()
+    kept = trainer.best
+    assert kept is not None
+    final = trainer.eval_history[-1]
+    averaged = trainer.learner.policy_state()
+    soc_end = simulate(controller_from_learner(trainer.learner, actor_state=averaged), "learning_fixed", 0.28,
+                       record="summary").summary["soc_end"]
+    online = simulate(controller_from_learner(trainer.learner), "learning_fixed", 0.28,
+                      record="summary").summary["soc_end"]
+    assert final["learning_fixed@0.28"]["soc_end"] == soc_end != online
+    if kept["episode"] == final["episode"]:
+        assert all(torch.equal(kept["actor"][k], averaged[k]) for k in averaged)
+    trainer.learner.env.close()
+
+
 def test_selection_limit_decides_what_counts_as_charge_sustaining() -> None:
     """trainer.selection_soc_error_pct: a policy whose worst validation SoC error exceeds it loses to any
     that stays within it, whatever their fuel; the default is the paper's 5 %."""

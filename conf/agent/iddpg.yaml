@@ -20,6 +20,7 @@ lr_end_fraction: 0.1          # the learning rates' fraction at the end of the d
 preact_penalty: 0.0           # actor loss + w * mean(relu(|pre-tanh| - preact_bound)^2): keeps the actors out of tanh saturation (0 = off, the paper)
 preact_bound: 3.0             # pre-tanh magnitude the penalty tolerates (tanh(3) = 0.995), 1
 actor_warmup_updates: 0       # the first k gradient updates train the critics only, updates (0 = none, the paper)
+policy_ema_tau: 0.0           # validate and keep an averaged actor: w_avg <- w_avg + tau (w - w_avg) after each actor step (0 = the online actor, the paper)
 gamma: 0.99                   # discount factor per 1 s step
 tau: 0.005                    # soft target update rate
 batch_size: 1024              # minibatch, transitions (paper: 64)

@@ -176,6 +176,7 @@ class AgentConfig:
     preact_penalty: float = MISSING  # weight of the actor's pre-tanh hinge penalty, 1 (0 = off, the paper)
     preact_bound: float = MISSING  # pre-tanh magnitude the hinge penalty tolerates, 1
     actor_warmup_updates: int = MISSING  # the first k updates train the critics only (0 = none, the paper)
+    policy_ema_tau: float = MISSING  # rate of an exponential moving average of the actor weights that validation scores and the selection keeps (0 = the online actor, the paper)
     gamma: float = MISSING  # discount factor per 1 s step
     tau: float = MISSING  # soft target update: theta' <- tau*theta + (1-tau)*theta'
     batch_size: int = MISSING  # minibatch size, transitions (paper: 64)
@@ -502,6 +503,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     _number(cfg, "agent.preact_penalty", low=0.0)
     _number(cfg, "agent.preact_bound", low=0.0, low_open=True)
     _integer(cfg, "agent.actor_warmup_updates", low=0)
+    _number(cfg, "agent.policy_ema_tau", low=0.0, high=1.0, hint="0 = validate and keep the online actor")
     _number(cfg, "agent.gamma", low=0.0, high=1.0)
     _number(cfg, "agent.tau", low=0.0, high=1.0, low_open=True)
     batch = _integer(cfg, "agent.batch_size", low=1)

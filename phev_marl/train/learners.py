@@ -167,7 +167,29 @@ class Learner:
     preact_penalty: float = 0.0  # weight of the pre-tanh hinge penalty on the actor (0: the loss's own actor loss)
     preact_bound: float = 3.0  # pre-tanh magnitude the hinge tolerates
     actor_warmup_updates: int = 0  # the first k updates train the critics only
+    policy_ema_tau: float = 0.0  # rate of the averaged actor (0: none; validation scores the online actor)
     _n_updates: int = 0
+    _ema: dict[str, torch.Tensor] | None = None  # the averaged actor weights (actor_net.state_dict() keys)
+    _ema_pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None  # (averages, live weights)
+
+    def __post_init__(self) -> None:
+        if self.policy_ema_tau > 0.0:
+            live = {k: v for k, v in self.actor_net.state_dict().items() if v.is_floating_point()}
+            self._ema = {k: v.detach().clone() for k, v in live.items()}
+            self._ema_pairs = (list(self._ema.values()), [live[k] for k in self._ema])
+
+    def policy_state(self) -> dict[str, torch.Tensor] | None:
+        """The actor weights validation scores and the selection keeps (a ``state_dict`` of
+        :attr:`actor_net`): the exponential moving average of the actor's weights with
+        ``agent.policy_ema_tau > 0``, else ``None`` (the online actor).
+
+        The average moves after every actor step, ``w_avg <- w_avg + tau * (w - w_avg)``, so it
+        spans about ``1 / tau`` actor steps; it does not act in training (the collector runs the
+        online actor). Weight averaging along the trajectory damps the policy's swings between
+        checkpoints (Nikishin et al. 2018, "Improving stability in deep reinforcement learning
+        with weight averaging").
+        """
+        return None if self._ema is None else {k: v.clone() for k, v in self._ema.items()}
 
     def actor_copies(self) -> list[nn.Module]:
         """Plain per-agent copies of the actor MLPs (detached), for fast evaluation.
@@ -229,6 +251,9 @@ class Learner:
         self.critic_optim.step()
         if actor_step or warming_up:
             self.target_updater.step()
+        if actor_step and self._ema_pairs is not None:
+            with torch.no_grad():
+                torch._foreach_lerp_(self._ema_pairs[0], self._ema_pairs[1], self.policy_ema_tau)
         return float(losses["loss_actor"].detach()), float(losses[value_key].detach())
 
     def make_replay_buffer(self, size: int) -> TensorDictReplayBuffer:
@@ -244,6 +269,7 @@ class Learner:
             "critic_optim": self.critic_optim.state_dict(),
             "ou": self.ou.state_dict(),
             "n_updates": self._n_updates,
+            **({} if self._ema is None else {"policy_ema": {k: v.clone() for k, v in self._ema.items()}}),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -253,6 +279,12 @@ class Learner:
         self.critic_optim.load_state_dict(state["critic_optim"])
         self.ou.load_state_dict(state["ou"])
         self._n_updates = int(state.get("n_updates", 0))
+        if self._ema is not None:  # a checkpoint without it (saved with the option off): start from the actor
+            saved = state.get("policy_ema")
+            source = saved if saved is not None else self.actor_net.state_dict()
+            with torch.no_grad():
+                for k, v in self._ema.items():
+                    v.copy_(source[k])
 
     @property
     def eps(self) -> float:
@@ -424,4 +456,5 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    preact_bound=float(a.preact_bound), actor_warmup_updates=int(a.actor_warmup_updates),
                    mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load),
                             int(cfg.env.mg1_min_on_s)), braking_soc=bool(cfg.env.braking_soc),
-                   lr_decay=(int(a.lr_decay_frames), float(a.lr_end_fraction)))
+                   lr_decay=(int(a.lr_decay_frames), float(a.lr_end_fraction)),
+                   policy_ema_tau=float(a.policy_ema_tau))

@@ -598,11 +598,13 @@ class Trainer:
         return results
 
     def validate(self, step: int) -> dict[str, dict[str, float]]:
-        """Score the current deterministic policy on the validation cases (the training distribution:
+        """Score the current deterministic policy (the averaged actor with ``agent.policy_ema_tau > 0``)
+        on the validation cases (the training distribution:
         ``trainer.validation_cycles`` x ``trainer.validation_socs``, one batched ``simulate`` call per
         cycle) and keep it if it beats the best so far (:func:`selection_key`)."""
         t0 = time.perf_counter()
-        ctrl = self._controller()
+        policy = self.learner.policy_state()  # the averaged actor (agent.policy_ema_tau > 0), else None: the online one
+        ctrl = self._controller(policy)
         socs = np.array([float(x) for x in self.cfg.trainer.validation_socs])
         cases: dict[str, dict[str, float]] = {}
         for name in self.cfg.trainer.validation_cycles:
@@ -616,7 +618,8 @@ class Trainer:
         self.log.scalars(scalars, step)
         self.eval_history.append({"episode": step, "frames": self.frames, "score": list(key), **cases})
         if self.best is None or key < tuple(self.best["score"]):
-            actor = {k: v.detach().clone() for k, v in self.learner.actor_net.state_dict().items()}
+            actor = policy if policy is not None else {
+                k: v.detach().clone() for k, v in self.learner.actor_net.state_dict().items()}
             self.best = {"episode": step, "score": list(key), "actor": actor, "cases": cases}
         self.time_eval_s += time.perf_counter() - t0
         return cases
