@@ -176,6 +176,10 @@ def test_paper_groups(hydra_conf) -> None:
     ("env.cycle=[learning,nowhere]", r"env.cycle\[1\]"),
     ("env.cycle=[]", "env.cycle"),
     ("trainer.selection_soc_error_pct=0", "trainer.selection_soc_error_pct"),
+    ("trainer.validation_ref_shifts=[]", "trainer.validation_ref_shifts"),
+    ("trainer.validation_ref_shifts=[0.0,-0.2]", r"trainer.validation_ref_shifts\[1\]"),
+    ("trainer.validation_ref_shifts=[0.0,nan]", r"trainer.validation_ref_shifts\[1\]"),
+    ("agent.policy_ema_tau=1.5", "agent.policy_ema_tau"),
     ("trainer.eval_cycles=[udds,nowhere]", r"trainer.eval_cycles\[1\]"),
     ("agent.system=triple", "agent.system"),
     ("agent.noise.dt=0", "agent.noise.dt"),
@@ -185,6 +189,13 @@ def test_validate_rejects_bad_values(hydra_conf, override, key) -> None:
     cfg = _compose([override])
     with pytest.raises(ConfigError, match=rf"^{key}"):
         validate(cfg)
+
+
+def test_validate_rejects_ref_shifts_with_a_fixed_target(hydra_conf) -> None:
+    cfg = _compose(["env.soc_ref=0.28", "trainer.validation_ref_shifts=[0.0,-0.004]"])
+    with pytest.raises(ConfigError, match=r"^trainer.validation_ref_shifts=.*env.soc_ref=0.28 fixes it"):
+        validate(cfg)
+    validate(_compose(["env.soc_ref=0.28", "trainer.validation_ref_shifts=[0.0]"]))
 
 
 def test_validate_rejects_centralised_single_agent(hydra_conf) -> None:

@@ -120,6 +120,21 @@ def test_an_export_keeps_the_braking_soc_feature(tmp_path) -> None:
     _check_same_policy(_reference(ctrl), policy)
 
 
+def test_an_export_keeps_the_calibrated_target(tmp_path) -> None:
+    """A kept policy's target shift (trainer.validation_ref_shifts) travels in the metadata: the exported
+    policy builds the same soc feature and drives the same; a per-vehicle shift cannot be exported."""
+    learner = build_learner(tiny_cfg("batched", **{"env.observation": ALL_FEATURES}), seed=3)
+    learner.env.close()
+    ctrl = controller_from_learner(learner, soc_ref_shift=-0.008)
+    path = export_controller(ctrl, "numpy", tmp_path / "policy.npz", load_vehicle(), "immd_phev")
+    policy = ExportedPolicy.load(path)
+    assert policy.meta["soc_ref_shift"] == -0.008 and policy.soc_ref_shift == -0.008
+    _check_same_policy(_reference(ctrl), policy)
+    with pytest.raises(ValueError, match="soc_ref_shift must be one number"):
+        export_controller(controller_from_learner(learner, soc_ref_shift=np.array([0.0, -0.004])), "numpy",
+                          tmp_path / "two.npz", load_vehicle(), "immd_phev")
+
+
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory) -> Path:
     """A tiny trained multi-agent run (3 episodes of 40 steps, validated before and after)."""

@@ -170,6 +170,22 @@ def test_resume_equals_an_uninterrupted_run_bit_for_bit(tmp_path, system, backen
         assert torch.equal(sa[k], sb[k]), k
 
 
+def test_resume_keeps_the_averaged_policy(tmp_path) -> None:
+    """agent.policy_ema_tau > 0: the checkpoint holds the averaged actor, so a resumed run validates and
+    keeps the same averaged policies as an uninterrupted one."""
+    over = {"agent.policy_ema_tau": 0.1}
+    whole = Trainer(micro_cfg(**over, **{"trainer.episodes": 8}), tmp_path / "whole")
+    whole.train()
+    Trainer(micro_cfg(**over, **{"trainer.episodes": 4}), tmp_path / "split").train()
+    second = Trainer(micro_cfg(**over, **{"trainer.episodes": 8, "trainer.resume": True}), tmp_path / "split")
+    second.train()
+    a, b = whole.learner.policy_state(), second.learner.policy_state()
+    assert a is not None and b is not None and a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert whole.best["episode"] == second.best["episode"]
+    assert all(torch.equal(whole.best["actor"][k], second.best["actor"][k]) for k in a)
+
+
 # -- 4. Ctrl-C and SIGTERM ------------------------------------------------------------------------
 
 

@@ -23,7 +23,7 @@ from phev_marl.sim import simulate
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import default_config, validate
 from phev_marl.train.learners import build_learner
-from phev_marl.train.policy import SUMMARY_KEYS, controller_from_learner, load_controller
+from phev_marl.train.policy import SUMMARY_KEYS, controller_from_learner, load_controller, summary_of
 from phev_marl.train.trainer import Trainer, TrainerError, convergence_episode
 
 REPO = Path(__file__).resolve().parents[1]
@@ -255,6 +255,67 @@ def test_policy_ema_averages_the_actor_steps_and_is_what_validation_keeps(tmp_pa
     trainer.learner.env.close()
 
 
+def test_a_shifted_target_is_the_env_target_moved_and_batches_per_vehicle() -> None:
+    """soc_ref_shift=d: the soc feature is the SoC against initial SoC + d (the same as a fixed soc_ref at
+    that value); one shift per vehicle drives each vehicle as alone; a shift with a fixed soc_ref, or
+    beyond 0.1, is refused."""
+    learner = build_learner(tiny_cfg("batched", **{"env.observation": ["t_dem", "soc", "speed", "accel", "engine_on"]}),
+                            seed=1)
+    learner.env.close()
+    socs, shifts = np.array([0.26, 0.26, 0.3]), np.array([0.0, -0.006, -0.012])
+    ctrl = controller_from_learner(learner, soc_ref_shift=shifts)
+    batched = simulate(ctrl, "udds", socs, record="summary").summary
+    np.testing.assert_array_equal(ctrl._soc_ref, socs + shifts)  # each vehicle's target
+    for soc0, shift, summ in zip(socs, shifts, batched):
+        alone = simulate(controller_from_learner(learner, soc_ref_shift=float(shift)), "udds", float(soc0)).summary
+        assert summ["soc_end"] == pytest.approx(alone["soc_end"], rel=1e-12)
+        assert summ["fuel_g"] == pytest.approx(alone["fuel_g"], rel=1e-9)
+        learner.soc_ref = float(soc0 + shift)  # the same target, fixed
+        fixed = simulate(controller_from_learner(learner), "udds", float(soc0)).summary
+        learner.soc_ref = None
+        assert fixed["soc_end"] == alone["soc_end"] and fixed["fuel_g"] == alone["fuel_g"]
+    learner.soc_ref = 0.28
+    with pytest.raises(ValueError, match="soc_ref=0.28 fixes it"):
+        controller_from_learner(learner, soc_ref_shift=-0.004)
+    learner.soc_ref = None
+    with pytest.raises(ValueError, match="within"):
+        controller_from_learner(learner, soc_ref_shift=0.2)
+
+
+def test_validation_keeps_the_best_target_with_the_policy(tmp_path) -> None:
+    """trainer.validation_ref_shifts: each validated policy is scored at its best target (selection_key
+    over the shifts, the first of equals); the kept policy keeps that shift, and the final evaluation,
+    load_controller and the metrics use it. [0.0] validates at the env's target only."""
+    from phev_marl.train.trainer import selection_key
+
+    shifts = [0.0, -0.01, -0.02]
+    over = {"trainer.validation_cycles": ["learning_fixed"], "trainer.validation_socs": [0.26, 0.3],
+            "trainer.validation_ref_shifts": shifts, "trainer.eval_every": 1, "env.observation": ["t_dem", "soc"]}
+    trainer = Trainer(tiny_cfg("batched", **over), tmp_path / "run")
+    trainer.train()
+    kept = trainer.best
+    assert kept is not None and kept["ref_shift"] in shifts
+    learner = trainer.learner
+    # the validation's layout: vehicle i drives SoC i // 3 at shift i % 3 (the same batch, the same floats)
+    ctrl = controller_from_learner(learner, actor_state=kept["actor"], soc_ref_shift=np.tile(shifts, 2))
+    res = simulate(ctrl, "learning_fixed", np.repeat([0.26, 0.3], 3), record="summary").summary
+    per_shift = [{f"learning_fixed@{s:g}": summary_of(res[3 * i + j]) for i, s in enumerate((0.26, 0.3))}
+                 for j in range(3)]
+    assert len({c["learning_fixed@0.26"]["soc_end"] for c in per_shift}) == 3  # each target drives differently
+    keys = [selection_key(c) for c in per_shift]
+    j = min(range(len(shifts)), key=keys.__getitem__)
+    assert kept["ref_shift"] == shifts[j] and kept["cases"] == per_shift[j] and kept["score"] == list(keys[j])
+    assert all(e["ref_shift"] in shifts for e in trainer.eval_history)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["best_ref_shift"] == kept["ref_shift"]
+    again = simulate(load_controller(tmp_path / "run"), "learning_fixed", 0.26, record="summary").summary
+    assert again["soc_end"] == pytest.approx(kept["cases"]["learning_fixed@0.26"]["soc_end"], rel=1e-9)
+    udds = simulate(controller_from_learner(learner, actor_state=kept["actor"], soc_ref_shift=kept["ref_shift"]),
+                    "udds", trainer.eval_soc, record="summary").summary
+    assert metrics["eval"]["udds"]["soc_end"] == udds["soc_end"]
+    learner.env.close()
+
+
 def test_selection_limit_decides_what_counts_as_charge_sustaining() -> None:
     """trainer.selection_soc_error_pct: a policy whose worst validation SoC error exceeds it loses to any
     that stays within it, whatever their fuel; the default is the paper's 5 %."""
@@ -289,7 +350,7 @@ def test_test_cycles_never_change_the_kept_policy(tmp_path, monkeypatch) -> None
     real = Trainer(tiny_cfg("batched", **over), tmp_path / "real").train()
     rng = np.random.default_rng(0)
 
-    def stub(self, step, actor_state=None, tag="eval"):
+    def stub(self, step, actor_state=None, tag="eval", soc_ref_shift=0.0):
         return {str(c): {k: float(rng.uniform(0.0, 100.0)) for k in SUMMARY_KEYS} for c in self.cfg.trainer.eval_cycles}
 
     monkeypatch.setattr(Trainer, "evaluate", stub)

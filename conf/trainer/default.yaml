@@ -16,6 +16,7 @@ eval_every: 64                # validate the deterministic policy every k episod
 eval_every_frames: 0          # also validate every k collected frames, after that batch's updates (0: only at episode ends); the batched vehicles end their episodes together
 validation_cycles: [learning_fixed, "learning[3,2,1,0]", "learning[1,3,0,2]"]   # policy selection: three phase orders of the training cycle, never the test cycles
 validation_socs: [0.25, 0.28, 0.3]    # initial SoCs of the validation cases, 1
+validation_ref_shifts: [0.0]  # targets tried for each validated policy, off the initial SoC (negative: below); the best (selection key) is kept with the policy, 1
 selection_soc_error_pct: 5.0  # a kept policy's worst validation SoC error counts as charge-sustaining up to this, % (eq. 28; the paper's 5 %)
 eval_cycles: [udds, wltc]     # test cycles: before training and at the end (best and last policy)
 eval_initial_soc: null        # SoC at the start of each evaluation, 1; null = env.initial_soc

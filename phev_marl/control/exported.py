@@ -97,6 +97,10 @@ class LearnedController(BaseController):
             (:func:`~phev_marl.envs.core.sim_commands`).
         braking_soc: the env's option of that name: the ``soc`` feature adds the SoC an electric
             stop from the current speed would return.
+        soc_ref_shift: where the target sits relative to each drive's initial SoC (negative: below),
+            1; one value, or one per vehicle of a batched drive. 0 (default) is the env's target. The
+            trainer calibrates it on the validation cases (``trainer.validation_ref_shifts``); it
+            needs ``soc_ref=None``.
         agent: ``None`` (every learned output) or, for ``multi``, ``"mg1"`` / ``"mg2"``: keep that
             agent's output only; the other machine follows a fixed rule (MG2: ``mg2_rule``; MG1: idle).
     """
@@ -105,7 +109,8 @@ class LearnedController(BaseController):
 
     def __init__(self, system: str, observation: Sequence[str], soc_ref: float | None = None,
                  mg2_rule: float = 0.0, agent: str | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False) -> None:
+                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False,
+                 soc_ref_shift: float | np.ndarray = 0.0) -> None:
         super().__init__()
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
@@ -117,6 +122,13 @@ class LearnedController(BaseController):
         # The agents' observations differ only in the agent features (agent_id, own_prev_action).
         self.agent_specific = any(name in AGENT_FEATURES for name in self.observation)
         self.soc_ref = soc_ref
+        shift = np.asarray(soc_ref_shift, dtype=float)
+        if not np.all(np.isfinite(shift)) or np.any(np.abs(shift) > 0.1) or shift.ndim > 1:
+            raise ValueError(f"soc_ref_shift must be a number or a 1-D array within [-0.1, 0.1], got {soc_ref_shift!r}.")
+        if soc_ref is not None and np.any(shift != 0.0):
+            raise ValueError(f"soc_ref_shift={soc_ref_shift!r} moves the target off each drive's initial SoC, but "
+                             f"soc_ref={soc_ref} fixes it; set one of them.")
+        self.soc_ref_shift = float(shift) if shift.ndim == 0 else shift
         self.agent = agent
         self._mg2_rule = float(mg2_rule)
         # The env's MG1 action mapping (engine on/off hysteresis and minimum load, sim_commands).
@@ -165,7 +177,10 @@ class LearnedController(BaseController):
     def _observe_into(self, obs: ControllerInput) -> np.ndarray:
         if obs.step == 0:
             # The env's default target: each episode's initial SoC (a fixed env.soc_ref overrides it).
-            self._soc_ref[:] = obs.soc if self.soc_ref is None else self.soc_ref
+            if self.soc_ref is None:  # calibrated: soc_ref_shift off the initial SoC (0: the env's target)
+                np.add(obs.soc, self.soc_ref_shift, out=self._soc_ref)
+            else:
+                self._soc_ref[:] = self.soc_ref
         out = self._obs
         self._layout.cycle_features(out, obs.t_dem_nm, obs.speed_mps, obs.accel_mps2, obs.step, self._n_steps)
         if obs.last is None or obs.step == 0:
@@ -491,7 +506,8 @@ class ExportedPolicy(LearnedController):
         super().__init__(meta["system"], meta["observation"], soc_ref=meta["soc_ref"], mg2_rule=meta["mg2_rule"],
                          mg1_start_threshold=meta["mg1_start_threshold"], mg1_min_load=meta["mg1_min_load"],
                          mg1_min_on_s=int(meta.get("mg1_min_on_s", 0)),  # 0 in files exported before it
-                         braking_soc=bool(meta.get("braking_soc", False)))  # False in files exported before it
+                         braking_soc=bool(meta.get("braking_soc", False)),  # False in files exported before it
+                         soc_ref_shift=float(meta.get("soc_ref_shift", 0.0)))  # 0 in files exported before it
         self.meta = meta
         self.format = fmt
         self.path = Path(path)

@@ -201,6 +201,7 @@ class TrainerConfig:
     eval_every_frames: int = MISSING  # also validate every k collected frames, after that batch's updates; 0 = off
     validation_cycles: list[str] = MISSING  # selection cycles (the training distribution, never the test cycles)
     validation_socs: list[float] = MISSING  # initial SoCs of the validation, 1
+    validation_ref_shifts: list[float] = MISSING  # targets tried for each validated policy, relative to the initial SoC; the best one is kept with it, 1
     selection_soc_error_pct: float = MISSING  # worst validation SoC error of a policy that counts as charge-sustaining, %
     eval_cycles: list[str] = MISSING  # test cycles: before training and at the end
     eval_initial_soc: Optional[float] = MISSING  # SoC at the start of each evaluation, 1; null = env.initial_soc
@@ -552,6 +553,17 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
         raise ConfigError(f"trainer.validation_socs must be a non-empty list of SoCs, got {vs!r}; e.g. [0.25,0.28,0.3].")
     for i, x in enumerate(vs):
         _soc(battery, f"trainer.validation_socs[{i}]", x)
+    shifts = _get(cfg, "trainer.validation_ref_shifts")
+    if not isinstance(shifts, (list, tuple, ListConfig)) or not shifts:
+        raise ConfigError(f"trainer.validation_ref_shifts must be a non-empty list of SoC shifts, got {shifts!r}; "
+                          "e.g. [0.0] (the env's target only) or [0.0,-0.004,-0.008,-0.012].")
+    for i, x in enumerate(shifts):
+        number(f"trainer.validation_ref_shifts[{i}]", x, low=-0.1, high=0.1,
+               hint="a shift of the target off the initial SoC, 1", error=ConfigError)
+    if _get(cfg, "env.soc_ref") is not None and any(float(x) != 0.0 for x in shifts):
+        raise ConfigError(f"trainer.validation_ref_shifts={list(shifts)} moves the target off each drive's initial "
+                          f"SoC, but env.soc_ref={_get(cfg, 'env.soc_ref')} fixes it; set trainer.validation_ref_shifts=[0.0] "
+                          "or env.soc_ref=null.")
     cyc = _get(cfg, "trainer.eval_cycles")
     if not isinstance(cyc, (list, tuple, ListConfig)):
         raise ConfigError(f"trainer.eval_cycles must be a list of cycle names, got {cyc!r}; e.g. [udds,wltc].")

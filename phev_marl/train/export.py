@@ -106,6 +106,7 @@ def metadata(ctrl: PolicyController, vehicle: Any, vehicle_name: str, activation
         "mg1_min_load": ctrl.mg1_min_load,
         "mg1_min_on_s": ctrl.mg1_min_on_s,
         "braking_soc": ctrl.braking_soc,
+        "soc_ref_shift": _one_shift(ctrl.soc_ref_shift),
         "low": ctrl._low.reshape(-1)[:cols].tolist(),
         "high": ctrl._high.reshape(-1)[:cols].tolist(),
         "activation": activation,
@@ -117,6 +118,12 @@ def metadata(ctrl: PolicyController, vehicle: Any, vehicle_name: str, activation
     if source:
         meta["source"] = source
     return check_metadata(meta, "export")
+
+
+def _one_shift(shift: Any) -> float:
+    if np.ndim(shift) != 0:
+        raise ValueError("an exported policy tracks one target: soc_ref_shift must be one number, got one per vehicle.")
+    return float(shift)
 
 
 def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle: Any, vehicle_name: str,

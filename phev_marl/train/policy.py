@@ -75,6 +75,8 @@ class PolicyController(LearnedController):
         mg1_start_threshold, mg1_min_load, mg1_min_on_s: the env's MG1 action mapping
             (:func:`~phev_marl.envs.core.sim_commands`).
         braking_soc: the env's option of that name (the ``soc`` feature adds the SoC a stop returns).
+        soc_ref_shift: the target relative to each drive's initial SoC (the kept policy's calibration,
+            ``trainer.validation_ref_shifts``; 0 = the env's target), one value or one per vehicle.
 
     Raises:
         ValueError: a net is not such an MLP, or the agents' nets differ in depth or activation.
@@ -87,10 +89,11 @@ class PolicyController(LearnedController):
     def __init__(self, actor_nets: Sequence[torch.nn.Module], system: str, observation: Sequence[str],
                  low: torch.Tensor, high: torch.Tensor, agent: str | None = None,
                  soc_ref: float | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False) -> None:
+                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False,
+                 soc_ref_shift: float | np.ndarray = 0.0) -> None:
         super().__init__(system, observation, soc_ref=soc_ref, mg2_rule=_single_env_mg2_command(), agent=agent,
                          mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-                         mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc)
+                         mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_shift=soc_ref_shift)
         expected = 2 if system == "multi" else 1
         if len(actor_nets) != expected:
             raise ValueError(f"a {system!r} policy needs {expected} actor net(s), got {len(actor_nets)}.")
@@ -206,7 +209,8 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
         run_dir: a ``phev-marl train`` run directory (holds ``config.yaml`` and ``checkpoints/last.pt``).
         agent: ``None`` for the whole learned system; for a multi-agent run ``"mg1"`` or ``"mg2"``
             keeps only that agent's actor (see :class:`PolicyController`).
-        policy: ``"best"`` (default: the best-validated policy, see docs/training.md) or ``"last"``.
+        policy: ``"best"`` (default: the best-validated policy, see docs/training.md, with the target
+            calibrated on validation, ``trainer.validation_ref_shifts``) or ``"last"`` (the env's target).
             Runs saved before the best policy was kept have only the last one.
 
     Raises:
@@ -229,14 +233,19 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
     learner.load_state_dict(state["learner"])
     learner.env.close()
     best = state.get("best")
-    actor_state = best["actor"] if policy == "best" and best is not None else None
-    return controller_from_learner(learner, agent=agent, actor_state=actor_state)
+    kept = policy == "best" and best is not None
+    actor_state = best["actor"] if kept else None
+    # the kept policy's calibrated target (trainer.validation_ref_shifts; 0 for runs saved before it and for "last")
+    shift = float(best.get("ref_shift", 0.0)) if kept else 0.0
+    return controller_from_learner(learner, agent=agent, actor_state=actor_state, soc_ref_shift=shift)
 
 
 def controller_from_learner(learner: Any, agent: str | None = None,
-                            actor_state: dict[str, torch.Tensor] | None = None) -> PolicyController:
+                            actor_state: dict[str, torch.Tensor] | None = None,
+                            soc_ref_shift: float | np.ndarray = 0.0) -> PolicyController:
     """A :class:`PolicyController` over a learner's current (deterministic) actor, or over the actor
-    weights ``actor_state`` (a ``state_dict`` of ``learner.actor_net``, e.g. the best-validated one)."""
+    weights ``actor_state`` (a ``state_dict`` of ``learner.actor_net``, e.g. the best-validated one),
+    tracking a target ``soc_ref_shift`` off each drive's initial SoC (the kept policy's calibration)."""
     low, high = learner.action_bounds
     if actor_state is None:
         nets = learner.actor_copies()
@@ -250,7 +259,7 @@ def controller_from_learner(learner: Any, agent: str | None = None,
     return PolicyController(nets, learner.system, learner.observation_features, low, high,
                             agent=agent, soc_ref=learner.soc_ref, mg1_start_threshold=learner.mg1_map[0],
                             mg1_min_load=learner.mg1_map[1], mg1_min_on_s=learner.mg1_map[2],
-                            braking_soc=learner.braking_soc)
+                            braking_soc=learner.braking_soc, soc_ref_shift=soc_ref_shift)
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,

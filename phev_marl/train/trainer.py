@@ -360,6 +360,7 @@ class Trainer:
         a = cfg.agent
         self.buffer = self.learner.make_replay_buffer(int(a.buffer_size))
         self.eval_soc = float(t.eval_initial_soc if t.eval_initial_soc is not None else cfg.env.initial_soc)
+        self._ref_shifts = np.array([float(x) for x in t.validation_ref_shifts])  # the targets validation tries
 
         self.episode = 0
         self.frames = 0
@@ -433,6 +434,7 @@ class Trainer:
             "gap_to_dp_same_soc_pct": self.eval_gaps or None,  # the kept policy's, at the end (compare_baselines)
             "best_episode": None if self.best is None else self.best["episode"],
             "best_validation": None if self.best is None else self.best["cases"],
+            "best_ref_shift": None if self.best is None else float(self.best.get("ref_shift", 0.0)),
             "selection_rule": SELECTION_RULE,
             "validation_history": self.eval_history,
             "history": [h.to_dict() for h in self.history],
@@ -570,15 +572,17 @@ class Trainer:
 
     # -- evaluation ---------------------------------------------------------------------------------
 
-    def _controller(self, actor_state: dict[str, torch.Tensor] | None = None) -> Any:
-        return controller_from_learner(self.learner, actor_state=actor_state)
+    def _controller(self, actor_state: dict[str, torch.Tensor] | None = None,
+                    soc_ref_shift: float | np.ndarray = 0.0) -> Any:
+        return controller_from_learner(self.learner, actor_state=actor_state, soc_ref_shift=soc_ref_shift)
 
     def evaluate(self, step: int, actor_state: dict[str, torch.Tensor] | None = None,
-                 tag: str = "eval") -> dict[str, dict[str, float]]:
+                 tag: str = "eval", soc_ref_shift: float = 0.0) -> dict[str, dict[str, float]]:
         """Drive every test cycle (``trainer.eval_cycles``) with the deterministic policy (the current
-        actor, or ``actor_state``); log the metrics and figures under ``tag``. Never used to select."""
+        actor, or ``actor_state``, tracking ``soc_ref_shift`` off the initial SoC); log the metrics and
+        figures under ``tag``. Never used to select."""
         t0 = time.perf_counter()
-        ctrl = self._controller(actor_state)
+        ctrl = self._controller(actor_state, soc_ref_shift)
         results: dict[str, dict[str, float]] = {}
         scalars: dict[str, float] = {}
         figures = self.log.enabled and bool(self.cfg.logger.figures)
@@ -601,26 +605,39 @@ class Trainer:
         """Score the current deterministic policy (the averaged actor with ``agent.policy_ema_tau > 0``)
         on the validation cases (the training distribution:
         ``trainer.validation_cycles`` x ``trainer.validation_socs``, one batched ``simulate`` call per
-        cycle) and keep it if it beats the best so far (:func:`selection_key`)."""
+        cycle) and keep it if it beats the best so far (:func:`selection_key`).
+
+        Each policy is driven with each target of ``trainer.validation_ref_shifts`` (a shift off the
+        initial SoC; the vehicles of one call are the SoCs x the shifts) and scored with the best of
+        them (the first listed of equal keys): the kept policy keeps its shift (``best["ref_shift"]``),
+        which ``evaluate``, ``load_controller`` and the exports apply."""
         t0 = time.perf_counter()
         policy = self.learner.policy_state()  # the averaged actor (agent.policy_ema_tau > 0), else None: the online one
-        ctrl = self._controller(policy)
+        shifts = self._ref_shifts
         socs = np.array([float(x) for x in self.cfg.trainer.validation_socs])
-        cases: dict[str, dict[str, float]] = {}
+        soc0 = np.repeat(socs, shifts.size)  # vehicle i: SoC i // n_shifts, shift i % n_shifts
+        ctrl = self._controller(policy, np.tile(shifts, socs.size))
+        per_shift: list[dict[str, dict[str, float]]] = [{} for _ in shifts]
         for name in self.cfg.trainer.validation_cycles:
-            res = simulate(ctrl, str(name), socs, simulator=self.simulator, record="summary")
-            for soc0, summ in zip(socs.tolist(), res.summary):
-                cases[f"{name}@{soc0:g}"] = summary_of(summ)
-        key = selection_key(cases, float(self.cfg.trainer.selection_soc_error_pct))
+            res = simulate(ctrl, str(name), soc0, simulator=self.simulator, record="summary")
+            for i, summ in enumerate(res.summary):
+                per_shift[i % shifts.size][f"{name}@{soc0[i]:g}"] = summary_of(summ)
+        limit = float(self.cfg.trainer.selection_soc_error_pct)
+        keys = [selection_key(c, limit) for c in per_shift]
+        j = min(range(shifts.size), key=keys.__getitem__)
+        cases, key, ref_shift = per_shift[j], keys[j], float(shifts[j])
         scalars = {f"val/{case}/{k}": v for case, m in cases.items() for k, v in m.items()}
         scalars["val/fuel_corrected_l_per_100km"] = key[2]
         scalars["val/soc_error_max_pct"] = max(m["soc_error_pct"] for m in cases.values())
+        if shifts.size > 1:
+            scalars["val/ref_shift"] = ref_shift
         self.log.scalars(scalars, step)
-        self.eval_history.append({"episode": step, "frames": self.frames, "score": list(key), **cases})
+        self.eval_history.append({"episode": step, "frames": self.frames, "score": list(key), "ref_shift": ref_shift,
+                                  **cases})
         if self.best is None or key < tuple(self.best["score"]):
             actor = policy if policy is not None else {
                 k: v.detach().clone() for k, v in self.learner.actor_net.state_dict().items()}
-            self.best = {"episode": step, "score": list(key), "actor": actor, "cases": cases}
+            self.best = {"episode": step, "score": list(key), "actor": actor, "cases": cases, "ref_shift": ref_shift}
         self.time_eval_s += time.perf_counter() - t0
         return cases
 
@@ -887,7 +904,8 @@ class Trainer:
         """The test cycles for the last policy and for the kept (best-validated) one."""
         self.eval_last = self.evaluate(self.episode, tag="eval_last")
         assert self.best is not None  # validate(0) ran before training
-        self.eval_best = self.evaluate(self.episode, actor_state=self.best["actor"], tag="eval")
+        self.eval_best = self.evaluate(self.episode, actor_state=self.best["actor"], tag="eval",
+                                       soc_ref_shift=float(self.best.get("ref_shift", 0.0)))
         final: dict[str, float | None] = {}
         if self.cfg.trainer.compare_baselines:
             t0 = time.perf_counter()
