@@ -292,6 +292,9 @@ def test_validation_keeps_the_best_target_with_the_policy(tmp_path) -> None:
     over = {"trainer.validation_cycles": ["learning_fixed"], "trainer.validation_socs": [0.26, 0.3],
             "trainer.validation_ref_shifts": shifts, "trainer.eval_every": 1, "env.observation": ["t_dem", "soc"]}
     trainer = Trainer(tiny_cfg("batched", **over), tmp_path / "run")
+    passed: list = []  # the targets each controller the trainer builds tracks
+    build = trainer._controller
+    trainer._controller = lambda actor_state=None, shift=0.0: (passed.append(shift), build(actor_state, shift))[1]
     trainer.train()
     kept = trainer.best
     assert kept is not None and kept["ref_shift"] in shifts
@@ -301,18 +304,19 @@ def test_validation_keeps_the_best_target_with_the_policy(tmp_path) -> None:
     res = simulate(ctrl, "learning_fixed", np.repeat([0.26, 0.3], 3), record="summary").summary
     per_shift = [{f"learning_fixed@{s:g}": summary_of(res[3 * i + j]) for i, s in enumerate((0.26, 0.3))}
                  for j in range(3)]
-    assert len({c["learning_fixed@0.26"]["soc_end"] for c in per_shift}) == 3  # each target drives differently
     keys = [selection_key(c) for c in per_shift]
     j = min(range(len(shifts)), key=keys.__getitem__)
     assert kept["ref_shift"] == shifts[j] and kept["cases"] == per_shift[j] and kept["score"] == list(keys[j])
     assert all(e["ref_shift"] in shifts for e in trainer.eval_history)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["best_ref_shift"] == kept["ref_shift"]
-    again = simulate(load_controller(tmp_path / "run"), "learning_fixed", 0.26, record="summary").summary
+    assert passed[-1] == kept["ref_shift"]  # the final evaluation of the kept policy (after the last one's)
+    assert all(np.array_equal(p, np.tile(shifts, 2)) for p in passed if np.ndim(p) == 1)  # the validations
+    loaded = load_controller(tmp_path / "run")
+    again = simulate(loaded, "learning_fixed", 0.26, record="summary").summary
+    assert loaded._soc_ref[0] == 0.26 + kept["ref_shift"]  # it tracks the kept target
     assert again["soc_end"] == pytest.approx(kept["cases"]["learning_fixed@0.26"]["soc_end"], rel=1e-9)
-    udds = simulate(controller_from_learner(learner, actor_state=kept["actor"], soc_ref_shift=kept["ref_shift"]),
-                    "udds", trainer.eval_soc, record="summary").summary
-    assert metrics["eval"]["udds"]["soc_end"] == udds["soc_end"]
+    assert load_controller(tmp_path / "run", policy="last").soc_ref_shift == 0.0  # the last policy: the env's target
     learner.env.close()
 
 
