@@ -14,9 +14,11 @@ learning_starts: 5000         # frames collected before the first update
 init_random_frames: 0         # frames of uniformly random actions at the start
 eval_every: 64                # validate the deterministic policy every k episodes, keep the best (0: only before and after training)
 eval_every_frames: 0          # also validate every k collected frames, after that batch's updates (0: only at episode ends); the batched vehicles end their episodes together
-validation_cycles: [learning_fixed, "learning[3,2,1,0]", "learning[1,3,0,2]"]   # policy selection: three phase orders of the training cycle, never the test cycles
+validation_cycles: [learning_fixed, "learning[3,2,1,0]", "learning[1,3,0,2]", "learning[2,0,1,3]", "learning[3,1,0,2]", "learning[3,0,1,2]",
+                    "learning[0,3,2,1]", "learning[0,2,3,1]", "learning[2,1,0,3]", "learning[1,0,3,2]", "learning[3,1,2,0]", "learning[0,3,1,2]"]
+                              # policy selection: 12 of the 24 phase orders of the training cycle (the other 12 audit it), never the test cycles
 validation_socs: [0.25, 0.28, 0.3]    # initial SoCs of the validation cases, 1
-validation_ref_shifts: [0.0]  # targets tried for each validated policy, off the initial SoC (negative: below); the best (selection key) is kept with the policy, 1
+validation_ref_shifts: [0.0, -0.004, -0.008, -0.012]  # targets tried for each validated policy, off the initial SoC (negative: below); the best (selection key) is kept with the policy, 1
 selection_soc_error_pct: 5.0  # a kept policy's worst validation SoC error counts as charge-sustaining up to this, % (eq. 28; the paper's 5 %)
 eval_cycles: [udds, wltc]     # test cycles: before training and at the end (best and last policy)
 eval_initial_soc: null        # SoC at the start of each evaluation, 1; null = env.initial_soc
