@@ -76,7 +76,8 @@ REPLAY_NAME = "replay.pt"
 SELECTION_RULE = (
     "the kept policy is the best-validated one: validated before training and every trainer.eval_every "
     "episodes on trainer.validation_cycles x trainer.validation_socs (the training distribution, never "
-    "the test cycles trainer.eval_cycles); charge-sustaining in every case (SoC error <= "
+    "the test cycles trainer.eval_cycles), each policy at its best target of trainer.validation_ref_shifts "
+    "(kept with it); charge-sustaining in every case (SoC error <= "
     "trainer.selection_soc_error_pct) beats not; then the lower mean SoC-corrected fuel; else the smaller worst "
     "SoC error (trainer.selection_key)"
 )
