@@ -602,3 +602,25 @@ def test_one_vehicle_and_a_batch_share_one_kernel_specialisation():
     """)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.split() == ["1", "F"], res.stdout
+
+
+def test_a_batch_of_cycles_drives_each_vehicle_as_alone() -> None:
+    """simulate(ctrl, [c_0, ..., c_N-1], soc0 (N,)): vehicle i drives c_i from soc0[i], its trace and summary
+    bit for bit those of driving c_i alone; cycles of other lengths, or a count that is not N, are refused."""
+    names = ["learning_fixed", "learning[3,2,1,0]", "learning[1,3,0,2]"]
+    soc0 = np.array([0.25, 0.3, 0.27])
+    sim = Simulator(load_vehicle())
+    batch = simulate(ThermostatController(), names, soc0, simulator=sim)
+    assert batch.cycle_name == tuple(cycles.load(n).name for n in names)
+    for i, name in enumerate(names):
+        alone = simulate(ThermostatController(), name, np.array([soc0[i]]), simulator=sim)
+        assert batch.summary[i] == alone.summary[0]
+        assert batch.distance_km[i] == alone.distance_km
+        for key, trace in alone.trace.items():
+            np.testing.assert_array_equal(batch.trace[key][:, i], trace[:, 0], err_msg=key)
+    with pytest.raises(ValueError, match=r"cycle\[1\] .* different time axes"):
+        simulate(ThermostatController(), ["udds", "wltc"], np.array([0.28, 0.28]), simulator=sim)
+    with pytest.raises(ValueError, match="one initial SoC per cycle"):
+        simulate(ThermostatController(), names, np.array([0.28, 0.28]), simulator=sim)
+    with pytest.raises(ValueError, match="one initial SoC per cycle"):
+        simulate(ThermostatController(), names[:1], 0.28, simulator=sim)

@@ -282,6 +282,26 @@ def test_a_shifted_target_is_the_env_target_moved_and_batches_per_vehicle() -> N
         controller_from_learner(learner, soc_ref_shift=0.2)
 
 
+def test_a_learned_controller_drives_a_batch_of_cycles_as_each_alone() -> None:
+    """The validation's batch (phase orders x SoCs x shifts in one simulate call) gives each vehicle the
+    summary of its drive alone (to the last bits of the actor's matmul), with the braking_soc feature too
+    (its table per vehicle)."""
+    learner = build_learner(tiny_cfg("batched", **{"env.braking_soc": True,
+                                                   "env.observation": ["t_dem", "soc", "speed", "accel", "engine_on"]}),
+                            seed=4)
+    learner.env.close()
+    names = ["learning[2,0,1,3]", "learning[3,2,1,0]"]
+    soc0, shifts = np.array([0.25, 0.3, 0.28, 0.26]), np.array([0.0, -0.008, -0.004, 0.0])
+    ctrl = controller_from_learner(learner, soc_ref_shift=shifts)
+    batch = simulate(ctrl, [names[0], names[0], names[1], names[1]], soc0, record="summary").summary
+    for i in range(4):
+        alone = simulate(controller_from_learner(learner, soc_ref_shift=float(shifts[i])), names[i // 2],
+                         np.array([soc0[i]]), record="summary").summary[0]
+        assert batch[i].keys() == alone.keys()
+        for key, value in alone.items():  # the actor's matmul rounds by batch size in the last bits
+            assert batch[i][key] == pytest.approx(value, rel=1e-9, abs=1e-8), key
+
+
 def test_validation_keeps_the_best_target_with_the_policy(tmp_path) -> None:
     """trainer.validation_ref_shifts: each validated policy is scored at its best target (selection_key
     over the shifts, the first of equals); the kept policy keeps that shift, and the final evaluation,

@@ -164,9 +164,14 @@ class LearnedController(BaseController):
         super().reset(n, cycle, vehicle)
         self._layout = ObservationLayout(self.observation, vehicle)
         self.check_layout(self._layout)
-        self._n_steps = int(cycle.n_steps)
-        # With braking_soc: the SoC an electric stop from each sample's speed returns, as the env's.
-        self._braking = vehicle.braking_soc(cycle.speed_mps) if self.braking_soc else None
+        batch = isinstance(cycle, (list, tuple))  # simulate's batch of cycles: one per vehicle, equal steps
+        self._n_steps = int(cycle[0].n_steps if batch else cycle.n_steps)
+        # With braking_soc: the SoC an electric stop from each sample's speed returns, as the env's
+        # (a batch: one column per vehicle).
+        self._braking = None
+        if self.braking_soc:
+            self._braking = (np.stack([vehicle.braking_soc(c.speed_mps) for c in cycle], axis=1) if batch
+                             else vehicle.braking_soc(cycle.speed_mps))
         self._soc_seen = np.zeros(n)
         self._prev = np.zeros((n, 2))
         self._soc_ref = np.zeros(n)

@@ -98,8 +98,8 @@ class SimResult:
     trace: dict[str, np.ndarray]
     summary: Any
     time_s: np.ndarray
-    cycle_name: str
-    distance_km: float
+    cycle_name: str | tuple[str, ...]  # a tuple, one per vehicle, for a batch of cycles
+    distance_km: float | tuple[float, ...]
     n_vehicles: int
     single: bool = field(default=False)
 
@@ -290,8 +290,9 @@ class SummaryAccumulator:
                 step[_k.FIELD_INDEX[name]] = a[k]
             self.add_step(step)
 
-    def summaries(self, initial_soc, distance_km: float, vehicle: Vehicle) -> list[dict[str, float]]:
-        """One dict per vehicle (docs/metrics.md), from the steps added so far."""
+    def summaries(self, initial_soc, distance_km: float | np.ndarray, vehicle: Vehicle) -> list[dict[str, float]]:
+        """One dict per vehicle (docs/metrics.md), from the steps added so far (``distance_km``: one
+        distance, or one per vehicle)."""
         if self.steps == 0:
             raise ValueError("no steps were added; the summary of an empty drive is undefined.")
         soc0 = np.asarray(initial_soc, dtype=np.float64).reshape(-1).tolist()
@@ -303,8 +304,10 @@ class SummaryAccumulator:
         peak, soc_end = self.peak.tolist(), self.soc_end.tolist()
         bits = tuple(enumerate(_k.CLAMP_BITS, start=_CNT_BIT))
         out = []
+        distances = np.broadcast_to(np.asarray(distance_km, dtype=np.float64), (self.n,)).tolist()
         for i, c in enumerate(self.counts.tolist()):
             fuel_g, soc_i, soc_e = fuel[i], soc0[i], soc_end[i]  # fuel_g: the map's fuel (the env's info["fuel_g"])
+            distance_km = distances[i]
             corr = corrected_fuel_g(fuel_g, soc_i, soc_e, vehicle, eta)
             starts = c[_CNT_STARTS]
             start_fuel_g = float(starts * vehicle.engine.start_fuel_g)  # one charge per start (docs/model.md)
@@ -389,7 +392,11 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
 
     Args:
         controller: callable ``(ControllerInput) -> (u_mg1, u_mg2)``, arrays of shape (N,).
-        cycle: a :class:`~phev_marl.cycles.DriveCycle`, a shipped cycle name or a CSV path.
+        cycle: a :class:`~phev_marl.cycles.DriveCycle`, a shipped cycle name or a CSV path; or a list
+            of N of them, one per vehicle, of the same number of steps (a batch of drives in one loop,
+            e.g. phase orders of the learning cycle: each vehicle drives as it would alone). The
+            controller's ``reset`` then receives the list of ``DriveCycle``; the result's
+            ``cycle_name`` and ``distance_km`` are tuples, one per vehicle.
         initial_soc: float (one vehicle; the summary is a dict) or array of N values (a list of dicts).
         vehicle: the vehicle; the reference car if None (ignored when ``simulator`` is given).
         simulator: reuse a built :class:`Simulator` (avoids rebuilding the kernel parameters).
@@ -400,7 +407,8 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
             those. The summaries are the same floats, bit for bit, whatever is recorded.
     """
     names = _recorded_names(record)
-    cyc = _cycles.load(cycle)
+    batch = _cycle_batch(cycle)
+    cyc = batch[0] if batch is not None else _cycles.load(cycle)
     sim = simulator if simulator is not None else Simulator(vehicle)
     veh = sim.vehicle
     if abs(cyc.dt_s - veh.dt_s) > 1e-12:
@@ -412,7 +420,16 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
     veh.battery.check_soc("initial_soc", soc0)
     n = soc0.size
     steps = cyc.n_steps
-    t_dem, p_dem = sim.wheel_demand(cyc.step_speed_mps, cyc.accel_mps2)
+    if batch is not None:
+        if single or len(batch) != n:
+            raise ValueError(f"cycle is a list of {len(batch)} cycles, one per vehicle, but initial_soc has "
+                             f"{1 if single else n} value(s); pass one initial SoC per cycle.")
+        # (steps, N): each vehicle's own speeds and demand (the kernel takes per-vehicle speeds)
+        speed_kn = np.ascontiguousarray(np.stack([c.step_speed_mps for c in batch], axis=1))
+        accel_kn = np.ascontiguousarray(np.stack([c.accel_mps2 for c in batch], axis=1))
+        t_dem, p_dem = (x.reshape(steps, n) for x in sim.wheel_demand(speed_kn.ravel(), accel_kn.ravel()))
+    else:
+        t_dem, p_dem = sim.wheel_demand(cyc.step_speed_mps, cyc.accel_mps2)
     # Everything the loop touches is built here: it allocates no array data.
     every_field = names[:_k.N_FIELDS] == _k.FIELDS
     if every_field:  # the output buffer's memory order: one plain copy per step
@@ -434,23 +451,28 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
     time_s, speed, accel = cyc.time_s.tolist(), cyc.step_speed_mps.tolist(), cyc.accel_mps2.tolist()
     t_dem_l, p_dem_l = t_dem.tolist(), p_dem.tolist()
     obs = ControllerInput(0, 0.0, np.empty(n), np.empty(n), np.empty(n), np.empty(n), soc, 0.0, veh)
+    if batch is not None:
+        t_dem_l, p_dem_l = list(t_dem), list(p_dem)  # rows (N,)
+        speed, accel = list(speed_kn), list(accel_kn)
+        v_k, a_k = np.empty(n), np.empty(n)
+    fill = np.copyto if batch is not None else np.ndarray.fill
     if hasattr(controller, "reset"):
-        controller.reset(n, cyc, veh)
+        controller.reset(n, batch if batch is not None else cyc, veh)
     for k in range(steps):
         obs.step = k
         obs.time_s = time_s[k]
         obs.progress = k / steps
-        obs.t_dem_nm.fill(t_dem_l[k])
-        obs.p_dem_w.fill(p_dem_l[k])
-        obs.speed_mps.fill(speed[k])
-        obs.accel_mps2.fill(accel[k])
+        fill(obs.t_dem_nm, t_dem_l[k])
+        fill(obs.p_dem_w, p_dem_l[k])
+        fill(obs.speed_mps, speed[k])
+        fill(obs.accel_mps2, accel[k])
         u1, u2 = controller(obs)
         u1 = _command_into(u1_now if u1_log is None else u1_log[k], u1, "u_mg1", controller, k, obs.time_s)
         u2 = _command_into(u2_now if u2_log is None else u2_log[k], u2, "u_mg2", controller, k, obs.time_s)
         if soc_log is not None:
             soc_log[k] = soc
-        v_k[0] = speed[k]
-        a_k[0] = accel[k]
+        fill(v_k, speed[k])
+        fill(a_k, accel[k])
         sim.step(v_k, a_k, u1, u2, soc, out, check=False)
         if every_field:
             trace_buf[k] = out.buffer.T
@@ -460,12 +482,32 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
         acc.add_step(out.buffer)
         soc[:] = out.buffer[_k.F_SOC]
         obs.last = out
-    summary = acc.summaries(soc0, cyc.distance_km, veh)
+    distance = cyc.distance_km if batch is None else np.array([c.distance_km for c in batch])
+    summary = acc.summaries(soc0, distance, veh)
     trace = {name: logs[name] for name in names}
     if single:
         trace = {key: val[:, 0] for key, val in trace.items()}
+    if batch is not None:
+        return SimResult(trace, summary, np.asarray(cyc.time_s[:-1]), tuple(c.name for c in batch),
+                         tuple(c.distance_km for c in batch), n, False)
     return SimResult(trace, summary[0] if single else summary, np.asarray(cyc.time_s[:-1]), cyc.name,
                      cyc.distance_km, n, single)
+
+
+def _cycle_batch(cycle: Any) -> list[Any] | None:
+    """The cycles of a per-vehicle list (loaded; equal steps and time axes), or None for one cycle."""
+    if not isinstance(cycle, (list, tuple)):
+        return None
+    if not cycle:
+        raise ValueError("cycle is an empty list; pass a cycle, or one cycle per vehicle.")
+    batch = [_cycles.load(c) for c in cycle]
+    first = batch[0]
+    for i, c in enumerate(batch[1:], start=1):
+        if c.n_steps != first.n_steps or not np.array_equal(c.time_s, first.time_s):
+            raise ValueError(f"cycle[{i}] ({c.name!r}, {c.n_steps} steps) and cycle[0] ({first.name!r}, "
+                             f"{first.n_steps} steps) have different time axes; a batch of drives needs cycles of "
+                             "the same length and time steps.")
+    return batch
 
 
 def _command_into(dst: np.ndarray, u, name: str, controller, k: int, time_s: float) -> np.ndarray:

@@ -362,6 +362,13 @@ class Trainer:
         self.buffer = self.learner.make_replay_buffer(int(a.buffer_size))
         self.eval_soc = float(t.eval_initial_soc if t.eval_initial_soc is not None else cfg.env.initial_soc)
         self._ref_shifts = np.array([float(x) for x in t.validation_ref_shifts])  # the targets validation tries
+        # The validation cycles in batches of equal time axes: one simulate call drives a batch's cycles x
+        # SoCs x shifts (12 phase orders x 3 x 4 = 144 vehicles in 0.3-0.5 s, instead of 12 calls of 12).
+        groups: dict[bytes, list[Any]] = {}
+        for name in t.validation_cycles:
+            cyc = _cycles.load(str(name))
+            groups.setdefault(cyc.time_s.tobytes(), []).append((str(name), cyc))
+        self._validation_batches = list(groups.values())
 
         self.episode = 0
         self.frames = 0
@@ -609,19 +616,26 @@ class Trainer:
         cycle) and keep it if it beats the best so far (:func:`selection_key`).
 
         Each policy is driven with each target of ``trainer.validation_ref_shifts`` (a shift off the
-        initial SoC; the vehicles of one call are the SoCs x the shifts) and scored with the best of
-        them (the first listed of equal keys): the kept policy keeps its shift (``best["ref_shift"]``),
-        which ``evaluate``, ``load_controller`` and the exports apply."""
+        initial SoC) and scored with the best of them (the first listed of equal keys): the kept policy
+        keeps its shift (``best["ref_shift"]``), which ``evaluate``, ``load_controller`` and the exports
+        apply. One ``simulate`` call drives all cycles of a length at once: the vehicles are the
+        cycles x the SoCs x the shifts (each drives as it would alone)."""
         t0 = time.perf_counter()
         policy = self.learner.policy_state()  # the averaged actor (agent.policy_ema_tau > 0), else None: the online one
         shifts = self._ref_shifts
         socs = np.array([float(x) for x in self.cfg.trainer.validation_socs])
-        soc0 = np.repeat(socs, shifts.size)  # vehicle i: SoC i // n_shifts, shift i % n_shifts
-        ctrl = self._controller(policy, np.tile(shifts, socs.size))
+        per_case = socs.size * shifts.size  # vehicle i of a cycle: SoC i // n_shifts, shift i % n_shifts
+        soc0 = np.repeat(socs, shifts.size)
         per_shift: list[dict[str, dict[str, float]]] = [{} for _ in shifts]
-        for name in self.cfg.trainer.validation_cycles:
-            res = simulate(ctrl, str(name), soc0, simulator=self.simulator, record="summary")
-            for i, summ in enumerate(res.summary):
+        results: dict[str, list[dict[str, Any]]] = {}
+        for batch in self._validation_batches:
+            ctrl = self._controller(policy, np.tile(shifts, socs.size * len(batch)))
+            res = simulate(ctrl, [cyc for _, cyc in batch for _ in range(per_case)], np.tile(soc0, len(batch)),
+                           simulator=self.simulator, record="summary")
+            for b, (name, _) in enumerate(batch):
+                results[name] = res.summary[b * per_case:(b + 1) * per_case]
+        for name in self.cfg.trainer.validation_cycles:  # in the configured order
+            for i, summ in enumerate(results[str(name)]):
                 per_shift[i % shifts.size][f"{name}@{soc0[i]:g}"] = summary_of(summ)
         limit = float(self.cfg.trainer.selection_soc_error_pct)
         keys = [selection_key(c, limit) for c in per_shift]
