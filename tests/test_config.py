@@ -57,7 +57,11 @@ def test_defaults_compose_and_validate(hydra_conf) -> None:
     assert (cfg.agent.noise.theta, cfg.agent.noise.sigma) == (1e-4, 0.2)
     assert cfg.env.relevance_ratio == 0.2 and cfg.env.initial_soc == 0.28 and cfg.env.cycle == "learning"
     assert list(cfg.trainer.eval_cycles) == ["udds", "wltc"]
-    assert list(cfg.trainer.validation_cycles) == ["learning_fixed", "learning[3,2,1,0]", "learning[1,3,0,2]"]
+    vc = list(cfg.trainer.validation_cycles)  # 12 distinct phase orders of the training cycle (round 6)
+    assert vc[:3] == ["learning_fixed", "learning[3,2,1,0]", "learning[1,3,0,2]"] and len(set(vc)) == 12
+    assert all(c == "learning_fixed" or c.startswith("learning[") for c in vc)
+    assert list(cfg.trainer.validation_ref_shifts) == [0.0, -0.004, -0.008, -0.012]
+    assert cfg.agent.policy_ema_tau == 0.0
 
 
 def test_paper_preset_is_the_papers_setup(hydra_conf) -> None:
