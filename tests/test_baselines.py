@@ -26,3 +26,13 @@ def test_a_stopped_worker_gives_no_rows_and_a_failing_one_says_why() -> None:
     assert worker.result() is None
     bad = BaselineWorker(["no_such_cycle"], 0.28, "immd_phev", SUMMARY_KEYS)
     assert bad.result() is None and "no_such_cycle" in bad.error
+
+
+def test_inside_a_joblib_worker_no_process_is_started(monkeypatch) -> None:
+    """Under loky's start method (Hydra's joblib launcher) a spawned child cannot set itself up: the worker
+    starts nothing and says why, and the caller computes the rows in process."""
+    import multiprocessing
+
+    monkeypatch.setattr(multiprocessing, "get_start_method", lambda allow_none=False: "loky")
+    worker = BaselineWorker(["udds"], 0.28, "immd_phev", SUMMARY_KEYS)
+    assert worker._proc is None and worker.result() is None and "'loky'" in worker.error

@@ -73,12 +73,18 @@ class BaselineWorker:
     """:func:`baseline_rows` in a spawned daemon process, started now; :meth:`result` collects it.
 
     Where the process cannot start (e.g. inside a daemonic worker), or fails, :meth:`result` returns
-    None with the reason in :attr:`error`, and the caller computes the rows itself.
+    None with the reason in :attr:`error`, and the caller computes the rows itself. Inside a process
+    whose start method is not the standard library's (a joblib/loky worker of Hydra's joblib
+    launcher: a spawned child could not set it up and would die with a traceback) it starts nothing.
     """
 
     def __init__(self, cycles: Sequence[str], soc0: float, vehicle_name: str, keys: Sequence[str]) -> None:
         self.error: str | None = None
         self._proc = None
+        method = multiprocessing.get_start_method(allow_none=True)
+        if method not in (None, *multiprocessing.get_all_start_methods()):
+            self.error = f"not started inside a process whose start method is {method!r} (e.g. a joblib worker)"
+            return
         try:
             ctx = multiprocessing.get_context("spawn")
             self._recv, send = ctx.Pipe(duplex=False)
