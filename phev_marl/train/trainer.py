@@ -612,8 +612,8 @@ class Trainer:
     def validate(self, step: int) -> dict[str, dict[str, float]]:
         """Score the current deterministic policy (the averaged actor with ``agent.policy_ema_tau > 0``)
         on the validation cases (the training distribution:
-        ``trainer.validation_cycles`` x ``trainer.validation_socs``, one batched ``simulate`` call per
-        cycle) and keep it if it beats the best so far (:func:`selection_key`).
+        ``trainer.validation_cycles`` x ``trainer.validation_socs``) and keep it if it beats the best
+        so far (:func:`selection_key`).
 
         Each policy is driven with each target of ``trainer.validation_ref_shifts`` (a shift off the
         initial SoC) and scored with the best of them (the first listed of equal keys): the kept policy
