@@ -76,6 +76,7 @@ def test_paper_preset_is_the_papers_setup(hydra_conf) -> None:
     # eq. 25 and 26 as written, the plain MG1 mapping: none of the options of issue 11
     assert cfg.env.equivalence_factor == 1.0 and not cfg.env.reward_includes_motor_losses
     assert cfg.env.mg1_min_on_s == 0 and not cfg.env.mg2_soc_term and cfg.env.beta_high == 0.0
+    assert list(cfg.trainer.validation_ref_shifts) == [0.0]  # the target is the initial SoC, as in the paper
 
 
 def test_default_equivalence_factor_is_ecms_tuned_on_the_training_cycle(hydra_conf) -> None:

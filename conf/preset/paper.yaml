@@ -30,3 +30,4 @@ trainer:
   updates_per_batch: null     # use updates_per_frame
   learning_starts: 1000       # frames collected before the first update
   eval_every: 5               # validate every 5 episodes
+  validation_ref_shifts: [0.0]   # the paper's controller tracks the initial SoC (no calibrated target)
