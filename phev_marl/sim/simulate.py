@@ -446,16 +446,17 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
     soc = soc0.copy()
     out = StepOutput(n)
     acc = SummaryAccumulator(n, veh.dt_s)
-    v_k = np.empty(1)
-    a_k = np.empty(1)
-    time_s, speed, accel = cyc.time_s.tolist(), cyc.step_speed_mps.tolist(), cyc.accel_mps2.tolist()
-    t_dem_l, p_dem_l = t_dem.tolist(), p_dem.tolist()
-    obs = ControllerInput(0, 0.0, np.empty(n), np.empty(n), np.empty(n), np.empty(n), soc, 0.0, veh)
-    if batch is not None:
-        t_dem_l, p_dem_l = list(t_dem), list(p_dem)  # rows (N,)
-        speed, accel = list(speed_kn), list(accel_kn)
+    time_s = cyc.time_s.tolist()
+    if batch is None:  # one cycle: scalars per step, broadcast to the vehicles
+        speed, accel = cyc.step_speed_mps.tolist(), cyc.accel_mps2.tolist()
+        t_dem_l, p_dem_l = t_dem.tolist(), p_dem.tolist()
+        v_k, a_k = np.empty(1), np.empty(1)
+        fill = np.ndarray.fill
+    else:  # one cycle per vehicle: rows (N,) per step
+        speed, accel, t_dem_l, p_dem_l = list(speed_kn), list(accel_kn), list(t_dem), list(p_dem)
         v_k, a_k = np.empty(n), np.empty(n)
-    fill = np.copyto if batch is not None else np.ndarray.fill
+        fill = np.copyto
+    obs = ControllerInput(0, 0.0, np.empty(n), np.empty(n), np.empty(n), np.empty(n), soc, 0.0, veh)
     if hasattr(controller, "reset"):
         controller.reset(n, batch if batch is not None else cyc, veh)
     for k in range(steps):

@@ -170,13 +170,13 @@ class Learner:
     policy_ema_tau: float = 0.0  # rate of the averaged actor (0: none; validation scores the online actor)
     _n_updates: int = 0
     _ema: dict[str, torch.Tensor] | None = None  # the averaged actor weights (actor_net.state_dict() keys)
-    _ema_pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None  # (averages, live weights)
+    _ema_live: list[torch.Tensor] | None = None  # the actor's weights they follow, in the same order
 
     def __post_init__(self) -> None:
         if self.policy_ema_tau > 0.0:
             live = {k: v for k, v in self.actor_net.state_dict().items() if v.is_floating_point()}
             self._ema = {k: v.detach().clone() for k, v in live.items()}
-            self._ema_pairs = (list(self._ema.values()), [live[k] for k in self._ema])
+            self._ema_live = list(live.values())
 
     def policy_state(self) -> dict[str, torch.Tensor] | None:
         """The actor weights validation scores and the selection keeps (a ``state_dict`` of
@@ -251,9 +251,9 @@ class Learner:
         self.critic_optim.step()
         if actor_step or warming_up:
             self.target_updater.step()
-        if actor_step and self._ema_pairs is not None:
+        if actor_step and self._ema is not None:
             with torch.no_grad():
-                torch._foreach_lerp_(self._ema_pairs[0], self._ema_pairs[1], self.policy_ema_tau)
+                torch._foreach_lerp_(list(self._ema.values()), self._ema_live, self.policy_ema_tau)
         return float(losses["loss_actor"].detach()), float(losses[value_key].detach())
 
     def make_replay_buffer(self, size: int) -> TensorDictReplayBuffer:
