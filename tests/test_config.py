@@ -185,6 +185,8 @@ def test_paper_groups(hydra_conf) -> None:
     ("trainer.validation_ref_shifts=[0.0,-0.2]", r"trainer.validation_ref_shifts\[1\]"),
     ("trainer.validation_ref_shifts=[0.0,nan]", r"trainer.validation_ref_shifts\[1\]"),
     ("agent.policy_ema_tau=1.5", "agent.policy_ema_tau"),
+    ("trainer.num_threads=0", "trainer.num_threads"),
+    ("trainer.num_threads=many", "trainer.num_threads"),
     ("trainer.eval_cycles=[udds,nowhere]", r"trainer.eval_cycles\[1\]"),
     ("agent.system=triple", "agent.system"),
     ("agent.noise.dt=0", "agent.noise.dt"),

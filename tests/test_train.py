@@ -56,6 +56,7 @@ def tiny_cfg(backend: str = "pettingzoo", **over):
     cfg.agent.buffer_size = 1000
     cfg.agent.batch_size = 64
     cfg.trainer.updates_per_batch = None
+    cfg.trainer.num_threads = 1  # tiny networks; the default's auto is tested in test_auto_threads_*
     for key, value in over.items():
         OmegaConf.update(cfg, key, value, merge=False)
     validate(cfg)
@@ -909,6 +910,33 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
     plain = simulate(Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"],
                               torch.tensor(-1.0), torch.tensor(1.0)), cyc, 0.3).summary
     assert plain["engine_starts"] != info["engine_starts"]
+
+
+def test_auto_threads_take_two_cores_but_one_in_a_joblib_job_or_on_one_core(monkeypatch) -> None:
+    import multiprocessing
+
+    from phev_marl.train import trainer as trainer_mod
+    from phev_marl.train.trainer import resolve_threads
+
+    assert resolve_threads(3) == 3 and resolve_threads("1") == 1  # an integer is obeyed
+    monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    assert resolve_threads("auto") == 2
+    monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert resolve_threads("auto") == 1  # one core
+    monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    monkeypatch.setattr(multiprocessing, "get_start_method", lambda allow_none=False: "loky")
+    assert resolve_threads("auto") == 1  # a job of Hydra's joblib launcher: its siblings share the cores
+    assert resolve_threads(2) == 2
+
+
+def test_the_run_records_its_resolved_thread_count(tmp_path) -> None:
+    res = Trainer(tiny_cfg("batched", **{"trainer.num_threads": "auto", "trainer.episodes": 1,
+                                         "logger.backend": "none"}), tmp_path / "run").train()
+    from phev_marl.train.trainer import resolve_threads
+
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert res.episodes == 1 and metrics["num_threads"] == resolve_threads("auto")
+    assert torch.get_num_threads() == metrics["num_threads"]
 
 
 def test_set_threads_limits_torch_numba_and_numpys_blas() -> None:

@@ -4,7 +4,7 @@ Torch-free (the control and sim layers only), so :class:`BaselineWorker` can com
 spawned process while the agents train: they depend only on the test cycles, the initial SoC and the
 vehicle, not on the policy, and took about 4 s at the end of every ``phev-marl train`` (two DP
 solves and the rule-based controller's two same-SoC DP solves; docs/training.md, Performance). The
-training uses one core (``trainer.num_threads=1``); the worker runs numba on one thread beside it.
+worker runs numba on one thread beside the training.
 
 Example:
     >>> rows, gaps = baseline_rows(["udds"], 0.28, "immd_phev", ("soc_end",))  # doctest: +SKIP
@@ -23,7 +23,7 @@ from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import gap_to_optimum_pct
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["BaselineWorker", "Rows", "baseline_rows", "same_soc_gaps"]
+__all__ = ["BaselineWorker", "Rows", "baseline_rows", "in_foreign_worker", "same_soc_gaps"]
 
 Rows = dict[str, dict[str, dict[str, float]]]
 """Method -> cycle -> summary metric -> value (the rows of the end-of-run table)."""
@@ -69,6 +69,14 @@ def _work(conn: Any, cycles: list[str], soc0: float, vehicle_name: str, keys: li
         conn.close()
 
 
+def in_foreign_worker() -> bool:
+    """Whether this process runs under a start method the standard library does not know: a
+    joblib/loky worker (a job of Hydra's joblib launcher). Such a process cannot start a spawned child
+    (it would die with a traceback), and its sibling jobs share the machine's cores."""
+    method = multiprocessing.get_start_method(allow_none=True)
+    return method not in (None, *multiprocessing.get_all_start_methods())
+
+
 class BaselineWorker:
     """:func:`baseline_rows` in a spawned daemon process, started now; :meth:`result` collects it.
 
@@ -81,8 +89,8 @@ class BaselineWorker:
     def __init__(self, cycles: Sequence[str], soc0: float, vehicle_name: str, keys: Sequence[str]) -> None:
         self.error: str | None = None
         self._proc = None
-        method = multiprocessing.get_start_method(allow_none=True)
-        if method not in (None, *multiprocessing.get_all_start_methods()):
+        if in_foreign_worker():
+            method = multiprocessing.get_start_method(allow_none=True)
             self.error = f"not started inside a process whose start method is {method!r} (e.g. a joblib worker)"
             return
         try:

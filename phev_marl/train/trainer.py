@@ -58,7 +58,7 @@ from phev_marl.sim import simulate
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import fuel_l_per_100km, soc_error_pct
 from phev_marl.sim.vehicle import load_vehicle
-from phev_marl.train.baselines import Rows, baseline_rows, same_soc_gaps
+from phev_marl.train.baselines import Rows, baseline_rows, in_foreign_worker, same_soc_gaps
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.convergence import convergence_episode as _convergence_episode
 from phev_marl.train.learners import build_learner
@@ -253,6 +253,35 @@ def selection_key(cases: dict[str, dict[str, float]], limit_pct: float = SOC_ERR
     return (1, float(worst), fuel)
 
 
+AUTO_THREADS = 2
+"""Threads ``trainer.num_threads=auto`` uses where it may: two. One update of the default run (batch
+1024, 3 x 64 networks) took 7.3 ms on two threads against 10.7 ms on one on the 2-core development
+machine (the whole default run: 115 s against 168 s wall, the same run to the last bit there;
+docs/training.md, Performance); more threads gain little on these small matrices."""
+
+
+def resolve_threads(value: Any) -> int:
+    """The thread count ``trainer.num_threads`` asks for: an integer as given, or for ``"auto"``
+    :data:`AUTO_THREADS`, but 1 where the process may use fewer than two cores
+    (``os.sched_getaffinity``) or is a job of Hydra's joblib launcher, whose jobs run side by side.
+
+    Two processes with two spinning OpenMP threads each on two cores run 5x slower than with one
+    thread each (measured: 160 s of updates against 24 s for the same 128 episodes), so jobs that share
+    the cores want one thread each.
+
+    Example:
+        >>> resolve_threads(3), resolve_threads("auto") in (1, 2)
+        (3, True)
+    """
+    if str(value) != "auto":
+        return int(value)
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return 1 if cores < AUTO_THREADS or in_foreign_worker() else AUTO_THREADS
+
+
 def set_threads(n: int) -> None:
     """Use ``n`` CPU threads for torch, the simulator's numba kernel and numpy's BLAS, and flush denormals.
 
@@ -349,7 +378,8 @@ class Trainer:
         (self.run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
         self._write_config(hydra_cfg)
 
-        set_threads(int(t.num_threads))
+        self.num_threads = resolve_threads(t.num_threads)
+        set_threads(self.num_threads)
         seed = int(cfg.seed)
         random.seed(seed)
         np.random.seed(seed)
@@ -431,6 +461,7 @@ class Trainer:
             "time_collect_s": max(0.0, self.computation_time_s - self.time_update_s - self.time_eval_s),
             "time_update_s": self.time_update_s,
             "time_eval_s": self.time_eval_s,
+            "num_threads": self.num_threads,  # trainer.num_threads as resolved (auto: 1 or 2)
             "convergence_episode": conv,
             "convergence_criterion": CONVERGENCE_CRITERION,
             "eval_initial_soc": self.eval_soc,
@@ -820,7 +851,7 @@ class Trainer:
         collector = Collector(learner.env, learner.exploration, frames_per_batch=fpb, total_frames=-1,
                               init_random_frames=init_random if init_random > 0 else None)
         self._restore_rng(collector)  # a resumed run: after everything that draws was built
-        set_threads(int(t.num_threads))  # again: building the collector ran the kernel
+        set_threads(self.num_threads)  # again: building the collector ran the kernel
         bar = tqdm(total=target, initial=self.episode, desc="train", unit="ep", disable=not t.progress, dynamic_ncols=True)
         done_key = ("next", "done")
         # Steps and updates of each vehicle's running episode (vehicles run their own episodes).
