@@ -912,18 +912,23 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
     assert plain["engine_starts"] != info["engine_starts"]
 
 
-def test_auto_threads_take_two_cores_but_one_in_a_joblib_job_or_on_one_core(monkeypatch) -> None:
+def test_auto_threads_take_two_cores_but_one_in_a_side_by_side_job_or_on_one_core(monkeypatch) -> None:
     import multiprocessing
 
     from phev_marl.train import trainer as trainer_mod
     from phev_marl.train.trainer import resolve_threads
 
     assert resolve_threads(3) == 3 and resolve_threads("1") == 1  # an integer is obeyed
+    monkeypatch.delenv("SUBMITIT_LOCAL_JOB_ID", raising=False)
     monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
     assert resolve_threads("auto") == 2
     monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0}, raising=False)
     assert resolve_threads("auto") == 1  # one core
     monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    monkeypatch.setenv("SUBMITIT_LOCAL_JOB_ID", "1234")
+    assert resolve_threads("auto") == 1  # a job of submitit_local: its siblings run beside it
+    monkeypatch.delenv("SUBMITIT_LOCAL_JOB_ID")
+    assert resolve_threads("auto") == 2
     monkeypatch.setattr(multiprocessing, "get_start_method", lambda allow_none=False: "loky")
     assert resolve_threads("auto") == 1  # a job of Hydra's joblib launcher: its siblings share the cores
     assert resolve_threads(2) == 2

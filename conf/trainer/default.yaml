@@ -25,7 +25,7 @@ eval_initial_soc: null        # SoC at the start of each evaluation, 1; null = e
 checkpoint_every: 1           # checkpoint every k episodes (and at the end)
 save_replay_buffer: false     # also checkpoint the replay buffer so resume keeps it
 resume: false                 # continue from the checkpoint in hydra.run.dir
-num_threads: auto             # CPU threads (torch, numba, numpy BLAS): auto = 2, or 1 in a joblib job or on one core; an integer sets it
+num_threads: auto             # CPU threads (torch, numba, numpy BLAS): auto = 2, or 1 in a joblib/submitit_local job or on one core; an integer sets it
 progress: true                # tqdm progress bar
 convergence_window: 5         # moving-average window of the convergence criterion, episodes
 convergence_band: 0.05        # relative band around the final moving average, 1

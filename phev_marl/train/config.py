@@ -208,7 +208,7 @@ class TrainerConfig:
     checkpoint_every: int = MISSING  # save a checkpoint every k episodes (and at the end)
     save_replay_buffer: bool = MISSING  # also save the replay buffer (large) so resume keeps it
     resume: bool = MISSING  # continue from the checkpoint in the run dir (hydra.run.dir=<old run>)
-    num_threads: Any = MISSING  # CPU threads of torch, numba and numpy's BLAS: an integer >= 1, or auto (2, or 1 in a joblib job or on one core)
+    num_threads: Any = MISSING  # CPU threads of torch, numba and numpy's BLAS: an integer >= 1, or auto (2, or 1 in a joblib/submitit_local job or on one core)
     progress: bool = MISSING  # tqdm progress bar
     convergence_window: int = MISSING  # moving-average window of the convergence criterion, episodes
     convergence_band: float = MISSING  # relative band around the final moving average (>= 3 SE), 1
@@ -573,7 +573,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
         _soc(battery, "trainer.eval_initial_soc", _get(cfg, "trainer.eval_initial_soc"))
     _integer(cfg, "trainer.checkpoint_every", low=1)
     if _get(cfg, "trainer.num_threads") != "auto":
-        _integer(cfg, "trainer.num_threads", low=1, hint="or auto (2 threads, 1 in a joblib job or on one core)")
+        _integer(cfg, "trainer.num_threads", low=1, hint="or auto (2 threads, 1 in a joblib or submitit_local job or on one core)")
     _integer(cfg, "trainer.convergence_window", low=1)
     _number(cfg, "trainer.convergence_band", low=0.0, low_open=True)
     # logger

@@ -263,7 +263,9 @@ docs/training.md, Performance); more threads gain little on these small matrices
 def resolve_threads(value: Any) -> int:
     """The thread count ``trainer.num_threads`` asks for: an integer as given, or for ``"auto"``
     :data:`AUTO_THREADS`, but 1 where the process may use fewer than two cores
-    (``os.sched_getaffinity``) or is a job of Hydra's joblib launcher, whose jobs run side by side.
+    (``os.sched_getaffinity``; a Slurm job's allocation) or is a job of a launcher that runs its jobs
+    side by side on this machine: Hydra's joblib launcher (a loky worker) or ``submitit_local``
+    (``SUBMITIT_LOCAL_JOB_ID`` set).
 
     Two processes with two spinning OpenMP threads each on two cores run 5x slower than with one
     thread each (measured: 160 s of updates against 24 s for the same 128 episodes), so jobs that share
@@ -279,7 +281,8 @@ def resolve_threads(value: Any) -> int:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cores = os.cpu_count() or 1
-    return 1 if cores < AUTO_THREADS or in_foreign_worker() else AUTO_THREADS
+    side_by_side = in_foreign_worker() or "SUBMITIT_LOCAL_JOB_ID" in os.environ
+    return 1 if cores < AUTO_THREADS or side_by_side else AUTO_THREADS
 
 
 def set_threads(n: int) -> None:
