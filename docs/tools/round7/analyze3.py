@@ -6,32 +6,14 @@ phase orders and NEDC, US06, HWFET, Artemis rural/urban from SoC 0.25/0.28/0.30)
   WDN  WD's cases + NEDC x 3 SoCs.
 Each pair is judged on cases neither rule sees: the 12 audit orders x 3 SoCs plus the held-out
 high-speed cycle (NEDC for WD vs WDU, US06 for WD vs WDN) x 3 SoCs. usage: python analyze3.py"""
-import glob, itertools, json, os
+import glob, json, os, sys
 import numpy as np
-from scipy import stats
-from phev_marl.train.trainer import selection_key
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import AUD, S, W, ci, pick, sub
 ROOT = os.environ.get("ROUND6_DIR", "/tmp/s9")
-def name(p): return "learning_fixed" if p == (0, 1, 2, 3) else f"learning[{','.join(map(str, p))}]"
-W = [(0,1,2,3),(3,2,1,0),(1,3,0,2),(2,0,1,3),(3,1,0,2),(3,0,1,2),(0,3,2,1),(0,2,3,1),(2,1,0,3),(1,0,3,2),(3,1,2,0),(0,3,1,2)]
-AUD = [name(p) for p in itertools.permutations(range(4)) if p not in W]
-W = [name(p) for p in W]
-S = ["0.25", "0.28", "0.3"]; D = ["0", "0.004", "0.008", "0.012"]
-def sub(cases, cycles, d):
-    return {f"{c}@{s}": {**cases[f"{c}@{s}|{d}"], "fuel_corrected_l_per_100km": cases[f"{c}@{s}|{d}"]["fuel_total_corrected_l_per_100km"]}
-            for c in cycles for s in S}
 seeds = {}
 for f in sorted(glob.glob(f"{ROOT}/hk/s*/dstudy_online.json")):
     rows = json.load(open(f)); seeds[int(f.split("/s")[-1].split("/")[0])] = rows
-def pick(rows, cycles):
-    best = None
-    for i, r in enumerate(rows):
-        for d in D:
-            k = selection_key(sub(r["cases"], cycles, d))
-            if best is None or k < best[0]: best = (k, i, d)
-    return best
-def ci(x):
-    x = np.asarray(x); n = len(x); h = stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / np.sqrt(n)
-    return f"{x.mean():+.4f} [{x.mean() - h:+.4f}, {x.mean() + h:+.4f}]"
 rules = {"WD": W, "WDU": W + ["us06"], "WDN": W + ["nedc"]}
 picks = {r: {s: pick(rows, cyc) for s, rows in seeds.items()} for r, cyc in rules.items()}
 print("seeds", sorted(seeds))

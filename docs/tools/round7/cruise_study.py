@@ -1,24 +1,18 @@
 """Round 7 addendum: score every hooked.py snapshot x target shift on the 130 km/h cruise (cruise.py)
 from SoC 0.25/0.28/0.30, then compare rule WDC (WD's 36 cases + the cruise x 3 SoCs) with WD on the
 12 audit orders x 3 SoCs + US06 + NEDC x 3 SoCs. usage: ROUND6_DIR=... python cruise_study.py"""
-import glob, itertools, json, os, sys
+import glob, json, os, sys
 import numpy as np, torch
-from scipy import stats
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import AUD, D, S, W, ci, pick, sub
 from cruise import cruise
 from phev_marl import cycles
 from phev_marl.sim.simulate import simulate
 from phev_marl.train.config import default_config
 from phev_marl.train.learners import build_learner
 from phev_marl.train.policy import controller_from_learner, summary_of
-from phev_marl.train.trainer import selection_key
 torch.set_num_threads(1)
 ROOT = os.environ.get("ROUND6_DIR", "/tmp/s9")
-def name(p): return "learning_fixed" if p == (0, 1, 2, 3) else f"learning[{','.join(map(str, p))}]"
-W = [(0,1,2,3),(3,2,1,0),(1,3,0,2),(2,0,1,3),(3,1,0,2),(3,0,1,2),(0,3,2,1),(0,2,3,1),(2,1,0,3),(1,0,3,2),(3,1,2,0),(0,3,1,2)]
-AUD = [name(p) for p in itertools.permutations(range(4)) if p not in W]
-W = [name(p) for p in W]
-S = ["0.25", "0.28", "0.3"]; D = ["0", "0.004", "0.008", "0.012"]
 soc0 = np.repeat([0.25, 0.28, 0.30], 4); shift = -np.tile([0.0, 0.004, 0.008, 0.012], 3)
 path, _, _ = cruise(130)
 cyc = cycles.load(path)
@@ -34,19 +28,6 @@ for f in sorted(glob.glob(f"{ROOT}/hk/s*/dstudy_online.json")):
             m = summary_of(m)
             r["cases"][f"cruise130@{s0:g}|{-sh:g}"] = {k: m[k] for k in ("soc_error_pct", "soc_end", "fuel_total_corrected_l_per_100km")}
     seeds[s] = rows
-def sub(cases, cyc_names, d):
-    return {f"{c}@{s}": {**cases[f"{c}@{s}|{d}"], "fuel_corrected_l_per_100km": cases[f"{c}@{s}|{d}"]["fuel_total_corrected_l_per_100km"]}
-            for c in cyc_names for s in S}
-def pick(rows, cyc_names):
-    best = None
-    for i, r in enumerate(rows):
-        for d in D:
-            k = selection_key(sub(r["cases"], cyc_names, d))
-            if best is None or k < best[0]: best = (k, i, d)
-    return best
-def ci(x):
-    x = np.asarray(x); h = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
-    return f"{x.mean():+.4f} [{x.mean() - h:+.4f}, {x.mean() + h:+.4f}]"
 fuel = {}
 for rule, names in (("WD", W), ("WDC", W + ["cruise130"])):
     out = []

@@ -1,17 +1,15 @@
 """Addendum 2: a run's kept policy on the 12 audit orders x 3 SoCs and, held out, US06, NEDC and a
 125 km/h 600 s cruise x 3 SoCs (no test cycle). usage: python hx_audit.py LABEL=RUN,RUN,... ..."""
-import itertools, os, sys
+import os, sys
 import numpy as np, torch
 from scipy import stats
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import AUD
 from cruise import cruise
 from phev_marl import cycles
 from phev_marl.sim.simulate import simulate
 from phev_marl.train.policy import load_controller, summary_of
 torch.set_num_threads(1)
-def name(p): return "learning_fixed" if p == (0, 1, 2, 3) else f"learning[{','.join(map(str, p))}]"
-W = [(0,1,2,3),(3,2,1,0),(1,3,0,2),(2,0,1,3),(3,1,0,2),(3,0,1,2),(0,3,2,1),(0,2,3,1),(2,1,0,3),(1,0,3,2),(3,1,2,0),(0,3,1,2)]
-AUD = [name(p) for p in itertools.permutations(range(4)) if p not in W]
 HELD = {"us06": "us06", "nedc": "nedc", "cruise125": cruise(125)[0]}
 soc0 = np.array([0.25, 0.28, 0.30])
 res = {}
