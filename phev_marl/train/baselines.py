@@ -23,7 +23,7 @@ from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import gap_to_optimum_pct
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["BaselineWorker", "Rows", "baseline_rows", "in_foreign_worker", "same_soc_gaps"]
+__all__ = ["BaselineWorker", "Rows", "baseline_rows", "foreign_start_method", "same_soc_gaps"]
 
 Rows = dict[str, dict[str, dict[str, float]]]
 """Method -> cycle -> summary metric -> value (the rows of the end-of-run table)."""
@@ -69,12 +69,12 @@ def _work(conn: Any, cycles: list[str], soc0: float, vehicle_name: str, keys: li
         conn.close()
 
 
-def in_foreign_worker() -> bool:
-    """Whether this process runs under a start method the standard library does not know: a
-    joblib/loky worker (a job of Hydra's joblib launcher). Such a process cannot start a spawned child
-    (it would die with a traceback), and its sibling jobs share the machine's cores."""
+def foreign_start_method() -> str | None:
+    """The start method of this process where the standard library does not know it (``"loky"`` in a
+    job of Hydra's joblib launcher), else None. Such a process cannot start a spawned child (it would
+    die with a traceback), and its sibling jobs share the machine's cores."""
     method = multiprocessing.get_start_method(allow_none=True)
-    return method not in (None, *multiprocessing.get_all_start_methods())
+    return None if method in (None, *multiprocessing.get_all_start_methods()) else str(method)
 
 
 class BaselineWorker:
@@ -89,8 +89,8 @@ class BaselineWorker:
     def __init__(self, cycles: Sequence[str], soc0: float, vehicle_name: str, keys: Sequence[str]) -> None:
         self.error: str | None = None
         self._proc = None
-        if in_foreign_worker():
-            method = multiprocessing.get_start_method(allow_none=True)
+        method = foreign_start_method()
+        if method is not None:
             self.error = f"not started inside a process whose start method is {method!r} (e.g. a joblib worker)"
             return
         try:

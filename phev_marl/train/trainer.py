@@ -58,7 +58,7 @@ from phev_marl.sim import simulate
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import fuel_l_per_100km, soc_error_pct
 from phev_marl.sim.vehicle import load_vehicle
-from phev_marl.train.baselines import Rows, baseline_rows, in_foreign_worker, same_soc_gaps
+from phev_marl.train.baselines import Rows, baseline_rows, foreign_start_method, same_soc_gaps
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.convergence import convergence_episode as _convergence_episode
 from phev_marl.train.learners import build_learner
@@ -281,7 +281,7 @@ def resolve_threads(value: Any) -> int:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cores = os.cpu_count() or 1
-    side_by_side = in_foreign_worker() or "SUBMITIT_LOCAL_JOB_ID" in os.environ
+    side_by_side = foreign_start_method() is not None or "SUBMITIT_LOCAL_JOB_ID" in os.environ
     return 1 if cores < AUTO_THREADS or side_by_side else AUTO_THREADS
 
 
