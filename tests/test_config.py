@@ -76,6 +76,7 @@ def test_paper_preset_is_the_papers_setup(hydra_conf) -> None:
     # eq. 25 and 26 as written, the plain MG1 mapping: none of the options of issue 11
     assert cfg.env.equivalence_factor == 1.0 and not cfg.env.reward_includes_motor_losses
     assert cfg.env.mg1_min_on_s == 0 and not cfg.env.mg2_soc_term and cfg.env.beta_high == 0.0
+    assert cfg.env.charge_ceiling is None  # no charge ceiling
     assert list(cfg.trainer.validation_ref_shifts) == [0.0]  # the target is the initial SoC, as in the paper
 
 
@@ -185,6 +186,8 @@ def test_paper_groups(hydra_conf) -> None:
     ("trainer.validation_ref_shifts=[0.0,-0.2]", r"trainer.validation_ref_shifts\[1\]"),
     ("trainer.validation_ref_shifts=[0.0,nan]", r"trainer.validation_ref_shifts\[1\]"),
     ("agent.policy_ema_tau=1.5", "agent.policy_ema_tau"),
+    ("env.charge_ceiling=0.5", "env.charge_ceiling"),
+    ("env.charge_ceiling=0.002", "env.charge_ceiling"),
     ("trainer.num_threads=0", "trainer.num_threads"),
     ("trainer.num_threads=many", "trainer.num_threads"),
     ("trainer.eval_cycles=[udds,nowhere]", r"trainer.eval_cycles\[1\]"),

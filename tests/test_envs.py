@@ -688,6 +688,26 @@ def test_joint_actor_rejects_agent_features(make) -> None:
         make(cycle=SHORT, observation=["t_dem", "agent_id"])
 
 
+def test_charge_guard_blocks_engine_charging_until_the_band_below_the_ceiling() -> None:
+    """``charge_guard``: blocked from the ceiling until the seen SoC is ``band`` below it; while blocked MG1
+    is idle and MG2 not below 0, other vehicles' commands are untouched."""
+    from phev_marl.envs.core import CHARGE_CEILING_BAND, charge_guard
+
+    ceiling = np.full(3, 0.30)
+    blocked = np.zeros(3, dtype=bool)
+    path = [0.295, 0.300, 0.299, 0.2975, 0.300 - CHARGE_CEILING_BAND + 1e-4, 0.300 - CHARGE_CEILING_BAND, 0.298]
+    states = []
+    for seen in path:
+        u1, u2 = np.full(3, 0.6), np.array([-0.5, 0.4, -0.1])
+        charge_guard(u1, u2, np.array([seen, 0.2, 0.2]), ceiling, blocked)
+        states.append(bool(blocked[0]))
+        assert not blocked[1:].any() and u1[1:].tolist() == [0.6, 0.6] and u2[1:].tolist() == [0.4, -0.1]
+        assert (u1[0], u2[0]) == ((0.0, 0.0) if blocked[0] else (0.6, -0.5))
+    assert states == [False, True, True, True, True, False, False]
+    with pytest.raises(ValueError, match="charge_ceiling must be"):
+        multimode_phev_v0.parallel_env(charge_ceiling=0.5)
+
+
 def test_mg1_min_on_s_keeps_a_started_engine_running() -> None:
     """``mg1_min_on_s``: once started, the engine runs at least that many steps whatever mg1 asks (it
     asks for EV most of the time here); without it the same actions stop the engine sooner. (The

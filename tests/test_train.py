@@ -912,6 +912,48 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
     assert plain["engine_starts"] != info["engine_starts"]
 
 
+def test_policy_controller_applies_the_envs_charge_ceiling() -> None:
+    """With ``charge_ceiling``, evaluation (PolicyController through simulate) drives exactly the episode
+    the env drives for the same charging actions, the ceiling's hysteresis included; without it the same
+    actions charge far beyond it (the test can fail)."""
+    from phev_marl import cycles
+    from phev_marl.envs import multimode_phev_v0
+    from phev_marl.train.policy import PolicyController
+
+    cyc = cycles.load("us06").segment(0, 400)
+    rng = np.random.default_rng(7)
+    commands = np.stack([rng.uniform(-0.2, 1.0, cyc.n_steps), rng.uniform(-1.0, 0.5, cyc.n_steps)], axis=1)
+    commands = commands.astype(np.float32).astype(np.float64)  # the env sees float32 actions
+    kw = dict(mg1_start_threshold=0.1, mg1_min_load=0.35, mg1_min_on_s=30, charge_ceiling=0.006)
+    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, **kw)
+    env.reset(seed=0)
+    socs = []
+    for u in commands:
+        _, _, _, _, infos = env.step({"mg1": np.array([u[0]], np.float32), "mg2": np.array([u[1]], np.float32)})
+        socs.append(infos["mg1"]["soc"])
+
+    class Scripted(PolicyController):
+        def actions(self, x: np.ndarray) -> np.ndarray:
+            self.k = getattr(self, "k", -1) + 1
+            return commands[self.k][None, :]
+
+    def drive(**options):
+        ctrl = Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"],
+                        torch.tensor(-1.0), torch.tensor(1.0), **options)
+        return simulate(ctrl, cyc, 0.3, record=["soc"])
+
+    guarded = drive(**kw)
+    info = infos["mg1"]
+    assert guarded.summary["soc_end"] == info["soc"]
+    assert guarded.summary["engine_starts"] == info["engine_starts"]
+    assert guarded.summary["fuel_total_g"] == pytest.approx(info["fuel_total_g"], rel=1e-12)
+    np.testing.assert_array_equal(np.asarray(guarded.trace["soc"]).ravel(), socs)  # the SoC after each step
+    seen = np.asarray(socs) + env.core.vehicle.braking_soc(cyc.speed_mps[1:])
+    assert seen.max() < 0.306 + 0.003  # at most a step's charge above the ceiling
+    plain = drive(**{k: v for k, v in kw.items() if k != "charge_ceiling"})
+    assert np.asarray(plain.trace["soc"]).max() > 0.33
+
+
 def test_auto_threads_take_two_cores_but_one_in_a_side_by_side_job_or_on_one_core(monkeypatch) -> None:
     import multiprocessing
 

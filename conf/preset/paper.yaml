@@ -15,6 +15,7 @@ env:
   mg1_min_load: 0.0           # and no minimum load
   mg1_min_on_s: 0             # and no minimum engine run time
   mg2_soc_term: false         # eq. 26: mg2's local term is the engine loss alone
+  charge_ceiling: null        # no charge ceiling
 agent:
   algorithm: ddpg             # the paper's learner
   actor_lr: 1.0e-4            # Group 2.3

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from phev_marl.control.base import BaseController
-from phev_marl.envs.core import MG1_ON_THRESHOLD, engine_hold, sim_commands, track_engine
+from phev_marl.envs.core import MG1_ON_THRESHOLD, charge_guard, engine_hold, sim_commands, track_engine
 from phev_marl.envs.observation import (
     ACCEL_REF_MPS2,
     AGENT_FEATURES,
@@ -97,6 +97,8 @@ class LearnedController(BaseController):
             (:func:`~phev_marl.envs.core.sim_commands`).
         braking_soc: the env's option of that name: the ``soc`` feature adds the SoC an electric
             stop from the current speed would return.
+        charge_ceiling: the env's option of that name (:func:`~phev_marl.envs.core.charge_guard`): no
+            engine charging while the SoC plus a stop's return is this far above the target; None = off.
         soc_ref_shift: where the target sits relative to each drive's initial SoC (negative: below),
             1; one value, or one per vehicle of a batched drive. 0 (default) is the env's target. The
             trainer calibrates it on the validation cases (``trainer.validation_ref_shifts``); it
@@ -110,7 +112,7 @@ class LearnedController(BaseController):
     def __init__(self, system: str, observation: Sequence[str], soc_ref: float | None = None,
                  mg2_rule: float = 0.0, agent: str | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
                  mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False,
-                 soc_ref_shift: float | np.ndarray = 0.0) -> None:
+                 soc_ref_shift: float | np.ndarray = 0.0, charge_ceiling: float | None = None) -> None:
         super().__init__()
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
@@ -136,6 +138,7 @@ class LearnedController(BaseController):
         self.mg1_min_load = float(mg1_min_load)
         self.mg1_min_on_s = int(mg1_min_on_s)
         self.braking_soc = bool(braking_soc)  # the env's soc feature adds the SoC a stop would return
+        self.charge_ceiling = None if charge_ceiling is None else float(charge_ceiling)
         self._layout: ObservationLayout | None = None
         self._prev = np.zeros((0, 2))
 
@@ -166,10 +169,10 @@ class LearnedController(BaseController):
         self.check_layout(self._layout)
         batch = isinstance(cycle, (list, tuple))  # simulate's batch of cycles: one per vehicle, equal steps
         self._n_steps = int(cycle[0].n_steps if batch else cycle.n_steps)
-        # With braking_soc: the SoC an electric stop from each sample's speed returns, as the env's
-        # (a batch: one column per vehicle).
+        # With braking_soc or a charge ceiling: the SoC an electric stop from each sample's speed
+        # returns, as the env's (a batch: one column per vehicle).
         self._braking = None
-        if self.braking_soc:
+        if self.braking_soc or self.charge_ceiling is not None:
             self._braking = (np.stack([vehicle.braking_soc(c.speed_mps) for c in cycle], axis=1) if batch
                              else vehicle.braking_soc(cycle.speed_mps))
         self._soc_seen = np.zeros(n)
@@ -178,6 +181,8 @@ class LearnedController(BaseController):
         self._obs = np.zeros((n, self._layout.size), dtype=np.float32)
         self._engine_on = np.zeros(n, dtype=bool)
         self._run_s = np.zeros(n, dtype=np.int64)
+        self._blocked = np.zeros(n, dtype=bool)  # at the charge ceiling (charge_guard's state)
+        self._ceiling = (np.zeros(n), np.zeros(n))  # seen SoC, ceiling
 
     def _observe_into(self, obs: ControllerInput) -> np.ndarray:
         if obs.step == 0:
@@ -191,10 +196,11 @@ class LearnedController(BaseController):
         if obs.last is None or obs.step == 0:
             self._engine_on[:] = False
             self._run_s[:] = 0
+            self._blocked[:] = False
         else:  # the engine ran in the last step (the env's engine_on feature), for _run_s steps
             track_engine(obs.last.mode >= 1, self._engine_on, self._run_s)
         soc = obs.soc
-        if self._braking is not None:
+        if self.braking_soc:
             soc = np.add(obs.soc, self._braking[obs.step], out=self._soc_seen)
         self._layout.state_features(out, soc, self._soc_ref, self._prev, self._engine_on)
         return out
@@ -220,6 +226,11 @@ class LearnedController(BaseController):
         self._u1[:], self._u2[:] = sim_commands(u[:, 0], u[:, 1], self._engine_on, self.mg1_start_threshold,
                                                 self.mg1_min_load,
                                                 engine_hold(self._engine_on, self._run_s, self.mg1_min_on_s))
+        if self.charge_ceiling is not None:  # the env's ceiling, with the state it keeps
+            seen, ceiling = self._ceiling
+            np.add(obs.soc, self._braking[obs.step], out=seen)
+            np.add(self._soc_ref, self.charge_ceiling, out=ceiling)
+            charge_guard(self._u1, self._u2, seen, ceiling, self._blocked)
         return self._u1, self._u2
 
     def __repr__(self) -> str:
@@ -512,7 +523,8 @@ class ExportedPolicy(LearnedController):
                          mg1_start_threshold=meta["mg1_start_threshold"], mg1_min_load=meta["mg1_min_load"],
                          mg1_min_on_s=int(meta.get("mg1_min_on_s", 0)),  # 0 in files exported before it
                          braking_soc=bool(meta.get("braking_soc", False)),  # False in files exported before it
-                         soc_ref_shift=float(meta.get("soc_ref_shift", 0.0)))  # 0 in files exported before it
+                         soc_ref_shift=float(meta.get("soc_ref_shift", 0.0)),  # 0 in files exported before it
+                         charge_ceiling=meta.get("charge_ceiling"))  # None (off) in files exported before it
         self.meta = meta
         self.format = fmt
         self.path = Path(path)

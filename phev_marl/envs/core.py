@@ -45,8 +45,8 @@ from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["AGENTS", "INFO_KEYS", "MG1_ON_THRESHOLD", "MULTI_ONLY_ARGUMENTS", "BatchedCore", "EnvArgumentError", "EnvArguments",
-           "action_array", "check_env_arguments", "cycle_mix", "engine_hold", "finite_number", "track_engine",
+__all__ = ["AGENTS", "CHARGE_CEILING_BAND", "INFO_KEYS", "MG1_ON_THRESHOLD", "MULTI_ONLY_ARGUMENTS", "BatchedCore", "EnvArgumentError", "EnvArguments",
+           "action_array", "charge_guard", "check_env_arguments", "cycle_mix", "engine_hold", "finite_number", "track_engine",
            "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
@@ -223,6 +223,35 @@ def engine_hold(engine_on: np.ndarray, run_s: np.ndarray, min_on_s: int) -> np.n
     return engine_on & (run_s < min_on_s)
 
 
+CHARGE_CEILING_BAND: float = 0.003
+"""Hysteresis of the charge ceiling, 1 of SoC: a vehicle stopped at the ceiling may charge again
+once its seen SoC is this far below it (:func:`charge_guard`)."""
+
+
+def charge_guard(u_mg1: np.ndarray, u_mg2: np.ndarray, soc_seen: np.ndarray, ceiling: np.ndarray,
+                 blocked: np.ndarray, band: float = CHARGE_CEILING_BAND) -> None:
+    """The charge ceiling (env option ``charge_ceiling``), in place on the simulator's commands.
+
+    A vehicle is *blocked* from the step where its seen SoC (the SoC plus what an electric stop from
+    its speed would return, :meth:`~phev_marl.sim.Vehicle.braking_soc`) reaches ``ceiling`` (its
+    target plus ``charge_ceiling``) until it falls to ``ceiling - band``. While blocked, the
+    engine may not charge the battery: MG1's command is 0 (idle: series becomes EV, parallel drives
+    on the engine alone, even within a started engine's minimum run time) and MG2's is not below 0
+    (no parallel load shifting); braking still regenerates, and the battery limiter may still force
+    generation. ``blocked`` (bool, one per vehicle) is the state the caller keeps (False at a reset).
+    The env and every learned controller call this one rule.
+
+    Example:
+        >>> u1, u2, blocked = np.array([0.5, 0.5]), np.array([-0.2, -0.2]), np.zeros(2, dtype=bool)
+        >>> charge_guard(u1, u2, np.array([0.30, 0.31]), np.array([0.31, 0.31]), blocked)
+        >>> u1.tolist(), u2.tolist(), blocked.tolist()
+        ([0.5, 0.0], [-0.2, 0.0], [False, True])
+    """
+    np.copyto(blocked, np.where(blocked, soc_seen > ceiling - band, soc_seen >= ceiling))
+    u_mg1[blocked] = 0.0
+    np.maximum(u_mg2, 0.0, out=u_mg2, where=blocked)
+
+
 def _resolve_vehicle(vehicle: Vehicle | str | None, soc_window: Sequence[float] | None) -> Vehicle:
     if vehicle is None or isinstance(vehicle, str):
         veh = load_vehicle(vehicle)  # raises ValueError naming the shipped vehicles
@@ -293,6 +322,7 @@ class EnvArguments:
     mg1_min_on_s: int
     braking_soc: bool
     soc_ref_offset: float
+    charge_ceiling: float | None
 
 
 def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
@@ -304,7 +334,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         beta_high: float = DEFAULT_BETA_HIGH,
                         equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
                         mg2_soc_term: bool = False, mg1_min_on_s: int = 0, braking_soc: bool = False,
-                        soc_ref_offset: float = 0.0) -> EnvArguments:
+                        soc_ref_offset: float = 0.0, charge_ceiling: float | None = None) -> EnvArguments:
     """The one check of the env's arguments (everything but the cycle), used by every env view and by
     the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
 
@@ -341,6 +371,10 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
     if offset > 0.0 and soc_ref is not None:
         raise EnvArgumentError("soc_ref_offset", f"soc_ref_offset={offset} moves each episode's target away from its "
                                f"initial SoC, but soc_ref={soc_ref} fixes the target; set one of them.")
+    ceiling: float | None = None
+    if charge_ceiling is not None:
+        ceiling = arg("charge_ceiling", finite_number, "charge_ceiling", charge_ceiling, low=CHARGE_CEILING_BAND,
+                      low_open=True, high=0.1, hint="SoC above the target, e.g. 0.012; null = no ceiling")
     ref: float | None = None
     if soc_ref is not None:
         ref = arg("soc_ref", finite_number, "soc_ref", soc_ref)
@@ -353,7 +387,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
                         beta_high=beta_hi, mg1_start_threshold=start, mg1_min_load=min_load,
                         mg1_start_cost=bool(mg1_start_cost), equivalence_factor=s_eq,
                         mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=min_on, braking_soc=bool(braking_soc),
-                        soc_ref_offset=offset)
+                        soc_ref_offset=offset, charge_ceiling=ceiling)
 
 
 class BatchedCore:
@@ -379,7 +413,8 @@ class BatchedCore:
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
                  equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0) -> None:
+                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
+                 charge_ceiling: float | None = None) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
@@ -391,7 +426,7 @@ class BatchedCore:
                                    mg1_min_load=mg1_min_load, mg1_start_cost=mg1_start_cost,
                                    equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
                                    mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc,
-                                   soc_ref_offset=soc_ref_offset)
+                                   soc_ref_offset=soc_ref_offset, charge_ceiling=charge_ceiling)
         self.vehicle = args.vehicle
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
@@ -409,6 +444,7 @@ class BatchedCore:
         self.mg1_min_on_s = args.mg1_min_on_s
         self.braking_soc = args.braking_soc
         self.soc_ref_offset = args.soc_ref_offset
+        self.charge_ceiling = args.charge_ceiling
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
@@ -445,7 +481,8 @@ class BatchedCore:
         self.accel_mps2 = np.zeros((n_variants, steps))
         self.t_dem_nm = np.zeros((n_variants, steps))
         self.distance_km = np.zeros((n_variants, steps + 1))  # distance driven before step k, km
-        # With braking_soc: the SoC a stop from sample k's speed returns (what the SoC term and feature add).
+        # With braking_soc or charge_ceiling: the SoC a stop from sample k's speed returns (what the SoC
+        # term and feature add; what the ceiling counts).
         self.braking_soc_k = np.zeros((n_variants, steps + 1))
         self.table = np.zeros((n_variants, steps + 1, self.obs_size), dtype=np.float32)
         for j, template in fixed.items():
@@ -466,6 +503,8 @@ class BatchedCore:
         self.engine_on = np.zeros(n, dtype=bool)  # the engine ran in the last step
         self.engine_run_s = np.zeros(n, dtype=np.int64)  # steps it has run since its last start (0: off)
         self.engine_starts = np.zeros(n, dtype=np.int64)
+        self.charge_blocked = np.zeros(n, dtype=bool)  # at the charge ceiling (charge_guard's state)
+        self._ceiling_buf = (np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))  # commands, seen SoC, ceiling
         # Each vehicle's generator state just before its latest reset drew from it: a trainer that
         # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
         self.rng_state_at_reset: list[dict[str, Any] | None] = [None] * n
@@ -493,7 +532,7 @@ class BatchedCore:
         t_dem, _ = self.sim.wheel_demand(speed, accel)
         self.speed_mps[j, :m], self.accel_mps2[j, :m], self.t_dem_nm[j, :m] = speed, accel, t_dem
         self.distance_km[j, 1:m + 1] = np.cumsum(speed * self.dt_s) * 1e-3
-        if self.braking_soc:
+        if self.braking_soc or self.charge_ceiling is not None:
             self.braking_soc_k[j, :m + 1] = self.vehicle.braking_soc(cyc.speed_mps)
         self.table[j, :m + 1] = self.layout.cycle_table(t_dem, speed, accel, float(cyc.speed_mps[-1]))
         self.variant_steps[j] = m
@@ -544,6 +583,7 @@ class BatchedCore:
         self.engine_on[idx] = False
         self.engine_run_s[idx] = 0
         self.engine_starts[idx] = 0
+        self.charge_blocked[idx] = False
         for arr in (self.r_global, self.r_soc, self.r_local_mg1, self.r_engine, self.r_local_mg2, self.p_loss_kw,
                     self.loss_eng_kw):
             arr[idx] = 0.0
@@ -597,6 +637,14 @@ class BatchedCore:
         c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64),
                               self.engine_on, self.mg1_start_threshold, self.mg1_min_load,
                               engine_hold(self.engine_on, self.engine_run_s, self.mg1_min_on_s))
+        if self.charge_ceiling is not None:  # no engine charging at the ceiling (own buffers: the inputs stay)
+            g1, g2, seen, ceiling = self._ceiling_buf
+            np.copyto(g1, c1)
+            np.copyto(g2, c2)
+            np.add(self.soc, self.braking_soc_k.reshape(-1)[self._sample_rows()], out=seen)
+            np.add(self.soc_ref, self.charge_ceiling, out=ceiling)
+            charge_guard(g1, g2, seen, ceiling, self.charge_blocked)
+            c1, c2 = g1, g2
         soc_before = self.soc  # read by the kernel and the SoC term, then updated last
         self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
                       soc_before, self.out, check=False)

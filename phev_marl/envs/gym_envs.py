@@ -128,6 +128,7 @@ class MultiModePHEVSingleEnv(_GymBase):
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  beta_high: float = DEFAULT_BETA_HIGH, equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
                  mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
+                 charge_ceiling: float | None = None,
                  u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
         super().__init__(render_mode, dict(
@@ -135,7 +136,7 @@ class MultiModePHEVSingleEnv(_GymBase):
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
             soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
             beta_high=beta_high, equivalence_factor=equivalence_factor, mg1_min_on_s=mg1_min_on_s,
-            braking_soc=braking_soc, soc_ref_offset=soc_ref_offset,
+            braking_soc=braking_soc, soc_ref_offset=soc_ref_offset, charge_ceiling=charge_ceiling,
         ), 1)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
@@ -176,13 +177,14 @@ class MultiModePHEVJointEnv(_GymBase):
                  mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
                  beta_high: float = DEFAULT_BETA_HIGH, equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
                  mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
+                 charge_ceiling: float | None = None,
                  render_mode: str | None = None) -> None:
         super().__init__(render_mode, dict(
             cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
             alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
             soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
             beta_high=beta_high, equivalence_factor=equivalence_factor, mg1_min_on_s=mg1_min_on_s,
-            braking_soc=braking_soc, soc_ref_offset=soc_ref_offset,
+            braking_soc=braking_soc, soc_ref_offset=soc_ref_offset, charge_ceiling=charge_ceiling,
         ), 2)
         check_one_actor(self.core.observation, "joint env")
 

@@ -92,6 +92,11 @@ class MultiModePHEVEnv(ParallelEnv):
             from the current speed would return (:meth:`~phev_marl.sim.Vehicle.braking_soc`; 0.0105 at
             120 km/h for the reference car), so a policy holds the charge that braking brings back and
             ends a cycle, at a standstill, at its target; default False (the paper: the SoC itself).
+        charge_ceiling: ``None`` (default, the paper) or ``c`` in (0.003, 0.1]: the engine may not charge
+            the battery while the SoC plus what an electric stop from the current speed would return
+            is at or above the target plus ``c`` (MG1 idle, MG2 not below 0), until it falls
+            :data:`~phev_marl.envs.core.CHARGE_CEILING_BAND` below that again
+            (:func:`~phev_marl.envs.core.charge_guard`; docs/env.md, "Charge ceiling").
         mg1_start_cost: add the start's fuel energy (``-alpha * start loss``) to ``r_local_mg1`` too, so
             that MG1, which decides the series starts, sees their whole cost (with ``R_rel = 0.2`` it
             sees a fifth of it through ``r_global``); default False.
@@ -138,7 +143,7 @@ class MultiModePHEVEnv(ParallelEnv):
                  mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
                  equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
                  mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
-                 render_mode: str | None = None) -> None:
+                 charge_ceiling: float | None = None, render_mode: str | None = None) -> None:
         self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
                                 observation=observation, alpha=alpha, beta_low=beta_low,
                                 relevance_ratio=relevance_ratio, soc_ref=soc_ref,
@@ -146,7 +151,8 @@ class MultiModePHEVEnv(ParallelEnv):
                                 mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
                                 mg1_start_cost=mg1_start_cost, beta_high=beta_high,
                                 equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
-                                mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_offset=soc_ref_offset)
+                                mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_offset=soc_ref_offset,
+                                charge_ceiling=charge_ceiling)
         self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)

@@ -111,6 +111,7 @@ class EnvConfig:
     mg1_min_on_s: int = MISSING  # least run time of a started engine, s (0 = none)
     braking_soc: bool = MISSING  # the SoC term and soc feature add the SoC a stop from the current speed returns
     soc_ref_offset: float = MISSING  # each training episode's target: its initial SoC + U(-d, d), 1 (0 = the initial SoC)
+    charge_ceiling: Optional[float] = MISSING  # no engine charging while SoC + a stop's return >= target + it, 1; null = off
     mg1_start_cost: bool = MISSING  # mg1's local reward also pays the engine start's fuel (multi only)
     mg2_soc_term: bool = MISSING  # mg2's local reward also has the SoC term (multi only)
     backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
@@ -404,6 +405,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
         mg1_min_on_s=int(e.mg1_min_on_s),
         braking_soc=bool(e.braking_soc),
         soc_ref_offset=float(e.soc_ref_offset),
+        charge_ceiling=None if e.charge_ceiling is None else e.charge_ceiling,  # the core checks its type
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if every_key or cfg.agent.system == "multi":

@@ -106,6 +106,7 @@ def metadata(ctrl: PolicyController, vehicle: Any, vehicle_name: str, activation
         "mg1_min_load": ctrl.mg1_min_load,
         "mg1_min_on_s": ctrl.mg1_min_on_s,
         "braking_soc": ctrl.braking_soc,
+        "charge_ceiling": ctrl.charge_ceiling,
         "soc_ref_shift": _one_shift(ctrl.soc_ref_shift),
         "low": ctrl._low.reshape(-1)[:cols].tolist(),
         "high": ctrl._high.reshape(-1)[:cols].tolist(),

@@ -161,6 +161,7 @@ class Learner:
     soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
     mg1_map: tuple[float, float, int] = (0.02, 0.0, 0)  # the env's (mg1_start_threshold, mg1_min_load, mg1_min_on_s)
     braking_soc: bool = False  # the env's braking_soc option (the soc feature adds the SoC a stop returns)
+    charge_ceiling: float | None = None  # the env's charge_ceiling option (no engine charging above target + it)
     lr_decay: tuple[int, float] = (0, 1.0)  # (agent.lr_decay_frames, agent.lr_end_fraction): 0 frames = constant
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
@@ -456,5 +457,6 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
                    preact_bound=float(a.preact_bound), actor_warmup_updates=int(a.actor_warmup_updates),
                    mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load),
                             int(cfg.env.mg1_min_on_s)), braking_soc=bool(cfg.env.braking_soc),
+                   charge_ceiling=None if cfg.env.charge_ceiling is None else float(cfg.env.charge_ceiling),
                    lr_decay=(int(a.lr_decay_frames), float(a.lr_end_fraction)),
                    policy_ema_tau=float(a.policy_ema_tau))

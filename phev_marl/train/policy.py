@@ -75,6 +75,7 @@ class PolicyController(LearnedController):
         mg1_start_threshold, mg1_min_load, mg1_min_on_s: the env's MG1 action mapping
             (:func:`~phev_marl.envs.core.sim_commands`).
         braking_soc: the env's option of that name (the ``soc`` feature adds the SoC a stop returns).
+        charge_ceiling: the env's option of that name (:func:`~phev_marl.envs.core.charge_guard`).
         soc_ref_shift: the target relative to each drive's initial SoC (the kept policy's calibration,
             ``trainer.validation_ref_shifts``; 0 = the env's target), one value or one per vehicle.
 
@@ -90,10 +91,11 @@ class PolicyController(LearnedController):
                  low: torch.Tensor, high: torch.Tensor, agent: str | None = None,
                  soc_ref: float | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
                  mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False,
-                 soc_ref_shift: float | np.ndarray = 0.0) -> None:
+                 soc_ref_shift: float | np.ndarray = 0.0, charge_ceiling: float | None = None) -> None:
         super().__init__(system, observation, soc_ref=soc_ref, mg2_rule=_single_env_mg2_command(), agent=agent,
                          mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-                         mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_shift=soc_ref_shift)
+                         mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_shift=soc_ref_shift,
+                         charge_ceiling=charge_ceiling)
         expected = 2 if system == "multi" else 1
         if len(actor_nets) != expected:
             raise ValueError(f"a {system!r} policy needs {expected} actor net(s), got {len(actor_nets)}.")
@@ -194,7 +196,7 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
 
 LEGACY_ENV_DEFAULTS: dict[str, float | bool] = {"mg1_start_threshold": 0.02, "mg1_min_load": 0.0, "beta_high": 0.0,
                                          "equivalence_factor": 1.0, "mg1_min_on_s": 0, "mg2_soc_term": False,
-                                         "braking_soc": False, "soc_ref_offset": 0.0}
+                                         "braking_soc": False, "soc_ref_offset": 0.0, "charge_ceiling": None}
 """The env options a run saved before they existed was trained with (the plain MG1 load fraction and
 the paper's eq. 23); ``load_controller`` fills them in, so old runs evaluate as they were trained."""
 
@@ -259,7 +261,8 @@ def controller_from_learner(learner: Any, agent: str | None = None,
     return PolicyController(nets, learner.system, learner.observation_features, low, high,
                             agent=agent, soc_ref=learner.soc_ref, mg1_start_threshold=learner.mg1_map[0],
                             mg1_min_load=learner.mg1_map[1], mg1_min_on_s=learner.mg1_map[2],
-                            braking_soc=learner.braking_soc, soc_ref_shift=soc_ref_shift)
+                            braking_soc=learner.braking_soc, soc_ref_shift=soc_ref_shift,
+                            charge_ceiling=learner.charge_ceiling)
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,
