@@ -120,6 +120,31 @@ def test_an_export_keeps_the_braking_soc_feature(tmp_path) -> None:
     _check_same_policy(_reference(ctrl), policy)
 
 
+def test_an_export_keeps_the_charge_ceiling(tmp_path) -> None:
+    """A policy trained with env.charge_ceiling exports it and drives with it (the same drive); the
+    ceiling binds on this drive, so a file that dropped it would drive differently (the test can fail)."""
+    learner = build_learner(tiny_cfg("batched", **{"env.charge_ceiling": 0.004}), seed=2)
+    learner.env.close()
+    ctrl = controller_from_learner(learner)
+    assert ctrl.charge_ceiling == 0.004
+    path = export_controller(ctrl, "numpy", tmp_path / "policy.npz", load_vehicle(), "immd_phev")
+    policy = ExportedPolicy.load(path)
+    assert policy.meta["charge_ceiling"] == 0.004 and policy.charge_ceiling == 0.004
+    _check_same_policy(_reference(ctrl), policy)
+    ctrl.charge_ceiling = None
+    assert simulate(ctrl, "udds", 0.28).summary["soc_end"] != simulate(policy, "udds", 0.28).summary["soc_end"]
+
+
+def test_a_supervising_ceiling_is_off_in_training_and_on_in_every_controller() -> None:
+    """``env.charge_ceiling_in_training=false``: the training env has no ceiling, the learned controllers
+    (validation, evaluation, exports) apply it."""
+    learner = build_learner(tiny_cfg("batched", **{"env.charge_ceiling": 0.004,
+                                                   "env.charge_ceiling_in_training": False}), seed=2)
+    learner.env.close()
+    assert learner.env.core.charge_ceiling is None
+    assert learner.charge_ceiling == 0.004 and controller_from_learner(learner).charge_ceiling == 0.004
+
+
 def test_an_export_keeps_the_calibrated_target(tmp_path) -> None:
     """A kept policy's target shift (trainer.validation_ref_shifts) travels in the metadata: the exported
     policy builds the same soc feature and drives the same; a per-vehicle shift cannot be exported."""

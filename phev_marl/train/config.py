@@ -112,6 +112,7 @@ class EnvConfig:
     braking_soc: bool = MISSING  # the SoC term and soc feature add the SoC a stop from the current speed returns
     soc_ref_offset: float = MISSING  # each training episode's target: its initial SoC + U(-d, d), 1 (0 = the initial SoC)
     charge_ceiling: Optional[float] = MISSING  # no engine charging while SoC + a stop's return >= target + it, 1; null = off
+    charge_ceiling_in_training: bool = MISSING  # the training env applies the ceiling too (false: only validation and the learned controllers)
     mg1_start_cost: bool = MISSING  # mg1's local reward also pays the engine start's fuel (multi only)
     mg2_soc_term: bool = MISSING  # mg2's local reward also has the SoC term (multi only)
     backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
@@ -390,7 +391,9 @@ def _soc(battery: Any, key: str, value: Any) -> float:
 def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[str, Any]:
     """Keyword arguments of the environment constructors from ``cfg.env`` and ``cfg.vehicle`` (the one
     mapping from the config to the env). ``relevance_ratio`` and ``mg1_start_cost`` only for
-    ``agent.system=multi`` (the other envs do not take them), unless ``every_key`` (to check them all)."""
+    ``agent.system=multi`` (the other envs do not take them), unless ``every_key`` (to check them all);
+    ``charge_ceiling`` only with ``charge_ceiling_in_training`` (a supervisor over the learned policy
+    otherwise: validation and the learned controllers apply it), unless ``every_key``."""
     e = cfg.env
     soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
     kw: dict[str, Any] = dict(
@@ -405,7 +408,7 @@ def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[s
         mg1_min_on_s=int(e.mg1_min_on_s),
         braking_soc=bool(e.braking_soc),
         soc_ref_offset=float(e.soc_ref_offset),
-        charge_ceiling=None if e.charge_ceiling is None else e.charge_ceiling,  # the core checks its type
+        charge_ceiling=e.charge_ceiling if every_key or e.charge_ceiling_in_training else None,  # the core checks it
         vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
     )
     if every_key or cfg.agent.system == "multi":

@@ -194,9 +194,10 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     return cfg, state
 
 
-LEGACY_ENV_DEFAULTS: dict[str, float | bool] = {"mg1_start_threshold": 0.02, "mg1_min_load": 0.0, "beta_high": 0.0,
+LEGACY_ENV_DEFAULTS: dict[str, float | bool | None] = {"mg1_start_threshold": 0.02, "mg1_min_load": 0.0, "beta_high": 0.0,
                                          "equivalence_factor": 1.0, "mg1_min_on_s": 0, "mg2_soc_term": False,
-                                         "braking_soc": False, "soc_ref_offset": 0.0, "charge_ceiling": None}
+                                         "braking_soc": False, "soc_ref_offset": 0.0, "charge_ceiling": None,
+                                         "charge_ceiling_in_training": True}
 """The env options a run saved before they existed was trained with (the plain MG1 load fraction and
 the paper's eq. 23); ``load_controller`` fills them in, so old runs evaluate as they were trained."""
 
