@@ -14,8 +14,8 @@ equivalence_factor: 2.655     # price of cell energy in r_global, J of fuel per 
 beta_high: 100.0              # SoC-surplus weight above soc_ref, 1 (paper's eq. 23: 0; 3-seed evidence: docs/training.md)
 soc_ref: null                 # SoC target, 1; null = the episode's initial SoC
 soc_ref_offset: 0.0           # each training episode's target is its initial SoC + U(-d, d), 1 (0 = the initial SoC itself)
-charge_ceiling: null          # no engine charging (MG1 idle, MG2 >= 0) while SoC + a stop's return >= target + this, released 0.003 below, 1; null = off (the paper; docs/env.md)
-charge_ceiling_in_training: true   # the training env applies the ceiling too; false: only validation and the learned controllers (a supervisor over the policy)
+charge_ceiling: 0.012          # no engine charging (MG1 idle, MG2 >= 0) while SoC + a stop's return >= target + this, released 0.003 below, 1; null = off (the paper; docs/env.md; round 8 of docs/training.md)
+charge_ceiling_in_training: false  # false: only validation and the learned controllers apply the ceiling (a supervisor over the policy; round 8); true: the training env too
 observation: [t_dem, soc, speed, accel, engine_on]   # observed features (paper eq. 18: [t_dem, soc]); also prev_actions, progress, engine_on, agent_id, own_prev_action
 reward_includes_motor_losses: true    # add MG1/MG2 and friction-brake losses to P_loss (false = the paper's Loss_eng + Loss_batt)
 soc_shaping: 0.99             # discount of the potential-based SoC shaping, 1; 0 = off (paper)

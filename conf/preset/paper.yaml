@@ -16,6 +16,7 @@ env:
   mg1_min_on_s: 0             # and no minimum engine run time
   mg2_soc_term: false         # eq. 26: mg2's local term is the engine loss alone
   charge_ceiling: null        # no charge ceiling
+  charge_ceiling_in_training: true   # (irrelevant without a ceiling)
 agent:
   algorithm: ddpg             # the paper's learner
   actor_lr: 1.0e-4            # Group 2.3
