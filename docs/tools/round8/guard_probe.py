@@ -1,8 +1,10 @@
 """Inference-only probe: kept policies with a charge guard (MG1 idle, MG2 >= 0 while SoC + braking(v) >= ref + c,
-released below ref + c - band). Non-test cases only: 12 audit orders, NEDC, US06, HWFET, 130 km/h cruise, x 3 SoCs."""
+released below ref + c - band). Non-test cases only: 12 audit orders, NEDC, US06, HWFET, 130 km/h cruise, x 3 SoCs.
+As run in session 11, before env.charge_ceiling existed: it wraps the controller and reads the speed from the
+controller input; env.charge_ceiling reads the cycle's sample speed, the same rule otherwise."""
 import os, sys
 import numpy as np, torch
-sys.path.insert(0, "/work/main/docs/tools/round7")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "round7"))
 from common import AUD
 from cruise import cruise
 from phev_marl import cycles
