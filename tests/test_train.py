@@ -246,11 +246,13 @@ def test_policy_ema_averages_the_actor_steps_and_is_what_validation_keeps(tmp_pa
     assert kept is not None
     final = trainer.eval_history[-1]
     averaged = trainer.learner.policy_state()
-    soc_end = simulate(controller_from_learner(trainer.learner, actor_state=averaged), "learning_fixed", 0.28,
-                       record="summary").summary["soc_end"]
-    online = simulate(controller_from_learner(trainer.learner), "learning_fixed", 0.28,
+    shift = final["ref_shift"]  # the validation drives each policy at its best target
+    soc_end = simulate(controller_from_learner(trainer.learner, actor_state=averaged, soc_ref_shift=shift),
+                       "learning_fixed", 0.28, record="summary").summary["soc_end"]
+    online = simulate(controller_from_learner(trainer.learner, soc_ref_shift=shift), "learning_fixed", 0.28,
                       record="summary").summary["soc_end"]
-    assert final["learning_fixed@0.28"]["soc_end"] == soc_end != online
+    # (to the last bits of the actor's matmul, which rounds by the batch size of the validation call)
+    assert final["learning_fixed@0.28"]["soc_end"] == pytest.approx(soc_end, abs=1e-9) and soc_end != online
     if kept["episode"] == final["episode"]:
         assert all(torch.equal(kept["actor"][k], averaged[k]) for k in averaged)
     trainer.learner.env.close()
@@ -269,7 +271,8 @@ def test_a_shifted_target_is_the_env_target_moved_and_batches_per_vehicle() -> N
     np.testing.assert_array_equal(ctrl._soc_ref, socs + shifts)  # each vehicle's target
     for soc0, shift, summ in zip(socs, shifts, batched):
         alone = simulate(controller_from_learner(learner, soc_ref_shift=float(shift)), "udds", float(soc0)).summary
-        assert summ["soc_end"] == pytest.approx(alone["soc_end"], rel=1e-12)
+        # to the last bits of the actor's matmul, which rounds by the batch size
+        assert summ["soc_end"] == pytest.approx(alone["soc_end"], rel=1e-9)
         assert summ["fuel_g"] == pytest.approx(alone["fuel_g"], rel=1e-9)
         learner.soc_ref = float(soc0 + shift)  # the same target, fixed
         fixed = simulate(controller_from_learner(learner), "udds", float(soc0)).summary
@@ -405,7 +408,8 @@ def test_short_training_on_a_tiny_cycle_improves_the_validation_score(tmp_path) 
     over = {"env.cycle": str(csv), "trainer.validation_cycles": [str(csv)], "trainer.validation_socs": [0.28],
             "trainer.episodes": 64, "trainer.max_episode_steps": None, "env.num_envs": n, "trainer.eval_every": n,
             "trainer.frames_per_batch": 10 * n, "trainer.learning_starts": 256, "trainer.updates_per_batch": 8,
-            "logger.backend": "none", "trainer.eval_cycles": ["hwfet"], "agent.batch_size": 128}
+            "logger.backend": "none", "trainer.eval_cycles": ["hwfet"], "agent.batch_size": 128,
+            "env.charge_ceiling": None}  # the learning itself: no ceiling capping the untrained policy's charge
     result = Trainer(tiny_cfg("batched", **over), tmp_path / "run").train()
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     untrained = m["validation_history"][0]
