@@ -133,6 +133,8 @@ def test_an_export_keeps_the_charge_ceiling(tmp_path) -> None:
     _check_same_policy(_reference(ctrl), policy)
     ctrl.charge_ceiling = None
     assert simulate(ctrl, "udds", 0.28).summary["soc_end"] != simulate(policy, "udds", 0.28).summary["soc_end"]
+    with pytest.raises(ValueError, match="charge_ceiling must be"):  # a file's bad value is refused on load
+        ExportedPolicy({**policy.meta, "charge_ceiling": -0.01}, policy._forward, "numpy")
 
 
 def test_a_supervising_ceiling_is_off_in_training_and_on_in_every_controller() -> None:

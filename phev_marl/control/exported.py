@@ -42,7 +42,8 @@ from typing import Any
 import numpy as np
 
 from phev_marl.control.base import BaseController
-from phev_marl.envs.core import MG1_ON_THRESHOLD, charge_guard, engine_hold, sim_commands, track_engine
+from phev_marl.envs.core import (MG1_ON_THRESHOLD, charge_guard, check_charge_ceiling, engine_hold, sim_commands,
+                                 track_engine)
 from phev_marl.envs.observation import (
     ACCEL_REF_MPS2,
     AGENT_FEATURES,
@@ -138,7 +139,7 @@ class LearnedController(BaseController):
         self.mg1_min_load = float(mg1_min_load)
         self.mg1_min_on_s = int(mg1_min_on_s)
         self.braking_soc = bool(braking_soc)  # the env's soc feature adds the SoC a stop would return
-        self.charge_ceiling = None if charge_ceiling is None else float(charge_ceiling)
+        self.charge_ceiling = check_charge_ceiling(charge_ceiling)  # a caller's argument or a file's metadata
         self._layout: ObservationLayout | None = None
         self._prev = np.zeros((0, 2))
 

@@ -46,7 +46,7 @@ from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["AGENTS", "CHARGE_CEILING_BAND", "INFO_KEYS", "MG1_ON_THRESHOLD", "MULTI_ONLY_ARGUMENTS", "BatchedCore", "EnvArgumentError", "EnvArguments",
-           "action_array", "charge_guard", "check_env_arguments", "cycle_mix", "engine_hold", "finite_number", "track_engine",
+           "action_array", "charge_guard", "check_charge_ceiling", "check_env_arguments", "cycle_mix", "engine_hold", "finite_number", "track_engine",
            "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
@@ -228,6 +228,15 @@ CHARGE_CEILING_BAND: float = 0.003
 once its seen SoC is this far below it (:func:`charge_guard`)."""
 
 
+def check_charge_ceiling(value: Any) -> float | None:
+    """The ``charge_ceiling`` argument checked: None (no ceiling) or a SoC margin in (band, 0.1];
+    ValueError naming it otherwise. The env and every learned controller (and exported file) check it here."""
+    if value is None:
+        return None
+    return finite_number("charge_ceiling", value, low=CHARGE_CEILING_BAND, low_open=True, high=0.1,
+                         hint="SoC above the target, e.g. 0.012; null = no ceiling")
+
+
 def charge_guard(u_mg1: np.ndarray, u_mg2: np.ndarray, soc_seen: np.ndarray, ceiling: np.ndarray,
                  blocked: np.ndarray, band: float = CHARGE_CEILING_BAND) -> None:
     """The charge ceiling (env option ``charge_ceiling``), in place on the simulator's commands.
@@ -371,10 +380,7 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
     if offset > 0.0 and soc_ref is not None:
         raise EnvArgumentError("soc_ref_offset", f"soc_ref_offset={offset} moves each episode's target away from its "
                                f"initial SoC, but soc_ref={soc_ref} fixes the target; set one of them.")
-    ceiling: float | None = None
-    if charge_ceiling is not None:
-        ceiling = arg("charge_ceiling", finite_number, "charge_ceiling", charge_ceiling, low=CHARGE_CEILING_BAND,
-                      low_open=True, high=0.1, hint="SoC above the target, e.g. 0.012; null = no ceiling")
+    ceiling = arg("charge_ceiling", check_charge_ceiling, charge_ceiling)
     ref: float | None = None
     if soc_ref is not None:
         ref = arg("soc_ref", finite_number, "soc_ref", soc_ref)
