@@ -916,7 +916,8 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
     assert plain["engine_starts"] != info["engine_starts"]
 
 
-def test_policy_controller_applies_the_envs_charge_ceiling() -> None:
+@pytest.mark.parametrize("braking_soc", [False, True])
+def test_policy_controller_applies_the_envs_charge_ceiling(braking_soc: bool) -> None:
     """With ``charge_ceiling``, evaluation (PolicyController through simulate) drives exactly the episode
     the env drives for the same charging actions, the ceiling's hysteresis included; without it the same
     actions charge far beyond it (the test can fail)."""
@@ -928,7 +929,8 @@ def test_policy_controller_applies_the_envs_charge_ceiling() -> None:
     rng = np.random.default_rng(7)
     commands = np.stack([rng.uniform(-0.2, 1.0, cyc.n_steps), rng.uniform(-1.0, 0.5, cyc.n_steps)], axis=1)
     commands = commands.astype(np.float32).astype(np.float64)  # the env sees float32 actions
-    kw = dict(mg1_start_threshold=0.1, mg1_min_load=0.35, mg1_min_on_s=30, charge_ceiling=0.006)
+    kw = dict(mg1_start_threshold=0.1, mg1_min_load=0.35, mg1_min_on_s=30, charge_ceiling=0.006,
+              braking_soc=braking_soc)
     env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, **kw)
     env.reset(seed=0)
     socs = []

@@ -229,7 +229,10 @@ class LearnedController(BaseController):
                                                 engine_hold(self._engine_on, self._run_s, self.mg1_min_on_s))
         if self.charge_ceiling is not None:  # the env's ceiling, with the state it keeps
             seen, ceiling = self._ceiling
-            np.add(obs.soc, self._braking[obs.step], out=seen)
+            if not self.braking_soc:  # with braking_soc the observation computed it already (_soc_seen)
+                np.add(obs.soc, self._braking[obs.step], out=seen)
+            else:
+                seen = self._soc_seen
             np.add(self._soc_ref, self.charge_ceiling, out=ceiling)
             charge_guard(self._u1, self._u2, seen, ceiling, self._blocked)
         return self._u1, self._u2

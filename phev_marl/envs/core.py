@@ -510,7 +510,7 @@ class BatchedCore:
         self.engine_run_s = np.zeros(n, dtype=np.int64)  # steps it has run since its last start (0: off)
         self.engine_starts = np.zeros(n, dtype=np.int64)
         self.charge_blocked = np.zeros(n, dtype=bool)  # at the charge ceiling (charge_guard's state)
-        self._ceiling_buf = (np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))  # commands, seen SoC, ceiling
+        self._ceiling_buf = (np.zeros(n), np.zeros(n), np.zeros(n))  # MG2 command, seen SoC, ceiling
         # Each vehicle's generator state just before its latest reset drew from it: a trainer that
         # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
         self.rng_state_at_reset: list[dict[str, Any] | None] = [None] * n
@@ -643,14 +643,15 @@ class BatchedCore:
         c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64),
                               self.engine_on, self.mg1_start_threshold, self.mg1_min_load,
                               engine_hold(self.engine_on, self.engine_run_s, self.mg1_min_on_s))
-        if self.charge_ceiling is not None:  # no engine charging at the ceiling (own buffers: the inputs stay)
-            g1, g2, seen, ceiling = self._ceiling_buf
-            np.copyto(g1, c1)
-            np.copyto(g2, c2)
-            np.add(self.soc, self.braking_soc_k.reshape(-1)[self._sample_rows()], out=seen)
+        # each vehicle's row k in the per-sample tables (the braking SoC), for the ceiling and the SoC term
+        rows = self._sample_rows() if self.braking_soc or self.charge_ceiling is not None else None
+        if self.charge_ceiling is not None:  # no engine charging at the ceiling
+            g2, seen, ceiling = self._ceiling_buf
+            np.copyto(g2, c2)  # c2 is the caller's array (c1 is sim_commands' own): change a copy
+            np.add(self.soc, self.braking_soc_k.reshape(-1)[rows], out=seen)
             np.add(self.soc_ref, self.charge_ceiling, out=ceiling)
-            charge_guard(g1, g2, seen, ceiling, self.charge_blocked)
-            c1, c2 = g1, g2
+            charge_guard(c1, g2, seen, ceiling, self.charge_blocked)
+            c2 = g2
         soc_before = self.soc  # read by the kernel and the SoC term, then updated last
         self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
                       soc_before, self.out, check=False)
@@ -672,7 +673,6 @@ class BatchedCore:
         self.loss_eng_kw[:] = (o[_I_LOSS_ENG] + start_loss_w) * 1e-3
         seen_before, seen_after = soc_before, soc
         if self.braking_soc:  # the SoC term counts the charge a stop from the speed would bring back
-            rows = self._sample_rows()
             bs = self.braking_soc_k.reshape(-1)
             seen_before, seen_after = self._soc_seen
             np.add(soc_before, bs[rows], out=seen_before)

@@ -255,8 +255,8 @@ def selection_key(cases: dict[str, dict[str, float]], limit_pct: float = SOC_ERR
 
 AUTO_THREADS = 2
 """Threads ``trainer.num_threads=auto`` uses where it may: two. One update of the default run (batch
-1024, 3 x 64 networks) took 7.3 ms on two threads against 10.7 ms on one on the 2-core development
-machine (the whole default run: 115 s against 168 s wall, the same run to the last bit there;
+1024, 3 x 64 networks) took 9.1 ms on two threads against 13.4 ms on one on the 2-core development
+machine (``benchmarks/bench_update.py --batches 1024 --threads 1,2``) (the whole default run: 115 s against 168 s wall, the same run to the last bit there;
 docs/training.md, Performance); more threads gain little on these small matrices."""
 
 
