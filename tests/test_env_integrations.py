@@ -55,12 +55,12 @@ def test_torchrl_wrapper_specs_and_rollout_with_auto_reset(group_map_name: str) 
 
 def test_supersuit_wrappers_step_through_an_episode() -> None:
     ss = pytest.importorskip("supersuit")
-    env = multimode_phev_v0.parallel_env(cycle=SHORT)
-    env = ss.clip_actions_v0(env)
+    base = multimode_phev_v0.parallel_env(cycle=SHORT)
+    env = ss.clip_actions_v0(base)
     env = ss.frame_stack_v1(env, 3)
     env = ss.dtype_v0(env, np.float32)
     obs, infos = env.reset(seed=0)
-    assert obs["mg1"].shape == (6,)
+    assert obs["mg1"].shape == (3 * base.core.obs_size,)  # three frames stacked
     steps = 0
     while env.agents:
         actions = {agent: env.action_space(agent).sample() * 1.5 for agent in env.agents}
@@ -75,7 +75,7 @@ def test_supersuit_vector_env_steps_through_an_episode() -> None:
     ss = pytest.importorskip("supersuit")
     venv = ss.pettingzoo_env_to_vec_env_v1(multimode_phev_v0.parallel_env(cycle=SHORT))
     obs, infos = venv.reset(seed=0)
-    assert obs.shape == (2, 2)
+    assert obs.shape == (2, 5)  # two agents, the default observation's five features
     ended = 0
     for _ in range(SHORT.n_steps):
         obs, rewards, terminations, truncations, infos = venv.step(np.zeros((2, 1), np.float32))
@@ -96,8 +96,8 @@ def test_skrl_pettingzoo_wrapper_steps_through_an_episode() -> None:
     assert env.possible_agents == ["mg1", "mg2"] and env.max_num_agents == 2
     obs, infos = env.reset()
     assert env.num_agents == 2
-    assert obs["mg1"].shape == (1, 2)
-    assert env.state_spaces["mg1"].shape == (2,)
+    assert obs["mg1"].shape == (1, 5)  # the default observation's five features
+    assert env.state_spaces["mg1"].shape == (5,)
     steps = 0
     truncated = {"mg1": torch.zeros(1, 1, dtype=torch.bool)}
     while not truncated["mg1"].all():

@@ -244,7 +244,7 @@ def test_seed_drives_cycle_order_and_initial_soc() -> None:
 
 
 def test_episode_totals_equal_simulate_with_the_same_actions() -> None:
-    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3)
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, preset="paper")  # the plain MG1 mapping
     env.reset(seed=0)
     rng = np.random.default_rng(11)
     raw = _random_actions(rng, MEDIUM.n_steps, scale=1.3)
@@ -264,7 +264,7 @@ def test_episode_totals_equal_simulate_with_the_same_actions() -> None:
 
 
 def test_single_agent_env_equals_simulate_with_constant_mg2() -> None:
-    env = MultiModePHEVSingleEnv(cycle=SHORT, initial_soc=0.3)
+    env = MultiModePHEVSingleEnv(cycle=SHORT, initial_soc=0.3, preset="paper")  # the plain MG1 mapping
     env.reset(seed=0)
     u1 = np.linspace(-0.5, 0.8, SHORT.n_steps)
     for u in u1:
@@ -288,7 +288,7 @@ def test_parallel_rewards_with_potential_based_soc_shaping() -> None:
 
 
 def _check_parallel_rewards(shaping: float) -> None:
-    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, alpha=0.05, beta_low=7.0,
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, alpha=0.05, beta_low=7.0, preset="paper",
                                          relevance_ratio=0.4, soc_ref=0.308, soc_shaping=shaping)
     env.reset(seed=0)
     rng = np.random.default_rng(5)
@@ -317,8 +317,8 @@ def _check_parallel_rewards(shaping: float) -> None:
 
 
 def test_reward_can_include_motor_and_brake_losses() -> None:
-    base = multimode_phev_v0.parallel_env(cycle=SHORT)
-    full = multimode_phev_v0.parallel_env(cycle=SHORT, reward_includes_motor_losses=True)
+    base = multimode_phev_v0.parallel_env(cycle=SHORT, preset="paper")  # the paper's P_loss
+    full = multimode_phev_v0.parallel_env(cycle=SHORT, preset="paper", reward_includes_motor_losses=True)
     base.reset(seed=0)
     full.reset(seed=0)
     diffs = []
@@ -386,8 +386,8 @@ def test_equivalence_factor_prices_cell_energy_like_ecms() -> None:
     from phev_marl.sim.kernel import FIELD_INDEX as F
 
     n, alpha, s = 6, 0.1, 2.5
-    paper = BatchedCore(n, cycle=MEDIUM, initial_soc=0.3, alpha=alpha, reward_includes_motor_losses=True)
-    ecms = BatchedCore(n, cycle=MEDIUM, initial_soc=0.3, alpha=alpha, reward_includes_motor_losses=True,
+    paper = BatchedCore(n, preset="paper", cycle=MEDIUM, initial_soc=0.3, alpha=alpha, reward_includes_motor_losses=True)
+    ecms = BatchedCore(n, preset="paper", cycle=MEDIUM, initial_soc=0.3, alpha=alpha, reward_includes_motor_losses=True,
                        equivalence_factor=s)
     for core in (paper, ecms):
         core.reset(np.arange(n), [np.random.default_rng(i) for i in range(n)])
@@ -415,7 +415,7 @@ def test_equivalence_factor_prices_cell_energy_like_ecms() -> None:
 
 @pytest.mark.parametrize("cls", [MultiModePHEVSingleEnv, MultiModePHEVJointEnv])
 def test_gym_rewards_follow_eq_22(cls) -> None:
-    env = cls(cycle=SHORT, initial_soc=0.3, soc_ref=0.32, alpha=0.2, beta_low=3.0, soc_shaping=0.0)
+    env = cls(cycle=SHORT, preset="paper", initial_soc=0.3, soc_ref=0.32, alpha=0.2, beta_low=3.0)
     env.reset(seed=0)
     action = np.full(env.action_space.shape, -1.0, np.float32)  # MG1 idle: SoC stays below soc_ref
     truncated = False
@@ -568,13 +568,13 @@ def test_gym_bad_actions() -> None:
 
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"cycle": "not_a_cycle"}, "Unknown drive cycle 'not_a_cycle'"),
-    ({"cycle": 42}, "expects a cycle name, a path or a DriveCycle"),
+    ({"cycle": 42}, "cycle must be a cycle name, a DriveCycle or a list of them"),
     ({"cycle": "missing/file.csv"}, "not found"),
     ({"initial_soc": 0.95}, r"initial_soc=0.95 lies outside the SoC window \[0.15, 0.85\]"),
     ({"initial_soc": (0.3, 0.2)}, "must have low <= high"),
     ({"initial_soc": (0.1, 0.3)}, "lies outside the SoC window"),
     ({"initial_soc": (0.2, 0.3, 0.4)}, r"\(low, high\) pair"),
-    ({"initial_soc": "0.3"}, "must be a float or a"),
+    ({"initial_soc": "0.3"}, "initial_soc must be a number"),
     ({"initial_soc": float("nan")}, "initial_soc must be finite"),
     ({"soc_window": (0.5, 0.4)}, r"soc_window=\(0.5, 0.4\) is not a valid SoC window"),
     ({"soc_window": 0.5}, r"soc_window must be None or a \(soc_min, soc_max\) pair"),
@@ -642,7 +642,7 @@ def test_engine_starts_are_priced_in_the_reward_and_counted_in_the_info() -> Non
     """A start burns start_fuel_g for no work: an engine loss of that energy in its step (P_loss and
     Loss_eng), and the info's start count and fuel_total_g equal the simulator's summary."""
     veh = load_vehicle()
-    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, soc_shaping=0.0)
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, preset="paper")  # the plain MG1 mapping
     env.reset(seed=0)
     rng = np.random.default_rng(2)
     raw = np.clip(_random_actions(rng, MEDIUM.n_steps, scale=1.0), -1, 1)
@@ -691,7 +691,7 @@ def test_joint_actor_rejects_agent_features(make) -> None:
 def test_charge_guard_blocks_engine_charging_until_the_band_below_the_ceiling() -> None:
     """``charge_guard``: blocked from the ceiling until the seen SoC is ``band`` below it; while blocked MG1
     is idle and MG2 not below 0, other vehicles' commands are untouched."""
-    from phev_marl.envs.core import CHARGE_CEILING_BAND, charge_guard
+    from phev_marl.envs.rules import CHARGE_CEILING_BAND, charge_guard
 
     ceiling = np.full(3, 0.30)
     blocked = np.zeros(3, dtype=bool)
@@ -739,10 +739,11 @@ def test_mg1_hysteresis_and_minimum_load_follow_the_engine_state() -> None:
     ``g >= start_threshold``, a running one keeps generating down to ``MG1_ON_THRESHOLD``, and a generating
     MG1 is commanded ``min_load + (1 - min_load) g``; the env's episode equals the simulator driven with
     those commands (so the simulator's energy audit covers it)."""
-    from phev_marl.envs.core import MG1_ON_THRESHOLD
+    from phev_marl.envs.rules import MG1_ON_THRESHOLD
 
     thr, lo = 0.15, 0.2
-    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, mg1_start_threshold=thr, mg1_min_load=lo)
+    env = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, preset="paper", mg1_start_threshold=thr,
+                                         mg1_min_load=lo)
     env.reset(seed=0)
     rng = np.random.default_rng(8)
     g = rng.uniform(0.0, 0.3, MEDIUM.n_steps)  # mostly inside the hysteresis band [0.02, 0.15)
@@ -771,8 +772,8 @@ def test_mg1_hysteresis_and_minimum_load_follow_the_engine_state() -> None:
     assert math.isclose(info["fuel_g"], res.summary["fuel_g"], rel_tol=1e-12, abs_tol=1e-9)
     assert info["soc"] == res.summary["soc_end"] and info["engine_starts"] == res.summary["engine_starts"]
     assert abs(res.summary["energy_residual_j"]) < 1e-6 * res.summary["fuel_g"] * load_vehicle().engine.fuel_lhv_j_per_g
-    # The defaults are the plain load fraction: the same actions without the options start more often.
-    plain = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3)
+    # The paper's plain load fraction: the same actions without the options start more often.
+    plain = multimode_phev_v0.parallel_env(cycle=MEDIUM, initial_soc=0.3, preset="paper")
     plain.reset(seed=0)
     for u in raw:
         _, _, _, _, pinfo = plain.step(_act(*u))
@@ -828,7 +829,7 @@ def test_beta_high_charges_a_surplus_like_a_deficit() -> None:
     np.testing.assert_array_equal(rewards.soc_local_term(soc_b, soc_a, ref, bl, g),
                                   rewards.soc_local_term(soc_b, soc_a, ref, bl, g, beta_high=0.0))
     # In the env: the same physics, mg1's reward differs by exactly the surplus terms.
-    kw = dict(cycle=MEDIUM, initial_soc=0.3, soc_shaping=g)
+    kw = dict(cycle=MEDIUM, initial_soc=0.3, preset="paper", soc_shaping=g)
     a, b = multimode_phev_v0.parallel_env(**kw), multimode_phev_v0.parallel_env(**kw, beta_high=bh)
     a.reset(seed=0)
     b.reset(seed=0)

@@ -195,5 +195,5 @@ def test_gymnasium_ids_come_with_the_env_layer() -> None:
     env layer, which registers the ids."""
     code = ("import sys, phev_marl; assert 'gymnasium' not in sys.modules and 'phev_marl.envs' not in sys.modules; "
             "import gymnasium; env = gymnasium.make('phev_marl.envs:phev_marl/MultiModePHEV-Joint-v0', cycle='udds'); "
-            "assert env.reset(seed=0)[0].shape == (2,); assert 'torch' not in sys.modules")
+            "assert env.reset(seed=0)[0].shape == (5,); assert 'torch' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, env=_ENV)

@@ -21,7 +21,8 @@ from phev_marl.control.base import (
     from_actions,
 )
 from phev_marl.control.dp import DPConfig, DPResult, convergence_check, dp_fuel_to_end_soc, solve_dp
-from phev_marl.control.exported import ExportedPolicy, LearnedController
+from phev_marl.control.exported import ExportedPolicy
+from phev_marl.control.learned import LearnedController
 from phev_marl.control.ecms import AdaptiveECMSController, ECMSController, ECMSTuning, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController, RuleParams
 

@@ -21,13 +21,15 @@ from typing import Any
 
 from phev_marl.envs import multimode_phev_v0, rewards
 from phev_marl.envs.core import INFO_KEYS, BatchedCore, vehicle_seeds
+from phev_marl.envs.options import PRESETS, EnvOptions
+from phev_marl.envs.rules import DrivingRules
 from phev_marl.envs.gym_envs import MultiModePHEVJointEnv, MultiModePHEVSingleEnv
 from phev_marl.envs.multimode_phev import MultiModePHEVEnv
 from phev_marl.envs.observation import OBSERVATION_FEATURES, ObservationLayout
 from phev_marl.envs.registration import GYM_IDS, register_envs
 
 __all__ = [
-    "GYM_IDS", "INFO_KEYS", "OBSERVATION_FEATURES", "BatchedCore", "MultiModePHEVEnv", "MultiModePHEVJointEnv",
+    "GYM_IDS", "INFO_KEYS", "OBSERVATION_FEATURES", "PRESETS", "BatchedCore", "DrivingRules", "EnvOptions", "MultiModePHEVEnv", "MultiModePHEVJointEnv",
     "MultiModePHEVSingleEnv", "ObservationLayout", "make_torchrl_env", "multimode_phev_v0", "rewards",
     "register_envs", "vehicle_seeds",
 ]
@@ -38,15 +40,16 @@ register_envs()
 def make_torchrl_env(system: str = "multi", num_envs: int = 1, **env_kwargs: Any) -> Any:
     """The native batched TorchRL env of ``system`` (``"multi"``, ``"single"`` or ``"joint"``) over
     ``num_envs`` vehicles: one kernel call steps them all. ``env_kwargs`` are those of
-    ``multimode_phev_v0.parallel_env`` (``relevance_ratio`` only for ``multi``; ``u_mg2_constant``
-    only for ``single``) plus ``seed``, ``device`` and ``info_keys``; see
-    :class:`phev_marl.envs.torchrl_env.PHEVTorchRLEnv`.
+    ``multimode_phev_v0.parallel_env`` (``options`` or ``preset``, ``vehicle``, ``soc_window`` and
+    single options; the two-agent rewards' options only for ``multi``; ``u_mg2_constant`` only for
+    ``single``) plus ``seed``, ``device`` and ``info_keys``; with none of them, the default env, the
+    one ``phev-marl train`` trains. See :class:`phev_marl.envs.torchrl_env.PHEVTorchRLEnv`.
 
     Example:
         >>> from phev_marl.envs import make_torchrl_env
         >>> env = make_torchrl_env("multi", num_envs=4, cycle="udds", seed=0)  # doctest: +SKIP
         >>> env.reset()["agents", "observation"].shape  # doctest: +SKIP
-        torch.Size([4, 2, 2])
+        torch.Size([4, 2, 5])
     """
     # Imported here on purpose: torch and torchrl are optional (the `train` extra), and this layer
     # must stay importable without them.

@@ -1,11 +1,12 @@
 """The one env core: N vehicles in one :class:`~phev_marl.sim.Simulator`, with observations, rewards and info.
 
-:class:`BatchedCore` holds everything every view of the env shares: argument validation, the
-cycle's precomputed demand and observation table, the per-vehicle episode state, one kernel call per
-step for all N vehicles, the rewards (:func:`phev_marl.envs.rewards.step_reward_terms`) and the
-info. The PettingZoo env and the Gymnasium envs are its N = 1 views; the batched TorchRL env
-(:mod:`phev_marl.envs.torchrl_env`) and the Gymnasium vector envs its N-vehicle views. No physics
-lives here.
+:class:`BatchedCore` holds what every view of the env shares: the cycle's precomputed demand and
+observation table, the per-vehicle episode state, one kernel call per step for all N vehicles, the
+driving rules (:class:`~phev_marl.envs.rules.DrivingRules`), the rewards
+(:func:`phev_marl.envs.rewards.step_reward_terms`) and the info. Its options are an
+:class:`~phev_marl.envs.options.EnvOptions` (or a preset name and overrides). The PettingZoo env and
+the Gymnasium envs are its N = 1 views; the batched TorchRL env (:mod:`phev_marl.envs.torchrl_env`)
+and the Gymnasium vector envs its N-vehicle views. The physics is the simulator's (:mod:`phev_marl.sim`).
 
 Each vehicle has its own episode: its own cycle (with a cycle mix, one entry of the mix drawn at
 each of its resets; the learning cycle with its phase order reshuffled at each reset), its own
@@ -17,7 +18,7 @@ so N separate envs reproduce a batch exactly.
 
 Example:
     >>> import numpy as np
-    >>> core = BatchedCore(3, cycle="udds")
+    >>> core = BatchedCore(3, preset="paper", cycle="udds")
     >>> core.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
     >>> core.advance(np.zeros(3), np.ones(3))  # a_mg1 = 0: MG1 at half load, the engine charges at a standstill
     >>> core.k.tolist(), bool(np.all(core.soc > core.initial_soc))
@@ -27,7 +28,6 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -35,48 +35,22 @@ from typing import Any
 import numpy as np
 
 from phev_marl import cycles as _cycles
-from phev_marl._validate import integer
 from phev_marl._validate import number as finite_number  # the project's one number validator
+from phev_marl.envs.cycle_mix import LEARNING_ORDERS, ORDER_INDEX, cycle_mix
 from phev_marl.envs.observation import ObservationLayout
+from phev_marl.envs.options import EnvArgumentError, EnvOptions, make_options
 from phev_marl.envs.rewards import step_reward_terms
+from phev_marl.envs.rules import DrivingRules
 from phev_marl.sim.kernel import FIELD_INDEX, MODE_NAMES, MODE_SERIES
 from phev_marl.sim.core import Simulator, StepOutput
 from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["AGENTS", "CHARGE_CEILING_BAND", "INFO_KEYS", "MG1_ON_THRESHOLD", "MULTI_ONLY_ARGUMENTS", "BatchedCore", "EnvArgumentError", "EnvArguments",
-           "action_array", "charge_guard", "check_charge_ceiling", "check_env_arguments", "cycle_mix", "engine_hold", "finite_number", "track_engine",
-           "joint_commands", "sim_commands", "single_commands", "vehicle_seeds"]
+__all__ = ["AGENTS", "INFO_KEYS", "BatchedCore", "EnvArguments", "check_env_arguments", "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
 """Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
-
-MULTI_ONLY_ARGUMENTS: tuple[str, ...] = ("relevance_ratio", "mg1_start_cost", "mg2_soc_term")
-"""Env arguments of the two-agent hand-shaking rewards only: the single-agent and joint views refuse them."""
-
-MG1_ON_THRESHOLD: float = 0.02
-"""Smallest MG1 load fraction that turns the engine on in series mode; below it MG1 is idle."""
-
-# The env's argument defaults, once for every view (the training config's own values live in conf/).
-DEFAULT_CYCLE: str = "learning"
-"""The training cycle: the paper's four phases, reshuffled at every reset."""
-DEFAULT_INITIAL_SOC: float = 0.28
-"""The paper's initial SoC (Table 8's middle case)."""
-DEFAULT_ALPHA: float = 0.1
-"""Reward scale of power losses, 1/kW (docs/env.md, Rewards)."""
-DEFAULT_BETA_LOW: float = 300.0
-"""SoC-deficit weight of eq. 23 (calibration: docs/env.md)."""
-DEFAULT_BETA_HIGH: float = 0.0
-"""SoC-surplus weight; 0 is the paper's eq. 23."""
-DEFAULT_EQUIVALENCE_FACTOR: float = 1.0
-"""Price of cell energy in ``r_global``, J of loss per J (:func:`~phev_marl.envs.rewards.global_term`); 1 is eq. 25."""
-DEFAULT_RELEVANCE_RATIO: float = 0.2
-"""R_rel of eq. 24, the paper's best."""
-DEFAULT_SOC_SHAPING: float = 0.99
-"""Discount of the potential-based SoC shaping; 0 = off."""
-DEFAULT_MG1_MIN_LOAD: float = 0.0
-"""MG1's minimum generating command; 0 is the plain load fraction (the paper's)."""
 
 INFO_KEYS: tuple[str, ...] = (
     "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
@@ -105,39 +79,6 @@ _I_SOC, _I_FUEL, _I_P_LOSS, _I_LOSS_ENG = _F["soc"], _F["fuel_rate_g_per_s"], _F
 _I_P_CHEM = _F["p_batt_internal_w"]
 _I_LOSS_MG1, _I_LOSS_MG2, _I_P_BRAKE, _I_MODE = _F["loss_mg1_w"], _F["loss_mg2_w"], _F["p_brake_w"], _F["mode"]
 
-_LEARNING_ORDERS: tuple[tuple[int, ...], ...] = tuple(itertools.permutations(range(len(_cycles.LEARNING_PHASES))))
-"""Every phase order of the learning cycle; a vehicle's cycle variant is its order's index here."""
-_ORDER_INDEX: dict[tuple[int, ...], int] = {o: i for i, o in enumerate(_LEARNING_ORDERS)}
-
-
-def cycle_mix(cycle: Any) -> list[_cycles.DriveCycle | None]:
-    """The entries of an env's ``cycle`` argument: one cycle, or a mix of them (each episode draws one).
-
-    ``cycle`` is ``"learning"`` (the learning cycle, its phases reshuffled at every reset: ``None``
-    here), any other name or CSV path :func:`phev_marl.cycles.load` takes, a
-    :class:`~phev_marl.cycles.DriveCycle`, or a non-empty list of those (an entry named twice is
-    drawn twice as often). ValueError naming the entry otherwise.
-
-    Example:
-        >>> [None if e is None else e.name for e in cycle_mix(["learning", "us06"])]
-        [None, 'us06']
-    """
-    many = isinstance(cycle, Sequence) and not isinstance(cycle, str)
-    items = list(cycle) if many else [cycle]
-    if not items:
-        raise ValueError("cycle is an empty list; give a cycle name such as 'learning', or a list of them "
-                         "such as ['learning', 'us06'].")
-    entries: list[_cycles.DriveCycle | None] = []
-    for n, item in enumerate(items):
-        if isinstance(item, str) and item.strip().lower() == "learning":
-            entries.append(None)
-            continue
-        try:
-            entries.append(_cycles.load(item))  # ValueError for an unknown name, a bad file or a wrong type
-        except (ValueError, OSError) as exc:
-            raise ValueError(f"cycle[{n}]: {exc}" if many else str(exc)) from None
-    return entries
-
 
 def vehicle_seeds(seed: int, n: int) -> list[int]:
     """The per-vehicle seeds of a batch seeded with ``seed``: ``[seed, seed + 1, ..., seed + n - 1]``,
@@ -153,112 +94,6 @@ def vehicle_seeds(seed: int, n: int) -> list[int]:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}.")
     return [int(seed) + i for i in range(int(n))]
 
-
-def sim_commands(a_mg1: Any, a_mg2: Any, engine_on: Any = None, start_threshold: float = MG1_ON_THRESHOLD,
-                 min_load: float = 0.0, hold: Any = None) -> tuple[Any, Any]:
-    """The simulator's commands for the agents' actions (both in [-1, 1]; floats or arrays).
-
-    MG1's action is a load fraction ``g = (a_mg1 + 1) / 2`` in [0, 1]: -1 means MG1 idle (engine off
-    unless the clutch closes), +1 full load (series: full generation; parallel: full MG1 load on the
-    engine). Loads below :data:`MG1_ON_THRESHOLD` are idle, so a saturated actor output is truly EV
-    and not an idling engine. The whole range moves the operating point (no dead half-range, which
-    would give DDPG no gradient). MG2's action is passed through (eq. 21).
-
-    Two options of the env (``mg1_start_threshold``, ``mg1_min_load``; defaults: the mapping above):
-
-    * **hysteresis**: a vehicle whose engine was off in the last step (``engine_on`` False, or None)
-      needs ``g >= start_threshold`` to generate; one whose engine ran keeps generating down to
-      :data:`MG1_ON_THRESHOLD`. A noisy load near the threshold then does not start and stop the
-      engine every second; only ``[MG1_ON_THRESHOLD, start_threshold)`` from a stopped engine is EV.
-    * **minimum load**: when MG1 generates, its command is ``min_load + (1 - min_load) * g``, so the
-      engine never runs on the optimal line below ``min_load`` of MG1's rated power (where it is
-      inefficient: 23 % at 5 % load, 36 % at 20 %, docs/env.md); the command still rises with ``g``
-      over the whole generating range. In parallel mode the same command is MG1's load on the engine.
-    * **minimum run time** (``mg1_min_on_s``): where ``hold`` is True (an engine that started less
-      than ``mg1_min_on_s`` steps ago; :func:`engine_hold`) MG1 keeps generating, at least at
-      :data:`MG1_ON_THRESHOLD`, so a start buys that much running, as the rule-based and ECMS
-      controllers do.
-
-    Example:
-        >>> sim_commands(-1.0, 1.0), sim_commands(1.0, 0.5)
-        ((0.0, 1.0), (1.0, 0.5))
-        >>> sim_commands(-0.9, 0.0, engine_on=False, start_threshold=0.1)  # g = 0.05: the engine stays off
-        (0.0, 0.0)
-        >>> u1, _ = sim_commands(-0.9, 0.0, engine_on=True, start_threshold=0.1, min_load=0.2)  # it runs
-        >>> round(u1, 12)  # 0.2 + 0.8 g
-        0.24
-    """
-    g = 0.5 * (a_mg1 + 1.0)
-    if hold is not None:
-        g = np.where(hold, np.maximum(g, MG1_ON_THRESHOLD), g) if isinstance(a_mg1, np.ndarray) else (
-            max(g, MG1_ON_THRESHOLD) if hold else g)
-    if isinstance(a_mg1, np.ndarray):
-        if engine_on is None or start_threshold == MG1_ON_THRESHOLD:
-            on = g >= (start_threshold if engine_on is None else MG1_ON_THRESHOLD)
-        else:
-            on = g >= np.where(engine_on, MG1_ON_THRESHOLD, start_threshold)
-        load = g if min_load == 0.0 else min_load + (1.0 - min_load) * g
-        return np.where(on, load, 0.0), a_mg2
-    thr = MG1_ON_THRESHOLD if engine_on else start_threshold
-    if g < thr:
-        return 0.0, a_mg2
-    return (g if min_load == 0.0 else min_load + (1.0 - min_load) * g), a_mg2
-
-
-def track_engine(on: np.ndarray, engine_on: np.ndarray, run_s: np.ndarray) -> None:
-    """After a step, in place: ``engine_on`` = whether the engine ran (``on``), ``run_s`` = steps it has
-    run since its last start, this one included (0 when off). The env and every learned controller
-    keep their engine state with this one update."""
-    engine_on[:] = on
-    run_s += 1
-    run_s *= on
-
-
-def engine_hold(engine_on: np.ndarray, run_s: np.ndarray, min_on_s: int) -> np.ndarray | None:
-    """Which engines must keep running (:func:`sim_commands`' ``hold``): on in the last step and run
-    for fewer than ``min_on_s`` steps (``run_s``, counting the step of the start); None if
-    ``min_on_s == 0``. The env and every learned controller call this one rule."""
-    if min_on_s <= 0:
-        return None
-    return engine_on & (run_s < min_on_s)
-
-
-CHARGE_CEILING_BAND: float = 0.003
-"""Hysteresis of the charge ceiling, 1 of SoC: a vehicle stopped at the ceiling may charge again
-once its seen SoC is this far below it (:func:`charge_guard`)."""
-
-
-def check_charge_ceiling(value: Any) -> float | None:
-    """The ``charge_ceiling`` argument checked: None (no ceiling) or a SoC margin in (band, 0.1];
-    ValueError naming it otherwise. The env and every learned controller (and exported file) check it here."""
-    if value is None:
-        return None
-    return finite_number("charge_ceiling", value, low=CHARGE_CEILING_BAND, low_open=True, high=0.1,
-                         hint="SoC above the target, e.g. 0.012; null = no ceiling")
-
-
-def charge_guard(u_mg1: np.ndarray, u_mg2: np.ndarray, soc_seen: np.ndarray, ceiling: np.ndarray,
-                 blocked: np.ndarray, band: float = CHARGE_CEILING_BAND) -> None:
-    """The charge ceiling (env option ``charge_ceiling``), in place on the simulator's commands.
-
-    A vehicle is *blocked* from the step where its seen SoC (the SoC plus what an electric stop from
-    its speed would return, :meth:`~phev_marl.sim.Vehicle.braking_soc`) reaches ``ceiling`` (its
-    target plus ``charge_ceiling``) until it falls to ``ceiling - band``. While blocked, the
-    engine may not charge the battery: MG1's command is 0 (idle: series becomes EV, parallel drives
-    on the engine alone, even within a started engine's minimum run time) and MG2's is not below 0
-    (no parallel load shifting); braking still regenerates, and the battery limiter may still force
-    generation. ``blocked`` (bool, one per vehicle) is the state the caller keeps (False at a reset).
-    The env and every learned controller call this one rule.
-
-    Example:
-        >>> u1, u2, blocked = np.array([0.5, 0.5]), np.array([-0.2, -0.2]), np.zeros(2, dtype=bool)
-        >>> charge_guard(u1, u2, np.array([0.30, 0.31]), np.array([0.31, 0.31]), blocked)
-        >>> u1.tolist(), u2.tolist(), blocked.tolist()
-        ([0.5, 0.0], [-0.2, 0.0], [False, True])
-    """
-    np.copyto(blocked, np.where(blocked, soc_seen > ceiling - band, soc_seen >= ceiling))
-    u_mg1[blocked] = 0.0
-    np.maximum(u_mg2, 0.0, out=u_mg2, where=blocked)
 
 
 def _resolve_vehicle(vehicle: Vehicle | str | None, soc_window: Sequence[float] | None) -> Vehicle:
@@ -301,58 +136,28 @@ def _resolve_initial_soc(initial_soc: Any, battery: Any) -> tuple[float, float]:
     return lo, hi
 
 
-class EnvArgumentError(ValueError):
-    """An env argument is wrong; ``argument`` names it (the config layer maps it to ``env.<argument>``)."""
-
-    def __init__(self, argument: str, message: str) -> None:
-        super().__init__(message)
-        self.argument = argument
-
 
 @dataclasses.dataclass(frozen=True)
 class EnvArguments:
-    """The validated arguments of the env (what :func:`check_env_arguments` returns)."""
+    """An env's options bound to its vehicle (what :func:`check_env_arguments` returns)."""
 
+    options: EnvOptions
     vehicle: Vehicle
     initial_soc_range: tuple[float, float]
-    soc_ref: float | None
-    soc_shaping: float
-    alpha: float
-    beta_low: float
-    relevance_ratio: float
-    reward_includes_motor_losses: bool
     layout: ObservationLayout
-    beta_high: float
-    mg1_start_threshold: float
-    mg1_min_load: float
-    mg1_start_cost: bool
-    equivalence_factor: float
-    mg2_soc_term: bool
-    mg1_min_on_s: int
-    braking_soc: bool
-    soc_ref_offset: float
-    charge_ceiling: float | None
 
 
-def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                        initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC, observation: Sequence[str] | None = None,
-                        alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW, relevance_ratio: float = DEFAULT_RELEVANCE_RATIO,
-                        soc_ref: float | None = None, reward_includes_motor_losses: bool = False,
-                        soc_shaping: float = DEFAULT_SOC_SHAPING, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                        mg1_min_load: float = DEFAULT_MG1_MIN_LOAD, mg1_start_cost: bool = False,
-                        beta_high: float = DEFAULT_BETA_HIGH,
-                        equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
-                        mg2_soc_term: bool = False, mg1_min_on_s: int = 0, braking_soc: bool = False,
-                        soc_ref_offset: float = 0.0, charge_ceiling: float | None = None) -> EnvArguments:
-    """The one check of the env's arguments (everything but the cycle), used by every env view and by
-    the training config's validation (:func:`phev_marl.train.config.validate`) before any work.
+def check_env_arguments(options: EnvOptions, vehicle: Vehicle | str | None = None,
+                        soc_window: Sequence[float] | None = None) -> EnvArguments:
+    """The options checked against the vehicle (every view, and the training config before any work):
+    the vehicle and its SoC window, the initial SoC and target inside it, the observation's scaling.
 
     Raises:
-        EnvArgumentError: (a ``ValueError``) naming the argument, what was expected and the fix.
+        EnvArgumentError: (a ``ValueError``) naming the option, what was expected and the fix.
     """
-    def arg(name: str, fn: Any, *a: Any, **kw: Any) -> Any:
+    def arg(name: str, fn: Any, *a: Any) -> Any:
         try:
-            return fn(*a, **kw)
+            return fn(*a)
         except EnvArgumentError:
             raise
         except ValueError as exc:
@@ -360,40 +165,12 @@ def check_env_arguments(*, vehicle: Vehicle | str | None = None, soc_window: Seq
 
     veh = arg("vehicle", _resolve_vehicle, vehicle, soc_window)
     bat = veh.battery
-    shaping = arg("soc_shaping", finite_number, "soc_shaping", soc_shaping, low=0.0, high=0.999999)
-    alpha_ = arg("alpha", finite_number, "alpha", alpha, low=0.0, low_open=True)
-    beta = arg("beta_low", finite_number, "beta_low", beta_low, low=0.0)
-    beta_hi = arg("beta_high", finite_number, "beta_high", beta_high, low=0.0)
-    rel = arg("relevance_ratio", finite_number, "relevance_ratio", relevance_ratio, low=0.0, high=1.0)
-    s_eq = arg("equivalence_factor", finite_number, "equivalence_factor", equivalence_factor, low=0.0, high=20.0)
-    for flag, value in (("reward_includes_motor_losses", reward_includes_motor_losses),
-                        ("mg1_start_cost", mg1_start_cost), ("mg2_soc_term", mg2_soc_term),
-                        ("braking_soc", braking_soc)):
-        if not isinstance(value, (bool, np.bool_)):
-            raise EnvArgumentError(flag, f"{flag} must be True or False, got {value!r}.")
-    start = arg("mg1_start_threshold", finite_number, "mg1_start_threshold", mg1_start_threshold,
-                low=MG1_ON_THRESHOLD, high=0.5)
-    min_load = arg("mg1_min_load", finite_number, "mg1_min_load", mg1_min_load, low=0.0, high=0.9)
-    min_on = arg("mg1_min_on_s", integer, "mg1_min_on_s", mg1_min_on_s, low=0, high=600,
-                 hint="1 s steps, 0 = no minimum run time")
-    offset = arg("soc_ref_offset", finite_number, "soc_ref_offset", soc_ref_offset, low=0.0, high=0.1)
-    if offset > 0.0 and soc_ref is not None:
-        raise EnvArgumentError("soc_ref_offset", f"soc_ref_offset={offset} moves each episode's target away from its "
-                               f"initial SoC, but soc_ref={soc_ref} fixes the target; set one of them.")
-    ceiling = arg("charge_ceiling", check_charge_ceiling, charge_ceiling)
-    ref: float | None = None
-    if soc_ref is not None:
-        ref = arg("soc_ref", finite_number, "soc_ref", soc_ref)
-        arg("soc_ref", bat.check_soc, "soc_ref", ref)
-    soc_range = arg("initial_soc", _resolve_initial_soc, initial_soc, bat)
-    layout = arg("observation", ObservationLayout, observation, veh)
-    return EnvArguments(vehicle=veh, initial_soc_range=soc_range, soc_ref=ref, soc_shaping=shaping, alpha=alpha_,
-                        beta_low=beta, relevance_ratio=rel,
-                        reward_includes_motor_losses=bool(reward_includes_motor_losses), layout=layout,
-                        beta_high=beta_hi, mg1_start_threshold=start, mg1_min_load=min_load,
-                        mg1_start_cost=bool(mg1_start_cost), equivalence_factor=s_eq,
-                        mg2_soc_term=bool(mg2_soc_term), mg1_min_on_s=min_on, braking_soc=bool(braking_soc),
-                        soc_ref_offset=offset, charge_ceiling=ceiling)
+    if options.soc_ref is not None:
+        arg("soc_ref", bat.check_soc, "soc_ref", options.soc_ref)
+    soc_key = "initial_soc" if options.initial_soc_range is None else "initial_soc_range"
+    soc_range = arg(soc_key, _resolve_initial_soc, options.initial_soc_spec(), bat)
+    layout = arg("observation", ObservationLayout, options.observation, veh)
+    return EnvArguments(options=options, vehicle=veh, initial_soc_range=soc_range, layout=layout)
 
 
 class BatchedCore:
@@ -411,60 +188,49 @@ class BatchedCore:
     outputs.
     """
 
-    def __init__(self, num_envs: int = 1, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
+    def __init__(self, num_envs: int = 1, options: EnvOptions | None = None, *, preset: str | None = None,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
-                 relevance_ratio: float = DEFAULT_RELEVANCE_RATIO, soc_ref: float | None = None,
-                 reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
-                 equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
-                 charge_ceiling: float | None = None) -> None:
+                 **overrides: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
         self.n = n = int(num_envs)
-        args = check_env_arguments(vehicle=vehicle, soc_window=soc_window, initial_soc=initial_soc,
-                                   observation=observation, alpha=alpha, beta_low=beta_low, beta_high=beta_high,
-                                   relevance_ratio=relevance_ratio, soc_ref=soc_ref,
-                                   reward_includes_motor_losses=reward_includes_motor_losses,
-                                   soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold,
-                                   mg1_min_load=mg1_min_load, mg1_start_cost=mg1_start_cost,
-                                   equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
-                                   mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc,
-                                   soc_ref_offset=soc_ref_offset, charge_ceiling=charge_ceiling)
+        opts = make_options(options, preset, **overrides)
+        args = check_env_arguments(opts, vehicle, soc_window)
+        self.options = opts
+        """The env's options (:class:`~phev_marl.envs.options.EnvOptions`)."""
         self.vehicle = args.vehicle
         bat = self.vehicle.battery
         self.soc_min, self.soc_max = float(bat.soc_min), float(bat.soc_max)
-        self.soc_shaping, self.alpha, self.beta_low = args.soc_shaping, args.alpha, args.beta_low
-        self.relevance_ratio = args.relevance_ratio
-        self.reward_includes_motor_losses = args.reward_includes_motor_losses
-        self.soc_ref_fixed: float | None = args.soc_ref
+        self.soc_shaping, self.alpha, self.beta_low = opts.soc_shaping, opts.alpha, opts.beta_low
+        self.relevance_ratio = opts.relevance_ratio
+        self.reward_includes_motor_losses = opts.reward_includes_motor_losses
+        self.soc_ref_fixed: float | None = opts.soc_ref
         self.initial_soc_range = args.initial_soc_range
         self.layout = args.layout
-        self.beta_high = args.beta_high
-        self.mg1_start_threshold, self.mg1_min_load = args.mg1_start_threshold, args.mg1_min_load
-        self.mg1_start_cost = args.mg1_start_cost
-        self.equivalence_factor = args.equivalence_factor
-        self.mg2_soc_term = args.mg2_soc_term
-        self.mg1_min_on_s = args.mg1_min_on_s
-        self.braking_soc = args.braking_soc
-        self.soc_ref_offset = args.soc_ref_offset
-        self.charge_ceiling = args.charge_ceiling
+        self.beta_high = opts.beta_high
+        self.mg1_start_cost = opts.mg1_start_cost
+        self.equivalence_factor = opts.equivalence_factor
+        self.mg2_soc_term = opts.mg2_soc_term
+        self.braking_soc = opts.braking_soc
+        self.soc_ref_offset = opts.soc_ref_offset
+        self.charge_ceiling = opts.env_charge_ceiling
+        """The ceiling this env applies (``charge_ceiling`` with ``charge_ceiling_in_training``), or None."""
+        self.rules = DrivingRules.from_options(n, opts, self.charge_ceiling)
+        """The driving rules from actions to commands, with their per-vehicle state (the engine's, the ceiling's)."""
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
 
         # Cycle variants: per entry of the mix, the 24 phase orders of the reshuffled learning cycle
         # (built at their first draw) or the one fixed cycle (built here).
-        entries = cycle_mix(cycle)
+        entries = cycle_mix(opts.cycle)
         self._entry_first: list[int] = []  # the entry's first variant index
         fixed: dict[int, _cycles.DriveCycle] = {}
         n_variants = 0
         for entry in entries:
             self._entry_first.append(n_variants)
             if entry is None:
-                n_variants += len(_LEARNING_ORDERS)
+                n_variants += len(LEARNING_ORDERS)
             else:
                 fixed[n_variants] = entry
                 n_variants += 1
@@ -506,11 +272,9 @@ class BatchedCore:
         self.n_clipped = np.zeros(n, dtype=np.int64)
         self.prev_u = np.zeros((n, 2))
         self.failed = np.zeros(n, dtype=bool)
-        self.engine_on = np.zeros(n, dtype=bool)  # the engine ran in the last step
-        self.engine_run_s = np.zeros(n, dtype=np.int64)  # steps it has run since its last start (0: off)
+        self.engine_on = self.rules.engine_on  # the engine ran in the last step (the rules' state)
         self.engine_starts = np.zeros(n, dtype=np.int64)
-        self.charge_blocked = np.zeros(n, dtype=bool)  # at the charge ceiling (charge_guard's state)
-        self._ceiling_buf = (np.zeros(n), np.zeros(n), np.zeros(n))  # MG2 command, seen SoC, ceiling
+        self._seen = np.zeros(n)  # with a ceiling: the SoC plus a stop's return
         # Each vehicle's generator state just before its latest reset drew from it: a trainer that
         # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
         self.rng_state_at_reset: list[dict[str, Any] | None] = [None] * n
@@ -568,7 +332,7 @@ class BatchedCore:
             j = self._entry_first[e]
             if entries[e] is None:
                 order = tuple(int(x) for x in rng.permutation(len(_cycles.LEARNING_PHASES)))
-                j += _ORDER_INDEX[order]
+                j += ORDER_INDEX[order]
                 if self.cycles[j] is None:
                     self._build_variant(j, _cycles.learning_cycle_for_order(order))
             self.variant[i] = j
@@ -586,10 +350,8 @@ class BatchedCore:
         self.n_clipped[idx] = 0
         self.prev_u[idx] = 0.0
         self.failed[idx] = False
-        self.engine_on[idx] = False
-        self.engine_run_s[idx] = 0
+        self.rules.reset(idx)
         self.engine_starts[idx] = 0
-        self.charge_blocked[idx] = False
         for arr in (self.r_global, self.r_soc, self.r_local_mg1, self.r_engine, self.r_local_mg2, self.p_loss_kw,
                     self.loss_eng_kw):
             arr[idx] = 0.0
@@ -640,18 +402,13 @@ class BatchedCore:
         flat = self.variant * self.n_steps + k
         np.take(self.speed_mps, flat, out=self._v)
         np.take(self.accel_mps2, flat, out=self._a)
-        c1, c2 = sim_commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64),
-                              self.engine_on, self.mg1_start_threshold, self.mg1_min_load,
-                              engine_hold(self.engine_on, self.engine_run_s, self.mg1_min_on_s))
         # each vehicle's row k in the per-sample tables (the braking SoC), for the ceiling and the SoC term
         rows = self._sample_rows() if self.braking_soc or self.charge_ceiling is not None else None
-        if self.charge_ceiling is not None:  # no engine charging at the ceiling
-            g2, seen, ceiling = self._ceiling_buf
-            np.copyto(g2, c2)  # c2 is the caller's array (c1 is sim_commands' own): change a copy
-            np.add(self.soc, self.braking_soc_k.reshape(-1)[rows], out=seen)
-            np.add(self.soc_ref, self.charge_ceiling, out=ceiling)
-            charge_guard(c1, g2, seen, ceiling, self.charge_blocked)
-            c2 = g2
+        seen = None
+        if self.charge_ceiling is not None:  # the ceiling counts what a stop from the speed returns
+            seen = np.add(self.soc, self.braking_soc_k.reshape(-1)[rows], out=self._seen)
+        c1, c2 = self.rules.commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64),
+                                     seen, self.soc_ref)
         soc_before = self.soc  # read by the kernel and the SoC term, then updated last
         self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
                       soc_before, self.out, check=False)
@@ -665,8 +422,7 @@ class BatchedCore:
         # summary) burns start_fuel_g on top of the map, for no work: an engine loss of that fuel's
         # energy in this step, in P_loss and Loss_eng (docs/env.md, "Rewards").
         on = o[_I_MODE] >= MODE_SERIES
-        start = on & ~self.engine_on
-        track_engine(on, self.engine_on, self.engine_run_s)
+        start = self.rules.track(on)
         self.engine_starts += start
         start_loss_w = start * self._start_loss_w
         self.p_loss_kw[:] = (p_loss_w + start_loss_w) * 1e-3
@@ -783,40 +539,3 @@ class BatchedCore:
                 f"fuel={float(self.fuel_g[i]):8.2f} g  P_loss={float(self.p_loss_kw[i]):6.2f} kW  "
                 f"clipped={int(self.n_clipped[i])}")
 
-
-def action_array(who: str, action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """An action as a float64 array of ``shape``, or a ValueError naming ``who``, the shape and the dtype.
-
-    Only real numbers are accepted (bool, complex, strings and objects are rejected)."""
-    if type(action) is np.ndarray and action.shape == shape and action.dtype.kind == "f":
-        return action.astype(np.float64, copy=False)
-    arr = np.asarray(action)
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(
-            f"action for {who} must be a numeric array (real dtype) of shape {shape}, got {type(action).__name__} "
-            f"{action!r} (dtype {arr.dtype}); pass e.g. np.zeros({shape}, dtype=np.float32) with values in [-1, 1]."
-        )
-    if arr.shape != shape:
-        raise ValueError(
-            f"action for {who}: expected shape {shape}, got {arr.shape}; pass e.g. "
-            f"np.zeros({shape}, dtype=np.float32) with values in [-1, 1]."
-        )
-    return arr.astype(np.float64)
-
-
-def joint_commands(core: BatchedCore, u: np.ndarray, action: Any, shape: tuple[int, ...], who: str,
-                   names: Sequence[str]) -> np.ndarray:
-    """The two commands of every vehicle in ``u`` (N, 2) from ``action`` (of ``shape``), checked and clipped
-    (``names`` name the two columns in errors); the joint env, its vector env and the batched views."""
-    u[:] = action_array(who, action, shape).reshape(u.shape)
-    return core.check_actions(u, names)
-
-
-def single_commands(core: BatchedCore, u: np.ndarray, action: Any, shape: tuple[int, ...], who: str,
-                    u_mg2: float, name: str) -> np.ndarray:
-    """``u_mg1`` of every vehicle from ``action`` (checked and clipped; ``name`` in errors) with MG2's fixed
-    command ``u_mg2``, in ``u`` (N, 2): the single-agent env, its vector env and the batched view."""
-    u[:, 0] = action_array(who, action, shape).reshape(-1)
-    u[:, 1] = u_mg2
-    u[:, :1] = core.check_actions(u[:, :1], (name,))
-    return u

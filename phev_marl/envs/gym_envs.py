@@ -23,10 +23,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from phev_marl.envs.core import (DEFAULT_ALPHA, DEFAULT_BETA_HIGH, DEFAULT_BETA_LOW, DEFAULT_CYCLE,
-                                 DEFAULT_EQUIVALENCE_FACTOR, MULTI_ONLY_ARGUMENTS,
-                                 DEFAULT_INITIAL_SOC, DEFAULT_MG1_MIN_LOAD, DEFAULT_SOC_SHAPING, MG1_ON_THRESHOLD,
-                                 BatchedCore, finite_number, joint_commands, single_commands)
+from phev_marl._validate import number as finite_number
+from phev_marl.envs.actions import joint_commands, single_commands
+from phev_marl.envs.core import BatchedCore
+from phev_marl.envs.options import MULTI_ONLY_OPTIONS, EnvOptions
 from phev_marl.envs.observation import check_one_actor
 from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
 from phev_marl.sim.params import Vehicle
@@ -38,12 +38,14 @@ __all__ = ["MultiModePHEVJointEnv", "MultiModePHEVJointVectorEnv", "MultiModePHE
 _ACTION_NAMES: tuple[str, str] = ("u_mg1 (action[0])", "u_mg2 (action[1])")
 
 
-def _vector_core_kwargs(kind: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """The vector envs take their single env's arguments (validated by the core); those that do not
-    apply are rejected here, naming the argument."""
-    for name in (*MULTI_ONLY_ARGUMENTS, "render_mode"):
+def _one_actor_kwargs(kind: str, env_kwargs: dict[str, Any], extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The one-actor envs take the env's options (validated by the core) but not the two-agent
+    rewards' own (:data:`~phev_marl.envs.options.MULTI_ONLY_OPTIONS`): an override of one is rejected
+    here, naming it (an ``options`` object that holds them is fine: this env does not read them)."""
+    for name in (*MULTI_ONLY_OPTIONS, *extra):
         if name in env_kwargs:
-            raise ValueError(f"{name} is not an argument of the {kind} vector env (see MultiModePHEV{kind}Env).")
+            raise ValueError(f"{name} is not an option of the {kind} env (it has one actor; see "
+                             f"MultiModePHEV{kind.split()[0]}Env); drop it.")
     return env_kwargs
 
 
@@ -52,6 +54,8 @@ class _GymBase(gymnasium.Env):
 
     def __init__(self, render_mode: str | None, core_kwargs: dict[str, Any], n_actions: int) -> None:
         self.core = BatchedCore(1, **core_kwargs)
+        self.options = self.core.options
+        """The env's options (:class:`~phev_marl.envs.options.EnvOptions`)."""
         self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
         self.render_mode = render_mode
         self.observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)
@@ -108,7 +112,9 @@ class MultiModePHEVSingleEnv(_GymBase):
 
     Args:
         u_mg2_constant: the fixed MG2 command in [-1, 1], default 1.0.
-        Other arguments: as :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio``, ``mg1_start_cost`` or ``mg2_soc_term``).
+        options, preset, vehicle, soc_window, render_mode, **overrides: as
+            :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`; the two-agent rewards' options
+            (``relevance_ratio``, ``mg1_start_cost``, ``mg2_soc_term``) are not read and not accepted as overrides.
 
     Example:
         >>> import gymnasium as gym
@@ -118,26 +124,15 @@ class MultiModePHEVSingleEnv(_GymBase):
         >>> obs, info = env.reset(seed=0)
         >>> obs, reward, terminated, truncated, info = env.step(np.array([0.2], np.float32))
         >>> obs.shape, terminated, truncated
-        ((2,), False, False)
+        ((5,), False, False)
     """
 
-    def __init__(self, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
+    def __init__(self, options: EnvOptions | None = None, *, preset: str | None = None,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 beta_high: float = DEFAULT_BETA_HIGH, equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
-                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
-                 charge_ceiling: float | None = None,
-                 u_mg2_constant: float = 1.0, render_mode: str | None = None) -> None:
+                 u_mg2_constant: float = 1.0, render_mode: str | None = None, **overrides: Any) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
-        super().__init__(render_mode, dict(
-            cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
-            alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
-            soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-            beta_high=beta_high, equivalence_factor=equivalence_factor, mg1_min_on_s=mg1_min_on_s,
-            braking_soc=braking_soc, soc_ref_offset=soc_ref_offset, charge_ceiling=charge_ceiling,
-        ), 1)
+        super().__init__(render_mode, dict(options=options, preset=preset, vehicle=vehicle, soc_window=soc_window,
+                                           **_one_actor_kwargs("Single", overrides)), 1)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1 = action[0]`` and ``u_mg2 = u_mg2_constant``."""
@@ -157,7 +152,8 @@ class MultiModePHEVJointEnv(_GymBase):
     ``info["r_local"]`` is the SoC term.
 
     Args:
-        As :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv` (no ``relevance_ratio``, ``mg1_start_cost`` or ``mg2_soc_term``).
+        As :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`; the two-agent rewards' options
+        (``relevance_ratio``, ``mg1_start_cost``, ``mg2_soc_term``) are not read and not accepted as overrides.
 
     Example:
         >>> import gymnasium as gym
@@ -170,22 +166,11 @@ class MultiModePHEVJointEnv(_GymBase):
         ['action_clipped', 'battery_power_kw', 'eng_speed_rpm']
     """
 
-    def __init__(self, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
+    def __init__(self, options: EnvOptions | None = None, *, preset: str | None = None,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
-                 soc_ref: float | None = None, reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 beta_high: float = DEFAULT_BETA_HIGH, equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR,
-                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
-                 charge_ceiling: float | None = None,
-                 render_mode: str | None = None) -> None:
-        super().__init__(render_mode, dict(
-            cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window, observation=observation,
-            alpha=alpha, beta_low=beta_low, soc_ref=soc_ref, reward_includes_motor_losses=reward_includes_motor_losses,
-            soc_shaping=soc_shaping, mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-            beta_high=beta_high, equivalence_factor=equivalence_factor, mg1_min_on_s=mg1_min_on_s,
-            braking_soc=braking_soc, soc_ref_offset=soc_ref_offset, charge_ceiling=charge_ceiling,
-        ), 2)
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        super().__init__(render_mode, dict(options=options, preset=preset, vehicle=vehicle, soc_window=soc_window,
+                                           **_one_actor_kwargs("Joint", overrides)), 2)
         check_one_actor(self.core.observation, "joint env")
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
@@ -304,14 +289,14 @@ class MultiModePHEVJointVectorEnv(_VectorBase):
         >>> obs, info = envs.reset(seed=0)
         >>> obs, reward, terminated, truncated, info = envs.step(np.zeros((3, 2), np.float32))
         >>> obs.shape, reward.shape
-        ((3, 2), (3,))
+        ((3, 5), (3,))
     """
 
     _N_ACTIONS = 2
 
     def __init__(self, num_envs: int = 1, **env_kwargs: Any) -> None:
         self.u_mg2_constant: float | None = None
-        super().__init__(num_envs, _vector_core_kwargs("Joint", env_kwargs))
+        super().__init__(num_envs, _one_actor_kwargs("Joint vector", env_kwargs, ("render_mode",)))
         check_one_actor(self.core.observation, "joint vector env")
 
 
@@ -327,4 +312,4 @@ class MultiModePHEVSingleVectorEnv(_VectorBase):
 
     def __init__(self, num_envs: int = 1, u_mg2_constant: float = 1.0, **env_kwargs: Any) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
-        super().__init__(num_envs, _vector_core_kwargs("Single", env_kwargs))
+        super().__init__(num_envs, _one_actor_kwargs("Single vector", env_kwargs, ("render_mode",)))

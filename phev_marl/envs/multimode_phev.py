@@ -17,19 +17,17 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo.utils.env import ParallelEnv
 
-from phev_marl.envs.core import (DEFAULT_ALPHA, DEFAULT_BETA_HIGH, DEFAULT_BETA_LOW, DEFAULT_CYCLE,
-                                 DEFAULT_EQUIVALENCE_FACTOR,
-                                 DEFAULT_INITIAL_SOC, DEFAULT_MG1_MIN_LOAD, DEFAULT_RELEVANCE_RATIO,
-                                 DEFAULT_SOC_SHAPING, AGENTS, INFO_KEYS, MG1_ON_THRESHOLD, BatchedCore, action_array,
-                                 sim_commands)
+from phev_marl.envs.actions import action_array
+from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore
+from phev_marl.envs.options import EnvOptions
+from phev_marl.envs.rules import MG1_ON_THRESHOLD, sim_commands
 from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
-from phev_marl.envs.observation import ACCEL_REF_MPS2, DEFAULT_OBSERVATION, OBSERVATION_FEATURES, SOC_OBS_SCALE
+from phev_marl.envs.observation import ACCEL_REF_MPS2, OBSERVATION_FEATURES, SOC_OBS_SCALE
 from phev_marl.sim.params import Vehicle
 
 __all__ = [
     "ACCEL_REF_MPS2",
     "AGENTS",
-    "DEFAULT_OBSERVATION",
     "INFO_KEYS",
     "MG1_ON_THRESHOLD",
     "OBSERVATION_FEATURES",
@@ -62,69 +60,32 @@ class MultiModePHEVEnv(ParallelEnv):
     libraries that share one policy between the agents; docs/env.md, "Parameter sharing").
 
     Args:
-        cycle: ``"learning"`` (default; reshuffled at every reset), ``"learning_fixed"`` (phases in the
-            paper's order), a shipped cycle name, a CSV path or a :class:`~phev_marl.cycles.DriveCycle`.
-        initial_soc: SoC at reset, a float or a ``(low, high)`` range sampled uniformly; inside the
-            SoC window.
-        vehicle: ``None`` (the reference car), a shipped vehicle name or a
+        options: the env's options, an :class:`~phev_marl.envs.options.EnvOptions` (every option, its
+            unit, default and meaning: docs/env.md, "Options"); default: the product's default env,
+            the one ``phev-marl train`` trains.
+        preset: instead of ``options``, a preset name of :data:`~phev_marl.envs.options.PRESETS`
+            (``"default"``, ``"paper"``: the paper's literal env).
+        vehicle: ``None`` (the reference car), a shipped vehicle name, a TOML path or a
             :class:`~phev_marl.sim.Vehicle`.
         soc_window: ``None`` (the vehicle's, 0.15-0.85 for the reference car) or ``(soc_min, soc_max)``.
-        observation: feature names (docs/env.md, "Observations"); default ``["t_dem", "soc"]``.
-        alpha: power scaling, 1/kW (> 0), default 0.1.
-        beta_low: SoC weight below ``soc_ref`` (>= 0), default 300.
-        relevance_ratio: ``R_rel`` (>= 0), default 0.2 (the paper's best).
-        soc_ref: SoC target inside the window; ``None`` = the episode's initial SoC.
-        soc_ref_offset: with ``soc_ref=None``, each episode's target is its initial SoC plus a uniform
-            draw in ``[-soc_ref_offset, soc_ref_offset]`` (in [0, 0.1]; a training aid: every episode
-            opens with a deviation to correct); default 0.
-        reward_includes_motor_losses: add MG1, MG2 and brake losses to ``P_loss``; default False (paper).
-        soc_shaping: discount ``g`` of the potential-based shaping of the SoC term (0 = off, the
-            paper's literal reward); default 0.99, the learners' ``gamma``.
-        mg1_start_threshold: MG1 load fraction that starts a stopped engine in series (hysteresis;
-            a running engine keeps generating down to ``MG1_ON_THRESHOLD``), in [0.02, 0.5]; default
-            0.02 (no hysteresis). See :func:`sim_commands`.
-        mg1_min_load: MG1's generating command is ``mg1_min_load + (1 - mg1_min_load) * g``, in [0, 0.9];
-            default 0 (the load fraction itself).
-        mg1_min_on_s: least run time of a started engine, 1 s steps in [0, 600]: until then MG1
-            keeps generating (at least at ``MG1_ON_THRESHOLD``) whatever ``mg1`` asks; default 0
-            (none, the paper). The rule-based and ECMS controllers hold a started engine 30 s.
-        braking_soc: the SoC term and the ``soc`` feature see the SoC plus what an all-electric stop
-            from the current speed would return (:meth:`~phev_marl.sim.Vehicle.braking_soc`; 0.0105 at
-            120 km/h for the reference car), so a policy holds the charge that braking brings back and
-            ends a cycle, at a standstill, at its target; default False (the paper: the SoC itself).
-        charge_ceiling: ``None`` (default, the paper) or ``c`` in (0.003, 0.1]: the engine may not charge
-            the battery while the SoC plus what an electric stop from the current speed would return
-            is at or above the target plus ``c`` (MG1 idle, MG2 not below 0), until it falls
-            :data:`~phev_marl.envs.core.CHARGE_CEILING_BAND` below that again
-            (:func:`~phev_marl.envs.core.charge_guard`; docs/env.md, "Charge ceiling").
-        mg1_start_cost: add the start's fuel energy (``-alpha * start loss``) to ``r_local_mg1`` too, so
-            that MG1, which decides the series starts, sees their whole cost (with ``R_rel = 0.2`` it
-            sees a fifth of it through ``r_global``); default False.
-        beta_high: SoC weight above ``soc_ref`` (>= 0), default 0 (the paper's eq. 23): a surplus is
-            charged like a deficit (see :func:`~phev_marl.envs.rewards.soc_local_term`).
-        equivalence_factor: price ``s`` of the cells' chemical energy in ``r_global``, in [0, 20]:
-            ``r_global = -alpha * (P_loss + (s - 1) * P_batt)``; default 1 (the paper's eq. 25). With
-            ``reward_includes_motor_losses`` it is ECMS's equivalent fuel power less the wheel power
-            (:func:`~phev_marl.envs.rewards.global_term`).
-        mg2_soc_term: add the SoC term (eq. 23, with its shaping and ``beta_high``) to ``r_local_mg2``
-            too; default False (the paper: MG2's local term is the engine loss alone). MG2 charges the
-            battery as well (regenerating, and loading the engine in parallel mode), and without it
-            its reward prices that charge only through ``R_rel * r_global``.
+        **overrides: single options changed over ``options`` or the preset, e.g. ``relevance_ratio=0.4``
+            (an unknown name is an error naming it).
         render_mode: ``None``, ``"ansi"`` (``render()`` returns one status line), ``"rgb_array"`` (a
             (400, 640, 3) uint8 frame: SoC trace, engine operating point on its BSFC map, mode, power
             flow; :mod:`phev_marl.envs.render`) or ``"human"`` (that frame in a matplotlib window).
 
     Version history:
-        * v0: initial version (simulator of issue 2, rewards eq. 24-26 in kW; MG1 action as a load
-          fraction; SoC observed relative to ``soc_ref``; potential-based SoC shaping).
+        * v0: rewards eq. 24-26 in kW; MG1 action as a load fraction; SoC observed relative to
+          ``soc_ref``; potential-based SoC shaping. Its defaults are the options ``phev-marl train``
+          trains (:class:`~phev_marl.envs.options.EnvOptions`); ``preset="paper"`` is the paper's env.
 
     Example:
         >>> import numpy as np
         >>> from phev_marl.envs import multimode_phev_v0
         >>> env = multimode_phev_v0.parallel_env(cycle="udds", initial_soc=0.3)
         >>> obs, infos = env.reset(seed=0)
-        >>> obs["mg1"].shape, env.agents
-        ((2,), ['mg1', 'mg2'])
+        >>> obs["mg1"].shape, env.agents  # the default observation: t_dem, soc, speed, accel, engine_on
+        ((5,), ['mg1', 'mg2'])
         >>> act = {"mg1": np.array([0.0], np.float32), "mg2": np.array([1.0], np.float32)}
         >>> obs, rewards, terminations, truncations, infos = env.step(act)
         >>> sorted(rewards), truncations["mg1"]
@@ -134,25 +95,12 @@ class MultiModePHEVEnv(ParallelEnv):
     metadata = {"name": "multimode_phev_v0", "render_modes": RENDER_MODES, "render_fps": RENDER_FPS,
                 "is_parallelizable": True}
 
-    def __init__(self, cycle: str | Any = DEFAULT_CYCLE, initial_soc: float | Sequence[float] = DEFAULT_INITIAL_SOC,
+    def __init__(self, options: EnvOptions | None = None, *, preset: str | None = None,
                  vehicle: Vehicle | str | None = None, soc_window: Sequence[float] | None = None,
-                 observation: Sequence[str] | None = None, alpha: float = DEFAULT_ALPHA, beta_low: float = DEFAULT_BETA_LOW,
-                 relevance_ratio: float = DEFAULT_RELEVANCE_RATIO, soc_ref: float | None = None,
-                 reward_includes_motor_losses: bool = False, soc_shaping: float = DEFAULT_SOC_SHAPING,
-                 mg1_start_threshold: float = MG1_ON_THRESHOLD, mg1_min_load: float = DEFAULT_MG1_MIN_LOAD,
-                 mg1_start_cost: bool = False, beta_high: float = DEFAULT_BETA_HIGH,
-                 equivalence_factor: float = DEFAULT_EQUIVALENCE_FACTOR, mg2_soc_term: bool = False,
-                 mg1_min_on_s: int = 0, braking_soc: bool = False, soc_ref_offset: float = 0.0,
-                 charge_ceiling: float | None = None, render_mode: str | None = None) -> None:
-        self.core = BatchedCore(1, cycle=cycle, initial_soc=initial_soc, vehicle=vehicle, soc_window=soc_window,
-                                observation=observation, alpha=alpha, beta_low=beta_low,
-                                relevance_ratio=relevance_ratio, soc_ref=soc_ref,
-                                reward_includes_motor_losses=reward_includes_motor_losses, soc_shaping=soc_shaping,
-                                mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-                                mg1_start_cost=mg1_start_cost, beta_high=beta_high,
-                                equivalence_factor=equivalence_factor, mg2_soc_term=mg2_soc_term,
-                                mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_offset=soc_ref_offset,
-                                charge_ceiling=charge_ceiling)
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        self.core = BatchedCore(1, options, preset=preset, vehicle=vehicle, soc_window=soc_window, **overrides)
+        self.options = self.core.options
+        """The env's options (:class:`~phev_marl.envs.options.EnvOptions`)."""
         self._rendering = Rendering(self.core, render_mode)  # ValueError naming the modes
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)

@@ -42,8 +42,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from phev_marl.envs.core import (AGENTS, INFO_KEYS, MULTI_ONLY_ARGUMENTS, BatchedCore, finite_number,
-                                 joint_commands, single_commands, vehicle_seeds)
+from phev_marl._validate import number as finite_number
+from phev_marl.envs.actions import joint_commands, single_commands
+from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore, vehicle_seeds
+from phev_marl.envs.options import MULTI_ONLY_OPTIONS
 from phev_marl.envs.observation import check_one_actor
 
 __all__ = ["GROUP", "SYSTEMS", "PHEVTorchRLEnv"]
@@ -73,8 +75,10 @@ class PHEVTorchRLEnv(EnvBase):
             as TorchRL's wrappers do; fewer keys make each step cheaper).
         u_mg2_constant: MG2's fixed command of the ``single`` system (as ``MultiModePHEV-Single-v0``).
         device: torch device of the tensors (the physics runs on the CPU).
-        **env_kwargs: those of ``multimode_phev_v0.parallel_env`` (``relevance_ratio`` only for
-            ``multi``; ``render_mode`` is not supported).
+        **env_kwargs: those of ``multimode_phev_v0.parallel_env``: ``options`` (an
+            :class:`~phev_marl.envs.options.EnvOptions`) or ``preset``, ``vehicle``, ``soc_window`` and
+            single options as overrides (the two-agent rewards' options only for ``multi``;
+            ``render_mode`` is not supported). None: the default env, the one ``phev-marl train`` trains.
     """
 
     def __init__(self, system: str = "multi", num_envs: int = 1, seed: int | None = None,
@@ -82,7 +86,7 @@ class PHEVTorchRLEnv(EnvBase):
                  device: Any = "cpu", **env_kwargs: Any) -> None:
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {list(SYSTEMS)}, got {system!r}.")
-        for name in MULTI_ONLY_ARGUMENTS:
+        for name in MULTI_ONLY_OPTIONS:
             if system != "multi" and name in env_kwargs:
                 raise ValueError(f"{name} applies to system='multi' only (the hand-shaking rewards); got it "
                                  f"for system={system!r}: drop it.")
@@ -95,7 +99,9 @@ class PHEVTorchRLEnv(EnvBase):
         self.system = system
         self.info_keys = keys
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
-        self.core = BatchedCore(num_envs, **env_kwargs)  # validates every env argument
+        self.core = BatchedCore(num_envs, **env_kwargs)  # validates every env option
+        self.options = self.core.options
+        """The env's options (:class:`~phev_marl.envs.options.EnvOptions`)."""
         if system == "joint":
             check_one_actor(self.core.observation, "joint system")
         n = self.core.n

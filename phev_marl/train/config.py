@@ -22,6 +22,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +35,8 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 from phev_marl import cycles as _cycles
 from phev_marl._validate import choice, integer, number
-from phev_marl.envs.core import MULTI_ONLY_ARGUMENTS, EnvArgumentError, check_env_arguments
+from phev_marl.envs.core import check_env_arguments
+from phev_marl.envs.options import MULTI_ONLY_OPTIONS, OPTION_NAMES, EnvArgumentError, EnvOptions
 from phev_marl.sim.vehicle import available_vehicles
 
 __all__ = [
@@ -48,7 +50,7 @@ __all__ = [
     "VehicleConfig",
     "check_cycle_name",
     "default_config",
-    "env_kwargs",
+    "env_options",
     "register_configs",
     "validate",
     "SYSTEMS",
@@ -90,33 +92,35 @@ class ConfigError(ValueError):
 # -- schemas -------------------------------------------------------------------------------------
 
 
-@dataclass
-class EnvConfig:
-    """The environment (``multimode_phev_v0`` or the Gymnasium ids), see ``docs/configs.md``."""
+TRAINER_ENV_KEYS: dict[str, tuple[Any, Any, str]] = {
+    "backend": (str, "batched", "batched (env.num_envs vehicles in one TorchRL env) | pettingzoo (one vehicle "
+                "through PettingZooWrapper, the reference path)"),
+    "num_envs": (int, 64, "vehicles of the batched backend (1 for pettingzoo)"),
+}
+"""The ``env`` group's keys that are the trainer's, not the env's: (type, default, meaning)."""
 
-    cycle: Any = MISSING  # training cycle: learning (reshuffled), learning_fixed, a shipped name, a CSV path, or a list of them (a mix: each episode draws one)
-    initial_soc: float = MISSING  # SoC at the start of each training episode, 1
-    initial_soc_range: Optional[list[float]] = MISSING  # [low, high]: each episode's SoC drawn uniformly; overrides initial_soc
-    relevance_ratio: float = MISSING  # R_rel of eq. 24, in [0, 1]
-    alpha: float = MISSING  # reward scale of power losses, 1/kW
-    beta_low: float = MISSING  # SoC-deficit weight of eq. 23 below soc_ref, 1 (calibration: docs/env.md)
-    beta_high: float = MISSING  # SoC-surplus weight above soc_ref, 1 (0 = the paper's eq. 23)
-    equivalence_factor: float = MISSING  # price of cell energy in r_global, J per J (1 = the paper's eq. 25)
-    soc_ref: Optional[float] = MISSING  # SoC target of eq. 22-23, 1; null = the episode's initial SoC
-    observation: list[str] = MISSING  # features; paper: [t_dem, soc]
-    reward_includes_motor_losses: bool = MISSING  # add MG1/MG2 and brake losses to P_loss
-    soc_shaping: float = MISSING  # discount of the potential-based SoC shaping, 1; 0 = off (docs/env.md)
-    mg1_start_threshold: float = MISSING  # MG1 load fraction that starts a stopped engine (hysteresis; 0.02 = none)
-    mg1_min_load: float = MISSING  # MG1's generating command is min_load + (1 - min_load) * g, 1 (0 = g)
-    mg1_min_on_s: int = MISSING  # least run time of a started engine, s (0 = none)
-    braking_soc: bool = MISSING  # the SoC term and soc feature add the SoC a stop from the current speed returns
-    soc_ref_offset: float = MISSING  # each training episode's target: its initial SoC + U(-d, d), 1 (0 = the initial SoC)
-    charge_ceiling: Optional[float] = MISSING  # no engine charging while SoC + a stop's return >= target + it, 1; null = off
-    charge_ceiling_in_training: bool = MISSING  # the training env applies the ceiling too (false: only validation and the learned controllers)
-    mg1_start_cost: bool = MISSING  # mg1's local reward also pays the engine start's fuel (multi only)
-    mg2_soc_term: bool = MISSING  # mg2's local reward also has the SoC term (multi only)
-    backend: str = MISSING  # batched (N vehicles in one TorchRL env) | pettingzoo (the reference path, one vehicle)
-    num_envs: int = MISSING  # vehicles of the batched backend (1 for pettingzoo)
+
+def _env_config_class(name: str, options: EnvOptions) -> type:
+    """A structured-config dataclass of the ``env`` group: every field of
+    :class:`~phev_marl.envs.options.EnvOptions` (the type its metadata names, ``options``' value as
+    the default) and :data:`TRAINER_ENV_KEYS`. The env's options and defaults are written once, in
+    ``EnvOptions``; this is generated from it."""
+    def default(value: Any) -> Any:
+        value = list(value) if isinstance(value, tuple) else value
+        return field(default_factory=lambda: list(value)) if isinstance(value, list) else field(default=value)
+
+    values = options.to_dict()
+    fields = [(f.name, f.metadata["hydra_type"], default(values[f.name])) for f in dataclasses.fields(EnvOptions)]
+    fields += [(key, typ, field(default=value)) for key, (typ, value, _) in TRAINER_ENV_KEYS.items()]
+    cls = dataclasses.make_dataclass(name, fields)
+    cls.__doc__ = ("The environment group (env.<key>=...): the fields of phev_marl.envs.EnvOptions, with its "
+                   "defaults, and the trainer's env keys (backend, num_envs); docs/configs.md.")
+    cls.__module__ = __name__
+    return cls
+
+
+EnvConfig = _env_config_class("EnvConfig", EnvOptions())
+"""The ``env`` group's schema, with the default env's values (``conf/env/multimode_phev.yaml`` adds nothing)."""
 
 
 @dataclass
@@ -258,6 +262,9 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="env_schema", node=EnvConfig)
+    # env=paper: EnvOptions.preset("paper") as plain values (typed by TrainConfig.env when merged)
+    cs.store(group="env", name="paper", node={**EnvOptions.preset("paper").to_dict(),
+                                              **{key: value for key, (_, value, _) in TRAINER_ENV_KEYS.items()}})
     cs.store(name="vehicle_schema", node=VehicleConfig)
     cs.store(name="agent_schema", node=AgentConfig)
     cs.store(name="trainer_schema", node=TrainerConfig)
@@ -388,35 +395,19 @@ def _soc(battery: Any, key: str, value: Any) -> float:
         raise ConfigError(str(exc)) from None
 
 
-def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[str, Any]:
-    """Keyword arguments of the environment constructors from ``cfg.env`` and ``cfg.vehicle`` (the one
-    mapping from the config to the env). ``relevance_ratio`` and ``mg1_start_cost`` only for
-    ``agent.system=multi`` (the other envs do not take them), unless ``every_key`` (to check them all);
-    ``charge_ceiling`` only with ``charge_ceiling_in_training`` (a supervisor over the learned policy
-    otherwise: validation and the learned controllers apply it), unless ``every_key``."""
+def env_options(cfg: Any) -> EnvOptions:
+    """The :class:`~phev_marl.envs.options.EnvOptions` of ``cfg.env`` (the one mapping from the config to
+    the env; the trainer's keys ``backend`` and ``num_envs`` are not options). Raises EnvArgumentError."""
     e = cfg.env
-    soc0: Any = float(e.initial_soc) if e.initial_soc_range is None else tuple(float(x) for x in e.initial_soc_range)
-    kw: dict[str, Any] = dict(
-        cycle=[str(x) for x in e.cycle] if isinstance(e.cycle, (list, tuple, ListConfig)) else str(e.cycle),
-        initial_soc=soc0, observation=list(e.observation),
-        alpha=float(e.alpha), beta_low=float(e.beta_low), beta_high=float(e.beta_high),
-        equivalence_factor=float(e.equivalence_factor),
-        soc_ref=None if e.soc_ref is None else float(e.soc_ref),
-        reward_includes_motor_losses=bool(e.reward_includes_motor_losses),
-        soc_shaping=float(e.soc_shaping),
-        mg1_start_threshold=float(e.mg1_start_threshold), mg1_min_load=float(e.mg1_min_load),
-        mg1_min_on_s=int(e.mg1_min_on_s),
-        braking_soc=bool(e.braking_soc),
-        soc_ref_offset=float(e.soc_ref_offset),
-        charge_ceiling=e.charge_ceiling if every_key or e.charge_ceiling_in_training else None,  # the core checks it
-        vehicle=vehicle if vehicle is not None else str(cfg.vehicle.name),
-    )
-    if every_key or cfg.agent.system == "multi":
-        kw.update({name: e[name] for name in MULTI_ONLY_ARGUMENTS})  # the core checks their types
-    return kw
+    values = {name: e[name] for name in OPTION_NAMES if name in e}
+    for key in ("cycle", "observation", "initial_soc_range"):  # lists from the config as plain Python lists
+        v = values.get(key)
+        if isinstance(v, (list, tuple, ListConfig)):
+            values[key] = [str(x) if key != "initial_soc_range" else x for x in v]
+    return EnvOptions(**values)
 
 
-MULTI_ONLY_KEYS: tuple[str, ...] = (*(f"env.{name}" for name in MULTI_ONLY_ARGUMENTS), "agent.critic")
+MULTI_ONLY_KEYS: tuple[str, ...] = (*(f"env.{name}" for name in MULTI_ONLY_OPTIONS), "agent.critic")
 """Keys that only the two-agent system reads; overriding them for another system is an error."""
 TD3_ONLY_PREFIX = "agent.td3."
 
@@ -436,6 +427,39 @@ def check_overrides(cfg: Any, overrides: Any) -> None:
                               f"{key} or set agent.algorithm=td3.")
 
 
+def _check_env(cfg: Any) -> Any:
+    """The ``env`` group and ``vehicle.name``, checked by the env's own rules (:class:`EnvOptions` and
+    :func:`~phev_marl.envs.core.check_env_arguments`); returns the vehicle's battery."""
+    check_cycle_mix("env.cycle", _get(cfg, "env.cycle"))
+    backend = _choice(cfg, "env.backend", BACKENDS)
+    num_envs = _integer(cfg, "env.num_envs", low=1, hint="e.g. env.num_envs=64")
+    if backend == "pettingzoo" and num_envs != 1:
+        raise ConfigError(f"env.num_envs={num_envs} needs env.backend=batched (the pettingzoo backend drives one "
+                          "vehicle); set env.num_envs=1 or env.backend=batched.")
+    rng = _get(cfg, "env.initial_soc_range")
+    if rng is not None and (not isinstance(rng, (list, tuple, ListConfig)) or len(rng) != 2):
+        raise ConfigError(f"env.initial_soc_range must be null or [low, high], got {rng!r}; e.g. "
+                          "env.initial_soc_range=[0.25,0.35].")
+    obs = _get(cfg, "env.observation")
+    if not isinstance(obs, (list, tuple, ListConfig)) or len(obs) == 0:
+        raise ConfigError(f"env.observation must be a non-empty list of features, got {obs!r}; e.g. [t_dem,soc].")
+    name = _get(cfg, "vehicle.name")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"vehicle.name must be a shipped vehicle name or a TOML path, got {name!r}.")
+    if Path(name).suffix == ".toml":
+        if not Path(name).is_file():
+            raise ConfigError(f"vehicle.name: the file {name!r} does not exist; give an existing TOML file.")
+    elif name not in available_vehicles():
+        raise ConfigError(f"vehicle.name: unknown vehicle {name!r}; choose one of {available_vehicles()} "
+                          "or give the path of a .toml file.")
+    try:
+        env_args = check_env_arguments(env_options(cfg), name)
+    except EnvArgumentError as exc:
+        key = "vehicle.name" if exc.argument == "vehicle" else f"env.{exc.argument}"
+        raise ConfigError(f"{key}: {str(exc).rstrip('.')} (the override {key}=...).") from None
+    return env_args.vehicle.battery
+
+
 def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     """Check every value of a composed training config before any work starts.
 
@@ -450,42 +474,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
             key, says what was expected and how to fix it.
     """
     check_overrides(cfg, overrides)
-    # env: types here, values by the env's own check (phev_marl.envs.core.check_env_arguments), the one rule
-    check_cycle_mix("env.cycle", _get(cfg, "env.cycle"))
-    backend = _choice(cfg, "env.backend", BACKENDS)
-    num_envs = _integer(cfg, "env.num_envs", low=1, hint="e.g. env.num_envs=64")
-    if backend == "pettingzoo" and num_envs != 1:
-        raise ConfigError(f"env.num_envs={num_envs} needs env.backend=batched (the pettingzoo backend drives one "
-                          "vehicle); set env.num_envs=1 or env.backend=batched.")
-    rng = _get(cfg, "env.initial_soc_range")
-    if rng is not None and (not isinstance(rng, (list, tuple, ListConfig)) or len(rng) != 2):
-        raise ConfigError(f"env.initial_soc_range must be null or [low, high], got {rng!r}; e.g. "
-                          "env.initial_soc_range=[0.25,0.35].")
-    obs = _get(cfg, "env.observation")
-    if not isinstance(obs, (list, tuple, ListConfig)) or len(obs) == 0:
-        raise ConfigError(f"env.observation must be a non-empty list of features, got {obs!r}; e.g. [t_dem,soc].")
-    # vehicle
-    name = _get(cfg, "vehicle.name")
-    if not isinstance(name, str) or not name:
-        raise ConfigError(f"vehicle.name must be a shipped vehicle name or a TOML path, got {name!r}.")
-    if Path(name).suffix == ".toml":
-        if not Path(name).is_file():
-            raise ConfigError(f"vehicle.name: the file {name!r} does not exist; give an existing TOML file.")
-    else:
-
-        if name not in available_vehicles():
-            raise ConfigError(f"vehicle.name: unknown vehicle {name!r}; choose one of {available_vehicles()} "
-                              "or give the path of a .toml file.")
-
-    kw = env_kwargs(cfg, every_key=True)
-    kw.pop("cycle")  # checked above, by name
-    try:
-        env_args = check_env_arguments(**kw)
-    except EnvArgumentError as exc:
-        key = {"initial_soc": "env.initial_soc_range" if rng is not None else "env.initial_soc",
-               "vehicle": "vehicle.name"}.get(exc.argument, f"env.{exc.argument}")
-        raise ConfigError(f"{key}: {str(exc).rstrip('.')} (the override {key}=...).") from None
-    battery = env_args.vehicle.battery
+    battery = _check_env(cfg)
     # agent
     system = _choice(cfg, "agent.system", SYSTEMS)
     _choice(cfg, "agent.critic", CRITICS)

@@ -42,7 +42,8 @@ from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss, ValueEstimators
 
 from phev_marl.envs import make_torchrl_env, multimode_phev_v0
 from phev_marl.sim.vehicle import load_vehicle
-from phev_marl.train.config import env_kwargs
+from phev_marl.envs.options import EnvOptions
+from phev_marl.train.config import env_options
 from phev_marl.train.nets import ForeachSoftUpdate, GroupedMLP
 
 __all__ = ["Learner", "LearnerKeys", "PREACT_BOUND", "build_env", "build_learner", "preact_hinge"]
@@ -156,12 +157,8 @@ class Learner:
     actor_optim: torch.optim.Optimizer
     critic_optim: torch.optim.Optimizer
     keys: LearnerKeys
-    observation_features: tuple[str, ...]
+    env_options: EnvOptions  # the env's options (observation, target, driving rules, the supervisor's ceiling)
     actor_net: nn.Module
-    soc_ref: float | None = None  # the env's fixed SoC target (None: each episode's initial SoC)
-    mg1_map: tuple[float, float, int] = (0.02, 0.0, 0)  # the env's (mg1_start_threshold, mg1_min_load, mg1_min_on_s)
-    braking_soc: bool = False  # the env's braking_soc option (the soc feature adds the SoC a stop returns)
-    charge_ceiling: float | None = None  # the env's charge_ceiling option (no engine charging above target + it)
     lr_decay: tuple[int, float] = (0, 1.0)  # (agent.lr_decay_frames, agent.lr_end_fraction): 0 frames = constant
     algorithm: str = "ddpg"  # ddpg | td3
     policy_delay: int = 1  # actor and target updates every k critic updates (TD3)
@@ -172,6 +169,11 @@ class Learner:
     _n_updates: int = 0
     _ema: dict[str, torch.Tensor] | None = None  # the averaged actor weights (actor_net.state_dict() keys)
     _ema_live: list[torch.Tensor] | None = None  # the actor's weights they follow, in the same order
+
+    @property
+    def observation_features(self) -> tuple[str, ...]:
+        """The observed features (``env_options.observation``)."""
+        return self.env_options.observation
 
     def __post_init__(self) -> None:
         if self.policy_ema_tau > 0.0:
@@ -335,7 +337,7 @@ def build_env(cfg: Any, seed: int, vehicle: Any = None) -> tuple[EnvBase, Learne
     """
     system = cfg.agent.system
     vehicle = vehicle if vehicle is not None else _vehicle(cfg)
-    kwargs = env_kwargs(cfg, vehicle)
+    kwargs: dict[str, Any] = dict(options=env_options(cfg), vehicle=vehicle)
     backend = str(cfg.env.backend)
     if system == "multi":
         keys = LearnerKeys(observation=(GROUP, "observation"), action=(GROUP, "action"),
@@ -451,12 +453,8 @@ def build_learner(cfg: Any, seed: int | None = None, vehicle: Any = None) -> Lea
     policy_delay = int(a.td3.policy_delay) if algorithm == "td3" else 1
     return Learner(system=system, agents=agents, env=env, policy=policy, exploration=exploration, ou=ou,
                    critic=critic, loss=loss, target_updater=target_updater, actor_optim=actor_optim,
-                   critic_optim=critic_optim, keys=keys, observation_features=tuple(cfg.env.observation),
-                   actor_net=actor_net, soc_ref=None if cfg.env.soc_ref is None else float(cfg.env.soc_ref),
+                   critic_optim=critic_optim, keys=keys, env_options=env_options(cfg), actor_net=actor_net,
                    algorithm=algorithm, policy_delay=policy_delay, preact_penalty=float(a.preact_penalty),
                    preact_bound=float(a.preact_bound), actor_warmup_updates=int(a.actor_warmup_updates),
-                   mg1_map=(float(cfg.env.mg1_start_threshold), float(cfg.env.mg1_min_load),
-                            int(cfg.env.mg1_min_on_s)), braking_soc=bool(cfg.env.braking_soc),
-                   charge_ceiling=None if cfg.env.charge_ceiling is None else float(cfg.env.charge_ceiling),
                    lr_decay=(int(a.lr_decay_frames), float(a.lr_end_fraction)),
                    policy_ema_tau=float(a.policy_ema_tau))

@@ -22,9 +22,10 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from phev_marl.control.exported import LearnedController, NumpyActor
-from phev_marl.envs.core import MG1_ON_THRESHOLD
+from phev_marl.control.learned import LearnedController
+from phev_marl.control.numpy_actor import NumpyActor
 from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
+from phev_marl.envs.options import EnvOptions
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.simulate import simulate
 from phev_marl.sim.vehicle import load_vehicle
@@ -66,16 +67,12 @@ class PolicyController(LearnedController):
         actor_nets: one plain MLP (``Linear`` and one activation) per agent (``multi``: mg1, mg2) or
             one (``single``, ``joint``).
         system: ``multi`` (two agents), ``single`` (u_mg1; MG2 by the env's rule) or ``joint``.
-        observation: the observation features the policy was trained on.
+        options: the env options the policy was trained with (:class:`~phev_marl.envs.options.EnvOptions`:
+            the observation, the target, the driving rules; its ``charge_ceiling`` supervises at drive time).
         low, high: action bounds, broadcastable to each net's output.
         agent: ``None`` (every learned output) or, for ``multi``, ``"mg1"`` / ``"mg2"``: use that
             agent's actor only; the other machine follows a fixed rule (MG2: the single-agent env's
             constant command; MG1: 0, no generation).
-        soc_ref: the env's fixed SoC target (None: each drive's initial SoC).
-        mg1_start_threshold, mg1_min_load, mg1_min_on_s: the env's MG1 action mapping
-            (:func:`~phev_marl.envs.core.sim_commands`).
-        braking_soc: the env's option of that name (the ``soc`` feature adds the SoC a stop returns).
-        charge_ceiling: the env's option of that name (:func:`~phev_marl.envs.core.charge_guard`).
         soc_ref_shift: the target relative to each drive's initial SoC (the kept policy's calibration,
             ``trainer.validation_ref_shifts``; 0 = the env's target), one value or one per vehicle.
 
@@ -87,15 +84,10 @@ class PolicyController(LearnedController):
         >>> simulate(ctrl, "udds", 0.28).summary["soc_end"]  # doctest: +SKIP
     """
 
-    def __init__(self, actor_nets: Sequence[torch.nn.Module], system: str, observation: Sequence[str],
+    def __init__(self, actor_nets: Sequence[torch.nn.Module], system: str, options: EnvOptions,
                  low: torch.Tensor, high: torch.Tensor, agent: str | None = None,
-                 soc_ref: float | None = None, mg1_start_threshold: float = MG1_ON_THRESHOLD,
-                 mg1_min_load: float = 0.0, mg1_min_on_s: int = 0, braking_soc: bool = False,
-                 soc_ref_shift: float | np.ndarray = 0.0, charge_ceiling: float | None = None) -> None:
-        super().__init__(system, observation, soc_ref=soc_ref, mg2_rule=_single_env_mg2_command(), agent=agent,
-                         mg1_start_threshold=mg1_start_threshold, mg1_min_load=mg1_min_load,
-                         mg1_min_on_s=mg1_min_on_s, braking_soc=braking_soc, soc_ref_shift=soc_ref_shift,
-                         charge_ceiling=charge_ceiling)
+                 soc_ref_shift: float | np.ndarray = 0.0) -> None:
+        super().__init__(system, options, mg2_rule=_single_env_mg2_command(), agent=agent, soc_ref_shift=soc_ref_shift)
         expected = 2 if system == "multi" else 1
         if len(actor_nets) != expected:
             raise ValueError(f"a {system!r} policy needs {expected} actor net(s), got {len(actor_nets)}.")
@@ -194,13 +186,6 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     return cfg, state
 
 
-LEGACY_ENV_DEFAULTS: dict[str, float | bool | None] = {"mg1_start_threshold": 0.02, "mg1_min_load": 0.0, "beta_high": 0.0,
-                                         "equivalence_factor": 1.0, "mg1_min_on_s": 0, "mg2_soc_term": False,
-                                         "braking_soc": False, "soc_ref_offset": 0.0, "charge_ceiling": None,
-                                         "charge_ceiling_in_training": True}
-"""The env options a run saved before they existed was trained with (the plain MG1 load fraction and
-the paper's eq. 23); ``load_controller`` fills them in, so old runs evaluate as they were trained."""
-
 POLICIES: tuple[str, ...] = ("best", "last")
 """Which policy of a run: ``best`` (the best-validated one, what the trainer keeps) or ``last``."""
 
@@ -228,10 +213,11 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
     cfg, state = _load_run(run_dir)
-    for key, value in LEGACY_ENV_DEFAULTS.items():  # runs saved before these options existed
-        if key not in cfg.env:
-            cfg.env[key] = value
-    cfg = OmegaConf.merge(default_config(), cfg)  # other keys added since the run was made take today's defaults
+    # The env options through the one rule for older files (an option the run lacks takes the value
+    # that reproduces its behaviour: EnvOptions.from_dict); other keys added since take today's defaults.
+    env = {**EnvOptions.from_dict(cfg.env, str(run_dir)).to_dict(), **{k: cfg.env[k] for k in ("backend", "num_envs")
+                                                                      if k in cfg.env}}
+    cfg = OmegaConf.merge(default_config(), cfg, {"env": env})
     learner = build_learner(cfg)
     learner.load_state_dict(state["learner"])
     learner.env.close()
@@ -259,11 +245,8 @@ def controller_from_learner(learner: Any, agent: str | None = None,
         learner.actor_net.load_state_dict(actor_state)
         nets = learner.actor_copies()
         learner.actor_net.load_state_dict(saved)
-    return PolicyController(nets, learner.system, learner.observation_features, low, high,
-                            agent=agent, soc_ref=learner.soc_ref, mg1_start_threshold=learner.mg1_map[0],
-                            mg1_min_load=learner.mg1_map[1], mg1_min_on_s=learner.mg1_map[2],
-                            braking_soc=learner.braking_soc, soc_ref_shift=soc_ref_shift,
-                            charge_ceiling=learner.charge_ceiling)
+    return PolicyController(nets, learner.system, learner.env_options, low, high, agent=agent,
+                            soc_ref_shift=soc_ref_shift)
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,

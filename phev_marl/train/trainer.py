@@ -53,7 +53,7 @@ from threadpoolctl import threadpool_limits
 
 from phev_marl import cycles as _cycles
 from phev_marl._io import atomic_write_bytes as _atomic_write
-from phev_marl.envs.core import DEFAULT_INITIAL_SOC
+from phev_marl.envs.options import EnvOptions
 from phev_marl.sim import simulate
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import fuel_l_per_100km, soc_error_pct
@@ -158,7 +158,7 @@ class TrainResult:
     best_episode: int | None = None
     history: list[EpisodeRecord] = field(default_factory=list)
     system: str = "multi"
-    eval_initial_soc: float = DEFAULT_INITIAL_SOC
+    eval_initial_soc: float = EnvOptions().initial_soc
     vehicle_name: str = "immd_phev"
     gap_to_dp_same_soc_pct: dict[str, float] = field(default_factory=dict)
 
