@@ -48,6 +48,7 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("policy", "str", "best", "best (the best-validated policy) | last"),
         Arg("out", "path", None, "also write the results as JSON to this file"),
         Arg("allow_unfinished", "bool", "false", "accept a run whose metrics.json status is not done"),
+        Arg("vehicle", "str", None, "drive another vehicle: a shipped name or a TOML path (default: the run's)"),
     ),
     "compare": _table(
         Arg("methods", "list[str]", None, "methods to compare, some of rule,ecms,aecms,dp,single,joint,multi (learned ones "
@@ -60,6 +61,7 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("plots", "bool", "true", "write the SoC and fuel plots"),
         Arg("verbose", "bool", "true", "print progress"),
         Arg("allow_unfinished", "bool", "false", "accept runs whose metrics.json status is not done"),
+        Arg("vehicle", "str", None, "a shipped vehicle name or a TOML path (default: the reference car, immd_phev)"),
     ),
     "dp": _table(
         Arg("cycle", "str", None, "the cycle", required=True),
@@ -73,6 +75,7 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("prune", "bool", None, "prune unreachable SoC states (default: the solver's choice)"),
         Arg("convergence", "bool", "false", "also check grid convergence (a finer grid)"),
         Arg("out", "path", "dp_<cycle>_<initial_soc>", "output folder: trajectory.npz/.csv, dp.json"),
+        Arg("vehicle", "str", None, "a shipped vehicle name or a TOML path (default: the reference car, immd_phev)"),
     ),
     "report": _table(
         Arg("sweep_dir", "list[path]", None, "one or more Hydra multirun dirs, comma-separated", required=True),

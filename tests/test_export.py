@@ -116,7 +116,7 @@ def test_an_export_keeps_the_braking_soc_feature(tmp_path) -> None:
     assert ctrl.braking_soc
     path = export_controller(ctrl, "numpy", tmp_path / "policy.npz", load_vehicle(), "immd_phev")
     policy = ExportedPolicy.load(path)
-    assert policy.braking_soc and policy.meta["braking_soc"] is True
+    assert policy.braking_soc and policy.meta["env_options"]["braking_soc"] is True
     _check_same_policy(_reference(ctrl), policy)
 
 
@@ -129,12 +129,13 @@ def test_an_export_keeps_the_charge_ceiling(tmp_path) -> None:
     assert ctrl.charge_ceiling == 0.004
     path = export_controller(ctrl, "numpy", tmp_path / "policy.npz", load_vehicle(), "immd_phev")
     policy = ExportedPolicy.load(path)
-    assert policy.meta["charge_ceiling"] == 0.004 and policy.charge_ceiling == 0.004
+    assert policy.meta["env_options"]["charge_ceiling"] == 0.004 and policy.charge_ceiling == 0.004
     _check_same_policy(_reference(ctrl), policy)
     ctrl.charge_ceiling = None
     assert simulate(ctrl, "udds", 0.28).summary["soc_end"] != simulate(policy, "udds", 0.28).summary["soc_end"]
     with pytest.raises(ValueError, match="charge_ceiling must be"):  # a file's bad value is refused on load
-        ExportedPolicy({**policy.meta, "charge_ceiling": -0.01}, policy._forward, "numpy")
+        ExportedPolicy({**policy.meta, "env_options": {**policy.meta["env_options"], "charge_ceiling": -0.01}},
+                       policy._forward, "numpy")
 
 
 def test_a_supervising_ceiling_is_off_in_training_and_on_in_every_controller() -> None:
@@ -144,7 +145,7 @@ def test_a_supervising_ceiling_is_off_in_training_and_on_in_every_controller() -
                                                    "env.charge_ceiling_in_training": False}), seed=2)
     learner.env.close()
     assert learner.env.core.charge_ceiling is None
-    assert learner.charge_ceiling == 0.004 and controller_from_learner(learner).charge_ceiling == 0.004
+    assert learner.env_options.charge_ceiling == 0.004 and controller_from_learner(learner).charge_ceiling == 0.004
 
 
 def test_an_export_keeps_the_calibrated_target(tmp_path) -> None:
@@ -193,7 +194,7 @@ def test_numpy_export_is_plain_arrays_and_runs_without_torch(trained_run, tmp_pa
     with np.load(out, allow_pickle=False) as f:  # raises on any object array
         arrays = {k: f[k] for k in f.files}
     meta = json.loads(str(arrays["phev_marl"]))
-    assert meta["observation"] == ["t_dem", "soc", "speed", "accel"] and meta["system"] == "multi"
+    assert meta["env_options"]["observation"] == ["t_dem", "soc", "speed", "accel"] and meta["system"] == "multi"
     assert all(arrays[k].dtype == np.float32 for k in arrays if k.startswith("net"))
     ref = simulate(load_controller(trained_run), "udds", 0.28).summary
     code = (

@@ -19,6 +19,7 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
+from phev_marl.envs.options import EnvOptions
 from phev_marl.sim import simulate
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import default_config, validate
@@ -274,14 +275,14 @@ def test_a_shifted_target_is_the_env_target_moved_and_batches_per_vehicle() -> N
         # to the last bits of the actor's matmul, which rounds by the batch size
         assert summ["soc_end"] == pytest.approx(alone["soc_end"], rel=1e-9)
         assert summ["fuel_g"] == pytest.approx(alone["fuel_g"], rel=1e-9)
-        learner.soc_ref = float(soc0 + shift)  # the same target, fixed
+        learner.env_options = learner.env_options.replace(soc_ref=float(soc0 + shift))  # the same target, fixed
         fixed = simulate(controller_from_learner(learner), "udds", float(soc0)).summary
-        learner.soc_ref = None
+        learner.env_options = learner.env_options.replace(soc_ref=None)
         assert fixed["soc_end"] == alone["soc_end"] and fixed["fuel_g"] == alone["fuel_g"]
-    learner.soc_ref = 0.28
+    learner.env_options = learner.env_options.replace(soc_ref=0.28)
     with pytest.raises(ValueError, match="soc_ref=0.28 fixes it"):
         controller_from_learner(learner, soc_ref_shift=-0.004)
-    learner.soc_ref = None
+    learner.env_options = learner.env_options.replace(soc_ref=None)
     with pytest.raises(ValueError, match="within"):
         controller_from_learner(learner, soc_ref_shift=0.2)
 
@@ -779,7 +780,7 @@ def test_policy_controller_sees_exactly_the_env_observation(braking_soc: bool) -
     own_prev_action), which differ between mg1 and mg2."""
     from phev_marl import cycles
     from phev_marl.envs import multimode_phev_v0
-    from phev_marl.envs.core import sim_commands
+    from phev_marl.envs.rules import sim_commands
     from phev_marl.train.policy import PolicyController
 
     features = ["t_dem", "soc", "speed", "accel", "prev_actions", "progress", "engine_on", "agent_id",
@@ -788,7 +789,8 @@ def test_policy_controller_sees_exactly_the_env_observation(braking_soc: bool) -
     rng = np.random.default_rng(4)
     commands = rng.uniform(-1, 1, size=(cyc.n_steps, 2))
     commands[::5, 0] = -1.0  # the engine stops now and then
-    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, observation=features, braking_soc=braking_soc)
+    options = EnvOptions.preset("paper", observation=features, braking_soc=braking_soc)  # the plain MG1 mapping
+    env = multimode_phev_v0.parallel_env(options, cycle=cyc, initial_soc=0.3)
     obs, _ = env.reset(seed=0)
     seen_env, seen_env2 = [], []
     for u in commands:
@@ -798,8 +800,8 @@ def test_policy_controller_sees_exactly_the_env_observation(braking_soc: bool) -
 
     class Probe(PolicyController):
         def __init__(self) -> None:
-            super().__init__([torch.nn.Linear(10, 1), torch.nn.Linear(10, 1)], "multi", features, torch.tensor(-1.0),
-                             torch.tensor(1.0), braking_soc=braking_soc)
+            super().__init__([torch.nn.Linear(10, 1), torch.nn.Linear(10, 1)], "multi", options, torch.tensor(-1.0),
+                             torch.tensor(1.0))
             self.seen: list[np.ndarray] = []
             self.seen2: list[np.ndarray] = []
 
@@ -893,7 +895,7 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
     commands = np.stack([rng.uniform(-1.0, -0.5, cyc.n_steps), rng.uniform(0.0, 1.0, cyc.n_steps)], axis=1)
     commands = commands.astype(np.float32).astype(np.float64)  # the env sees float32 actions
     kw = dict(mg1_start_threshold=0.15, mg1_min_load=0.25, mg1_min_on_s=min_on_s)
-    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, **kw)
+    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, preset="paper", **kw)
     env.reset(seed=0)
     for u in commands:
         _, _, _, _, infos = env.step({"mg1": np.array([u[0]], np.float32), "mg2": np.array([u[1]], np.float32)})
@@ -903,15 +905,15 @@ def test_policy_controller_applies_the_envs_mg1_mapping(min_on_s: int) -> None:
             self.k = getattr(self, "k", -1) + 1
             return commands[self.k][None, :]
 
-    ctrl = Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"], torch.tensor(-1.0),
-                    torch.tensor(1.0), **kw)
+    ctrl = Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", EnvOptions.preset("paper", **kw),
+                    torch.tensor(-1.0), torch.tensor(1.0))
     summary = simulate(ctrl, cyc, 0.3).summary
     info = infos["mg1"]
     assert summary["engine_starts"] == info["engine_starts"] > 3
     assert summary["soc_end"] == info["soc"]
     assert summary["fuel_total_g"] == pytest.approx(info["fuel_total_g"], rel=1e-12)
     # The plain mapping drives a different episode with the same actions (the test can fail).
-    plain = simulate(Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"],
+    plain = simulate(Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", EnvOptions.preset("paper"),
                               torch.tensor(-1.0), torch.tensor(1.0)), cyc, 0.3).summary
     assert plain["engine_starts"] != info["engine_starts"]
 
@@ -931,7 +933,8 @@ def test_policy_controller_applies_the_envs_charge_ceiling(braking_soc: bool) ->
     commands = commands.astype(np.float32).astype(np.float64)  # the env sees float32 actions
     kw = dict(mg1_start_threshold=0.1, mg1_min_load=0.35, mg1_min_on_s=30, charge_ceiling=0.006,
               braking_soc=braking_soc)
-    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, **kw)
+    env = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, preset="paper", charge_ceiling_in_training=True,
+                                         **kw)
     env.reset(seed=0)
     socs = []
     for u in commands:
@@ -944,8 +947,8 @@ def test_policy_controller_applies_the_envs_charge_ceiling(braking_soc: bool) ->
             return commands[self.k][None, :]
 
     def drive(**options):
-        ctrl = Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", ["t_dem", "soc"],
-                        torch.tensor(-1.0), torch.tensor(1.0), **options)
+        ctrl = Scripted([torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)], "multi", EnvOptions.preset("paper", **options),
+                        torch.tensor(-1.0), torch.tensor(1.0))
         return simulate(ctrl, cyc, 0.3, record=["soc"])
 
     guarded = drive(**kw)
@@ -956,7 +959,7 @@ def test_policy_controller_applies_the_envs_charge_ceiling(braking_soc: bool) ->
     np.testing.assert_array_equal(np.asarray(guarded.trace["soc"]).ravel(), socs)  # the SoC after each step
     seen = np.asarray(socs) + env.core.vehicle.braking_soc(cyc.speed_mps[1:])
     assert seen.max() < 0.306 + 0.003  # at most a step's charge above the ceiling
-    plain = drive(**{k: v for k, v in kw.items() if k != "charge_ceiling"})
+    plain = drive(**{**kw, "charge_ceiling": None})
     assert np.asarray(plain.trace["soc"]).max() > 0.33
 
 

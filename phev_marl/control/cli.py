@@ -25,6 +25,7 @@ from phev_marl import cycles as _cycles
 from phev_marl._cli_args import as_bool, as_float, as_int, check_keys, keys, parse_overrides
 from phev_marl._io import make_out_dir
 from phev_marl.control.dp import DPConfig, convergence_check, solve_dp
+from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["DP_CONFIG_KEYS", "DP_KEYS", "dp_config_from_args", "dp_main", "run_command"]
 
@@ -76,11 +77,12 @@ def _dp(argv: list[str]) -> int:
     soc0 = as_float("initial_soc", cfg["initial_soc"])
     dp_cfg = dp_config_from_args(cfg)
     convergence = as_bool("convergence", cfg.get("convergence", "false"))
+    vehicle = load_vehicle(cfg["vehicle"]) if "vehicle" in cfg else None  # ValueError naming the vehicles
     out = make_out_dir(cfg.get("out", f"dp_{cfg['cycle']}_{soc0:g}"))
-    res = solve_dp(cyc, soc0, dp_cfg)
+    res = solve_dp(cyc, soc0, dp_cfg, vehicle=vehicle)
     info = res.describe()
     if convergence:
-        conv = convergence_check(cyc, soc0, dp_cfg)
+        conv = convergence_check(cyc, soc0, dp_cfg, vehicle=vehicle)
         info.update({k: conv[k] for k in ("change_grid_pct", "change_actions_pct", "converged", "threshold_pct")})
     tr = res.result.trace
     fields = {"time_s": res.result.time_s, "u_mg1": res.u_mg1, "u_mg2": res.u_mg2, "soc_start": tr["soc_start"],

@@ -7,7 +7,9 @@
   ``ValueError`` (PettingZoo's wrapper only logs a warning and ignores the call). ``ClipOutOfBoundsWrapper`` is deliberately not used:
   the env clips out-of-range actions itself and counts them in ``info["action_clipped"]``.
 
-Keyword arguments are those of :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`.
+Arguments are those of :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`: ``options`` (an
+:class:`~phev_marl.envs.options.EnvOptions`) or ``preset=``, ``vehicle=``, ``soc_window=``, ``render_mode=`` and
+single options as keyword overrides.
 
 Example:
     >>> from phev_marl.envs import multimode_phev_v0
@@ -26,18 +28,20 @@ from pettingzoo.utils.env import AECEnv
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from phev_marl.envs.multimode_phev import MultiModePHEVEnv
+from phev_marl.envs.options import EnvOptions
 
 __all__ = ["env", "parallel_env", "raw_env"]
 
 
-def parallel_env(**kwargs: Any) -> MultiModePHEVEnv:
-    """The ParallelEnv ``multimode_phev_v0``."""
-    return MultiModePHEVEnv(**kwargs)
+def parallel_env(options: EnvOptions | None = None, **kwargs: Any) -> MultiModePHEVEnv:
+    """The ParallelEnv ``multimode_phev_v0``: ``parallel_env()`` is the default env (the one ``phev-marl
+    train`` trains), ``parallel_env(preset="paper", relevance_ratio=0.4)`` a preset with an override."""
+    return MultiModePHEVEnv(options, **kwargs)
 
 
-def raw_env(**kwargs: Any) -> AECEnv:
+def raw_env(options: EnvOptions | None = None, **kwargs: Any) -> AECEnv:
     """The AEC form without wrappers."""
-    return parallel_to_aec_wrapper(MultiModePHEVEnv(**kwargs))
+    return parallel_to_aec_wrapper(MultiModePHEVEnv(options, **kwargs))
 
 
 class _StrictOrderEnforcingWrapper(OrderEnforcingWrapper):
@@ -51,6 +55,6 @@ class _StrictOrderEnforcingWrapper(OrderEnforcingWrapper):
         super().step(action)
 
 
-def env(**kwargs: Any) -> AECEnv:
+def env(options: EnvOptions | None = None, **kwargs: Any) -> AECEnv:
     """The AEC form with PettingZoo's standard ``OrderEnforcingWrapper`` (strict at the episode end)."""
-    return _StrictOrderEnforcingWrapper(parallel_to_aec_wrapper(MultiModePHEVEnv(**kwargs)))
+    return _StrictOrderEnforcingWrapper(parallel_to_aec_wrapper(MultiModePHEVEnv(options, **kwargs)))

@@ -1,8 +1,8 @@
 """``phev-marl compare``: Hydra-style ``key=value`` arguments.
 
     phev-marl compare methods=rule,ecms,aecms,dp cycles=learning,udds,wltc initial_socs=0.25,0.28,0.30 \\
-        out=results/compare runs.multi_agent=RUN_DIR [dp.soc_step=1e-4 dp.n_u1=21 dp.n_u2=21 plots=true
-        allow_unfinished=false]
+        out=results/compare runs.multi_agent=RUN_DIR [vehicle=my_car.toml dp.soc_step=1e-4 dp.n_u1=21
+        dp.n_u2=21 plots=true allow_unfinished=false]
 
 Without ``methods``, the baselines run plus every learned method whose run directory is given. Every
 argument and run directory is checked before any work starts; errors are printed (no traceback) and the
@@ -20,6 +20,7 @@ from pathlib import Path
 from phev_marl._cli_args import as_bool, as_float, as_list, check_keys, default, keys, parse_overrides
 from phev_marl.control.cli import DP_CONFIG_KEYS, dp_config_from_args, run_command
 from phev_marl.evaluation.compare import BASELINE_METHODS, LEARNED_METHODS, compare
+from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["COMPARE_KEYS", "compare_main"]
 
@@ -53,8 +54,9 @@ def _compare(argv: list[str]) -> int:
     verbose = as_bool("verbose", cfg.get("verbose", default("compare", "verbose")))
     allow_unfinished = as_bool("allow_unfinished", cfg.get("allow_unfinished", default("compare", "allow_unfinished")))
     out = cfg.get("out", default("compare", "out"))
+    vehicle = load_vehicle(cfg["vehicle"]) if "vehicle" in cfg else None  # ValueError naming the vehicles
     rows = compare(methods, cycles, socs, out, runs=runs, dp_config=dp_config_from_args(dp_cfg, "dp."),
-                   plots=plots, verbose=verbose, allow_unfinished=allow_unfinished)
+                   vehicle=vehicle, plots=plots, verbose=verbose, allow_unfinished=allow_unfinished)
     print((Path(out) / "compare.md").read_text())
     print(f"wrote {len(rows)} rows to {Path(out) / 'compare.csv'}")
     return 0

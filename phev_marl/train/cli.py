@@ -193,7 +193,7 @@ def evaluate_main(argv: list[str]) -> int:
             except ConfigError as exc:
                 raise ValueError(str(exc)) from None
         results = evaluate_run(args["run_dir"], cycles, initial_soc=initial_soc, agent=args.get("agent"),
-                               policy=args.get("policy", default("evaluate", "policy")))
+                               policy=args.get("policy", default("evaluate", "policy")), vehicle=args.get("vehicle"))
     except ValueError as exc:
         print(f"phev-marl evaluate: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG

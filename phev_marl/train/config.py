@@ -475,6 +475,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     """
     check_overrides(cfg, overrides)
     battery = _check_env(cfg)
+    num_envs = int(_get(cfg, "env.num_envs"))
     # agent
     system = _choice(cfg, "agent.system", SYSTEMS)
     _choice(cfg, "agent.critic", CRITICS)

@@ -250,7 +250,7 @@ def controller_from_learner(learner: Any, agent: str | None = None,
 
 
 def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float | None = None,
-                 agent: str | None = None, policy: str = "best") -> dict[str, dict[str, float]]:
+                 agent: str | None = None, policy: str = "best", vehicle: str | None = None) -> dict[str, dict[str, float]]:
     """Drive each cycle with a run's deterministic policy; the summary metrics per cycle.
 
     Args:
@@ -258,13 +258,14 @@ def evaluate_run(run_dir: str | Path, cycles: Sequence[str], initial_soc: float 
         cycles: cycle names.
         initial_soc: the initial SoC; the run's ``trainer.eval_initial_soc`` / ``env.initial_soc`` if None.
         agent, policy: as :func:`load_controller`.
+        vehicle: drive this vehicle (a shipped name or a TOML path) instead of the run's own.
     """
     cfg, _ = _load_run(run_dir)
     ctrl = load_controller(run_dir, agent=agent, policy=policy)
     soc0 = initial_soc
     if soc0 is None:
         soc0 = cfg.trainer.eval_initial_soc if cfg.trainer.get("eval_initial_soc") is not None else cfg.env.initial_soc
-    sim = Simulator(load_vehicle(str(cfg.vehicle.name)))
+    sim = Simulator(load_vehicle(str(cfg.vehicle.name) if vehicle is None else vehicle))
     out: dict[str, dict[str, float]] = {}
     for name in cycles:
         res = simulate(ctrl, name, float(soc0), simulator=sim)
