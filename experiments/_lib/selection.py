@@ -1,9 +1,12 @@
-"""Round 7's shared pieces: the validation and audit orders, and the selection over snapshots x shifts
-(round 6's WD rule) on the cases of dstudy.py's output."""
+"""Shared pieces of the selection studies: the validation and audit phase orders, and the selection
+over snapshots x target shifts (the default's rule: snapshot and shift chosen together on the 12
+validation orders x 3 SoCs) on the cases that ``validation_and_target/dstudy.py`` writes."""
+from __future__ import annotations
+
 import itertools
+import os
+
 import numpy as np
-from scipy import stats
-from phev_marl.train.trainer import selection_key
 
 
 def name(p):
@@ -25,6 +28,8 @@ def sub(cases, cycles, d):
 
 def pick(rows, cycles):
     """(selection key, snapshot index, shift) of the best snapshot x shift on ``cycles``."""
+    from phev_marl.train.trainer import selection_key  # the trainer's rule, imported when used
+
     best = None
     for i, r in enumerate(rows):
         for d in D:
@@ -36,6 +41,13 @@ def pick(rows, cycles):
 
 def ci(x):
     """Mean [95 % t-interval] as text."""
+    from scipy import stats
+
     x = np.asarray(x)
     h = stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x))
     return f"{x.mean():+.4f} [{x.mean() - h:+.4f}, {x.mean() + h:+.4f}]"
+
+
+def snapshot_dir() -> str:
+    """Where ``validation_and_target/hooked.py`` wrote the runs (``<dir>/hk/s<seed>``): ``$SNAPSHOT_DIR``."""
+    return os.environ.get("SNAPSHOT_DIR", "/tmp/phev_snapshots")

@@ -1,6 +1,6 @@
 """Same-SoC gap to DP of trained runs on their test cycles, per seed and as mean with a 95 % t-interval.
 
-    python docs/tools/seed_gaps.py "default=/tmp/m1,/tmp/m1_s1,/tmp/m1_s2" "paper state=/tmp/v1,/tmp/p_s1,/tmp/p_s2"
+    python experiments/batched_training/seed_gaps.py "default=RUN0,RUN1,RUN2" "paper state=RUN0,RUN1,RUN2"
 
 Each argument is ``label=run_dir,run_dir,...``; every run dir holds the ``metrics.json`` of a
 ``phev-marl train`` run (its kept policy's test-cycle results, ``eval``, from SoC 0.28).
@@ -12,11 +12,12 @@ import json
 import statistics
 import sys
 
-from phev_marl.analysis.stats import mean_ci
-from phev_marl.train.trainer import _baselines
 
 
 def main(argv: list[str]) -> None:
+    from phev_marl.analysis.stats import mean_ci
+    from phev_marl.train.trainer import _baselines
+
     for arg in argv:
         label, dirs = arg.split("=", 1)
         runs = [d for d in dirs.split(",") if d]

@@ -1,26 +1,39 @@
-"""Round 8's judging (protocol.md): each run's kept policy from SoC 0.25 / 0.28 / 0.30 on
+"""The charge-ceiling judging (protocol.md): each run's kept policy from SoC 0.25 / 0.28 / 0.30 on
 A, the 12 audit orders; B, NEDC, US06, HWFET and a 130 km/h cruise; C (held out), Artemis rural and
-urban and 125 and 135 km/h cruises. No test cycle. usage: python judge.py LABEL=RUN,RUN,... LABEL=...
-(the first label is the reference of the paired fuel)."""
-import json, os, sys
-import numpy as np, torch
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "round7"))
-from common import AUD, ci
-from cruise import cruise
-from phev_marl import cycles
-from phev_marl.sim.simulate import simulate
-from phev_marl.train.policy import load_controller, summary_of
+urban and 125 and 135 km/h cruises. No test cycle. 
+    python experiments/charge_ceiling/judge.py LABEL=RUN,RUN,... LABEL=...
 
-torch.set_num_threads(1)
-SETS = {"A": AUD, "B": ["nedc", "us06", "hwfet", cruise(130)[0]],
-        "C": ["artemis_rural", "artemis_urban", cruise(125)[0], cruise(135)[0]]}
+The first label is the reference of the paired fuel; ``JUDGE_OUT=file.json`` keeps every case."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _lib.cruise import cruise  # noqa: E402
+from _lib.selection import AUD, ci  # noqa: E402
+
 SOC0 = np.array([0.25, 0.28, 0.30])
 
 
+def sets() -> dict[str, list[str]]:
+    """A: the 12 audit orders; B: NEDC, US06, HWFET, a 130 km/h cruise; C (held out): Artemis, 125 / 135 km/h cruises."""
+    return {"A": AUD, "B": ["nedc", "us06", "hwfet", cruise(130)[0]],
+            "C": ["artemis_rural", "artemis_urban", cruise(125)[0], cruise(135)[0]]}
+
+
 def judge(run: str) -> dict:
+    from phev_marl import cycles
+    from phev_marl.sim.simulate import simulate
+    from phev_marl.train.policy import load_controller, summary_of
+
     ctrl = load_controller(run)
     row = {}
-    for key, cycs in SETS.items():
+    for key, cycs in sets().items():
         errs, fuels = [], []
         for c in cycs:
             for s in simulate(ctrl, cycles.load(c), SOC0, record="summary").summary:
@@ -33,9 +46,12 @@ def judge(run: str) -> dict:
     return row
 
 
-if __name__ == "__main__":
+def main(argv: list[str]) -> None:
+    import torch
+
+    torch.set_num_threads(1)
     res = {}
-    for arg in sys.argv[1:]:
+    for arg in argv:
         label, runs = arg.split("=", 1)
         res[label] = [judge(r) for r in runs.split(",")]
         for r, row in zip(runs.split(","), res[label]):
@@ -56,3 +72,7 @@ if __name__ == "__main__":
     for lab in labels[1:]:
         d = [y["A_fuel"] - x["A_fuel"] for x, y in zip(res[labels[0]], res[lab])]
         print(f"paired A fuel {lab} - {labels[0]}: {ci(d)}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
