@@ -57,7 +57,7 @@ def test_defaults_compose_and_validate(hydra_conf) -> None:
     assert (cfg.agent.noise.theta, cfg.agent.noise.sigma) == (1e-4, 0.2)
     assert cfg.env.relevance_ratio == 0.2 and cfg.env.initial_soc == 0.28 and cfg.env.cycle == "learning"
     assert list(cfg.trainer.eval_cycles) == ["udds", "wltc"]
-    vc = list(cfg.trainer.validation_cycles)  # 12 distinct phase orders of the training cycle (round 6)
+    vc = list(cfg.trainer.validation_cycles)  # 12 distinct phase orders of the training cycle
     assert vc[:3] == ["learning_fixed", "learning[3,2,1,0]", "learning[1,3,0,2]"] and len(set(vc)) == 12
     assert all(c == "learning_fixed" or c.startswith("learning[") for c in vc)
     assert list(cfg.trainer.validation_ref_shifts) == [0.0, -0.004, -0.008, -0.012]
@@ -73,7 +73,7 @@ def test_paper_preset_is_the_papers_setup(hydra_conf) -> None:
     assert cfg.agent.algorithm == "ddpg" and cfg.agent.batch_size == 64 and cfg.agent.buffer_size == 100_000
     assert (cfg.agent.actor_lr, cfg.agent.critic_lr) == (1e-4, 1e-3)
     assert (cfg.agent.noise.theta, cfg.agent.noise.sigma) == (1e-4, 0.2)
-    # eq. 25 and 26 as written, the plain MG1 mapping: none of the options of issue 11
+    # eq. 25 and 26 as written, the plain MG1 mapping: none of the learning-quality options of the default
     assert cfg.env.equivalence_factor == 1.0 and not cfg.env.reward_includes_motor_losses
     assert cfg.env.mg1_min_on_s == 0 and not cfg.env.mg2_soc_term and cfg.env.beta_high == 0.0
     assert cfg.env.charge_ceiling is None  # no charge ceiling

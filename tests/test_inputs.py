@@ -1,4 +1,4 @@
-"""``compare``, ``evaluate`` and ``report`` check their inputs before any work (issue 13, item 6).
+"""``compare``, ``evaluate`` and ``report`` check their inputs before any work.
 
 Each case is a reproduction from the issue: on the code before the fix each was accepted, or failed
 only after work had been done or files written. Run directories here are hand-made (config, metrics,

@@ -1,4 +1,4 @@
-"""Component plausibility (issue 12): masked maps, spin losses, speed range, start cost, auxiliary load.
+"""Component plausibility: masked maps, spin losses, speed range, start cost, auxiliary load.
 
 Properties, not golden values: no reachable operating point is more efficient than its map's best node
 inside the machine's envelope; the zero-torque loss of MG1 and MG2 is exactly the documented spin-loss

@@ -1,4 +1,4 @@
-"""Nothing lost, nothing half-done (issue 13): config checks before any work, resume that cannot
+"""Nothing lost, nothing half-done: config checks before any work, resume that cannot
 destroy a run and continues bit for bit, Ctrl-C and SIGTERM, safe checkpoints, cycle files, actions,
 ``--help``. Each test reproduces a failure of the issue and failed before the fix.
 

@@ -4,7 +4,7 @@
 
 Ours come from the ``compare.csv`` that ``phev-marl compare`` writes; the paper's columns are copied
 from Table 8 of Hua et al. (2023) (raw fuel; its saving is against its rule-based controller). Rows whose
-``detail`` starts with ``OLD MODEL`` (learned policies trained before issue 12, kept until they are
+``detail`` starts with ``OLD MODEL`` (learned policies trained on the first vehicle model, kept until they are
 retrained) are printed with "(old model)" after the method and without savings, gap or rank.
 """
 

@@ -37,7 +37,7 @@ TTW_RANGE_HWFET = (0.32, 0.40)
 
 def _zero_torque_loss_w(sim: Simulator, speed_rad_per_s: np.ndarray, machine: str) -> np.ndarray:
     """A machine's loss at zero torque (its spin loss) at the given speeds: the spin-loss model where the
-    vehicle has one, else the loss map read at zero torque (the model before issue 12)."""
+    vehicle has one, else the loss map read at zero torque (the first vehicle model)."""
     m = getattr(sim.vehicle, machine)
     if hasattr(m, "spin_loss_w"):
         return np.asarray(m.spin_loss_w(speed_rad_per_s), dtype=np.float64)
@@ -69,7 +69,7 @@ def main() -> None:
 
     e_wheel_pos = kwh(np.maximum(tr["p_wheel_w"], 0.0))
     e_wheel_neg = kwh(np.minimum(tr["p_wheel_w"], 0.0))
-    # With the engine starts' fuel where the model has it (issue 12; older commits have no start cost).
+    # With the engine starts' fuel where the model has it (older commits have no start cost).
     e_fuel = s.get("fuel_total_g", s["fuel_g"]) * lhv / 3.6e6
     e_fuel_corr = s.get("fuel_total_corrected_g", s["fuel_corrected_g"]) * lhv / 3.6e6
     ttw = e_wheel_pos / e_fuel_corr if e_fuel_corr > 0 else float("nan")

@@ -115,7 +115,7 @@ class MultiModePHEVEnv(ParallelEnv):
             flow; :mod:`phev_marl.envs.render`) or ``"human"`` (that frame in a matplotlib window).
 
     Version history:
-        * v0: initial version (simulator of issue 2, rewards eq. 24-26 in kW; MG1 action as a load
+        * v0: initial version (rewards eq. 24-26 in kW; MG1 action as a load
           fraction; SoC observed relative to ``soc_ref``; potential-based SoC shaping).
 
     Example:
