@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python benchmarks/bench_train.py                  # collection + update (about 2 minutes)
     PYTHONPATH=. python benchmarks/bench_train.py --full           # + the README's main job, `phev-marl train`
-    PYTHONPATH=. python benchmarks/bench_train.py --full --baseline  # + the previous default (preset=pettingzoo)
+    PYTHONPATH=. python benchmarks/bench_train.py --full --baseline  # + the one-vehicle reference path (preset=pettingzoo)
 
 Prints, each beside the old path measured in the same run (medians over ``--repeats``):
 
@@ -13,7 +13,7 @@ Prints, each beside the old path measured in the same run (medians over ``--repe
   target update, as ``Trainer._do_updates`` runs it) at batch 64 (the old default) and 1024-4096,
   in sampled transitions per second (target: 150 k/s); ``benchmarks/bench_update.py`` breaks it down;
 * with ``--full``: the default training's wall time, frames, updates and final evaluation (target:
-  120 s), and with ``--baseline`` the previous default run the same way.
+  120 s), and with ``--baseline`` the one-vehicle reference path (preset=pettingzoo) run the same way.
 
 Numbers depend on the machine's load: run it on an idle machine and report the machine and the load
 average it prints.
@@ -123,7 +123,7 @@ def full(overrides: list[str], label: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--full", action="store_true", help="also run the default training (the README's main job)")
-    parser.add_argument("--baseline", action="store_true", help="with --full: also the previous default "
+    parser.add_argument("--baseline", action="store_true", help="with --full: also the one-vehicle reference path "
                         "(preset=pettingzoo, about 10 min)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for --full")
@@ -134,7 +134,7 @@ def main() -> None:
     if args.full:
         full(args.overrides, "default training (phev-marl train)")
         if args.baseline:
-            full(["preset=pettingzoo", *args.overrides], "previous default (preset=pettingzoo)")
+            full(["preset=pettingzoo", *args.overrides], "reference path (preset=pettingzoo)")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
