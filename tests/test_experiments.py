@@ -4,6 +4,7 @@ import; the package never imports them."""
 from __future__ import annotations
 
 import ast
+import importlib
 import importlib.util
 import sys
 from pathlib import Path
@@ -26,7 +27,6 @@ def test_every_series_is_indexed():
 
 @pytest.mark.parametrize("path", SCRIPTS, ids=[str(p.relative_to(EXPERIMENTS)) for p in SCRIPTS])
 def test_script_imports_without_running(path, monkeypatch, capsys):
-    pytest.importorskip("torch")
     # a script that ran on import would read argv or print; give it nothing to read
     monkeypatch.setattr(sys, "argv", [str(path)])
     name = "experiments_" + "_".join(path.relative_to(EXPERIMENTS).with_suffix("").parts)
@@ -59,3 +59,18 @@ def test_package_never_imports_experiments():
                 continue
             for n in names:
                 assert not n.split(".")[0] in {"experiments", "_lib"}, f"{path} imports {n}"
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=[str(p.relative_to(EXPERIMENTS)) for p in SCRIPTS])
+def test_script_uses_names_the_package_has(path):
+    """Every ``from phev_marl... import name`` of a script (also inside its functions) resolves, so the
+    scripts keep running against the installed package when its API moves."""
+    imports = [n for n in ast.walk(ast.parse(path.read_text()))
+               if isinstance(n, ast.ImportFrom) and (n.module or "").startswith("phev_marl")]
+    if any(n.module.startswith("phev_marl.train") for n in imports):
+        pytest.importorskip("torch")
+    for node in imports:
+        module = importlib.import_module(node.module)
+        for alias in node.names:
+            assert hasattr(module, alias.name) or importlib.util.find_spec(f"{node.module}.{alias.name}"), \
+                f"{path.name}: {node.module} has no {alias.name}"
