@@ -1,7 +1,7 @@
 # @package _global_
 # The reference path: one vehicle through TorchRL's PettingZooWrapper (GymWrapper for single/joint),
 # with the pre-batched default run's settings (50 episodes, 0.5 updates per frame, batch 64, state
-# [t_dem, soc]; about 10 min on 2 cores). `phev-marl train preset=pettingzoo`. docs/training.md compares it with the batched default.
+# [t_dem, soc]; about 10 min on 2 cores). `phev-marl train preset=pettingzoo`. docs/training.md (Performance) compares its cost with the batched default.
 env:
   backend: pettingzoo         # one vehicle through TorchRL's wrappers
   num_envs: 1                 # the pettingzoo backend drives one vehicle

@@ -114,7 +114,7 @@ def preact_hinge(preact: torch.Tensor, bound: float = PREACT_BOUND) -> torch.Ten
     DDPG's actor gradient reaches the network through ``1 - tanh(z)^2``, which vanishes once ``|z|``
     is large: an actor driven to a corner of the action box (MG1 idle, MG2 at full regeneration) stays
     there whatever the critic learns later (seen in training: pre-tanh values of -5 to -60 for a whole
-    run, docs/training.md). The hinge is zero inside ``[-bound, bound]`` and pulls a saturated output
+    run, experiments/soc_weights_and_saturation/). The hinge is zero inside ``[-bound, bound]`` and pulls a saturated output
     back towards it; added to the actor loss with weight ``agent.preact_penalty``.
 
     Example:
