@@ -4,7 +4,7 @@
 
 For each export format (numpy, onnx through onnxruntime, torchscript) and, as the baseline in the same
 run, torch's own forward (the single ``DeployedActor`` module that the torchscript and onnx files
-hold), and the evaluation controller ``PolicyController.actions`` (numpy since issue 11, the exported
+hold), and the evaluation controller ``PolicyController.actions`` (numpy: the exported
 numpy policy's ``NumpyActor``), it prints the medians over interleaved rounds of
 
 * the latency of one decision of both agents at N = 1 (observation ``(1, F)`` float32 -> the two
@@ -12,14 +12,14 @@ numpy policy's ``NumpyActor``), it prints the medians over interleaved rounds of
   and this thread's CPU time per call (what the decision costs when no other job holds the core);
 * decisions per second at N = 1024 (one call for 1024 vehicles);
 * for the numpy policy, the evaluation controller and the same controller deciding with torch's
-  ``DeployedActor`` (what evaluation did before issue 11), the whole controller step on a UDDS drive
+  ``DeployedActor``, the whole controller step on a UDDS drive
   (building the observation, the decision, the simulator's commands), median per step.
 
 Everything runs on one thread (``OPENBLAS_NUM_THREADS=1`` etc. are set before numpy is imported,
 torch and onnxruntime get one thread). Without ``--run-dir`` the policy is an untrained actor of the
 default config (3 x 64 ReLU per agent, observation [t_dem, soc, speed, accel]); the latency of these
 dense layers does not depend on the weights' values, but a trained checkpoint may hold denormal
-floats, which slow some CPU kernels (``--run-dir`` measures a real one). The target of issue 14 is
+floats, which slow some CPU kernels (``--run-dir`` measures a real one). The target is
 <= 20 us per decision (both agents) at N = 1 for the numpy path. The machine is shared: the load
 average is printed before and after; compare figures of one run only.
 """
