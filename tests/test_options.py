@@ -183,3 +183,12 @@ def test_env_and_exported_controller_drive_bit_for_bit(preset: str, system: str,
     assert res.summary["engine_starts"] == info["engine_starts"] > 0
     assert res.summary["fuel_total_g"] == info["fuel_total_g"]
     assert res.summary["soc_end"] == info["soc"]
+
+
+def test_the_options_table_of_docs_env_md_is_generated_from_envoptions() -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, str(ROOT / "docs" / "tools" / "options_table.py"), "--check"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
