@@ -97,12 +97,15 @@ def test_pettingzoo_preset_composes_and_validates(hydra_conf) -> None:
 
 
 def test_values_live_only_in_the_yaml(hydra_conf) -> None:
-    """One source per value: every schema field is MISSING (types only), the YAML tree sets every key,
-    and default_config() is what phev-marl train composes."""
+    """One source per value: every schema field is MISSING (types only) but the env group's, whose values
+    are EnvOptions' defaults (tests/test_options.py), the YAML tree sets every other key, and
+    default_config() is what phev-marl train composes."""
     schema = OmegaConf.structured(TrainConfig)
 
     def leaves(node, prefix=""):
         for key in node:
+            if not prefix and key == "env":  # generated from phev_marl.envs.EnvOptions, with its defaults
+                continue
             if OmegaConf.is_missing(node, key):
                 yield f"{prefix}{key}", True
             elif OmegaConf.is_config(node._get_node(key)):

@@ -828,7 +828,7 @@ def test_policy_controller_sees_exactly_the_env_observation(braking_soc: bool) -
     v = cyc.speed_mps[:cyc.n_steps]
     moving = v > 10.0
     if braking_soc:  # the stop's SoC (0.0005-0.002 here) shows in the feature
-        plain = multimode_phev_v0.parallel_env(cycle=cyc, initial_soc=0.3, observation=features)
+        plain = multimode_phev_v0.parallel_env(options.replace(braking_soc=False), cycle=cyc, initial_soc=0.3)
         o, _ = plain.reset(seed=0)
         first_moving = int(np.flatnonzero(moving)[0])
         for k, u in enumerate(commands[:first_moving]):
