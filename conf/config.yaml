@@ -20,6 +20,23 @@ hydra:
   sweep:
     dir: multirun/${run_name}/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
+  help:                       # `phev-marl train --help`: the groups, then every key with its schema comment
+    app_name: phev-marl train
+    template: |
+      phev-marl train: train DDPG agents (Hydra overrides: group=option, key=value; -m for a multirun sweep).
+
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      $APP_CONFIG_GROUPS
+
+      == Keys ==
+      Override any key (key=value); each with its value in this config and its meaning (schema: phev_marl/train/config.py)
+
+      ${phev_marl.key_help:}
+
+      --cfg job prints the composed config; --hydra-help Hydra's own options.
+      Shell completion (bash, zsh): eval "$$(phev-marl -sc install=bash)"
   job:
     chdir: false              # paths on the command line stay relative to where you ran the command
   # The trainer writes .hydra/ (config, overrides) itself once the config is validated, so that a

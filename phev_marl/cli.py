@@ -14,10 +14,14 @@ Arguments after the sub-command are Hydra-style ``key=value`` overrides.
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import os
 import sys
 
-from phev_marl._cli_args import COMMAND_ARGS, help_text, wants_help
+import phev_marl
+
+from phev_marl._cli_args import COMMAND_ARGS, help_text, keys, wants_help
+from phev_marl._completion import completion_request, completion_script
 
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "simulate": ("phev_marl.simulate_cli", "main", "drive a cycle with a simple controller and print the summary"),
@@ -31,9 +35,10 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
 
 
 def _usage() -> str:
-    lines = ["usage: phev-marl <command> [key=value ...]", "", "commands:"]
+    lines = ["usage: phev-marl <command> [key=value ...]", "       phev-marl --version", "", "commands:"]
     lines += [f"  {name:<10} {help_}" for name, (_, _, help_) in COMMANDS.items()]
-    lines += ["", "phev-marl <command> --help lists a command's keys (train: Hydra's config groups and keys)."]
+    lines += ["", "phev-marl <command> --help lists a command's keys (train: Hydra's config groups and keys).",
+              'Shell completion (bash, zsh): eval "$(phev-marl -sc install=bash)"']
     return "\n".join(lines)
 
 
@@ -45,10 +50,30 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
 
+def version() -> str:
+    """The installed distribution's version (``importlib.metadata``); the package's own
+    ``__version__`` where phev-marl runs from a source tree that is not installed."""
+    try:
+        return importlib.metadata.version("phev-marl")
+    except importlib.metadata.PackageNotFoundError:
+        return phev_marl.__version__
+
+
 def _main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage())
+        return 0
+    if argv[0] in ("-V", "--version"):
+        print(f"phev-marl {version()}")
+        return 0
+    try:
+        completion = completion_request(argv)
+    except ValueError as exc:
+        print(f"phev-marl: {exc}", file=sys.stderr)
+        return 2
+    if completion is not None and completion[0] != "query":  # query: Hydra answers it (phev-marl train)
+        print(completion_script(*completion, COMMANDS, {name: keys(name) for name in COMMANDS if name in COMMAND_ARGS}))
         return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:

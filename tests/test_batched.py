@@ -243,13 +243,13 @@ def test_bad_batched_arguments_are_rejected() -> None:
 # -- Gymnasium vector envs -------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP])
 @pytest.mark.parametrize("env_id", list(GYM_IDS.values()))
-def test_native_vector_env_equals_sync_vector_env(env_id: str) -> None:
+def test_native_vector_env_equals_sync_vector_env(env_id: str, mode: gym.vector.AutoresetMode) -> None:
     n = 3
-    native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **KW)
-    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync",
-                        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}, **KW)
-    assert native.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", autoreset_mode=mode, **KW)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **KW)
+    assert native.metadata["autoreset_mode"] == mode == sync.metadata["autoreset_mode"]
     assert native.single_observation_space == sync.single_observation_space
     assert native.single_action_space == sync.single_action_space
     assert native.observation_space == sync.observation_space and native.action_space == sync.action_space
@@ -275,8 +275,43 @@ def test_native_vector_env_equals_sync_vector_env(env_id: str) -> None:
                 np.testing.assert_allclose(info_a[key], info_b[key], rtol=1e-12, atol=1e-9, err_msg=key)
         ends += int(np.sum(a[3]))
     assert ends == 2 * n  # two auto-resets of every vehicle
-    masked, _ = native.reset(options={"reset_mask": np.array([False, True, False])})
-    assert masked.shape == (n, native.single_observation_space.shape[0])
+    mask = np.array([False, True, False])
+    masked, sync_masked = native.reset(options={"reset_mask": mask}), sync.reset(options={"reset_mask": mask.copy()})
+    assert masked[0].shape == (n, native.single_observation_space.shape[0])
+    np.testing.assert_array_equal(masked[0][mask], sync_masked[0][mask])
+    act = np.zeros(native.action_space.shape, np.float32)
+    assert data_equivalence(native.step(act)[:4], sync.step(act)[:4], exact=True)  # the pending resets are kept
+
+
+def test_native_vector_env_default_is_next_step_and_rejects_other_modes() -> None:
+    envs = gym.make_vec("phev_marl/MultiModePHEV-Joint-v0", num_envs=2, cycle=SHORT)  # vector_entry_point
+    assert type(envs.unwrapped).__name__ == "MultiModePHEVJointVectorEnv"
+    assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP  # Gymnasium's default
+    same = gym.make_vec("phev_marl/MultiModePHEV-Single-v0", num_envs=2, cycle=SHORT, autoreset_mode="SameStep")
+    assert same.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    for bad in ("next", gym.vector.AutoresetMode.DISABLED):
+        with pytest.raises(ValueError, match="autoreset_mode must be AutoresetMode.NEXT_STEP or"):
+            gym.make_vec("phev_marl/MultiModePHEV-Joint-v0", num_envs=2, cycle=SHORT, autoreset_mode=bad)
+
+
+def test_vector_env_works_with_gymnasium_normalize_and_flatten_observation() -> None:
+    """Gymnasium's vector observation wrappers accept only NEXT_STEP; normalised over two cycle ends,
+    the running mean is that of every observation the vehicles saw (the reset ones included)."""
+    envs = gym.make_vec("phev_marl/MultiModePHEV-Joint-v0", num_envs=2, cycle=SHORT)
+    plain = gym.make_vec("phev_marl/MultiModePHEV-Joint-v0", num_envs=2, cycle=SHORT)
+    wrapped = gym.wrappers.vector.NormalizeObservation(gym.wrappers.vector.FlattenObservation(envs))
+    wrapped.reset(seed=0)
+    seen = [plain.reset(seed=0)[0]]
+    ends = 0
+    for _ in range(2 * SHORT.n_steps + 2):
+        act = np.zeros((2, 2), np.float32)
+        obs, _, term, trunc, _ = wrapped.step(act)
+        raw = plain.step(act)[0]
+        seen.append(raw)
+        ends += int(np.sum(term | trunc))
+        assert np.all(np.isfinite(obs))
+    assert ends == 4
+    np.testing.assert_allclose(wrapped.obs_rms.mean, np.concatenate(seen).mean(axis=0), rtol=1e-5, atol=1e-6)
 
 
 def test_vector_env_works_with_gymnasium_vector_wrappers() -> None:

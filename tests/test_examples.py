@@ -1,12 +1,15 @@
 """The in-environment recipes of examples/, run for a few hundred steps (docs/integrations.md says
-what runs where). Each recipe's ``run()`` returns what its script prints; these tests check the
-things the recipes exist for: truncations stay truncations, the last step's info survives, seeding
-works, and a policy drives a cycle."""
+what runs where). Each recipe runs once as documented, ``python examples/<name>.py ...`` in a fresh
+process (nothing imported or registered for it by this process); its ``run()`` returns what its
+script prints, and the in-process tests check the things the recipes exist for: truncations stay
+truncations, the last step's info survives, seeding works, and a policy drives a cycle."""
 
 from __future__ import annotations
 
 import importlib.util
+import os
 import pathlib
+import subprocess
 import sys
 
 import numpy as np
@@ -38,6 +41,36 @@ def _example(name: str):
     sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)
     return mod
+
+
+# -- each recipe as documented, in a process of its own ----------------------------------------------
+
+RECIPES = [  # (script, its arguments after the short cycle, the library, the start of its first line of output)
+    ("sb3_gym.py", ["--algo", "sac"], "stable_baselines3", "sac on phev_marl/MultiModePHEV-Joint-v0: 300 steps"),
+    ("sb3_supersuit.py", ["--vehicles", "1"], "supersuit", "SAC, one policy for both agents: 300 slot-steps, 2 slots"),
+    ("skrl_ppo.py", [], "skrl", "ippo: 300 steps"),
+    ("tianshou_sac.py", [], "rliable", "tianshou SAC on phev_marl/MultiModePHEV-Joint-v0: 300 steps"),
+]
+
+
+@pytest.mark.parametrize(("script", "args", "library", "expect"), RECIPES,
+                         ids=[f"{r[0]}{'-' + r[1][1] if r[1] else ''}" for r in RECIPES])
+def test_recipe_runs_as_documented_in_a_fresh_process(tmp_path, script, args, library, expect) -> None:
+    """``PYTHONPATH=. python examples/<script> --steps 300 --cycle <100 s of UDDS> ...``: the plain
+    Gymnasium ids resolve from the recipe's own ``import phev_marl``."""
+    pytest.importorskip(library)
+    csv = tmp_path / "udds_100s.csv"
+    np.savetxt(csv, np.column_stack([SHORT.time_s, SHORT.speed_mps]), delimiter=",", header="time_s,speed_mps",
+               comments="")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env.update(PYTHONPATH=str(EXAMPLES.parent), OMP_NUM_THREADS="1")  # the nets are tiny: one thread
+    proc = subprocess.run([sys.executable, f"examples/{script}", "--steps", "300", "--cycle", str(csv), *args],
+                          capture_output=True, text=True, env=env, timeout=600, cwd=EXAMPLES.parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.startswith(expect), proc.stdout
+
+
+# -- what the recipes exist for, in this process --------------------------------------------------
 
 
 @pytest.mark.parametrize(("algo", "env"), [("sac", "joint"), ("td3", "single")])

@@ -190,10 +190,12 @@ def test_the_layer_test_catches_an_upward_import(tmp_path) -> None:
     assert LAYERS.index(layer_of(target)) > LAYERS.index(layer_of("phev_marl.control.compare"))
 
 
-def test_gymnasium_ids_come_with_the_env_layer() -> None:
-    """``import phev_marl`` imports nothing else; ``gymnasium.make("phev_marl.envs:<id>")`` imports the
-    env layer, which registers the ids."""
+def test_gymnasium_ids_come_with_import_phev_marl() -> None:
+    """``import phev_marl`` imports nothing else and registers the ids once Gymnasium is imported;
+    ``gymnasium.make("phev_marl.envs:<id>")`` imports the env layer too."""
     code = ("import sys, phev_marl; assert 'gymnasium' not in sys.modules and 'phev_marl.envs' not in sys.modules; "
-            "import gymnasium; env = gymnasium.make('phev_marl.envs:phev_marl/MultiModePHEV-Joint-v0', cycle='udds'); "
+            "import gymnasium; assert 'phev_marl/MultiModePHEV-Joint-v0' in gymnasium.registry; "
+            "assert 'phev_marl.envs' not in sys.modules; "
+            "env = gymnasium.make('phev_marl.envs:phev_marl/MultiModePHEV-Joint-v0', cycle='udds'); "
             "assert env.reset(seed=0)[0].shape == (2,); assert 'torch' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, env=_ENV)

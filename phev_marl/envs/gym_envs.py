@@ -195,24 +195,50 @@ class MultiModePHEVJointEnv(_GymBase):
                                           _ACTION_NAMES))
 
 
+def _autoreset_mode(value: Any) -> AutoresetMode:
+    """``autoreset_mode`` as an :class:`~gymnasium.vector.AutoresetMode` (the enum or its value)."""
+    try:
+        mode = AutoresetMode(value)
+    except ValueError:
+        mode = None
+    if mode not in _AUTORESET_MODES:
+        raise ValueError(f"autoreset_mode must be AutoresetMode.NEXT_STEP or AutoresetMode.SAME_STEP (or "
+                         f"{AutoresetMode.NEXT_STEP.value!r} / {AutoresetMode.SAME_STEP.value!r}), got {value!r}.")
+    return mode
+
+
+_AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+
+
 class _VectorBase(VectorEnv):
     """N vehicles of one :class:`~phev_marl.envs.core.BatchedCore`, stepped by one kernel call.
 
-    Gymnasium's vector API with ``AutoresetMode.SAME_STEP`` (declared in ``metadata``; TorchRL's
-    ``GymWrapper`` requires it): a vehicle whose episode ends is reset inside the same ``step``; the
-    returned observation and info are those of the new episode, and ``info["final_obs"]`` /
-    ``info["final_info"]`` (with their ``_``-masks) hold the last ones, exactly as
-    ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)`` over the single envs. ``reset(seed=s)`` seeds
-    vehicle ``i`` with ``s + i`` (Gymnasium's convention); ``options={"reset_mask": mask}`` resets only
-    the marked vehicles.
+    Gymnasium's vector API in either autoreset mode (``autoreset_mode=``, declared in
+    ``metadata["autoreset_mode"]``), each with exactly the episodes of ``SyncVectorEnv(...,
+    autoreset_mode=mode)`` over the single envs:
+
+    * ``AutoresetMode.NEXT_STEP`` (the default, Gymnasium's): the step that ends a vehicle's episode
+      returns its last observation and info; the vehicle's next ``step`` resets it (its action is
+      not used) and returns the new episode's first observation and reset info, reward 0 and neither
+      terminated nor truncated. Gymnasium's vector wrappers (``NormalizeObservation``,
+      ``FlattenObservation``, ...) need this mode.
+    * ``AutoresetMode.SAME_STEP`` (TorchRL's ``GymWrapper`` needs it): a vehicle whose episode ends is
+      reset inside the same ``step``; the returned observation and info are those of the new episode,
+      and ``info["final_obs"]`` / ``info["final_info"]`` (with their ``_``-masks) hold the last ones.
+
+    ``reset(seed=s)`` seeds vehicle ``i`` with ``s + i`` (Gymnasium's convention);
+    ``options={"reset_mask": mask}`` resets only the marked vehicles.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
     _N_ACTIONS = 2
 
-    def __init__(self, num_envs: int, core_kwargs: dict[str, Any]) -> None:
+    def __init__(self, num_envs: int, core_kwargs: dict[str, Any],
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP) -> None:
+        mode = _autoreset_mode(autoreset_mode)
         self.core = BatchedCore(num_envs, **core_kwargs)
         self.num_envs = self.core.n
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.single_observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)
         self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self._N_ACTIONS,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -220,6 +246,12 @@ class _VectorBase(VectorEnv):
         self.render_mode = None
         self._rngs: list[np.random.Generator] = []
         self._u = np.zeros((self.num_envs, 2))
+        self._autoreset_envs = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: ended, reset by the next step
+
+    @property
+    def autoreset_mode(self) -> AutoresetMode:
+        """How a vehicle whose episode ended is reset (``metadata["autoreset_mode"]``)."""
+        return self.metadata["autoreset_mode"]
 
     def _infos(self, idx: np.ndarray | None = None) -> dict[str, Any]:
         arrays = self.core.info_arrays()
@@ -252,10 +284,11 @@ class _VectorBase(VectorEnv):
         else:
             idx = np.arange(n)
         self.core.reset(idx, [self._rngs[i] for i in idx.tolist()])
+        self._autoreset_envs[idx] = False
         return self.core.observe(), self._infos()
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Drive one step of every vehicle; vehicles whose episode ended are reset (SAME_STEP)."""
+        """Drive one step of every vehicle; those whose episode ended are reset (see the class doc)."""
         core = self.core
         if not core.started.all():
             raise ValueError("step() called before reset(); call reset() first.")
@@ -265,35 +298,56 @@ class _VectorBase(VectorEnv):
         else:
             u = single_commands(core, self._u, actions, (self.num_envs, 1), "the actions [u_mg1] of every vehicle",
                                 self.u_mg2_constant, _ACTION_NAMES[0])
+        pending = np.flatnonzero(self._autoreset_envs)
+        if pending.size:
+            # NEXT_STEP: these vehicles only reset. The core steps every vehicle at once, so they are reset,
+            # stepped with the rest and reset again from the same generator state: the episode they start
+            # is the one a single reset gives (BatchedCore.reset records each vehicle's state to replay it).
+            core.reset(pending, [self._rngs[i] for i in pending.tolist()])
         core.advance(u[:, 0], u[:, 1])
         obs = core.observe()
         reward = core.single_reward()
         terminated = core.failed.copy()
         truncated = core.truncated
         infos = self._infos()
+        if pending.size:
+            for i in pending.tolist():
+                self._rngs[i].bit_generator.state = core.rng_state_at_reset[i]
+            core.reset(pending, [self._rngs[i] for i in pending.tolist()])
+            self._reset_rows(pending, obs, infos)
+            reward[pending] = 0.0
+            terminated[pending] = False
+            truncated[pending] = False
         done = terminated | truncated
-        if done.any():
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset_envs = done
+        elif done.any():
             idx = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in idx.tolist():
                 final_obs[i] = obs[i].copy()
             final_info = self._infos(idx)
             core.reset(idx, [self._rngs[i] for i in idx.tolist()])
-            obs[idx] = core.observe()[idx]
-            reset_info = core.info_arrays()
-            for key, value in reset_info.items():
-                infos[key][idx] = value[idx]
+            self._reset_rows(idx, obs, infos)
             infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
             infos["final_info"], infos["_final_info"] = final_info, done.copy()
         return obs, reward, terminated, truncated, infos
+
+    def _reset_rows(self, idx: np.ndarray, obs: np.ndarray, infos: dict[str, Any]) -> None:
+        """Write the just-reset vehicles ``idx``'s observation and reset info into a step's outputs."""
+        obs[idx] = self.core.observe()[idx]
+        reset_info = self.core.info_arrays()
+        for key, value in reset_info.items():
+            infos[key][idx] = value[idx]
 
 
 class MultiModePHEVJointVectorEnv(_VectorBase):
     """``num_envs`` vehicles of :class:`MultiModePHEVJointEnv` stepped together (``make_vec`` of
     ``phev_marl/MultiModePHEV-Joint-v0`` with ``vectorization_mode="vector_entry_point"``).
 
-    Arguments: ``num_envs`` and those of :class:`MultiModePHEVJointEnv` (no ``render_mode``), checked by
-    the core.
+    Arguments: ``num_envs``, ``autoreset_mode`` (``AutoresetMode.NEXT_STEP``, the default, or
+    ``SAME_STEP``; see ``_VectorBase``) and those of :class:`MultiModePHEVJointEnv` (no ``render_mode``),
+    checked by the core.
 
     Example:
         >>> import gymnasium as gym
@@ -309,9 +363,10 @@ class MultiModePHEVJointVectorEnv(_VectorBase):
 
     _N_ACTIONS = 2
 
-    def __init__(self, num_envs: int = 1, **env_kwargs: Any) -> None:
+    def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 **env_kwargs: Any) -> None:
         self.u_mg2_constant: float | None = None
-        super().__init__(num_envs, _vector_core_kwargs("Joint", env_kwargs))
+        super().__init__(num_envs, _vector_core_kwargs("Joint", env_kwargs), autoreset_mode)
         check_one_actor(self.core.observation, "joint vector env")
 
 
@@ -319,12 +374,13 @@ class MultiModePHEVSingleVectorEnv(_VectorBase):
     """``num_envs`` vehicles of :class:`MultiModePHEVSingleEnv` stepped together (``make_vec`` of
     ``phev_marl/MultiModePHEV-Single-v0`` with ``vectorization_mode="vector_entry_point"``).
 
-    Arguments: ``num_envs`` and those of :class:`MultiModePHEVSingleEnv` (no ``render_mode``), checked by
-    the core.
+    Arguments: ``num_envs``, ``autoreset_mode`` (as :class:`MultiModePHEVJointVectorEnv`) and those of
+    :class:`MultiModePHEVSingleEnv` (no ``render_mode``), checked by the core.
     """
 
     _N_ACTIONS = 1
 
-    def __init__(self, num_envs: int = 1, u_mg2_constant: float = 1.0, **env_kwargs: Any) -> None:
+    def __init__(self, num_envs: int = 1, u_mg2_constant: float = 1.0,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **env_kwargs: Any) -> None:
         self.u_mg2_constant = finite_number("u_mg2_constant", u_mg2_constant, low=-1.0, high=1.0)
-        super().__init__(num_envs, _vector_core_kwargs("Single", env_kwargs))
+        super().__init__(num_envs, _vector_core_kwargs("Single", env_kwargs), autoreset_mode)

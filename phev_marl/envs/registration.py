@@ -1,9 +1,10 @@
-"""The Gymnasium ids of the env layer, registered when :mod:`phev_marl.envs` is imported.
+"""The Gymnasium ids of the env layer (the table :data:`phev_marl._registration.GYM_IDS`).
 
+``import phev_marl`` registers them already (:mod:`phev_marl._registration`); importing this layer
+registers them again, idempotently, so that ``gymnasium.make("phev_marl.envs:<id>")`` works too.
 String entry points: the env classes are imported by ``gymnasium.make`` / ``gymnasium.make_vec`` only.
-Each id has a native vector env: ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``
-steps N vehicles in one kernel call. (Gymnasium 1.x has no plugin entry points, so registration happens
-on import of the env layer; ``gymnasium.make("phev_marl.envs:<id>")`` imports it first.)
+Each id has a native vector env: ``gymnasium.make_vec(id, num_envs=N)`` (Gymnasium's default
+``vectorization_mode="vector_entry_point"`` for such ids) steps N vehicles in one kernel call.
 
 Example:
     >>> import gymnasium, phev_marl.envs
@@ -13,21 +14,13 @@ Example:
 
 from __future__ import annotations
 
-import gymnasium
+import gymnasium.envs.registration
+
+from phev_marl._registration import GYM_IDS, register_ids
 
 __all__ = ["GYM_IDS", "register_envs"]
-
-GYM_IDS: dict[str, tuple[str, str]] = {
-    "phev_marl/MultiModePHEV-Single-v0": ("phev_marl.envs.gym_envs:MultiModePHEVSingleEnv",
-                                          "phev_marl.envs.gym_envs:MultiModePHEVSingleVectorEnv"),
-    "phev_marl/MultiModePHEV-Joint-v0": ("phev_marl.envs.gym_envs:MultiModePHEVJointEnv",
-                                         "phev_marl.envs.gym_envs:MultiModePHEVJointVectorEnv"),
-}
-"""Gymnasium id -> (entry point, vector entry point)."""
 
 
 def register_envs() -> None:
     """Register :data:`GYM_IDS` with Gymnasium (idempotent)."""
-    for env_id, (entry_point, vector_entry_point) in GYM_IDS.items():
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=entry_point, vector_entry_point=vector_entry_point)
+    register_ids(gymnasium.envs.registration)

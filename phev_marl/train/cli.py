@@ -24,6 +24,7 @@ from hydra.types import RunMode
 from phev_marl._cli_args import as_bool, default, keys, parse_overrides
 from phev_marl._io import atomic_write_bytes, make_out_dir
 from phev_marl.train.config import ConfigError, check_cycle_name, conf_search_path, register_configs, validate
+from phev_marl.train.config_help import register_help_resolver
 from phev_marl.train.rundir import REJECTED_FILE, check_run_dir
 
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]  # conf_search_path: re-exported
@@ -131,6 +132,7 @@ def train_main(argv: list[str]) -> int:
 
 
     register_configs()
+    register_help_resolver()  # the key descriptions of `phev-marl train --help` (conf/config.yaml, hydra.help)
     main = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(_task)
     saved = sys.argv
     sys.argv = ["phev-marl train", *argv]
