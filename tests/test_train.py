@@ -596,7 +596,7 @@ TRAIN_TAGS = ["train/reward/mg1", "train/reward/mg2", "train/reward/total", "tra
               "train/fuel_corrected_l_per_100km", "train/soc_end", "train/soc_error_pct", "train/loss_actor",
               "train/loss_critic", "train/ou_eps", "train/frames_per_s", "train/wall_time_s"]
 EVAL_TAGS = [f"eval/udds/{k}" for k in SUMMARY_KEYS]
-VAL_TAGS = [f"val/learning_fixed@0.28/{k}" for k in SUMMARY_KEYS] + ["val/fuel_corrected_l_per_100km"]
+VAL_TAGS = [f"val/mean/{k}" for k in SUMMARY_KEYS] + ["val/fuel_corrected_l_per_100km"]
 
 
 def test_tensorboard_scalars_figures_and_hparams(tmp_path) -> None:
@@ -611,6 +611,7 @@ def test_tensorboard_scalars_figures_and_hparams(tmp_path) -> None:
         assert [s for s, _ in scalars[tag.replace("eval/", "eval_last/")]] == [3], tag
     for tag in VAL_TAGS:  # the validation: before training, every 2 episodes, at the end
         assert [s for s, _ in scalars[tag]] == [0, 2, 3], tag
+    assert not [t for t in scalars if t.startswith("val/learning")]  # per case: only with logger.per_case_scalars
     assert "eval/udds/soc_and_engine" in tags["images"]
     assert not [p for p in (tmp_path / "run" / "tb").iterdir() if p.is_dir()], "hparams sit in the run itself"
     assert "_hparams_/experiment" in _hparams_plugin(tmp_path / "run" / "tb")
@@ -746,6 +747,7 @@ def test_cli_smoke_train_then_evaluate(tmp_path) -> None:
                  f"hydra.run.dir={run}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "multi-agent" in proc.stdout and "udds" in proc.stdout
+    assert "[torchrl]" not in proc.stdout and "\033[" not in proc.stdout  # TorchRL's coloured INFO lines
     for name in ("config.yaml", ".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.json",
                  "checkpoints/last.pt"):
         assert (run / name).is_file(), name
@@ -1007,3 +1009,43 @@ def test_set_threads_limits_torch_numba_and_numpys_blas() -> None:
         assert blas and all(d["num_threads"] == 1 for d in blas)
     finally:
         torch.set_num_threads(before)
+
+
+def test_validation_scalars_are_means_and_cases_are_optional() -> None:
+    from phev_marl.train.logging import validation_scalars
+
+    cases = {"learning_fixed@0.28": {"soc_end": 0.27, "soc_error_pct": 1.0},
+             "learning_fixed@0.3": {"soc_end": 0.31, "soc_error_pct": 3.0}}
+    out = validation_scalars(cases)
+    assert out == pytest.approx({"val/mean/soc_end": 0.29, "val/mean/soc_error_pct": 2.0})
+    full = validation_scalars(cases, per_case=True)
+    assert full["val/learning_fixed@0.3/soc_error_pct"] == 3.0 and len(full) == 2 + 4
+    cfg = default_config()
+    assert cfg.logger.per_case_scalars is False  # the default: the 252 per-case tags are opt-in
+
+
+def test_torchrl_info_lines_stay_out_unless_verbose(monkeypatch) -> None:
+    import logging
+
+    import torchrl  # noqa: F401  (sets up the torchrl logger with its stdout handler)
+
+    from phev_marl.train.logging import quiet_torchrl
+
+    log = logging.getLogger("torchrl")
+    level = log.level
+    monkeypatch.delenv("RL_LOGGING_LEVEL", raising=False)
+    try:
+        for verbose in (True, "torchrl", ["hydra", "torchrl"]):
+            log.setLevel(logging.INFO)
+            quiet_torchrl(verbose)
+            assert log.isEnabledFor(logging.INFO), verbose
+        monkeypatch.setenv("RL_LOGGING_LEVEL", "INFO")
+        quiet_torchrl(False)
+        assert log.isEnabledFor(logging.INFO)
+        monkeypatch.delenv("RL_LOGGING_LEVEL")
+        for verbose in (False, "__main__", ["hydra"]):
+            log.setLevel(logging.INFO)
+            quiet_torchrl(verbose)
+            assert not log.isEnabledFor(logging.INFO) and log.isEnabledFor(logging.WARNING), verbose
+    finally:
+        log.setLevel(level)

@@ -7,3 +7,4 @@ backend: none
 log_dir: tb                   # unused without TensorBoard (the key of the schema)
 figures: false
 hparams: false
+per_case_scalars: false       # also each validation case's metrics (val/<cycle>@<soc>/...); off: their means (val/mean/...)

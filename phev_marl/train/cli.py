@@ -57,6 +57,9 @@ def _task(cfg: Any) -> None:
         raise _Exit(EXIT_BAD_CONFIG) from None
 
     from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError, TrainingInterrupted  # heavy: torch
+    from phev_marl.train.logging import quiet_torchrl
+
+    quiet_torchrl(hydra_cfg.verbose)  # TorchRL's INFO lines stay out of the run's output unless asked for
 
     try:
         trainer = Trainer(cfg, run_dir, hydra_cfg=HydraConfig.get())

@@ -225,6 +225,7 @@ class LoggerConfig:
     log_dir: str = MISSING  # sub-folder of the run dir holding the event files
     figures: bool = MISSING  # SoC trace and engine operating points at each evaluation
     hparams: bool = MISSING  # the flattened config as TensorBoard hparams
+    per_case_scalars: bool = MISSING  # also each validation case's metrics (val/<cycle>@<soc>/...); off: their means (val/mean/...)
 
 
 @dataclass

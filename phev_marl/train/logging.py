@@ -5,6 +5,8 @@ needs: a ``purge_step`` (events at or after the resumed episode that an interrup
 its last checkpoint are hidden, so the logs have no duplicates), a flush per episode (a killed run
 keeps what it logged), hparams from the flattened config in the run's own event files with the
 final evaluation metrics declared (:meth:`RunLogger.hparams`), and figures.
+:func:`validation_scalars` sums a validation up (means over its cases; each case only with
+``logger.per_case_scalars``); :func:`quiet_torchrl` keeps TorchRL's INFO lines out of a run's output.
 
 Example:
     >>> import tempfile
@@ -15,6 +17,8 @@ Example:
 
 from __future__ import annotations
 
+import logging
+import os
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -22,7 +26,30 @@ import numpy as np
 
 from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
-__all__ = ["RunLogger", "eval_figure", "summary_table"]
+__all__ = ["RunLogger", "eval_figure", "quiet_torchrl", "summary_table", "validation_scalars"]
+
+
+def quiet_torchrl(verbose: Any = False) -> None:
+    """Raise the ``torchrl`` logger to WARNING: TorchRL writes its INFO records (such as "Initialized
+    LazyTensorStorage ...") in colour to stdout with a handler of its own, so they would land in a
+    run's output and log. Left alone when ``verbose`` asks for them (Hydra's ``hydra.verbose``:
+    ``true``, ``torchrl`` or a list naming it) or ``RL_LOGGING_LEVEL`` sets TorchRL's level."""
+    names = [verbose] if isinstance(verbose, str) else list(verbose) if isinstance(verbose, Sequence) else []
+    if verbose is True or "torchrl" in [str(n) for n in names] or "RL_LOGGING_LEVEL" in os.environ:
+        return
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+
+
+def validation_scalars(cases: Mapping[str, Mapping[str, float]], per_case: bool = False,
+                       prefix: str = "val") -> dict[str, float]:
+    """The TensorBoard scalars of one validation: ``<prefix>/mean/<metric>``, each metric's mean over
+    the cases (``{case: {metric: value}}``), and with ``per_case`` every case's own
+    ``<prefix>/<case>/<metric>`` (``logger.per_case_scalars``: 7 x cycles x SoCs tags)."""
+    metrics = list(dict.fromkeys(k for m in cases.values() for k in m))
+    out = {f"{prefix}/mean/{k}": float(np.mean([m[k] for m in cases.values() if k in m])) for k in metrics}
+    if per_case:
+        out.update({f"{prefix}/{case}/{k}": v for case, m in cases.items() for k, v in m.items()})
+    return out
 
 
 class RunLogger:

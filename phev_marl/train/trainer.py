@@ -62,7 +62,7 @@ from phev_marl.train.baselines import Rows, baseline_rows, foreign_start_method,
 from phev_marl.train.config import TrainConfig, flatten, to_container
 from phev_marl.train.convergence import convergence_episode as _convergence_episode
 from phev_marl.train.learners import build_learner
-from phev_marl.train.logging import RunLogger, eval_figure, summary_table
+from phev_marl.train.logging import RunLogger, eval_figure, summary_table, validation_scalars
 from phev_marl.train.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, controller_from_learner,
                                     SUMMARY_KEYS, read_checkpoint, summary_of)
 from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE, checkpoint_path
@@ -675,7 +675,7 @@ class Trainer:
         keys = [selection_key(c, limit) for c in per_shift]
         j = min(range(shifts.size), key=keys.__getitem__)
         cases, key, ref_shift = per_shift[j], keys[j], float(shifts[j])
-        scalars = {f"val/{case}/{k}": v for case, m in cases.items() for k, v in m.items()}
+        scalars = validation_scalars(cases, bool(self.cfg.logger.per_case_scalars))
         scalars["val/fuel_corrected_l_per_100km"] = key[2]
         scalars["val/soc_error_max_pct"] = max(m["soc_error_pct"] for m in cases.values())
         if shifts.size > 1:
