@@ -86,6 +86,7 @@ def _write_job(sweep: Path, num: int, overrides: list[str], cfg: dict, *, metric
 def _metrics(episodes: int, relevance: float, seed: int) -> dict:
     fuel = 4.5 + relevance + 0.01 * seed
     ev = {c: {"fuel_l_per_100km": fuel + k, "fuel_corrected_l_per_100km": fuel - 0.1 + k,
+              "fuel_total_l_per_100km": fuel + 0.2 + k, "fuel_total_corrected_l_per_100km": fuel + 0.1 + k,
               "soc_end": 0.29, "soc_error_pct": 3.5} for k, c in enumerate(("udds", "wltc"))}
     return {"episodes": episodes, "computation_time_s": 10.0 + seed, "convergence_episode": 5, "eval": ev,
             "gap_to_dp_same_soc_pct": {"udds": 10.0 * relevance + seed, "wltc": 5.0 + seed}}
@@ -167,6 +168,29 @@ def test_failed_job_is_listed_and_the_others_still_count(synthetic_sweep: Path, 
     settings = sweep.settings()
     assert [j.ok for j in settings["env.relevance_ratio=0.2"]] == [True, False, False]
     assert mean_ci([j.indicator("fe", "udds") for j in settings["env.relevance_ratio=0.0"]]).n == 2
+
+
+def test_report_fuel_includes_engine_starts_as_compare_and_the_trainer(synthetic_sweep: Path) -> None:
+    """FE in every report table is the fuel with the engine starts' fuel (``fuel_total_*``), the number the
+    train table, HParams and ``compare`` show, not the map's fuel alone."""
+    from phev_marl.analysis.sweep import job_rows
+    from phev_marl.sim.metrics import REPORTED_FUEL
+    from phev_marl.train.logging import summary_table
+
+    sweep = read_sweep(synthetic_sweep)
+    job = sweep.jobs[0]
+    m = job.eval["udds"]
+    assert job.indicator("fe", "udds") == m["fuel_total_corrected_l_per_100km"] != m["fuel_corrected_l_per_100km"]
+    assert job.indicator("fe_raw", "udds") == m["fuel_total_l_per_100km"]
+    cols, rows = job_rows(sweep)
+    row = dict(zip(cols, rows[0]))
+    assert row["fe_corr_udds_l_per_100km"] == m["fuel_total_corrected_l_per_100km"]
+    assert row["fe_udds_l_per_100km"] == m["fuel_total_l_per_100km"]
+    # the trainer's end-of-run table prints the same two numbers
+    line = summary_table({"learned": {"udds": m}}).splitlines()[1].split()
+    assert [float(x) for x in line[2:4]] == pytest.approx([m["fuel_total_l_per_100km"],
+                                                          m["fuel_total_corrected_l_per_100km"]], abs=5e-4)
+    assert REPORTED_FUEL["fuel_corrected_l_per_100km"] == "fuel_total_corrected_l_per_100km"
 
 
 def test_report_is_idempotent(synthetic_sweep: Path, tmp_path: Path) -> None:

@@ -237,7 +237,7 @@ def _soc_fuel_md(sweep: Sweep, level: float) -> str:
         rows.append(row)
     head = [f"# {title}: end SoC and fuel economy per setting (sweep `{sweep.name}`)", "",
             f"Ours: deterministic policy after training, on the evaluation cycles, mean over finished seeds with the "
-            f"{level:.0%} t interval. The paper's numbers are on its learning cycle (one run each).", ""]
+            f"{level:.0%} t interval; FE includes the engine starts' fuel (as compare and the train table). The paper's numbers are on its learning cycle (one run each).", ""]
     return "\n".join(head) + "\n" + markdown_table(cols, rows)
 
 
@@ -270,7 +270,7 @@ def _settings_md(sweep: Sweep, table: list[list[str]], verdicts: list[Verdict], 
     lines = [f"# Settings of sweep `{sweep.name}`: mean and {level:.0%} t interval over seeds", "",
              "Only finished jobs count. CE: convergence episode of the total reward; a run that did not converge "
              "(column 'not converged') counts as its episode count, a lower bound. FE: raw and SoC-corrected fuel of the deterministic "
-             "policy on each evaluation cycle, L/100 km. Rewards: per-job mean over all episodes and std after the "
+             "policy on each evaluation cycle with the engine starts' fuel (as compare and the train table), L/100 km. Rewards: per-job mean over all episodes and std after the "
              "first 20 %, then averaged over seeds.", "", markdown_table(cols, rows), "## Verdicts", ""]
     lines += [f"- {v.text}" for v in verdicts] or ["- (one setting only: nothing to compare)"]
     if sweep.drift_note():

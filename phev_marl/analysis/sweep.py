@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from phev_marl._io import write_text_if_changed as write_text  # re-exported: the report writes through it
+from phev_marl.sim.metrics import REPORTED_FUEL
 from phev_marl.train.convergence import DEFAULT_BAND, DEFAULT_WINDOW, convergence_episode
 from phev_marl.train.rundir import METRICS_FILE, REJECTED_FILE, load_yaml, read_run
 
@@ -173,7 +174,7 @@ class JobResult:
         computation_time_s: CT, training wall time including evaluations (``metrics.json``).
         ce: convergence episode from the logged total-reward curve (None: not converged).
         ce_trainer: the trainer's own ``convergence_episode`` (for comparison).
-        eval: final evaluation, ``{cycle: {fuel_l_per_100km, fuel_corrected_l_per_100km, soc_end, soc_error_pct}}``.
+        eval: final evaluation, ``{cycle: {metric: value}}`` (``metrics.json``: the trainer's SUMMARY_KEYS).
         gap: the kept policy's same-SoC gap to DP per test cycle, % (``metrics.json``
             ``gap_to_dp_same_soc_pct``; empty for a run trained with ``trainer.compare_baselines=false``).
         curves: per-agent episode rewards, ``{agent: array}``, episode 1 first.
@@ -231,9 +232,11 @@ class JobResult:
     def indicator(self, name: str, cycle: str | None = None) -> float:
         """One number of the job: ``ct``, ``ce``, ``fe``, ``fe_raw``, ``gap``, ``soc_end``, ``soc_error``.
 
-        ``fe`` is the SoC-corrected fuel on ``cycle``, ``gap`` the same-SoC gap to DP there (%); a
-        non-converged CE counts as the number of episodes (censored: "at least"). NaN when the job
-        is not ``ok`` or the value is absent.
+        ``fe`` is the SoC-corrected fuel on ``cycle`` and ``fe_raw`` the raw one, both with the engine
+        starts' fuel (:data:`~phev_marl.sim.metrics.REPORTED_FUEL`, as ``compare`` and the trainer's
+        table), ``gap`` the same-SoC gap to DP there (%); a non-converged CE counts as the number of
+        episodes (censored: "at least"). NaN when the job is not ``ok`` or the value is absent (a
+        ``metrics.json`` without ``fuel_total_*`` has no fuel with starts: retrain or re-evaluate it).
         """
         if not self.ok:
             return float("nan")
@@ -245,8 +248,8 @@ class JobResult:
             if self.ce is not None:
                 return float(self.ce)
             return float(self.episodes) if self.episodes else float("nan")
-        metric = {"fe": "fuel_corrected_l_per_100km", "fe_raw": "fuel_l_per_100km", "soc_end": "soc_end",
-                  "soc_error": "soc_error_pct"}.get(name)
+        metric = {"fe": REPORTED_FUEL["fuel_corrected_l_per_100km"], "fe_raw": REPORTED_FUEL["fuel_l_per_100km"],
+                  "soc_end": "soc_end", "soc_error": "soc_error_pct"}.get(name)
         if metric is None:
             raise ValueError(f"unknown indicator {name!r}; expected one of ct, ce, fe, fe_raw, gap, soc_end, "
                              "soc_error.")
@@ -562,7 +565,9 @@ def read_sweep(sweep_dir: str | Path, ce_window: int | None = None, ce_band: flo
 
 # -- the job table -----------------------------------------------------------------------------------
 
-_EVAL_COLUMNS = (("fe", "fuel_l_per_100km", "l_per_100km"), ("fe_corr", "fuel_corrected_l_per_100km", "l_per_100km"),
+# The fuel columns include the engine starts' fuel, as every other table (REPORTED_FUEL).
+_EVAL_COLUMNS = (("fe", REPORTED_FUEL["fuel_l_per_100km"], "l_per_100km"),
+                 ("fe_corr", REPORTED_FUEL["fuel_corrected_l_per_100km"], "l_per_100km"),
                  ("soc_end", "soc_end", ""), ("soc_error", "soc_error_pct", "pct"))
 
 

@@ -15,6 +15,17 @@ import numpy as np
 
 from phev_marl.sim.params import Vehicle
 
+REPORTED_FUEL: dict[str, str] = {
+    "fuel_g": "fuel_total_g",
+    "fuel_l_per_100km": "fuel_total_l_per_100km",
+    "fuel_corrected_g": "fuel_total_corrected_g",
+    "fuel_corrected_l_per_100km": "fuel_total_corrected_l_per_100km",
+}
+"""The fuel every results table reports (``compare``, the trainer's end-of-run table and HParams,
+``phev-marl report``), by the name of the map's own quantity: the summary's ``fuel_total_*``, with the
+engine starts' fuel (docs/metrics.md). The map-only values (``fuel_g``, ...) are what the
+environments accumulate and reward."""
+
 
 def fuel_l_per_100km(fuel_g: float, distance_km: float, vehicle: Vehicle) -> float:
     """Fuel volume per 100 km at the vehicle's fuel density (0.745 kg/L for the reference car)."""

@@ -24,6 +24,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from phev_marl.sim.metrics import REPORTED_FUEL
 from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
 __all__ = ["RunLogger", "eval_figure", "quiet_torchrl", "summary_table", "validation_scalars"]
@@ -210,8 +211,8 @@ def summary_table(results: Mapping[str, Mapping[str, Mapping[str, float]]]) -> s
     lines = [head]
     for method, per_cycle in results.items():
         for cycle, m in per_cycle.items():
-            fuel = m.get("fuel_total_l_per_100km", m["fuel_l_per_100km"])
-            corr = m.get("fuel_total_corrected_l_per_100km", m["fuel_corrected_l_per_100km"])
+            fuel = m.get(REPORTED_FUEL["fuel_l_per_100km"], m["fuel_l_per_100km"])
+            corr = m.get(REPORTED_FUEL["fuel_corrected_l_per_100km"], m["fuel_corrected_l_per_100km"])
             lines.append(f"{method:<21} {cycle:<10} {fuel:>14.3f}  {corr:>19.3f}"
                          f"  {m['soc_end']:>7.3f}  {m['soc_error_pct']:>13.2f}")
     return "\n".join(lines)
