@@ -48,3 +48,18 @@ def test_installed_wheel_loads_every_cycle_and_the_vehicle_outside_the_repo(whee
                           env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "0"
+
+
+def test_wheel_metadata_has_classifiers_and_project_urls(wheel):
+    """The wheel's METADATA (what PyPI shows): classifiers and the Source / Documentation / Issues links."""
+    from email.parser import Parser
+
+    with zipfile.ZipFile(wheel) as z:
+        name = next(n for n in z.namelist() if n.endswith(".dist-info/METADATA"))
+        meta = Parser().parsestr(z.read(name).decode())
+    classifiers = meta.get_all("Classifier") or []
+    assert "Programming Language :: Python :: 3.11" in classifiers and "Typing :: Typed" in classifiers
+    urls = dict(u.split(", ", 1) for u in meta.get_all("Project-URL") or [])
+    home = "https://github.com/phev-marl/phev-marl"
+    assert urls["Source"] == home and urls["Issues"] == f"{home}/issues"
+    assert urls["Documentation"].startswith(home) and urls["Changelog"].endswith("CHANGELOG.md")

@@ -4,7 +4,8 @@
 * :class:`~phev_marl.envs.gym_envs.MultiModePHEVSingleEnv` (``phev_marl/MultiModePHEV-Single-v0``) and
   :class:`~phev_marl.envs.gym_envs.MultiModePHEVJointEnv` (``phev_marl/MultiModePHEV-Joint-v0``).
 
-Importing this package registers the Gymnasium ids (:mod:`phev_marl.envs.registration`).
+The Gymnasium ids are registered by ``import phev_marl`` (:mod:`phev_marl._registration`); importing
+this package registers them too (:mod:`phev_marl.envs.registration`, idempotent).
 Rendering (``render_mode="rgb_array"`` / ``"human"`` / ``"ansi"``) is :mod:`phev_marl.envs.render`.
 Optional adapters, imported only when used: :mod:`phev_marl.envs.sb3` (SB3 through SuperSuit) and
 :mod:`phev_marl.envs.benchmarl` (a BenchMARL task); docs/integrations.md.
