@@ -63,6 +63,8 @@ class _RegisterAfterExec(Loader):
         register_ids(module)
 
     def __getattr__(self, name: str) -> Any:  # get_source, get_filename, ... of the original loader
+        if name == "_loader":  # not yet set (a copy being built): no recursion
+            raise AttributeError(name)
         return getattr(self._loader, name)
 
 
