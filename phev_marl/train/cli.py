@@ -24,6 +24,7 @@ from hydra.types import RunMode
 from phev_marl._cli_args import as_bool, default, keys, parse_overrides
 from phev_marl._io import atomic_write_bytes, make_out_dir
 from phev_marl.train.config import ConfigError, check_cycle_name, conf_search_path, register_configs, validate
+from phev_marl.train.config_help import register_help_resolver
 from phev_marl.train.rundir import REJECTED_FILE, check_run_dir
 
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]  # conf_search_path: re-exported
@@ -56,6 +57,9 @@ def _task(cfg: Any) -> None:
         raise _Exit(EXIT_BAD_CONFIG) from None
 
     from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError, TrainingInterrupted  # heavy: torch
+    from phev_marl.train.logging import quiet_torchrl
+
+    quiet_torchrl(hydra_cfg.verbose)  # TorchRL's INFO lines stay out of the run's output unless asked for
 
     try:
         trainer = Trainer(cfg, run_dir, hydra_cfg=HydraConfig.get())
@@ -131,6 +135,7 @@ def train_main(argv: list[str]) -> int:
 
 
     register_configs()
+    register_help_resolver()  # the key descriptions of `phev-marl train --help` (conf/config.yaml, hydra.help)
     main = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(_task)
     saved = sys.argv
     sys.argv = ["phev-marl train", *argv]

@@ -5,6 +5,8 @@ needs: a ``purge_step`` (events at or after the resumed episode that an interrup
 its last checkpoint are hidden, so the logs have no duplicates), a flush per episode (a killed run
 keeps what it logged), hparams from the flattened config in the run's own event files with the
 final evaluation metrics declared (:meth:`RunLogger.hparams`), and figures.
+:func:`validation_scalars` sums a validation up (means over its cases; each case only with
+``logger.per_case_scalars``); :func:`quiet_torchrl` keeps TorchRL's INFO lines out of a run's output.
 
 Example:
     >>> import tempfile
@@ -15,14 +17,40 @@ Example:
 
 from __future__ import annotations
 
+import logging
+import os
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from phev_marl.sim.metrics import REPORTED_FUEL
 from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
-__all__ = ["RunLogger", "eval_figure", "summary_table"]
+__all__ = ["RunLogger", "eval_figure", "quiet_torchrl", "summary_table", "validation_scalars"]
+
+
+def quiet_torchrl(verbose: Any = False) -> None:
+    """Raise the ``torchrl`` logger to WARNING: TorchRL writes its INFO records (such as "Initialized
+    LazyTensorStorage ...") in colour to stdout with a handler of its own, so they would land in a
+    run's output and log. Left alone when ``verbose`` asks for them (Hydra's ``hydra.verbose``:
+    ``true``, ``torchrl`` or a list naming it) or ``RL_LOGGING_LEVEL`` sets TorchRL's level."""
+    names = [verbose] if isinstance(verbose, str) else list(verbose) if isinstance(verbose, Sequence) else []
+    if verbose is True or "torchrl" in [str(n) for n in names] or "RL_LOGGING_LEVEL" in os.environ:
+        return
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+
+
+def validation_scalars(cases: Mapping[str, Mapping[str, float]], per_case: bool = False,
+                       prefix: str = "val") -> dict[str, float]:
+    """The TensorBoard scalars of one validation: ``<prefix>/mean/<metric>``, each metric's mean over
+    the cases (``{case: {metric: value}}``), and with ``per_case`` every case's own
+    ``<prefix>/<case>/<metric>`` (``logger.per_case_scalars``: 7 x cycles x SoCs tags)."""
+    metrics = list(dict.fromkeys(k for m in cases.values() for k in m))
+    out = {f"{prefix}/mean/{k}": float(np.mean([m[k] for m in cases.values() if k in m])) for k in metrics}
+    if per_case:
+        out.update({f"{prefix}/{case}/{k}": v for case, m in cases.items() for k, v in m.items()})
+    return out
 
 
 class RunLogger:
@@ -183,8 +211,8 @@ def summary_table(results: Mapping[str, Mapping[str, Mapping[str, float]]]) -> s
     lines = [head]
     for method, per_cycle in results.items():
         for cycle, m in per_cycle.items():
-            fuel = m.get("fuel_total_l_per_100km", m["fuel_l_per_100km"])
-            corr = m.get("fuel_total_corrected_l_per_100km", m["fuel_corrected_l_per_100km"])
+            fuel = m.get(REPORTED_FUEL["fuel_l_per_100km"], m["fuel_l_per_100km"])
+            corr = m.get(REPORTED_FUEL["fuel_corrected_l_per_100km"], m["fuel_corrected_l_per_100km"])
             lines.append(f"{method:<21} {cycle:<10} {fuel:>14.3f}  {corr:>19.3f}"
                          f"  {m['soc_end']:>7.3f}  {m['soc_error_pct']:>13.2f}")
     return "\n".join(lines)
