@@ -105,13 +105,16 @@ def _env_config_class(name: str, options: EnvOptions) -> type:
     :class:`~phev_marl.envs.options.EnvOptions` (the type its metadata names, ``options``' value as
     the default) and :data:`TRAINER_ENV_KEYS`. The env's options and defaults are written once, in
     ``EnvOptions``; this is generated from it."""
-    def default(value: Any) -> Any:
+    def default(value: Any, doc: str) -> Any:
         value = list(value) if isinstance(value, tuple) else value
-        return field(default_factory=lambda: list(value)) if isinstance(value, list) else field(default=value)
+        if isinstance(value, list):
+            return field(default_factory=lambda: list(value), metadata={"doc": doc})
+        return field(default=value, metadata={"doc": doc})
 
     values = options.to_dict()
-    fields = [(f.name, f.metadata["hydra_type"], default(values[f.name])) for f in dataclasses.fields(EnvOptions)]
-    fields += [(key, typ, field(default=value)) for key, (typ, value, _) in TRAINER_ENV_KEYS.items()]
+    fields = [(f.name, f.metadata["hydra_type"], default(values[f.name], f.metadata["doc"] + (
+               f" [{f.metadata['unit']}]" if f.metadata["unit"] != "-" else ""))) for f in dataclasses.fields(EnvOptions)]
+    fields += [(key, typ, default(value, doc)) for key, (typ, value, doc) in TRAINER_ENV_KEYS.items()]
     cls = dataclasses.make_dataclass(name, fields)
     cls.__doc__ = ("The environment group (env.<key>=...): the fields of phev_marl.envs.EnvOptions, with its "
                    "defaults, and the trainer's env keys (backend, num_envs); docs/configs.md.")

@@ -44,19 +44,22 @@ def _field_comments(cls: type) -> dict[str, str]:
 
 @lru_cache(maxsize=1)
 def descriptions() -> dict[str, str]:
-    """Dotted key (``agent.noise.sigma``) -> the comment of its schema field (a field without one: the
-    first line of its dataclass's docstring)."""
+    """Dotted key (``agent.noise.sigma``) -> the meaning of its schema field: its ``doc`` metadata (the env
+    group, generated from :class:`~phev_marl.envs.options.EnvOptions`), else the comment beside it (a field
+    without one: the first line of its dataclass's docstring)."""
     out: dict[str, str] = {}
 
     def walk(cls: type, prefix: str) -> None:
-        comments = _field_comments(cls)
+        fields = dataclasses.fields(cls)
+        # a generated schema (the env group, from EnvOptions) carries its meanings as field metadata
+        comments = {} if all("doc" in f.metadata for f in fields) else _field_comments(cls)
         summary = (inspect.getdoc(cls) or "").split("\n")[0]
-        for f in dataclasses.fields(cls):
+        for f in fields:
             factory = f.default_factory
             if factory is not dataclasses.MISSING and dataclasses.is_dataclass(factory):
                 walk(factory, f"{prefix}{f.name}.")
-            elif f.name in comments or summary:
-                out[prefix + f.name] = comments.get(f.name, summary)
+            elif "doc" in f.metadata or f.name in comments or summary:
+                out[prefix + f.name] = f.metadata.get("doc") or comments.get(f.name, summary)
 
     walk(_config.TrainConfig, "")
     return out
