@@ -105,7 +105,7 @@ class Simulator:
         return t, p
 
     def step(self, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out: StepOutput | None = None,
-             check: bool = True) -> StepOutput:
+             check: bool = True, eng_temp_c=None, ambient_temp_c=None) -> StepOutput:
         """Advance N vehicles by one ``dt_s`` step.
 
         Args:
@@ -115,6 +115,11 @@ class Simulator:
             soc: state of charge at the start of the step, shape (N,), inside the SoC window.
             out: a preallocated :class:`StepOutput` of size N to fill (allocated if None).
             check: validate shapes, finiteness and the SoC window (the hot paths pass False).
+            eng_temp_c: engine temperature at the start of the step [deg C], shape (N,) or (1,); its
+                value after the step is ``out.eng_temp_c``. None: the warm engine, held at its operating
+                temperature (the model without a thermal state; docs/model.md, "Engine temperature").
+            ambient_temp_c: the ambient the engine cools to [deg C], shape (N,) or (1,); None with
+                ``eng_temp_c`` None (the held warm engine), required with it.
         """
         if check:
             s = _as_array("soc", soc, None)
@@ -138,9 +143,19 @@ class Simulator:
                 out = StepOutput(n)
             elif out.n != n:
                 raise ValueError(f"out has room for {out.n} vehicles, expected {n}.")
+            if (eng_temp_c is None) != (ambient_temp_c is None):
+                raise ValueError("eng_temp_c and ambient_temp_c go together: pass both (a thermal state) or "
+                                 "neither (the warm engine).")
+            if eng_temp_c is not None:
+                eng_temp_c = _as_array("eng_temp_c", eng_temp_c, n)
+                ambient_temp_c = _as_array("ambient_temp_c", ambient_temp_c, n)
+                for name, arr in (("eng_temp_c", eng_temp_c), ("ambient_temp_c", ambient_temp_c)):
+                    if not _k.all_finite(arr) or np.any(arr < -273.15):
+                        raise ValueError(f"{name} must be finite temperatures in deg C above -273.15, got "
+                                         f"{arr[:3]}.")
         else:
             v, a, u1, u2, s = speed_mps, accel_mps2, u_mg1, u_mg2, soc
             if out is None:
                 out = StepOutput(s.size)
-        _k.step_batch(self.kp, v, a, u1, u2, s, out.buffer)
+        _k.step_batch(self.kp, v, a, u1, u2, s, out.buffer, eng_temp_c, ambient_temp_c)
         return out

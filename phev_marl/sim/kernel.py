@@ -73,6 +73,12 @@ FIELDS: tuple[str, ...] = (
     "clamp_flags",            # bit mask, see CLAMP_BITS
     "clamp_change_w",         # >= 0: the largest power by which one limit moved the commanded point this step
                               # (MG2, engine, MG1 or series clamp, MG2 top-up, battery limiter, shortfall)
+    # Engine temperature (``_engine_thermal``): loss_eng_w = heat_exhaust_w + heat_stored_w + heat_rejected_w.
+    "fuel_cold_g_per_s",      # >= 0: the cold engine's extra friction fuel, included in fuel_rate_g_per_s
+    "eng_temp_c",             # engine temperature after the step [deg C]
+    "heat_exhaust_w",         # the part of loss_eng_w that leaves with the exhaust
+    "heat_stored_w",          # heat stored in the engine's thermal mass, C (T_end - T_start) / dt (< 0 cooling)
+    "heat_rejected_w",        # heat from the engine's mass to the ambient and the radiator
 )
 N_FIELDS = len(FIELDS)
 FIELD_INDEX = {name: k for k, name in enumerate(FIELDS)}
@@ -105,10 +111,14 @@ SCALARS: tuple[str, ...] = (
     # spin (no-load) loss c1 |w| + c2 w^2 of each machine [W per rad/s, W per (rad/s)^2]
     "mg1_spin_c1", "mg1_spin_c2", "mg2_spin_c1", "mg2_spin_c2",
     "ocv_varies",             # 1.0 if the OCV follows a curve over SoC, 0.0 for the constant ocv_v
+    # engine temperature (EngineThermalParams)
+    "eng_conductance_w_per_k", "eng_block_heat_fraction", "eng_operating_temp_c", "eng_friction_slope_per_k",
     # derived
     "current_per_soc_a",      # capacity_c / dt_s: the current that moves the SoC by 1 in one step
     "inv_i1", "inv_i2", "inv_r1", "inv_wheel_radius_per_m", "inv_2r_per_ohm",
     "soc_per_a",              # dt_s / capacity_c: the SoC one ampere moves in one step
+    "eng_k_per_j",            # dt_s / heat capacity: the temperature rise of one watt for one step
+    "eng_heat_capacity_per_dt",  # heat capacity / dt_s [W/K]
 )
 
 # The component maps, packed into one float array ``tab`` and located by the int array ``idx``.
@@ -158,6 +168,11 @@ F_U_MG1_APPLIED = 32
 F_MG2_CAP = 33
 F_CLAMP_FLAGS = 34
 F_CLAMP_CHANGE_W = 35
+F_FUEL_COLD_G_PER_S = 36
+F_ENG_TEMP_C = 37
+F_HEAT_EXHAUST_W = 38
+F_HEAT_STORED_W = 39
+F_HEAT_REJECTED_W = 40
 # Scalar parameters (SCALARS).
 S_MASS_EFF_KG = 0
 S_WHEEL_RADIUS_M = 1
@@ -184,13 +199,19 @@ S_MG1_SPIN_C2 = 21
 S_MG2_SPIN_C1 = 22
 S_MG2_SPIN_C2 = 23
 S_OCV_VARIES = 24
-S_CURRENT_PER_SOC_A = 25
-S_INV_I1 = 26
-S_INV_I2 = 27
-S_INV_R1 = 28
-S_INV_WHEEL_RADIUS_PER_M = 29
-S_INV_2R_PER_OHM = 30
-S_SOC_PER_A = 31
+S_ENG_CONDUCTANCE_W_PER_K = 25
+S_ENG_BLOCK_HEAT_FRACTION = 26
+S_ENG_OPERATING_TEMP_C = 27
+S_ENG_FRICTION_SLOPE_PER_K = 28
+S_CURRENT_PER_SOC_A = 29
+S_INV_I1 = 30
+S_INV_I2 = 31
+S_INV_R1 = 32
+S_INV_WHEEL_RADIUS_PER_M = 33
+S_INV_2R_PER_OHM = 34
+S_SOC_PER_A = 35
+S_ENG_K_PER_J = 36
+S_ENG_HEAT_CAPACITY_PER_DT = 37
 # Curve descriptors in idx (CURVES), then map descriptors (MAPS).
 C_ENG_TMAX = 0
 C_OOL = 3
@@ -266,6 +287,7 @@ class _Packer:
 def kernel_params(vehicle) -> KernelParams:
     """Flatten a :class:`~phev_marl.sim.params.Vehicle` into the arrays the kernel reads."""
     b, d, e, bat = vehicle.body, vehicle.driveline, vehicle.engine, vehicle.battery
+    th = vehicle.engine_thermal
     f0, f1, f2 = b.road_load_coefficients
     values = {
         "mass_eff_kg": b.effective_mass_kg, "wheel_radius_m": b.wheel_radius_m,
@@ -281,11 +303,15 @@ def kernel_params(vehicle) -> KernelParams:
         "mg1_spin_c1": vehicle.mg1.spin_loss_coefficients[0], "mg1_spin_c2": vehicle.mg1.spin_loss_coefficients[1],
         "mg2_spin_c1": vehicle.mg2.spin_loss_coefficients[0], "mg2_spin_c2": vehicle.mg2.spin_loss_coefficients[1],
         "ocv_varies": 0.0 if bat.open_circuit_voltage_curve is None else 1.0,
+        "eng_conductance_w_per_k": th.conductance_w_per_k, "eng_block_heat_fraction": th.block_heat_fraction,
+        "eng_operating_temp_c": th.operating_temp_c, "eng_friction_slope_per_k": th.friction_slope_per_k,
         "current_per_soc_a": bat.capacity_c / vehicle.dt_s,
         # Reciprocals, so that the step multiplies where it would divide.
         "inv_i1": 1.0 / d.engine_to_wheel_ratio, "inv_i2": 1.0 / d.mg2_to_wheel_ratio,
         "inv_r1": 1.0 / d.mg1_to_engine_ratio, "inv_wheel_radius_per_m": 1.0 / b.wheel_radius_m,
         "inv_2r_per_ohm": 1.0 / (2.0 * bat.internal_resistance_ohm), "soc_per_a": vehicle.dt_s / bat.capacity_c,
+        "eng_k_per_j": vehicle.dt_s / th.heat_capacity_j_per_k,
+        "eng_heat_capacity_per_dt": th.heat_capacity_j_per_k / vehicle.dt_s,
     }
     sc = np.array([values[name] for name in SCALARS], dtype=np.float64)
     m1, m2 = vehicle.mg1, vehicle.mg2
@@ -790,7 +816,44 @@ def _battery(sc, ocv, p_batt, soc, out, i):
 
 
 @_hot_inline
-def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
+def _engine_thermal(sc, tab, idx, temp_c, ambient_c, out, i):
+    """The lumped engine temperature (docs/model.md, "Engine temperature"), after the operating point.
+
+    A cold running engine (``temp_c`` below the operating temperature) burns the extra friction fuel
+    ``(k(T) - 1) x fuel(w_eng, 0)`` on top of the map, where k(T) is the friction multiplier; the
+    operating point (and so the battery) does not change, only the fuel and the engine loss. Then the
+    heat balance, explicit over the step from ``temp_c``: the block takes ``block_heat_fraction`` of the
+    engine loss while the engine runs and loses G (T - T_ambient); the thermostat keeps a warming mass
+    from passing the operating temperature (the radiator takes the rest). At or above the operating
+    temperature no existing output changes: a warm engine is today's model, bit for bit.
+    """
+    t_op = sc[S_ENG_OPERATING_TEMP_C]
+    on = out[F_MODE, i] != MODE_EV
+    cold = 0.0
+    if on and temp_c < t_op:
+        cold = sc[S_ENG_FRICTION_SLOPE_PER_K] * (t_op - temp_c) * _map(
+            tab, idx, M_ENG_FUEL, out[F_ENG_SPEED_RAD_PER_S, i], 0.0)[0]
+        fuel = out[F_FUEL_RATE_G_PER_S, i] + cold
+        p_fuel = fuel * sc[S_LHV_J_PER_G]
+        out[F_FUEL_RATE_G_PER_S, i] = fuel
+        out[F_P_FUEL_W, i] = p_fuel
+        out[F_LOSS_ENG_W, i] = p_fuel - out[F_P_ENG_W, i]
+        out[F_P_LOSS_W, i] = out[F_LOSS_ENG_W, i] + out[F_LOSS_BATT_W, i]
+    loss = out[F_LOSS_ENG_W, i]
+    q_in = sc[S_ENG_BLOCK_HEAT_FRACTION] * loss if on else 0.0
+    t_end = temp_c + (q_in - sc[S_ENG_CONDUCTANCE_W_PER_K] * (temp_c - ambient_c)) * sc[S_ENG_K_PER_J]
+    if t_end > t_op and t_end > temp_c:
+        t_end = max(temp_c, t_op)        # the thermostat: the radiator takes what would heat it further
+    stored = (t_end - temp_c) * sc[S_ENG_HEAT_CAPACITY_PER_DT]
+    out[F_FUEL_COLD_G_PER_S, i] = cold
+    out[F_ENG_TEMP_C, i] = t_end
+    out[F_HEAT_EXHAUST_W, i] = loss - q_in
+    out[F_HEAT_STORED_W, i] = stored
+    out[F_HEAT_REJECTED_W, i] = q_in - stored
+
+
+@_hot_inline
+def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, temp_c, ambient_c, out, i):
     force = _road_load(sc, speed_mps, accel_mps2)
     t_dem = force * sc[S_WHEEL_RADIUS_M]
     w_wheel = speed_mps * sc[S_INV_WHEEL_RADIUS_PER_M]
@@ -800,24 +863,31 @@ def _step_one(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out, i):
     ocv = _curve(tab, idx, C_OCV, soc)[0] if sc[S_OCV_VARIES] != 0.0 else sc[S_OCV_V]
     p_batt = _limit_battery(sc, tab, idx, t_dem, w_wheel, u1, u2, ocv, soc, out, i)
     _battery(sc, ocv, p_batt, soc, out, i)
+    _engine_thermal(sc, tab, idx, temp_c, ambient_c, out, i)
 
 
 @_hot
-def _step_serial(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out):
+def _step_serial(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, temp_c, ambient_c, out):
     n = soc.size
     stride = _U0 if speed_mps.size == 1 else _U1
+    t_stride = _U0 if temp_c.size == 1 else _U1
+    a_stride = _U0 if ambient_c.size == 1 else _U1
     for i in range(n):
         k = np.uint64(i)
-        _step_one(sc, tab, idx, speed_mps[k * stride], accel_mps2[k * stride], u1[k], u2[k], soc[k], out, k)
+        _step_one(sc, tab, idx, speed_mps[k * stride], accel_mps2[k * stride], u1[k], u2[k], soc[k],
+                  temp_c[k * t_stride], ambient_c[k * a_stride], out, k)
 
 
 @njit(cache=True, parallel=True)
-def _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, out):
+def _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u1, u2, soc, temp_c, ambient_c, out):
     n = soc.size
     stride = _U0 if speed_mps.size == 1 else _U1
+    t_stride = _U0 if temp_c.size == 1 else _U1
+    a_stride = _U0 if ambient_c.size == 1 else _U1
     for i in prange(n):
         k = np.uint64(i)
-        _step_one(sc, tab, idx, speed_mps[k * stride], accel_mps2[k * stride], u1[k], u2[k], soc[k], out, k)
+        _step_one(sc, tab, idx, speed_mps[k * stride], accel_mps2[k * stride], u1[k], u2[k], soc[k],
+                  temp_c[k * t_stride], ambient_c[k * a_stride], out, k)
 
 
 PARALLEL_THRESHOLD = 1024
@@ -843,14 +913,23 @@ def _note_first_compile() -> None:
         print("phev-marl: compiling the simulator (first run only, about 10 s) ...", file=sys.stderr, flush=True)
 
 
-def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) -> None:
+def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out, eng_temp_c=None,
+               ambient_temp_c=None) -> None:
     """Advance N vehicles by one step, writing column i of ``out`` for vehicle i.
 
     ``speed_mps`` and ``accel_mps2`` have shape (N,) or (1,) (one cycle point shared by all vehicles).
     Commands are clipped to [-1, 1]. No validation here: see :class:`phev_marl.sim.Simulator`.
     Both loops call the same scalar ``_step_one``: results are bit-for-bit the same (a test).
+    ``eng_temp_c`` (the engine temperature at the start of the step) and ``ambient_temp_c``, float64
+    arrays of shape (N,) or (1,): None is the warm engine, held at its operating temperature (both at
+    ``eng_operating_temp_c``: no cold friction, no cooling), which is the model without a thermal state.
     """
     sc, tab, idx = kp
+    # The warm default is a view of the operating temperature in sc: the same array type as a caller's
+    # temperatures (one numba specialisation), and nothing allocated.
+    warm = sc[S_ENG_OPERATING_TEMP_C:S_ENG_OPERATING_TEMP_C + 1]
+    temp = warm if eng_temp_c is None else eng_temp_c
+    ambient = warm if ambient_temp_c is None else ambient_temp_c
     if not _compile_noted:
         _note_first_compile()
     if out.shape[1] == 1 and out.base is not None and out.base.shape == (2, N_FIELDS):
@@ -859,9 +938,9 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out) 
         # The loops touch only the first soc.size columns, so they run on the two-column F-ordered base.
         out = out.base.T
     if soc.size >= PARALLEL_THRESHOLD:
-        _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+        _step_parallel(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, temp, ambient, out)
     else:
-        _step_serial(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out)
+        _step_serial(sc, tab, idx, speed_mps, accel_mps2, u_mg1, u_mg2, soc, temp, ambient, out)
 
 
 def output_buffer(n: int) -> np.ndarray:

@@ -183,6 +183,53 @@ class EngineParams:
 
 
 @dataclass(frozen=True)
+class EngineThermalParams:
+    """Lumped engine temperature: warm-up, cool-down and the extra friction of a cold engine.
+
+    One thermal mass (block, oil and coolant together) at one temperature ``T``. While the engine runs,
+    ``block_heat_fraction`` of its loss (fuel power less brake work) heats the mass; the rest leaves
+    with the exhaust. The mass loses ``conductance_w_per_k * (T - T_ambient)`` to the ambient, and the
+    thermostat holds ``T`` at ``operating_temp_c``: what would heat it beyond goes to the radiator.
+    A cold engine's friction is ``friction_multiplier(T)`` times the warm one: 1 at and above
+    ``operating_temp_c``, ``cold_friction_multiplier`` at ``cold_reference_temp_c``, linear in between
+    and below. The extra friction costs ``(multiplier - 1)`` times the map's zero-load fuel rate at the
+    engine's speed (the Willans intercept: the fuel that overcomes friction and pumping). The defaults
+    and their sources: docs/model.md, "Engine temperature".
+    """
+
+    heat_capacity_j_per_k: float = 150e3
+    conductance_w_per_k: float = 12.0
+    block_heat_fraction: float = 0.4
+    operating_temp_c: float = 90.0
+    cold_friction_multiplier: float = 1.8
+    cold_reference_temp_c: float = 25.0
+
+    def __post_init__(self) -> None:
+        _positive("engine_thermal", "heat_capacity_j_per_k", self.heat_capacity_j_per_k)
+        _non_negative("engine_thermal", "conductance_w_per_k", self.conductance_w_per_k)
+        if not 0.0 <= self.block_heat_fraction <= 1.0:
+            raise ValueError(f"engine_thermal.block_heat_fraction must lie in [0, 1], got {self.block_heat_fraction}.")
+        if not self.cold_friction_multiplier >= 1.0:
+            raise ValueError("engine_thermal.cold_friction_multiplier must be >= 1 (a cold engine has at least "
+                             f"the warm friction), got {self.cold_friction_multiplier}.")
+        if not self.cold_reference_temp_c < self.operating_temp_c:
+            raise ValueError(f"engine_thermal.cold_reference_temp_c ({self.cold_reference_temp_c}) must lie below "
+                             f"operating_temp_c ({self.operating_temp_c}).")
+        for name in ("operating_temp_c", "cold_reference_temp_c"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"engine_thermal.{name} must be finite, got {getattr(self, name)}.")
+
+    @property
+    def friction_slope_per_k(self) -> float:
+        """Rise of the friction multiplier per kelvin below the operating temperature [1/K]."""
+        return (self.cold_friction_multiplier - 1.0) / (self.operating_temp_c - self.cold_reference_temp_c)
+
+    def friction_multiplier(self, temp_c):
+        """The cold engine's friction over the warm one's at ``temp_c`` (float or array), >= 1."""
+        return 1.0 + self.friction_slope_per_k * np.maximum(self.operating_temp_c - np.asarray(temp_c), 0.0)
+
+
+@dataclass(frozen=True)
 class MachineParams:
     """An electric machine with inverter: torque-dependent loss map [W] over (rad/s, |N m|), a spin-loss
     model and a max-torque curve.
@@ -359,7 +406,7 @@ class BatteryParams:
 
 @dataclass(frozen=True)
 class Vehicle:
-    """A complete multi-mode PHEV: body, driveline, engine, MG1, MG2 and battery."""
+    """A complete multi-mode PHEV: body, driveline, engine, MG1, MG2, battery and the engine's thermal model."""
 
     name: str
     body: BodyParams
@@ -370,11 +417,13 @@ class Vehicle:
     battery: BatteryParams
     dt_s: float = 1.0
     provenance: dict = field(default_factory=dict, compare=False, repr=False)
+    engine_thermal: EngineThermalParams = field(default_factory=EngineThermalParams)
 
     def __post_init__(self) -> None:
         _positive("vehicle", "dt_s", self.dt_s)
         for part, cls in (("body", BodyParams), ("driveline", DrivelineParams), ("engine", EngineParams),
-                          ("mg1", MachineParams), ("mg2", MachineParams), ("battery", BatteryParams)):
+                          ("mg1", MachineParams), ("mg2", MachineParams), ("battery", BatteryParams),
+                ("engine_thermal", EngineThermalParams)):
             if not isinstance(getattr(self, part), cls):
                 raise ValueError(f"vehicle.{part} must be a {cls.__name__}, got {type(getattr(self, part)).__name__}.")
         v_top = self.driveline.top_speed_mps

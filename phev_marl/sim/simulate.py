@@ -386,8 +386,14 @@ def _recorded_names(record) -> tuple[str, ...]:
     return tuple(dict.fromkeys(record))  # without repeats, in the order given
 
 
+STANDARD_AMBIENT_C: float = 25.0
+"""The ambient of a drive with an engine temperature, deg C, unless told otherwise: the middle of the
+FTP test cell's 20-30 deg C (68-86 deg F, 40 CFR 86.130), where the engine soaks before a cold start."""
+
+
 def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None = None,
-             simulator: Simulator | None = None, record: str | Sequence[str] = "all") -> SimResult:
+             simulator: Simulator | None = None, record: str | Sequence[str] = "all",
+             initial_engine_temp_c=None, ambient_temp_c: float | None = None) -> SimResult:
     """Drive ``cycle`` with ``controller`` from ``initial_soc`` (a float, or an array of N vehicles).
 
     Args:
@@ -405,6 +411,13 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
             ``"summary"``: nothing (an empty ``trace``), only the summaries, accumulated every step
             (several times faster: docs/model.md, "Performance"). A sequence of those names: only
             those. The summaries are the same floats, bit for bit, whatever is recorded.
+        initial_engine_temp_c: the engine temperature at the start [deg C], a float or one per vehicle;
+            the engine then warms and cools step by step (``eng_temp_c``; docs/model.md, "Engine
+            temperature"), and a cold engine burns extra friction fuel (``fuel_cold_g_per_s``, part of
+            the fuel). None (the default): the warm engine, held at its operating temperature, which
+            is the model without a thermal state, bit for bit.
+        ambient_temp_c: the ambient the engine cools to [deg C], only with ``initial_engine_temp_c``;
+            :data:`STANDARD_AMBIENT_C` if None.
     """
     names = _recorded_names(record)
     batch = _cycle_batch(cycle)
@@ -420,6 +433,7 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
     veh.battery.check_soc("initial_soc", soc0)
     n = soc0.size
     steps = cyc.n_steps
+    eng_temp, ambient = _thermal_state(initial_engine_temp_c, ambient_temp_c, n)
     if batch is not None:
         if single or len(batch) != n:
             raise ValueError(f"cycle is a list of {len(batch)} cycles, one per vehicle, but initial_soc has "
@@ -474,7 +488,7 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
             soc_log[k] = soc
         fill(v_k, speed[k])
         fill(a_k, accel[k])
-        sim.step(v_k, a_k, u1, u2, soc, out, check=False)
+        sim.step(v_k, a_k, u1, u2, soc, out, False, eng_temp, ambient)
         if every_field:
             trace_buf[k] = out.buffer.T
         else:
@@ -482,6 +496,8 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
                 log[k] = out.buffer[j]
         acc.add_step(out.buffer)
         soc[:] = out.buffer[_k.F_SOC]
+        if eng_temp is not None:
+            eng_temp[:] = out.buffer[_k.F_ENG_TEMP_C]
         obs.last = out
     distance = cyc.distance_km if batch is None else np.array([c.distance_km for c in batch])
     summary = acc.summaries(soc0, distance, veh)
@@ -493,6 +509,28 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
                          tuple(c.distance_km for c in batch), n, False)
     return SimResult(trace, summary[0] if single else summary, np.asarray(cyc.time_s[:-1]), cyc.name,
                      cyc.distance_km, n, single)
+
+
+def _thermal_state(initial_engine_temp_c, ambient_temp_c, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The engine temperatures (N,) the drive starts from and the ambient (1,), or (None, None) for the
+    warm engine; a ValueError names a bad value."""
+    if initial_engine_temp_c is None:
+        if ambient_temp_c is not None:
+            raise ValueError("ambient_temp_c needs initial_engine_temp_c: the warm engine (the default) is held at "
+                             "its operating temperature whatever the ambient. Pass initial_engine_temp_c too.")
+        return None, None
+    temp = np.atleast_1d(np.asarray(initial_engine_temp_c, dtype=np.float64))
+    if temp.ndim != 1 or temp.size not in (1, n):
+        raise ValueError(f"initial_engine_temp_c must be a float or one value per vehicle ({n}), got shape "
+                         f"{np.shape(initial_engine_temp_c)}.")
+    amb = STANDARD_AMBIENT_C if ambient_temp_c is None else ambient_temp_c
+    ambient = np.atleast_1d(np.asarray(amb, dtype=np.float64))
+    if ambient.shape != (1,):
+        raise ValueError(f"ambient_temp_c must be one temperature in deg C, got {amb!r}.")
+    for name, arr in (("initial_engine_temp_c", temp), ("ambient_temp_c", ambient)):
+        if not np.all(np.isfinite(arr)) or np.any(arr < -273.15):
+            raise ValueError(f"{name} must be a finite temperature in deg C above -273.15, got {arr[:3]}.")
+    return np.ascontiguousarray(np.broadcast_to(temp, (n,))).copy(), ambient
 
 
 def _cycle_batch(cycle: Any) -> list[Any] | None:

@@ -32,6 +32,7 @@ from phev_marl.sim.params import (
     Curve1D,
     DrivelineParams,
     EngineParams,
+    EngineThermalParams,
     MachineParams,
     Map2D,
     Vehicle,
@@ -285,8 +286,11 @@ def load_vehicle(name_or_path: str | Path | None = None) -> Vehicle:
                 bat[key.replace("_kw", "_w")] = bat.pop(key) * 1e3
         _ocv_curve(bat, maps_root, path)
         battery = BatteryParams(**bat)
+        # Optional: a file without the section gets the defaults of EngineThermalParams.
+        thermal = EngineThermalParams(**spec.get("engine_thermal", {}))
     except TypeError as exc:
         raise ValueError(f"{path}: {exc}; check the key names against envs/vehicles/immd_phev.toml.") from None
     except KeyError as exc:
         raise ValueError(f"{path}: missing key {exc}; see envs/vehicles/immd_phev.toml.") from None
-    return Vehicle(spec.get("name", path.stem), body, driveline, engine, mg1, mg2, battery, provenance=prov)
+    return Vehicle(spec.get("name", path.stem), body, driveline, engine, mg1, mg2, battery, provenance=prov,
+                   engine_thermal=thermal)
