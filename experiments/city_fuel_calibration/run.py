@@ -133,6 +133,9 @@ VARIANTS = {
                                                                   "friction": 1.4},
     "warm-up slow (C 200 kJ/K, 0.3 to the block, friction 2.2)": {"heat_capacity": 200e3, "block_fraction": 0.3,
                                                                   "friction": 2.2},
+    "aux 750 W": {"aux_w": 750.0},
+    "aux 750 W + warm-up slow": {"aux_w": 750.0, "heat_capacity": 200e3, "block_fraction": 0.3, "friction": 2.2},
+    "aux 750 W + machine losses x 2": {"aux_w": 750.0, "machine_loss_factor": 2.0},
     "losses x 2 + aux 1050 W": {"machine_loss_factor": 2.0, "aux_w": 1050.0},
     "losses x 3 + aux 1050 W + start 1.0 g": {"machine_loss_factor": 3.0, "aux_w": 1050.0, "start_g": 1.0},
 }

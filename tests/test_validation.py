@@ -1,0 +1,61 @@
+"""The model against the reference car's published test results (docs/model.md, "Validation against the
+published results"): a change of physics that moves a figure out of its documented band fails here.
+
+Published: US EPA 2022 Test Car List, 2022 Honda Accord Hybrid, test vehicle DJC21C configuration 1
+(3625 lb ETW, the road load of the reference car), Tier 2 certification gasoline; mpg -> L/100 km as
+235.215 / mpg. The model: charge-sustaining from SoC 0.28, SoC-corrected, with the starts' fuel; the
+FTP-75 with a cold start at 25 deg C and the EPA's 43/57 city weighting (phev_marl.sim.ftp).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from phev_marl.control import RuleBasedController
+from phev_marl.control.ecms import AdaptiveECMSController
+from phev_marl.sim import Simulator, simulate
+from phev_marl.sim.ftp import simulate_ftp75
+
+SIM = Simulator()
+MPG_TO_L_PER_100KM = 235.215
+
+# test -> published mpg (the Test Car List's RND_ADJ_FE of the test)
+PUBLISHED_MPG = {"ftp75_city": 70.9, "hwfet": 70.5, "us06": 47.0}
+
+# (test, method) -> the model's difference to the published figure, %, as documented in docs/model.md.
+DOCUMENTED_DIFFERENCE_PCT = {
+    ("ftp75_city", "rule"): -10.0, ("ftp75_city", "aecms"): -17.3,
+    ("hwfet", "rule"): 4.4, ("hwfet", "aecms"): 1.0,
+    ("us06", "rule"): -5.6, ("us06", "aecms"): -10.5,
+}
+TOLERANCE_PCT_POINTS = 1.5
+"""How far a difference may move from its documented value before the docs (and the validation table)
+must be redone: a change of physics moves at least one of them by more (the cold start alone moves the
+FTP-75 figures by 7.5-10 points; 250 W more auxiliary load moves them by 7, a 4 % change of the engine
+map the highway figures by 4)."""
+
+CONTROLLERS = {"rule": RuleBasedController, "aecms": AdaptiveECMSController}
+
+
+def _model_l_per_100km(test: str, method: str) -> float:
+    if test == "ftp75_city":
+        return simulate_ftp75(CONTROLLERS[method], 0.28, simulator=SIM).summary["fuel_city_l_per_100km"]
+    return simulate(CONTROLLERS[method](), test, 0.28, simulator=SIM,
+                    record="summary").summary["fuel_total_corrected_l_per_100km"]
+
+
+@pytest.mark.parametrize(("test", "method"), sorted(DOCUMENTED_DIFFERENCE_PCT))
+def test_model_stays_within_its_documented_band_of_the_published_result(test, method):
+    published = MPG_TO_L_PER_100KM / PUBLISHED_MPG[test]
+    diff = (_model_l_per_100km(test, method) / published - 1.0) * 100.0
+    assert diff == pytest.approx(DOCUMENTED_DIFFERENCE_PCT[test, method], abs=TOLERANCE_PCT_POINTS), (
+        f"{method} on {test}: {diff:+.1f} % against the published {published:.3f} L/100 km, documented "
+        f"{DOCUMENTED_DIFFERENCE_PCT[test, method]:+.1f} %: redo docs/model.md, 'Validation against the "
+        "published results', and this table")
+
+
+def test_highway_bar_is_met():
+    """HWFET within 10 % of the published highway figure, rule-based and adaptive ECMS."""
+    published = MPG_TO_L_PER_100KM / PUBLISHED_MPG["hwfet"]
+    for method in CONTROLLERS:
+        assert abs(_model_l_per_100km("hwfet", method) / published - 1.0) < 0.10
