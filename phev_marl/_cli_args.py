@@ -39,6 +39,9 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("initial_soc", "float", "0.28", "SoC at the start, inside the vehicle's SoC window"),
         Arg("controller", "str", "thermostat", "thermostat | ev (MG2 only)"),
         Arg("vehicle", "str", "immd_phev", "a shipped vehicle name or a TOML path"),
+        Arg("initial_engine_temp_c", "float", None, "engine temperature at the start, deg C (a cold start: the "
+            "engine warms and cools, docs/model.md 'Engine temperature'); default: the warm engine"),
+        Arg("ambient_temp_c", "float", None, "ambient with initial_engine_temp_c, deg C (default 25)"),
     ),
     "evaluate": _table(
         Arg("run_dir", "path", None, "a `phev-marl train` run directory", required=True),
