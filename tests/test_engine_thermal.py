@@ -40,7 +40,8 @@ def _heat_residual(tr: dict) -> np.ndarray:
 
 
 @pytest.mark.parametrize("start_c", [-7.0, 25.0, 60.0, None])
-@pytest.mark.parametrize("controller", [ThermostatController(u_gen=0.5), RandomController(3)], ids=["thermostat", "random"])
+@pytest.mark.parametrize("controller", [ThermostatController(u_gen=0.5), RandomController(3)],
+                         ids=["thermostat", "random"])
 def test_heat_closes_every_step(start_c, controller):
     """fuel energy = work + exhaust + heat stored + heat rejected, per step; the whole energy audit too."""
     res = simulate(controller, "udds", 0.3, simulator=SIM, initial_engine_temp_c=start_c)
@@ -101,7 +102,8 @@ def test_cold_engine_burns_the_friction_fuel_of_its_temperature():
     out = SIM.step([10.0] * n, [0.5] * n, [0.6] * n, [1.0] * n, [0.3] * n, eng_temp_c=temps, ambient_temp_c=[25.0])
     d = out.as_dict()
     warm = SIM.step([10.0], [0.5], [0.6], [1.0], [0.3]).as_dict(0)
-    f0 = K.interp2(VEH.engine.fuel_map.x, VEH.engine.fuel_map.y, VEH.engine.fuel_map.z, warm["eng_speed_rad_per_s"], 0.0)[0]
+    fm = VEH.engine.fuel_map
+    f0 = K.interp2(fm.x, fm.y, fm.z, warm["eng_speed_rad_per_s"], 0.0)[0]
     expected = (TH.friction_multiplier(temps) - 1.0) * f0
     np.testing.assert_allclose(d["fuel_cold_g_per_s"], expected, rtol=1e-12)
     np.testing.assert_allclose(d["fuel_rate_g_per_s"], warm["fuel_rate_g_per_s"] + expected, rtol=1e-12)
@@ -213,7 +215,8 @@ def test_ftp75_bags_and_weighting():
                                                                       rel=1e-9)
     # The EPA weighting of per-distance fuel.
     def per_km(res, *names):
-        return sum(res.bags[n]["fuel_total_corrected_g"] for n in names) / sum(res.bags[n]["distance_km"] for n in names)
+        bags = [res.bags[n] for n in names]
+        return sum(b["fuel_total_corrected_g"] for b in bags) / sum(b["distance_km"] for b in bags)
     g_km = 0.43 * per_km(cold, "bag1", "bag2") + 0.57 * per_km(cold, "bag3", "bag2")
     rho = VEH.engine.fuel_density_kg_per_l
     assert cold.summary["fuel_city_l_per_100km"] == pytest.approx(g_km * 100 / (rho * 1000), rel=1e-12)

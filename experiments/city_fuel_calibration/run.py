@@ -6,6 +6,7 @@ every variant is a copy of the reference car with some figures replaced.
 
     python experiments/city_fuel_calibration/run.py            # both parts, about a minute
     python experiments/city_fuel_calibration/run.py figures    # only the low-load figures
+    python experiments/city_fuel_calibration/run.py calibration  # only the calibration table
 """
 
 from __future__ import annotations
@@ -156,9 +157,15 @@ def calibration() -> None:
         print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
 
 
-if __name__ == "__main__":
-    part = sys.argv[1] if len(sys.argv) > 1 else "all"
+def main(argv: list[str]) -> None:
+    part = argv[0] if argv else "all"
+    if part not in ("all", "figures", "calibration"):
+        raise SystemExit(f"usage: run.py [all|figures|calibration], got {part!r}")
     if part in ("all", "figures"):
         low_load_figures()
     if part in ("all", "calibration"):
         calibration()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

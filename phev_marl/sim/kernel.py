@@ -15,6 +15,9 @@ Sub-steps, in order (docs/model.md explains each):
    ``_enforce_limit``, which moves engine generation, then the MG2 cap, with a bracketing root finder
    (``_solve_lever``) until the limit holds (the engine or the friction brakes take over).
 4. ``_battery``: Rint current, internal power, ohmic loss and the next SoC.
+5. ``_engine_thermal``: the engine temperature: a cold engine's friction fuel, the heat stored and
+   rejected, the temperature after the step (at the operating temperature, the default, no output of
+   1-4 changes).
 
 Nothing is allocated per step: the caller passes the output buffer.
 
@@ -946,8 +949,8 @@ def step_batch(kp: KernelParams, speed_mps, accel_mps2, u_mg1, u_mg2, soc, out, 
 def output_buffer(n: int) -> np.ndarray:
     """A zeroed output buffer for ``n`` vehicles: shape (N_FIELDS, n), stored vehicle-major.
 
-    It is the transpose of a C-ordered (n, N_FIELDS) array, so the 36 values one vehicle writes lie in
-    five adjacent cache lines. With field-major storage (one contiguous row per field) the kernel runs
+    It is the transpose of a C-ordered (n, N_FIELDS) array, so the 41 values one vehicle writes lie in
+    six adjacent cache lines. With field-major storage (one contiguous row per field) the kernel runs
     2-2.6x slower at n = 4096, where the rows, 32 KiB apart, also alias in the L1 cache
     (``benchmarks/bench_sim.py`` measures both in the same run). Any (N_FIELDS, n) float64 array works
     with :func:`step_batch`; this layout is the fast one and the one every caller in the package uses,

@@ -407,7 +407,7 @@ def simulate(controller: Controller, cycle, initial_soc, vehicle: Vehicle | None
         vehicle: the vehicle; the reference car if None (ignored when ``simulator`` is given).
         simulator: reuse a built :class:`Simulator` (avoids rebuilding the kernel parameters).
         record: what the trace keeps. ``"all"``: every kernel field and ``u_mg1``, ``u_mg2``,
-            ``soc_start`` (35 + 3 floats a vehicle-step: 1.6 GiB for 4096 vehicles on UDDS).
+            ``soc_start`` (41 + 3 floats a vehicle-step: 1.8 GiB for 4096 vehicles on UDDS).
             ``"summary"``: nothing (an empty ``trace``), only the summaries, accumulated every step
             (several times faster: docs/model.md, "Performance"). A sequence of those names: only
             those. The summaries are the same floats, bit for bit, whatever is recorded.
