@@ -15,6 +15,7 @@ from phev_marl.sim.params import (
     Curve1D,
     DrivelineParams,
     EngineParams,
+    EngineThermalParams,
     MachineParams,
     Map2D,
     Vehicle,
@@ -29,11 +30,12 @@ from phev_marl.sim.simulate import (
     simulate,
     summarize,
 )
+from phev_marl.sim.ftp import FTPResult, load_ftp75, simulate_ftp75
 from phev_marl.sim.vehicle import available_vehicles, load_vehicle
 
 __all__ = [
     "BatteryParams", "BodyParams", "CLAMP_BITS", "ConstantController", "Controller", "ControllerInput", "Curve1D",
-    "DrivelineParams", "EngineParams", "FIELDS", "MODE_NAMES", "MachineParams", "Map2D", "SimResult",
+    "DrivelineParams", "EngineParams", "EngineThermalParams", "FIELDS", "FTPResult", "MODE_NAMES", "MachineParams", "Map2D", "SimResult",
     "Simulator", "StepOutput", "ThermostatController", "Vehicle", "available_vehicles", "energy_residual_w",
-    "load_vehicle", "simulate", "summarize",
+    "load_ftp75", "load_vehicle", "simulate", "simulate_ftp75", "summarize",
 ]

@@ -195,6 +195,12 @@ class EngineThermalParams:
     and below. The extra friction costs ``(multiplier - 1)`` times the map's zero-load fuel rate at the
     engine's speed (the Willans intercept: the fuel that overcomes friction and pumping). The defaults
     and their sources: docs/model.md, "Engine temperature".
+
+    Example:
+        >>> from phev_marl.sim import load_vehicle
+        >>> th = load_vehicle().engine_thermal
+        >>> [round(float(th.friction_multiplier(t)), 6) for t in (25.0, 57.5, 90.0)]
+        [1.8, 1.4, 1.0]
     """
 
     heat_capacity_j_per_k: float = 150e3
