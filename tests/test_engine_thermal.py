@@ -12,7 +12,7 @@ from phev_marl.sim import Simulator, ThermostatController, load_vehicle, simulat
 from phev_marl.sim import kernel as K
 from phev_marl.sim.ftp import load_ftp75, simulate_ftp75, soak_temperature_c
 from phev_marl.sim.params import EngineThermalParams
-from phev_marl.sim.simulate import STANDARD_AMBIENT_C
+from phev_marl.sim.simulate import STANDARD_AMBIENT_C, engine_heat_residual_w
 
 VEH = load_vehicle()
 SIM = Simulator(VEH)
@@ -48,6 +48,7 @@ def test_heat_closes_every_step(start_c, controller):
     tr = res.trace
     scale = np.abs(tr["p_fuel_w"]) + 1.0
     assert np.all(np.abs(_heat_residual(tr)) <= 1e-9 * scale)
+    assert np.all(np.abs(engine_heat_residual_w(tr)) <= 1e-9 * scale)      # the package's own check agrees
     # The stored heat is the temperature change of the thermal mass, step by step.
     t_start = np.concatenate([[TH.operating_temp_c if start_c is None else start_c], tr["eng_temp_c"][:-1]])
     np.testing.assert_allclose(tr["heat_stored_w"], (tr["eng_temp_c"] - t_start) * TH.heat_capacity_j_per_k / VEH.dt_s,
@@ -229,3 +230,7 @@ def test_ftp75_bags_and_weighting():
         (t_end - cold.summary["eng_temp_after_soak_c"]) * TH.heat_capacity_j_per_k)
     with pytest.raises(ValueError, match="controller_factory must make a controller"):
         simulate_ftp75(RuleBasedController(), 0.28, simulator=SIM)
+    with pytest.raises(ValueError, match="ambient_temp_c needs initial_engine_temp_c"):
+        simulate_ftp75(RuleBasedController, 0.28, simulator=SIM, initial_engine_temp_c=None, ambient_temp_c=5.0)
+    with pytest.raises(ValueError, match="soak_s must be >= 0"):
+        simulate_ftp75(RuleBasedController, 0.28, simulator=SIM, soak_s=-1.0)

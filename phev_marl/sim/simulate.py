@@ -165,6 +165,15 @@ def energy_residual_w(fields: Mapping[str, np.ndarray]) -> np.ndarray:
     return _residual_ufunc(*(fields[k] for k in ENERGY_SOURCES + ENERGY_SINKS))
 
 
+HEAT_SINKS = ("heat_exhaust_w", "heat_stored_w", "heat_rejected_w")
+
+
+def engine_heat_residual_w(fields: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Per-step balance of the engine loss: ``loss_eng_w`` - (exhaust + stored + rejected heat), [W]
+    (docs/model.md, "The energy audit"); round-off when the thermal state closes."""
+    return fields["loss_eng_w"] - (fields["heat_exhaust_w"] + fields["heat_stored_w"] + fields["heat_rejected_w"])
+
+
 def sequential_sum(x: np.ndarray) -> np.ndarray:
     """Sum over steps (axis 0) in step order: the same float as a running ``total += value`` over the
     steps (what :class:`SummaryAccumulator` does; numpy's pairwise ``sum`` would differ by round-off)."""
