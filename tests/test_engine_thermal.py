@@ -234,3 +234,19 @@ def test_ftp75_bags_and_weighting():
         simulate_ftp75(RuleBasedController, 0.28, simulator=SIM, initial_engine_temp_c=None, ambient_temp_c=5.0)
     with pytest.raises(ValueError, match="soak_s must be >= 0"):
         simulate_ftp75(RuleBasedController, 0.28, simulator=SIM, soak_s=-1.0)
+
+
+def test_parallel_loop_with_temperatures_equals_the_serial_one():
+    """From PARALLEL_THRESHOLD vehicles on the kernel runs the prange loop: the same floats as the serial
+    loop over the same vehicles in small batches."""
+    n = K.PARALLEL_THRESHOLD + 76
+    rng = np.random.default_rng(11)
+    v, a = rng.uniform(0, 30, n), rng.uniform(-2, 2, n)
+    u1, u2, soc = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(0.2, 0.8, n)
+    temps, amb = rng.uniform(-20, 110, n), rng.uniform(-20, 40, n)
+    whole = SIM.step(v, a, u1, u2, soc, eng_temp_c=temps, ambient_temp_c=amb).as_dict()
+    for lo in range(0, n, 200):
+        s = slice(lo, min(lo + 200, n))
+        part = SIM.step(v[s], a[s], u1[s], u2[s], soc[s], eng_temp_c=temps[s], ambient_temp_c=amb[s]).as_dict()
+        for name in K.FIELDS:
+            np.testing.assert_array_equal(part[name], whole[name][s], err_msg=name)
