@@ -109,11 +109,42 @@ def variant(veh, aux_w=None, start_g=None, machine_loss_factor=None, fuel_factor
     return dataclasses.replace(veh, battery=bat, engine=eng, mg1=mg1, mg2=mg2, engine_thermal=th)
 
 
-def measure(veh) -> dict[str, float]:
+class ColdStartHold:
+    """A warm-up rule over a controller: the engine generates ``u_gen`` of MG1's rated power for the first
+    ``hold_s`` of the drive (the catalyst's light-off and the engine's warm-up), then ``base`` decides.
+    ``base`` sees every step, so its own state runs on."""
+
+    def __init__(self, base, hold_s: float, u_gen: float) -> None:
+        self.base, self.hold_s, self.u_gen = base, hold_s, u_gen
+
+    def reset(self, n, cycle, vehicle):
+        self.base.reset(n, cycle, vehicle)
+
+    def __call__(self, obs):
+        u1, u2 = self.base(obs)
+        if obs.time_s < self.hold_s:
+            u1 = np.maximum(u1, self.u_gen)
+        return u1, u2
+
+
+def _first_drive_held(ctrl, hold_s: float, u_gen: float):
+    """A controller factory for :func:`simulate_ftp75` whose first drive (the cold start) starts with the
+    warm-up rule; the hot start after the soak does not (the catalyst stays warm over a 10-minute stop)."""
+    made = []
+
+    def make():
+        made.append(None)
+        return ColdStartHold(ctrl(), hold_s, u_gen) if len(made) == 1 else ctrl()
+
+    return make
+
+
+def measure(veh, hold_s: float = 0.0, u_gen: float = 0.1) -> dict[str, float]:
     sim = Simulator(veh)
     out = {}
     for name, ctrl in CONTROLLERS.items():
-        out[f"{name}_ftp75_city"] = simulate_ftp75(ctrl, SOC0, simulator=sim).summary["fuel_city_l_per_100km"]
+        factory = _first_drive_held(ctrl, hold_s, u_gen) if hold_s > 0 else ctrl
+        out[f"{name}_ftp75_city"] = simulate_ftp75(factory, SOC0, simulator=sim).summary["fuel_city_l_per_100km"]
         out[f"{name}_hwfet"] = simulate(ctrl(), "hwfet", SOC0, simulator=sim,
                                         record="summary").summary["fuel_total_corrected_l_per_100km"]
     return out
@@ -137,6 +168,8 @@ VARIANTS = {
     "aux 750 W": {"aux_w": 750.0},
     "aux 750 W + warm-up slow": {"aux_w": 750.0, "heat_capacity": 200e3, "block_fraction": 0.3, "friction": 2.2},
     "aux 750 W + machine losses x 2": {"aux_w": 750.0, "machine_loss_factor": 2.0},
+    "warm-up rule: engine on 60 s at cold start, 10.5 kW": {"hold_s": 60.0},
+    "warm-up rule: engine on 120 s at cold start, 10.5 kW": {"hold_s": 120.0},
     "losses x 2 + aux 1050 W": {"machine_loss_factor": 2.0, "aux_w": 1050.0},
     "losses x 3 + aux 1050 W + start 1.0 g": {"machine_loss_factor": 3.0, "aux_w": 1050.0, "start_g": 1.0},
 }
@@ -149,7 +182,9 @@ def calibration() -> None:
     print("| variant | rule FTP-75 city | rule HWFET | aECMS FTP-75 city | aECMS HWFET |")
     print("|---|---|---|---|---|")
     for label, kw in VARIANTS.items():
-        m = measure(variant(base, **kw))
+        kw = dict(kw)
+        hold = {k: kw.pop(k) for k in ("hold_s",) if k in kw}
+        m = measure(variant(base, **kw), **hold)
         cells = []
         for name in CONTROLLERS:
             c, h = m[f"{name}_ftp75_city"], m[f"{name}_hwfet"]
