@@ -3,6 +3,10 @@ the cold friction fuel, the FTP-75 procedure and the errors."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 
@@ -250,3 +254,20 @@ def test_parallel_loop_with_temperatures_equals_the_serial_one():
         part = SIM.step(v[s], a[s], u1[s], u2[s], soc[s], eng_temp_c=temps[s], ambient_temp_c=amb[s]).as_dict()
         for name in K.FIELDS:
             np.testing.assert_array_equal(part[name], whole[name][s], err_msg=name)
+
+
+def test_temperatures_use_the_kernels_one_specialisation():
+    """The warm default (a view of sc) and a caller's temperatures have the same array type: numba
+    compiles the kernel once."""
+    code = textwrap.dedent("""
+        import numpy as np
+        from phev_marl.sim import Simulator, ThermostatController, simulate, kernel as K
+        sim = Simulator()
+        sim.step([10.0], [0.5], [0.6], [1.0], [0.3])
+        sim.step([10.0] * 3, [0.5] * 3, [0.6] * 3, [1.0] * 3, [0.3] * 3, eng_temp_c=[20.0, 30, 40],
+                 ambient_temp_c=[20.0])
+        simulate(ThermostatController(), "udds", 0.3, simulator=sim, initial_engine_temp_c=20.0, record="summary")
+        print(len(K._step_serial.signatures))
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.split() == ["1"], res.stdout
