@@ -5,6 +5,24 @@ Importing the package imports nothing else: each layer is imported on its own, b
 ``phev_marl/MultiModePHEV-Joint-v0`` are registered by the env layer, :mod:`phev_marl.envs` (import it,
 or let Gymnasium do it: ``gymnasium.make("phev_marl.envs:phev_marl/MultiModePHEV-Single-v0")``). The
 PettingZoo env is :mod:`phev_marl.envs.multimode_phev_v0`.
+
+:func:`set_threads` (:mod:`phev_marl.threads`, loaded on first use) sets the CPU threads of the
+simulator, numpy's BLAS and torch; call it beside another RL library (docs/integrations.md, Threads).
 """
 
+from __future__ import annotations
+
+from typing import Any
+
 __version__ = "0.1.0"
+
+__all__ = ["__version__", "set_threads"]
+
+
+def __getattr__(name: str) -> Any:
+    # set_threads loads numba and threadpoolctl: only when it is used, so that `import phev_marl` stays bare.
+    if name == "set_threads":
+        from phev_marl.threads import set_threads
+
+        return set_threads
+    raise AttributeError(f"module 'phev_marl' has no attribute {name!r}")

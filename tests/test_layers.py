@@ -53,7 +53,7 @@ def layer_of(module: str) -> str:
     assert parts[0] == "phev_marl", module
     if parts[-1] in ("cli", "simulate_cli") or parts[-1].endswith("_cli"):
         return "cli"
-    if len(parts) == 1 or parts[1].startswith("_") or parts[1] == "cycles":
+    if len(parts) == 1 or parts[1].startswith("_") or parts[1] in ("cycles", "threads"):
         return "base"
     if parts[1] in LAYERS:
         return parts[1]
@@ -86,7 +86,7 @@ def layer_of(module):
     parts = module.split(".")
     if parts[-1] in ("cli", "simulate_cli") or parts[-1].endswith("_cli"):
         return "cli"
-    if len(parts) == 1 or parts[1].startswith("_") or parts[1] == "cycles":
+    if len(parts) == 1 or parts[1].startswith("_") or parts[1] in ("cycles", "threads"):
         return "base"
     return parts[1]
 

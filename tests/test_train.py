@@ -963,16 +963,16 @@ def test_policy_controller_applies_the_envs_charge_ceiling(braking_soc: bool) ->
 def test_auto_threads_take_two_cores_but_one_in_a_side_by_side_job_or_on_one_core(monkeypatch) -> None:
     import multiprocessing
 
-    from phev_marl.train import trainer as trainer_mod
-    from phev_marl.train.trainer import resolve_threads
+    from phev_marl import threads as threads_mod
+    from phev_marl.threads import resolve_threads
 
     assert resolve_threads(3) == 3 and resolve_threads("1") == 1  # an integer is obeyed
     monkeypatch.delenv("SUBMITIT_LOCAL_JOB_ID", raising=False)
-    monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    monkeypatch.setattr(threads_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
     assert resolve_threads("auto") == 2
-    monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    monkeypatch.setattr(threads_mod.os, "sched_getaffinity", lambda pid: {0}, raising=False)
     assert resolve_threads("auto") == 1  # one core
-    monkeypatch.setattr(trainer_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    monkeypatch.setattr(threads_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
     monkeypatch.setenv("SUBMITIT_LOCAL_JOB_ID", "1234")
     assert resolve_threads("auto") == 1  # a job of submitit_local: its siblings run beside it
     monkeypatch.delenv("SUBMITIT_LOCAL_JOB_ID")
@@ -985,7 +985,7 @@ def test_auto_threads_take_two_cores_but_one_in_a_side_by_side_job_or_on_one_cor
 def test_the_run_records_its_resolved_thread_count(tmp_path) -> None:
     res = Trainer(tiny_cfg("batched", **{"trainer.num_threads": "auto", "trainer.episodes": 1,
                                          "logger.backend": "none"}), tmp_path / "run").train()
-    from phev_marl.train.trainer import resolve_threads
+    from phev_marl.threads import resolve_threads
 
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert res.episodes == 1 and metrics["num_threads"] == resolve_threads("auto")
@@ -997,7 +997,7 @@ def test_set_threads_limits_torch_numba_and_numpys_blas() -> None:
     import numba
     from threadpoolctl import threadpool_info
 
-    from phev_marl.train.trainer import set_threads
+    from phev_marl import set_threads
 
     before = torch.get_num_threads()
     try:

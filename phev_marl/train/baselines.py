@@ -22,6 +22,7 @@ from phev_marl.sim import simulate
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import gap_to_optimum_pct
 from phev_marl.sim.vehicle import load_vehicle
+from phev_marl.threads import foreign_start_method  # re-exported: the worker checks it before it starts
 
 __all__ = ["BaselineWorker", "Rows", "baseline_rows", "foreign_start_method", "same_soc_gaps"]
 
@@ -67,14 +68,6 @@ def _work(conn: Any, cycles: list[str], soc0: float, vehicle_name: str, keys: li
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
     finally:
         conn.close()
-
-
-def foreign_start_method() -> str | None:
-    """The start method of this process where the standard library does not know it (``"loky"`` in a
-    job of Hydra's joblib launcher), else None. Such a process cannot start a spawned child (it would
-    die with a traceback), and its sibling jobs share the machine's cores."""
-    method = multiprocessing.get_start_method(allow_none=True)
-    return None if method in (None, *multiprocessing.get_all_start_methods()) else str(method)
 
 
 class BaselineWorker:

@@ -1,0 +1,182 @@
+"""A run's checkpoint: the run-directory checks before a start, writing, reading back, and the random states.
+
+``checkpoints/last.pt`` holds the networks, targets, optimisers, OU state, counters, history and the
+random states of torch, numpy, Python and every vehicle's episode generator; ``checkpoints/replay.pt``
+the replay buffer (``trainer.save_replay_buffer=true``). Both are written through the one atomic
+writer (:func:`phev_marl._io.atomic_write_bytes`), the buffer first, so a kill leaves a whole pair. A
+resume (:func:`check_start`) checks the checkpoint against the config before anything is written;
+:func:`restore_rng` then puts the random states back once everything that draws has been built, so a
+checkpoint taken at the start of every vehicle's episode continues bit for bit.
+
+Example:
+    >>> check_start(cfg, "outputs/train/run")  # doctest: +SKIP
+    None
+"""
+
+from __future__ import annotations
+
+import io
+import random
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from phev_marl._io import atomic_write_bytes
+from phev_marl.train.config import flatten, to_container
+from phev_marl.train.policy import CheckpointError, read_checkpoint
+from phev_marl.train.rundir import CHECKPOINT_DIR, checkpoint_path
+
+__all__ = ["REPLAY_NAME", "RESUME_FREE_KEYS", "TrainerError", "check_start", "env_core", "load_replay",
+           "restore_rng", "rng_state", "save"]
+
+REPLAY_NAME = "replay.pt"
+"""The replay buffer's file in ``checkpoints/``."""
+
+RESUME_FREE_KEYS: tuple[str, ...] = (
+    "trainer.episodes", "trainer.resume", "trainer.progress", "trainer.num_threads", "trainer.checkpoint_every",
+    "trainer.compare_baselines", "trainer.save_replay_buffer", "run_name",
+)
+"""Config keys a resumed run may change (``logger.*`` too); every other key must equal the run's, so
+that the continued run is the one that was started."""
+
+
+class TrainerError(ValueError):
+    """The run cannot start (e.g. ``trainer.resume=true`` without a checkpoint); names what to fix."""
+
+
+def check_start(cfg: Any, run_dir: str | Path) -> dict[str, Any] | None:
+    """Check that ``run_dir`` fits ``trainer.resume`` and return the checkpoint to resume from (None
+    for a new run). Nothing is written: a rejected resume leaves the run untouched.
+
+    Raises:
+        TrainerError: ``trainer.resume=true`` without ``checkpoints/last.pt``; a run directory that
+            already holds a run and ``trainer.resume=false``; a checkpoint that is unreadable, foreign,
+            of another version or system, of a config that differs in a key other than
+            :data:`RESUME_FREE_KEYS` / ``logger.*``, or of more episodes than ``trainer.episodes``.
+    """
+    run_dir = Path(run_dir)
+    ckpt = checkpoint_path(run_dir)
+    if cfg.trainer.resume and not ckpt.is_file():
+        raise TrainerError(f"trainer.resume=true but {ckpt} does not exist; point hydra.run.dir at the run "
+                           "to continue, or drop trainer.resume.")
+    if not cfg.trainer.resume and ckpt.is_file():
+        raise TrainerError(f"{run_dir} already holds a run ({ckpt}); continue it with trainer.resume=true "
+                           "or pick a new hydra.run.dir.")
+    return _check_resume(cfg, ckpt) if cfg.trainer.resume else None
+
+
+def _check_resume(cfg: Any, ckpt: Path) -> dict[str, Any]:
+    try:
+        state = read_checkpoint(ckpt, system=str(cfg.agent.system))
+    except CheckpointError as exc:
+        raise TrainerError(f"cannot resume: {exc}") from None
+    old = flatten(state.get("config") or {})
+    new = flatten(to_container(cfg))
+    free = lambda k: k in RESUME_FREE_KEYS or k.startswith("logger.")  # noqa: E731
+    diff = sorted(k for k in set(old) | set(new) if not free(k) and old.get(k, "<absent>") != new.get(k, "<absent>"))
+    if diff:
+        shown = ", ".join(f"{k}: run {old.get(k, '<absent>')!r} vs now {new.get(k, '<absent>')!r}" for k in diff[:6])
+        raise TrainerError(f"cannot resume {ckpt}: the config differs from the run's in {len(diff)} key(s) ({shown}"
+                           f"{', ...' if len(diff) > 6 else ''}); resume with the run's own config (its "
+                           "config.yaml) or start a new run dir. Nothing was written.")
+    done = int(state["episode"])
+    if int(cfg.trainer.episodes) < done:
+        raise TrainerError(f"cannot resume {ckpt}: the run already trained {done} episodes, more than "
+                           f"trainer.episodes={int(cfg.trainer.episodes)}; set trainer.episodes >= {done}. "
+                           "Nothing was written.")
+    return state
+
+
+def _atomic_torch_save(obj: Any, path: Path) -> None:
+    """``torch.save`` through the one atomic writer (phev_marl._io): a kill leaves the old or the new file."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def save(run_dir: Path, state: dict[str, Any], buffer: Any = None) -> None:
+    """Write ``state`` to ``checkpoints/last.pt``, after the replay ``buffer`` (if given) to ``replay.pt``:
+    a checkpoint never points past its buffer."""
+    if buffer is not None:
+        _atomic_torch_save(buffer.state_dict(), run_dir / CHECKPOINT_DIR / REPLAY_NAME)
+    _atomic_torch_save(state, checkpoint_path(run_dir))
+
+
+def load_replay(buffer: Any, run_dir: Path, state: dict[str, Any], save_replay_buffer: bool, episode: int) -> None:
+    """Fill ``buffer`` from the run's ``replay.pt`` (with ``save_replay_buffer``); warn where the resume
+    cannot continue bit for bit (a checkpoint in the middle of episodes, or no buffer).
+
+    Raises:
+        TrainerError: the replay file is unreadable (it names the file and how to go on).
+    """
+    replay = run_dir / CHECKPOINT_DIR / REPLAY_NAME
+    exact = bool(state.get("exact_resume", False))
+    if save_replay_buffer and replay.is_file():
+        try:
+            buffer.load_state_dict(torch.load(replay, map_location="cpu", weights_only=True))
+        except Exception as exc:  # noqa: BLE001 - any failure to read it is a damaged file
+            raise TrainerError(f"cannot resume: the replay buffer {replay} is unreadable ({type(exc).__name__}: "
+                               f"{str(exc).splitlines()[0] if str(exc) else ''}); delete it to resume with an "
+                               "empty buffer, or restore it.") from None
+    else:
+        exact = False
+    if not exact:
+        warnings.warn(f"resuming {run_dir} from episode {episode}: the checkpoint was taken in the middle "
+                      "of episodes or without the replay buffer (trainer.save_replay_buffer=false), so the run "
+                      "continues from its networks but not bit for bit as an uninterrupted run would.",
+                      stacklevel=3)
+
+
+def env_core(learner: Any) -> Any:
+    """The env core of the learner's env (the batched TorchRL env's, or the wrapped Python env's)."""
+    base = learner.env.base_env
+    if hasattr(base, "core"):
+        return base.core
+    env = base._env  # TorchRL's PettingZooWrapper / GymWrapper hold the Python env here
+    return getattr(env, "unwrapped", env).core
+
+
+def _env_rngs(learner: Any) -> list[np.random.Generator]:
+    """The generators that draw the episodes (cycle order, initial SoC): one per vehicle of the batched
+    env, or the one of the Python env under TorchRL's wrappers."""
+    base = learner.env.base_env
+    if hasattr(base, "vehicle_rngs"):
+        return base.vehicle_rngs
+    env = base._env
+    return [getattr(env, "unwrapped", env).np_random]
+
+
+def rng_state(learner: Any) -> dict[str, Any]:
+    """The random states of torch, numpy, Python and the learner's env (now, and at its last reset)."""
+    np_state = np.random.get_state()
+    return {"torch": torch.get_rng_state(),
+            "numpy": {"kind": np_state[0], "keys": torch.from_numpy(np_state[1].astype(np.int64)),
+                      "pos": int(np_state[2]), "has_gauss": int(np_state[3]),
+                      "cached_gaussian": float(np_state[4])},
+            "python": random.getstate(),
+            "env": [g.bit_generator.state for g in _env_rngs(learner)],
+            "env_at_reset": list(env_core(learner).rng_state_at_reset)}
+
+
+def _as_tuple(x: Any) -> Any:
+    """``random.getstate()`` after a round trip through a checkpoint (nested lists back to tuples)."""
+    return tuple(_as_tuple(v) for v in x) if isinstance(x, (list, tuple)) else x
+
+
+def restore_rng(rng: dict[str, Any], learner: Any, collector: Any) -> None:
+    """Restore the random states :func:`rng_state` saved, after the collector was built (building it
+    resets the env and runs the policy), then replay the env's last reset so every vehicle starts the
+    episode the uninterrupted run would have driven."""
+    torch.set_rng_state(rng["torch"])
+    n = rng["numpy"]
+    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+                         n["cached_gaussian"]))
+    random.setstate(_as_tuple(rng["python"]))
+    gens = _env_rngs(learner)
+    at_reset = rng.get("env_at_reset") or []
+    for g, st, st0 in zip(gens, rng["env"], at_reset + [None] * (len(gens) - len(at_reset))):
+        g.bit_generator.state = st0 if st0 is not None else st
+    collector.reset()
