@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 
 from phev_marl import cycles
-from phev_marl._cli_args import COMMAND_ARGS, parse_overrides
+from phev_marl._cli_args import COMMAND_ARGS, as_float, parse_overrides
 from phev_marl.sim import ConstantController, ThermostatController, load_vehicle, simulate
 
 _KEYS = {name: arg.default for name, arg in COMMAND_ARGS["simulate"].items()}
@@ -17,10 +17,7 @@ _KEYS = {name: arg.default for name, arg in COMMAND_ARGS["simulate"].items()}
 def main(argv: list[str]) -> int:
     try:
         args = {**_KEYS, **parse_overrides(argv, _KEYS, "cycle=udds initial_soc=0.3")}
-        try:
-            soc = float(args["initial_soc"])
-        except ValueError:
-            raise ValueError(f"initial_soc must be a number, got {args['initial_soc']!r}") from None
+        soc = as_float("initial_soc", args["initial_soc"])
         name = args["cycle"]
         cyc = cycles.load(name)
         kinds = {"thermostat": ThermostatController, "ev": lambda: ConstantController(0.0, 1.0)}

@@ -48,13 +48,14 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def check_threads(name: str, value: Any, *, error: type[ValueError] = ValueError) -> int:
+def check_threads(name: str, value: Any, *, hint: str = "", error: type[ValueError] = ValueError) -> int:
     """``value`` as a thread count: an integer from 1 to :func:`available_cores`, or ``error`` naming
-    ``name``. More threads than cores only make the pools wait on each other (``trainer.num_threads=10000``
-    drove a 2-core machine to a load average of 900)."""
+    ``name`` (``hint`` appended to its message). More threads than cores only make the pools wait on each
+    other (``trainer.num_threads=10000`` drove a 2-core machine to a load average of 900)."""
     cores = available_cores()
     return integer(name, value, low=1, high=cores, error=error,
-                   hint=f"this process may use {cores} core(s) (os.sched_getaffinity); give at most that")
+                   hint=f"at most the {cores} core(s) this process may use (os.sched_getaffinity)"
+                   + (f", {hint}" if hint else ""))
 
 
 def foreign_start_method() -> str | None:

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from phev_marl._cli_args import as_float, as_int, parse_overrides
+from phev_marl._cli_args import as_bool, as_float, as_int, parse_overrides
 from phev_marl._io import make_out_dir
 from phev_marl._validate import integer, number
 from phev_marl.analysis.figures import (
@@ -451,12 +451,10 @@ def report_main(argv: Sequence[str]) -> int:
         std_from = as_float("std_from", args["std_from"]) if "std_from" in args else DEFAULT_STD_FROM
         ce_window = _number(args, "ce_window", int, 1, None, None)
         ce_band = _number(args, "ce_band", float, 0, None, None)
-        figures_arg = args.get("figures", "true").lower()
-        if figures_arg not in ("true", "false"):
-            raise ValueError(f"figures must be true or false, got {args['figures']!r}.")
+        figures = as_bool("figures", args.get("figures", "true"))
         dirs = [d for d in args["sweep_dir"].split(",") if d]
         report = build_report(dirs, args.get("out"), fe_cycle=args.get("fe_cycle"), ce_window=ce_window,
-                              ce_band=ce_band, level=level, std_from=std_from, figures=figures_arg == "true")
+                              ce_band=ce_band, level=level, std_from=std_from, figures=figures)
     except ValueError as exc:
         print(f"phev-marl report: {exc}", file=sys.stderr)
         return 2

@@ -21,7 +21,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 
-from phev_marl._cli_args import as_bool, default, keys, parse_overrides
+from phev_marl._cli_args import as_bool, as_float, default, keys, parse_overrides
 from phev_marl._io import atomic_write_bytes, make_out_dir
 from phev_marl.train.config import ConfigError, check_cycle_name, conf_search_path, register_configs, validate
 from phev_marl.train.rundir import REJECTED_FILE, check_run_dir
@@ -175,12 +175,7 @@ def evaluate_main(argv: list[str]) -> int:
         if "run_dir" not in args:
             raise ValueError("run_dir is required: phev-marl evaluate run_dir=outputs/<run> cycle=wltc")
         cycles = [c for c in args.get("cycle", default("evaluate", "cycle")).split(",") if c]
-        initial_soc: float | None = None
-        if "initial_soc" in args:
-            try:
-                initial_soc = float(args["initial_soc"])
-            except ValueError:
-                raise ValueError(f"initial_soc must be a number, got {args['initial_soc']!r}.") from None
+        initial_soc = as_float("initial_soc", args["initial_soc"]) if "initial_soc" in args else None
         from phev_marl.train.policy import evaluate_run  # heavy: torch
 
         unfinished = args.get("allow_unfinished", default("evaluate", "allow_unfinished"))

@@ -7,7 +7,8 @@ dataclasses: ``conf/config.yaml`` picks one option of each group (``env``, ``veh
 checked by OmegaConf when the config is composed (``env.relevance_ratio=abc`` fails there, naming
 the key); :func:`validate` checks values and cross-field rules before any work starts.
 
-The schemas hold types only (every value ``MISSING``); the values live once, in the YAML files,
+The schemas hold types and the rule of each value (``checked(Number(low=0.0))``: the field's metadata,
+:mod:`phev_marl.train.checks`; every value ``MISSING``); the values live once, in the YAML files,
 and :func:`default_config` composes them outside ``phev-marl train``.
 
 Example:
@@ -17,7 +18,7 @@ Example:
     >>> validate(cfg)
     Traceback (most recent call last):
     ...
-    phev_marl.train.config.ConfigError: agent.actor_lr must be > 0.0, got -1.0; ...
+    phev_marl.train.checks.ConfigError: agent.actor_lr must be > 0.0, got -1.0; ...
 """
 
 from __future__ import annotations
@@ -32,10 +33,11 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
-from phev_marl import cycles as _cycles
-from phev_marl._validate import choice, integer, number
+from phev_marl._validate import choice, integer
 from phev_marl.envs.core import MULTI_ONLY_ARGUMENTS, EnvArgumentError, check_env_arguments
 from phev_marl.sim.vehicle import available_vehicles
+from phev_marl.train.checks import (Choice, ConfigError, Context, CycleName, Integer, ListOf, Number, Soc, Threads,
+                                    check_cycle_name, check_fields, check_known_keys, checked, get)
 
 __all__ = [
     "AgentConfig",
@@ -82,10 +84,6 @@ MAX_LR: float = 1.0
 
 MAX_DEPTH: int = 7
 """Largest actor or critic depth accepted (the paper studies critic depths 2-7)."""
-
-class ConfigError(ValueError):
-    """A config value is wrong; the message names the key, what was expected and how to fix it."""
-
 
 # -- schemas -------------------------------------------------------------------------------------
 
@@ -135,13 +133,14 @@ class NoiseConfig:
     ``eps_init`` to ``eps_end`` over ``annealing_frames`` collected frames.
     """
 
-    theta: float = MISSING  # mean-reversion rate ("beta" in the paper's Table 4, Group 3.1), 1/s
-    sigma: float = MISSING  # diffusion ("sigma" in Table 4, Group 3.1), 1/sqrt(s)
-    dt: float = MISSING  # OU integration step per env step, s; per-step std ~ sigma*sqrt(dt) (TorchRL default)
-    mu: float = MISSING  # mean the process reverts to, 1
-    eps_init: float = MISSING  # noise scale at the start of training, 1
-    eps_end: float = MISSING  # noise scale after annealing_frames, 1
-    annealing_frames: int = MISSING  # frames over which eps goes from eps_init to eps_end
+    theta: float = checked(Number(low=0.0))  # mean-reversion rate ("beta" in the paper's Table 4, Group 3.1), 1/s
+    sigma: float = checked(Number(low=0.0))  # diffusion ("sigma" in Table 4, Group 3.1), 1/sqrt(s)
+    # OU integration step per env step, s; per-step std ~ sigma*sqrt(dt) (TorchRL default)
+    dt: float = checked(Number(low=0.0, low_open=True))
+    mu: float = checked(Number(low=-1.0, high=1.0))  # mean the process reverts to, 1
+    eps_init: float = checked(Number(low=0.0))  # noise scale at the start of training, 1
+    eps_end: float = checked(Number(low=0.0))  # noise scale after annealing_frames, 1
+    annealing_frames: int = checked(Integer(low=1))  # frames over which eps goes from eps_init to eps_end
 
 
 @dataclass
@@ -149,40 +148,54 @@ class TD3Config:
     """TD3's three fixes over DDPG (Fujimoto, van Hoof and Meger, 2018), with ``agent.algorithm=td3``:
     twin critics (the smaller target Q), target policy smoothing and delayed actor updates."""
 
-    policy_noise: float = MISSING  # std of the Gaussian noise on the target action (action units, [-1, 1] scale)
-    noise_clip: float = MISSING  # the target noise is clipped to +-noise_clip
-    policy_delay: int = MISSING  # actor and target updates every k critic updates
+    # std of the Gaussian noise on the target action (action units, [-1, 1] scale)
+    policy_noise: float = checked(Number(low=0.0, high=1.0))
+    noise_clip: float = checked(Number(low=0.0, high=1.0))  # the target noise is clipped to +-noise_clip
+    policy_delay: int = checked(Integer(low=1, high=100))  # actor and target updates every k critic updates
 
 
 ALGORITHMS: tuple[str, ...] = ("ddpg", "td3")
 """``ddpg``: TorchRL's ``DDPGLoss`` (the paper); ``td3``: ``TD3Loss`` with twin critics."""
 
 
+_LR_HINT = "Adam learning rates above 1 diverge at once; e.g. "
+
+
 @dataclass
 class AgentConfig:
     """The learner: DDPG networks, optimisers, targets, replay and noise (paper Table 2)."""
 
-    system: str = MISSING  # multi | single | joint
-    algorithm: str = MISSING  # ddpg (the paper) | td3 (twin critics, target smoothing, delayed actor)
-    critic: str = MISSING  # multi only: independent (IDDPG, the paper) | centralised (MADDPG)
-    actor_depth: int = MISSING  # hidden layers of each actor MLP
-    actor_cells: int = MISSING  # units per hidden layer of each actor
-    critic_depth: int = MISSING  # hidden layers of each critic MLP (paper Group 1.2 = 3)
-    critic_cells: int = MISSING  # units per hidden layer of each critic
-    activation: str = MISSING  # relu | tanh | elu | leaky_relu
-    actor_lr: float = MISSING  # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
-    critic_lr: float = MISSING  # Adam learning rate of the critics (Group 2.3), 1
-    weight_decay: float = MISSING  # L2 regularisation of both networks (Table 2), 1
-    lr_decay_frames: int = MISSING  # frames over which both learning rates fall linearly to lr_end_fraction of their value; 0 = constant
-    lr_end_fraction: float = MISSING  # the learning rates' fraction after lr_decay_frames, 1
-    preact_penalty: float = MISSING  # weight of the actor's pre-tanh hinge penalty, 1 (0 = off, the paper)
-    preact_bound: float = MISSING  # pre-tanh magnitude the hinge penalty tolerates, 1
-    actor_warmup_updates: int = MISSING  # the first k updates train the critics only (0 = none, the paper)
-    policy_ema_tau: float = MISSING  # rate of an exponential moving average of the actor weights that validation scores and the selection keeps (0 = the online actor, the paper)
-    gamma: float = MISSING  # discount factor per 1 s step
-    tau: float = MISSING  # soft target update: theta' <- tau*theta + (1-tau)*theta'
-    batch_size: int = MISSING  # minibatch size, transitions (paper: 64)
-    buffer_size: int = MISSING  # replay buffer capacity, transitions (paper: 1e5)
+    system: str = checked(Choice(SYSTEMS))  # multi | single | joint
+    # ddpg (the paper) | td3 (twin critics, target smoothing, delayed actor)
+    algorithm: str = checked(Choice(ALGORITHMS))
+    critic: str = checked(Choice(CRITICS))  # multi only: independent (IDDPG, the paper) | centralised (MADDPG)
+    # hidden layers of each actor MLP
+    actor_depth: int = checked(Integer(low=1, high=MAX_DEPTH, hint="the paper uses a 3-layer actor"))
+    actor_cells: int = checked(Integer(low=1))  # units per hidden layer of each actor
+    # hidden layers of each critic MLP (paper Group 1.2 = 3)
+    critic_depth: int = checked(Integer(low=1, high=MAX_DEPTH, hint="the paper studies depths 2 to 7"))
+    critic_cells: int = checked(Integer(low=1))  # units per hidden layer of each critic
+    activation: str = checked(Choice(ACTIVATIONS))  # relu | tanh | elu | leaky_relu
+    # Adam learning rate of the actors, 1 (paper Group 2.3: 1e-4)
+    actor_lr: float = checked(Number(low=0.0, high=MAX_LR, low_open=True, hint=_LR_HINT + "agent.actor_lr=1e-4"))
+    # Adam learning rate of the critics (Group 2.3), 1
+    critic_lr: float = checked(Number(low=0.0, high=MAX_LR, low_open=True, hint=_LR_HINT + "agent.critic_lr=1e-3"))
+    weight_decay: float = checked(Number(low=0.0))  # L2 regularisation of both networks (Table 2), 1
+    # frames over which both learning rates fall linearly to lr_end_fraction of their value; 0 = constant
+    lr_decay_frames: int = checked(Integer(low=0, hint="0 = constant learning rates"))
+    lr_end_fraction: float = checked(Number(low=0.0, high=1.0))  # the learning rates' fraction after lr_decay_frames, 1
+    # weight of the actor's pre-tanh hinge penalty, 1 (0 = off, the paper)
+    preact_penalty: float = checked(Number(low=0.0))
+    preact_bound: float = checked(Number(low=0.0, low_open=True))  # pre-tanh magnitude the hinge penalty tolerates, 1
+    # the first k updates train the critics only (0 = none, the paper)
+    actor_warmup_updates: int = checked(Integer(low=0))
+    # rate of an exponential moving average of the actor weights that validation scores and the selection keeps (0 = the online actor, the paper)
+    policy_ema_tau: float = checked(Number(low=0.0, high=1.0, hint="0 = validate and keep the online actor"))
+    gamma: float = checked(Number(low=0.0, high=1.0))  # discount factor per 1 s step
+    # soft target update: theta' <- tau*theta + (1-tau)*theta'
+    tau: float = checked(Number(low=0.0, high=1.0, low_open=True))
+    batch_size: int = checked(Integer(low=1))  # minibatch size, transitions (paper: 64)
+    buffer_size: int = checked(Integer(low=1))  # replay buffer capacity, transitions (paper: 1e5)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     td3: TD3Config = field(default_factory=TD3Config)
 
@@ -191,29 +204,46 @@ class AgentConfig:
 class TrainerConfig:
     """The training loop: episodes, update schedule, evaluation, checkpoints."""
 
-    episodes: int = MISSING  # training episodes (one learning cycle each; the batched backend runs env.num_envs at once)
-    max_episode_steps: Optional[int] = MISSING  # truncate episodes after this many steps; null = the whole cycle
-    frames_per_batch: int = MISSING  # frames (vehicles x steps) collected between two rounds of updates
-    update_schedule: str = MISSING  # step (updates after every batch) | episode (the paper's outer loop)
-    updates_per_frame: float = MISSING  # gradient updates per collected frame, 1 (when updates_per_batch is null)
-    updates_per_batch: Optional[int] = MISSING  # gradient updates per collected batch; null = updates_per_frame
-    learning_starts: int = MISSING  # frames collected before the first update
-    init_random_frames: int = MISSING  # frames of uniformly random actions at the start
-    eval_every: int = MISSING  # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
-    eval_every_frames: int = MISSING  # also validate every k collected frames, after that batch's updates; 0 = off
-    validation_cycles: list[str] = MISSING  # selection cycles (the training distribution, never the test cycles)
-    validation_socs: list[float] = MISSING  # initial SoCs of the validation, 1
-    validation_ref_shifts: list[float] = MISSING  # targets tried for each validated policy, relative to the initial SoC; the best one is kept with it, 1
-    selection_soc_error_pct: float = MISSING  # worst validation SoC error of a policy that counts as charge-sustaining, %
-    eval_cycles: list[str] = MISSING  # test cycles: before training and at the end
-    eval_initial_soc: Optional[float] = MISSING  # SoC at the start of each evaluation, 1; null = env.initial_soc
-    checkpoint_every: int = MISSING  # save a checkpoint every k episodes (and at the end)
+    # training episodes (one learning cycle each; the batched backend runs env.num_envs at once)
+    episodes: int = checked(Integer(low=1))
+    # truncate episodes after this many steps; null = the whole cycle
+    max_episode_steps: Optional[int] = checked(Integer(low=1, hint="or null for the whole cycle", nullable=True))
+    frames_per_batch: int = checked(Integer(low=1))  # frames (vehicles x steps) collected between two rounds of updates
+    # step (updates after every batch) | episode (the paper's outer loop)
+    update_schedule: str = checked(Choice(UPDATE_SCHEDULES))
+    # gradient updates per collected frame, 1 (when updates_per_batch is null)
+    updates_per_frame: float = checked(Number(low=0.0))
+    # gradient updates per collected batch; null = updates_per_frame
+    updates_per_batch: Optional[int] = checked(Integer(low=0, hint="or null to use trainer.updates_per_frame",
+                                                       nullable=True))
+    learning_starts: int = checked(Integer(low=0))  # frames collected before the first update
+    init_random_frames: int = checked(Integer(low=0))  # frames of uniformly random actions at the start
+    # validate every k episodes (and before training and at the end); keeps the best; 0 = only those
+    eval_every: int = checked(Integer(low=0))
+    # also validate every k collected frames, after that batch's updates; 0 = off
+    eval_every_frames: int = checked(Integer(low=0, hint="0 = only at episode ends (trainer.eval_every)"))
+    # selection cycles (the training distribution, never the test cycles)
+    validation_cycles: list[str] = checked(ListOf(CycleName(not_a_test_cycle=True), "cycle names", "[learning_fixed]"))
+    # initial SoCs of the validation, 1
+    validation_socs: list[float] = checked(ListOf(Soc(), "SoCs", "[0.25,0.28,0.3]"))
+    validation_ref_shifts: list[float] = checked(ListOf(
+        Number(low=-0.1, high=0.1, hint="a shift of the target off the initial SoC, 1"), "SoC shifts",
+        "[0.0] (the env's target only) or [0.0,-0.004,-0.008,-0.012]"))  # targets tried for each validated policy, relative to the initial SoC; the best one is kept with it, 1
+    # worst validation SoC error of a policy that counts as charge-sustaining, %
+    selection_soc_error_pct: float = checked(Number(low=0.0, high=100.0, low_open=True))
+    # test cycles: before training and at the end
+    eval_cycles: list[str] = checked(ListOf(CycleName(), "cycle names", "[udds,wltc]", nonempty=False))
+    # SoC at the start of each evaluation, 1; null = env.initial_soc
+    eval_initial_soc: Optional[float] = checked(Soc(nullable=True))
+    checkpoint_every: int = checked(Integer(low=1))  # save a checkpoint every k episodes (and at the end)
     save_replay_buffer: bool = MISSING  # also save the replay buffer (large) so resume keeps it
     resume: bool = MISSING  # continue from the checkpoint in the run dir (hydra.run.dir=<old run>)
-    num_threads: Any = MISSING  # CPU threads of torch, numba and numpy's BLAS: an integer >= 1, or auto (2, or 1 in a joblib/submitit_local job or on one core)
+    # CPU threads of torch, numba and numpy's BLAS: an integer >= 1, or auto (2, or 1 in a joblib/submitit_local job or on one core)
+    num_threads: Any = checked(Threads())
     progress: bool = MISSING  # tqdm progress bar
-    convergence_window: int = MISSING  # moving-average window of the convergence criterion, episodes
-    convergence_band: float = MISSING  # relative band around the final moving average (>= 3 SE), 1
+    convergence_window: int = checked(Integer(low=1))  # moving-average window of the convergence criterion, episodes
+    # relative band around the final moving average (>= 3 SE), 1
+    convergence_band: float = checked(Number(low=0.0, low_open=True))
     compare_baselines: bool = MISSING  # print the rule-based and DP results beside the learned ones at the end; log the same-SoC gap to DP
 
 
@@ -221,7 +251,7 @@ class TrainerConfig:
 class LoggerConfig:
     """TensorBoard logging through TorchRL's ``TensorboardLogger``."""
 
-    backend: str = MISSING  # tensorboard | none
+    backend: str = checked(Choice(("tensorboard", "none")))  # tensorboard | none
     log_dir: str = MISSING  # sub-folder of the run dir holding the event files
     figures: bool = MISSING  # SoC trace and engine operating points at each evaluation
     hparams: bool = MISSING  # the flattened config as TensorBoard hparams
@@ -236,7 +266,8 @@ class TrainConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
-    seed: int = MISSING  # seeds torch, numpy and the environment
+    # seeds torch, numpy and the environment
+    seed: int = checked(Integer(low=0, hint="seeds are non-negative integers"))
     run_name: str = MISSING  # experiment name (sweep folders, TensorBoard run name)
 
 
@@ -335,16 +366,7 @@ def _register_submitit_folder(cs: Any) -> None:
 # -- validation ----------------------------------------------------------------------------------
 
 
-def _get(cfg: Any, key: str) -> Any:
-    node = cfg
-    for part in key.split("."):
-        node = node[part] if isinstance(node, (DictConfig, dict)) else getattr(node, part)
-    return node
-
-
-def _number(cfg: Any, key: str, *, low: float | None = None, high: float | None = None,
-            low_open: bool = False, hint: str = "") -> float:
-    return number(key, _get(cfg, key), low=low, high=high, low_open=low_open, hint=hint, error=ConfigError)
+_get = get
 
 
 def _integer(cfg: Any, key: str, *, low: int, high: int | None = None, hint: str = "") -> int:
@@ -353,18 +375,6 @@ def _integer(cfg: Any, key: str, *, low: int, high: int | None = None, hint: str
 
 def _choice(cfg: Any, key: str, choices: tuple[str, ...]) -> str:
     return choice(key, _get(cfg, key), choices, error=ConfigError)
-
-
-def check_cycle_name(key: str, name: Any) -> None:
-
-    if not isinstance(name, str) or not name:
-        raise ConfigError(f"{key} must be a cycle name, got {name!r}.")
-    try:
-        _cycles.load(name)  # cached for shipped names; the learning cycle by name; parses a CSV path
-    except (ValueError, OSError) as exc:
-        names = list(_cycles.available()) + list(_cycles.LEARNING_NAMES)
-        raise ConfigError(f"{key}: unknown cycle {name!r}; choose one of {names} or give the path of a "
-                          f"valid CSV file ({exc}).") from None
 
 
 def check_cycle_mix(key: str, value: Any) -> None:
@@ -377,15 +387,6 @@ def check_cycle_mix(key: str, value: Any) -> None:
             check_cycle_name(f"{key}[{n}]", name)
     else:
         check_cycle_name(key, value)
-
-
-def _soc(battery: Any, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{key} must be a number (a SoC), got {value!r}; e.g. {key}=0.28.")
-    try:
-        return float(battery.check_soc(key, value))  # the one SoC rule (phev_marl.sim.params)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
 
 
 def env_kwargs(cfg: Any, vehicle: Any = None, every_key: bool = False) -> dict[str, Any]:
@@ -439,6 +440,10 @@ def check_overrides(cfg: Any, overrides: Any) -> None:
 def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     """Check every value of a composed training config before any work starts.
 
+    Unknown keys first (:func:`~phev_marl.train.checks.check_known_keys`), then the keys the chosen
+    system does not read, the env and vehicle (:func:`_check_env`), every other field by the rule its
+    schema declares (:func:`~phev_marl.train.checks.check_fields`), and last the rules across fields.
+
     Args:
         cfg: The composed config (a ``DictConfig`` of :class:`TrainConfig`, or the dataclass).
 
@@ -449,7 +454,32 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
         ConfigError: (a ``ValueError``) for the first bad value; the message starts with the dotted
             key, says what was expected and how to fix it.
     """
+    check_known_keys(cfg, TrainConfig)
     check_overrides(cfg, overrides)
+    battery, num_envs = _check_env(cfg)
+    check_fields(cfg, TrainConfig, Context(battery=battery), skip=("env", "vehicle"))
+    # the rules across fields
+    system = _get(cfg, "agent.system")
+    if system != "multi" and _get(cfg, "agent.critic") == "centralised":
+        raise ConfigError(f"agent.critic=centralised needs agent.system=multi (got agent.system={system}); "
+                          "a single-agent critic always sees the whole action.")
+    batch, buffer = _get(cfg, "agent.batch_size"), _get(cfg, "agent.buffer_size")
+    if buffer < batch:
+        raise ConfigError(f"agent.buffer_size ({buffer}) must be >= agent.batch_size ({batch}).")
+    fpb = _get(cfg, "trainer.frames_per_batch")
+    if fpb % num_envs:
+        raise ConfigError(f"trainer.frames_per_batch ({fpb}) must be a multiple of env.num_envs ({num_envs}): each "
+                          f"batch holds the same number of steps of every vehicle; e.g. "
+                          f"trainer.frames_per_batch={num_envs * max(1, fpb // num_envs)}.")
+    shifts = _get(cfg, "trainer.validation_ref_shifts")
+    if _get(cfg, "env.soc_ref") is not None and any(float(x) != 0.0 for x in shifts):
+        raise ConfigError(f"trainer.validation_ref_shifts={list(shifts)} moves the target off each drive's initial "
+                          f"SoC, but env.soc_ref={_get(cfg, 'env.soc_ref')} fixes it; set trainer.validation_ref_shifts=[0.0] "
+                          "or env.soc_ref=null.")
+
+
+def _check_env(cfg: DictConfig | TrainConfig) -> tuple[Any, int]:
+    """The env and vehicle part of :func:`validate`; returns the vehicle's battery and ``env.num_envs``."""
     # env: types here, values by the env's own check (phev_marl.envs.core.check_env_arguments), the one rule
     check_cycle_mix("env.cycle", _get(cfg, "env.cycle"))
     backend = _choice(cfg, "env.backend", BACKENDS)
@@ -486,105 +516,7 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
                "vehicle": "vehicle.name"}.get(exc.argument, f"env.{exc.argument}")
         raise ConfigError(f"{key}: {str(exc).rstrip('.')} (the override {key}=...).") from None
     battery = env_args.vehicle.battery
-    # agent
-    system = _choice(cfg, "agent.system", SYSTEMS)
-    _choice(cfg, "agent.critic", CRITICS)
-    _choice(cfg, "agent.algorithm", ALGORITHMS)
-    _number(cfg, "agent.td3.policy_noise", low=0.0, high=1.0)
-    _number(cfg, "agent.td3.noise_clip", low=0.0, high=1.0)
-    _integer(cfg, "agent.td3.policy_delay", low=1, high=100)
-    if system != "multi" and _get(cfg, "agent.critic") == "centralised":
-        raise ConfigError(f"agent.critic=centralised needs agent.system=multi (got agent.system={system}); "
-                          "a single-agent critic always sees the whole action.")
-    _integer(cfg, "agent.actor_depth", low=1, high=MAX_DEPTH, hint="the paper uses a 3-layer actor")
-    _integer(cfg, "agent.critic_depth", low=1, high=MAX_DEPTH, hint="the paper studies depths 2 to 7")
-    _integer(cfg, "agent.actor_cells", low=1)
-    _integer(cfg, "agent.critic_cells", low=1)
-    _choice(cfg, "agent.activation", ACTIVATIONS)
-    _number(cfg, "agent.actor_lr", low=0.0, high=MAX_LR, low_open=True,
-            hint="Adam learning rates above 1 diverge at once; e.g. agent.actor_lr=1e-4")
-    _number(cfg, "agent.critic_lr", low=0.0, high=MAX_LR, low_open=True,
-            hint="Adam learning rates above 1 diverge at once; e.g. agent.critic_lr=1e-3")
-    _number(cfg, "agent.weight_decay", low=0.0)
-    _number(cfg, "agent.preact_penalty", low=0.0)
-    _number(cfg, "agent.preact_bound", low=0.0, low_open=True)
-    _integer(cfg, "agent.actor_warmup_updates", low=0)
-    _number(cfg, "agent.policy_ema_tau", low=0.0, high=1.0, hint="0 = validate and keep the online actor")
-    _number(cfg, "agent.gamma", low=0.0, high=1.0)
-    _number(cfg, "agent.tau", low=0.0, high=1.0, low_open=True)
-    batch = _integer(cfg, "agent.batch_size", low=1)
-    buffer = _integer(cfg, "agent.buffer_size", low=1)
-    if buffer < batch:
-        raise ConfigError(f"agent.buffer_size ({buffer}) must be >= agent.batch_size ({batch}).")
-    _number(cfg, "agent.noise.theta", low=0.0)
-    _number(cfg, "agent.noise.sigma", low=0.0)
-    _number(cfg, "agent.noise.dt", low=0.0, low_open=True)
-    _number(cfg, "agent.noise.mu", low=-1.0, high=1.0)
-    _number(cfg, "agent.noise.eps_init", low=0.0)
-    _number(cfg, "agent.noise.eps_end", low=0.0)
-    _integer(cfg, "agent.noise.annealing_frames", low=1)
-    _integer(cfg, "agent.lr_decay_frames", low=0, hint="0 = constant learning rates")
-    _number(cfg, "agent.lr_end_fraction", low=0.0, high=1.0)
-    # trainer
-    _integer(cfg, "trainer.episodes", low=1)
-    if _get(cfg, "trainer.max_episode_steps") is not None:
-        _integer(cfg, "trainer.max_episode_steps", low=1, hint="or null for the whole cycle")
-    fpb = _integer(cfg, "trainer.frames_per_batch", low=1)
-    if fpb % num_envs:
-        raise ConfigError(f"trainer.frames_per_batch ({fpb}) must be a multiple of env.num_envs ({num_envs}): each "
-                          f"batch holds the same number of steps of every vehicle; e.g. "
-                          f"trainer.frames_per_batch={num_envs * max(1, fpb // num_envs)}.")
-    if _get(cfg, "trainer.updates_per_batch") is not None:
-        _integer(cfg, "trainer.updates_per_batch", low=0, hint="or null to use trainer.updates_per_frame")
-    _choice(cfg, "trainer.update_schedule", UPDATE_SCHEDULES)
-    _number(cfg, "trainer.updates_per_frame", low=0.0)
-    _integer(cfg, "trainer.learning_starts", low=0)
-    _integer(cfg, "trainer.init_random_frames", low=0)
-    _integer(cfg, "trainer.eval_every", low=0)
-    _integer(cfg, "trainer.eval_every_frames", low=0, hint="0 = only at episode ends (trainer.eval_every)")
-    vc = _get(cfg, "trainer.validation_cycles")
-    if not isinstance(vc, (list, tuple, ListConfig)) or not vc:
-        raise ConfigError(f"trainer.validation_cycles must be a non-empty list of cycle names, got {vc!r}; e.g. "
-                          "[learning_fixed].")
-    for i, c in enumerate(vc):
-        check_cycle_name(f"trainer.validation_cycles[{i}]", c)
-        if str(c).lower() in ("udds", "wltc", "wltc_class3b", "wltp"):
-            raise ConfigError(f"trainer.validation_cycles[{i}]={c!r} is a test cycle of Table 8: selecting the "
-                              "policy on it would report a tuned result; validate on the training distribution "
-                              "(e.g. [learning_fixed]).")
-    _number(cfg, "trainer.selection_soc_error_pct", low=0.0, high=100.0, low_open=True)
-    vs = _get(cfg, "trainer.validation_socs")
-    if not isinstance(vs, (list, tuple, ListConfig)) or not vs:
-        raise ConfigError(f"trainer.validation_socs must be a non-empty list of SoCs, got {vs!r}; e.g. [0.25,0.28,0.3].")
-    for i, x in enumerate(vs):
-        _soc(battery, f"trainer.validation_socs[{i}]", x)
-    shifts = _get(cfg, "trainer.validation_ref_shifts")
-    if not isinstance(shifts, (list, tuple, ListConfig)) or not shifts:
-        raise ConfigError(f"trainer.validation_ref_shifts must be a non-empty list of SoC shifts, got {shifts!r}; "
-                          "e.g. [0.0] (the env's target only) or [0.0,-0.004,-0.008,-0.012].")
-    for i, x in enumerate(shifts):
-        number(f"trainer.validation_ref_shifts[{i}]", x, low=-0.1, high=0.1,
-               hint="a shift of the target off the initial SoC, 1", error=ConfigError)
-    if _get(cfg, "env.soc_ref") is not None and any(float(x) != 0.0 for x in shifts):
-        raise ConfigError(f"trainer.validation_ref_shifts={list(shifts)} moves the target off each drive's initial "
-                          f"SoC, but env.soc_ref={_get(cfg, 'env.soc_ref')} fixes it; set trainer.validation_ref_shifts=[0.0] "
-                          "or env.soc_ref=null.")
-    cyc = _get(cfg, "trainer.eval_cycles")
-    if not isinstance(cyc, (list, tuple, ListConfig)):
-        raise ConfigError(f"trainer.eval_cycles must be a list of cycle names, got {cyc!r}; e.g. [udds,wltc].")
-    for i, c in enumerate(cyc):
-        check_cycle_name(f"trainer.eval_cycles[{i}]", c)
-    if _get(cfg, "trainer.eval_initial_soc") is not None:
-        _soc(battery, "trainer.eval_initial_soc", _get(cfg, "trainer.eval_initial_soc"))
-    _integer(cfg, "trainer.checkpoint_every", low=1)
-    if _get(cfg, "trainer.num_threads") != "auto":
-        _integer(cfg, "trainer.num_threads", low=1, hint="or auto (2 threads, 1 in a joblib or submitit_local job or on one core)")
-    _integer(cfg, "trainer.convergence_window", low=1)
-    _number(cfg, "trainer.convergence_band", low=0.0, low_open=True)
-    # logger
-    _choice(cfg, "logger.backend", ("tensorboard", "none"))
-    # top level
-    _integer(cfg, "seed", low=0, hint="seeds are non-negative integers")
+    return battery, num_envs
 
 
 def to_container(cfg: DictConfig) -> dict[str, Any]:
