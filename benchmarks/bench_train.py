@@ -46,7 +46,7 @@ def collection(repeats: int) -> None:
     from torchrl.collectors import Collector
 
     from phev_marl.train.learners import build_learner
-    from phev_marl.train.trainer import set_threads
+    from phev_marl import set_threads
 
     print("== collection: exploration policy (actor + OU), no learning; frames/s (median of repeats)")
     rows = [("pettingzoo (PettingZooWrapper, 1 vehicle)", dict(**{"env.backend": "pettingzoo", "env.num_envs": 1}),
@@ -77,7 +77,7 @@ def collection(repeats: int) -> None:
 
 def updates(repeats: int) -> None:
     from phev_marl.train.learners import build_learner
-    from phev_marl.train.trainer import set_threads
+    from phev_marl import set_threads
 
     print("== the whole two-agent update (replay draw + loss + backward + Adam + soft update), 1 thread")
     set_threads(1)

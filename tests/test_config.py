@@ -201,6 +201,49 @@ def test_validate_rejects_bad_values(hydra_conf, override, key) -> None:
         validate(cfg)
 
 
+@pytest.mark.parametrize("override,key", [
+    ("+env.foo=1", "env.foo"),
+    ("++trainer.bogus=1", "trainer.bogus"),
+    ("+agent.noise.kappa=2", "agent.noise.kappa"),
+    ("+extra=1", "extra"),
+])
+def test_validate_rejects_unknown_keys(hydra_conf, override, key) -> None:
+    """A key that no schema declares (Hydra's + and ++ add it unchecked) is an error naming it, not ignored."""
+    with pytest.raises(ConfigError, match=rf"^{key} is not a config key: nothing reads it"):
+        validate(_compose([override]))
+
+
+def test_num_threads_is_bounded_by_the_cores(hydra_conf, monkeypatch) -> None:
+    """trainer.num_threads above the cores this process may use (os.sched_getaffinity) is rejected."""
+    from phev_marl import threads
+
+    monkeypatch.setattr(threads.os, "sched_getaffinity", lambda pid: {0, 1, 2}, raising=False)
+    validate(_compose(["trainer.num_threads=3"]))
+    validate(_compose(["trainer.num_threads=auto"]))
+    with pytest.raises(ConfigError, match=r"^trainer.num_threads must be an integer in \[1, 3\], got 4; at most the 3"):
+        validate(_compose(["trainer.num_threads=4"]))
+
+
+def test_every_number_choice_and_list_of_the_schemas_has_a_rule() -> None:
+    """Each field of the agent, trainer and logger schemas but free text and flags declares the rule that
+    validate runs on it (its metadata), so that no value goes unchecked."""
+    import dataclasses
+    import typing
+
+    from phev_marl.train.config import AgentConfig, LoggerConfig, NoiseConfig, TD3Config, TrainerConfig
+
+    unchecked = []
+    for schema in (AgentConfig, NoiseConfig, TD3Config, TrainerConfig, LoggerConfig, TrainConfig):
+        hints = typing.get_type_hints(schema)
+        for f in dataclasses.fields(schema):
+            kind = hints[f.name]
+            if kind in (bool, str) or dataclasses.is_dataclass(kind) or "check" in f.metadata:
+                continue
+            unchecked.append(f"{schema.__name__}.{f.name}")
+    assert unchecked == []
+    assert "check" in dataclasses.fields(LoggerConfig)[0].metadata  # logger.backend: a choice
+
+
 def test_validate_rejects_ref_shifts_with_a_fixed_target(hydra_conf) -> None:
     cfg = _compose(["env.soc_ref=0.28", "trainer.validation_ref_shifts=[0.0,-0.004]"])
     with pytest.raises(ConfigError, match=r"^trainer.validation_ref_shifts=.*env.soc_ref=0.28 fixes it"):
@@ -254,6 +297,9 @@ def _cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     ("agent.actor_lr=-0.001", "agent.actor_lr"),
     ("agent.critic_depth=0", "agent.critic_depth"),
     ("env.cycle=atlantis", "env.cycle"),
+    ("+env.foo=1", "env.foo is not a config key"),
+    ("++trainer.bogus=1", "trainer.bogus is not a config key"),
+    ("trainer.num_threads=10000", "trainer.num_threads must be an integer in [1, "),
 ])
 def test_cli_rejects_bad_config_before_training(tmp_path, override, key) -> None:
     run_dir = tmp_path / "run"

@@ -960,6 +960,54 @@ def test_policy_controller_applies_the_envs_charge_ceiling(braking_soc: bool) ->
     assert np.asarray(plain.trace["soc"]).max() > 0.33
 
 
+def test_callbacks_see_every_step_of_the_loop(tmp_path) -> None:
+    """Trainer(callbacks=[...]): the hooks run in the loop's order and see its counts (each batch,
+    each round of updates, each episode end, each evaluation and validation)."""
+    from phev_marl.train.callbacks import Callback
+
+    class Record(Callback):
+        def __init__(self) -> None:
+            self.calls: list[tuple] = []
+
+        def on_train_start(self) -> None:
+            self.calls.append(("start", self.trainer.episode))
+
+        def on_batch_collected(self, batch) -> None:
+            self.calls.append(("batch", int(batch.numel())))
+
+        def on_train_step(self, losses) -> None:
+            self.calls.append(("updates", len(losses)))
+
+        def on_evaluation_end(self, tag, results) -> None:
+            self.calls.append(("eval", tag, sorted(results)))
+
+        def on_validation_end(self, step, cases, kept) -> None:
+            self.calls.append(("val", step, kept))
+
+        def on_episodes_end(self, records) -> None:
+            self.calls.append(("episodes", [r.episode for r in records]))
+
+        def on_train_end(self) -> None:
+            self.calls.append(("end", self.trainer.episode))
+
+    rec = Record()
+    trainer = Trainer(tiny_cfg("batched", **{"logger.backend": "none", "trainer.episodes": 8}), tmp_path / "run",
+                      callbacks=[rec])
+    res = trainer.train()
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    calls = rec.calls
+    assert calls[:3] == [("eval", "eval", ["udds"]), ("val", 0, True), ("start", 0)]  # before the loop
+    assert calls[-5:-1] == [("val", 8, calls[-4][2]), ("eval", "eval_last", ["udds"]), ("eval", "eval", ["udds"]),
+                            ("episodes", [5, 6, 7, 8])] and calls[-1] == ("end", 8)
+    assert sum(c[1] for c in calls if c[0] == "batch") == m["frames"] == res.frames
+    assert sum(c[1] for c in calls if c[0] == "updates") == m["updates"] > 0
+    assert [e for c in calls if c[0] == "episodes" for e in c[1]] == list(range(1, 9))
+    assert [c[1] for c in calls if c[0] == "val"] == [h["episode"] for h in m["validation_history"]]
+    kept = [c[1] for c in calls if c[0] == "val" and c[2]]
+    assert kept[-1] == m["best_episode"]
+    trainer.learner.env.close()
+
+
 def test_auto_threads_take_two_cores_but_one_in_a_side_by_side_job_or_on_one_core(monkeypatch) -> None:
     import multiprocessing
 

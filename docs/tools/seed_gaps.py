@@ -13,7 +13,7 @@ import statistics
 import sys
 
 from phev_marl.analysis.stats import mean_ci
-from phev_marl.train.trainer import _baselines
+from phev_marl.train.results import _baselines
 
 
 def main(argv: list[str]) -> None:
