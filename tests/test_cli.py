@@ -25,3 +25,5 @@ def test_simulate_rejects_bad_arguments(capsys):
     assert "outside the SoC window" in capsys.readouterr().err
     assert main(["simulate", "cycle=nope"]) == 2
     assert "Shipped cycles" in capsys.readouterr().err
+    assert main(["simulate", "initial_soc=abc"]) == 2  # the one number reader of every sub-command
+    assert "initial_soc must be a number, got 'abc'." in capsys.readouterr().err

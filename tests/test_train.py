@@ -997,7 +997,7 @@ def test_callbacks_see_every_step_of_the_loop(tmp_path) -> None:
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     calls = rec.calls
     assert calls[:3] == [("eval", "eval", ["udds"]), ("val", 0, True), ("start", 0)]  # before the loop
-    assert calls[-5:-1] == [("val", 8, calls[-4][2]), ("eval", "eval_last", ["udds"]), ("eval", "eval", ["udds"]),
+    assert calls[-5:-1] == [("val", 8, calls[-5][2]), ("eval", "eval_last", ["udds"]), ("eval", "eval", ["udds"]),
                             ("episodes", [5, 6, 7, 8])] and calls[-1] == ("end", 8)
     assert sum(c[1] for c in calls if c[0] == "batch") == m["frames"] == res.frames
     assert sum(c[1] for c in calls if c[0] == "updates") == m["updates"] > 0

@@ -143,6 +143,11 @@ class Trainer:
         self._resumed = False
         self._saved_rng: dict[str, Any] | None = None
         self._stop = StopSignal()
+        self._t_start = self._base_time = 0.0  # this process's start of training, and the time trained before it
+        self._ends = EpisodeEnds(self._n_envs)  # steps of each vehicle's running episode (its own episodes)
+        self._losses: list[tuple[float, float]] = []  # of the updates since the last episode end
+        self._round_updates = 0
+        self._episode_t0 = 0.0
         self.callbacks = Callbacks(self, [ProgressBar(bool(t.progress)), *callbacks])
         if saved is not None:
             self._load_checkpoint(saved)
@@ -375,8 +380,8 @@ class Trainer:
         if self.episode >= int(self.cfg.trainer.episodes):
             return self._result()
         collector = self._start_collector()
-        self.callbacks.on_train_start()
         try:
+            self.callbacks.on_train_start()
             for batch in collector:
                 if self._on_batch(batch):
                     break
@@ -404,9 +409,8 @@ class Trainer:
             restore_rng(self._saved_rng, self.learner, collector)
             self._saved_rng = None
         set_threads(self.num_threads)  # again: building the collector ran the kernel
-        self._ends = EpisodeEnds(self._n_envs)  # steps of each vehicle's running episode (its own episodes)
-        self._losses: list[tuple[float, float]] = []  # of the updates since the last episode end
-        self._round_updates = 0
+        self._ends = EpisodeEnds(self._n_envs)
+        self._losses, self._round_updates = [], 0
         self._episode_t0 = time.perf_counter()
         return collector
 
