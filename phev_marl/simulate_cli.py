@@ -18,10 +18,7 @@ _KEYS = {name: arg.default for name, arg in COMMAND_ARGS["simulate"].items()}
 def main(argv: list[str]) -> int:
     try:
         args = {**_KEYS, **parse_overrides(argv, _KEYS, "cycle=udds initial_soc=0.3")}
-        try:
-            soc = float(args["initial_soc"])
-        except ValueError:
-            raise ValueError(f"initial_soc must be a number, got {args['initial_soc']!r}") from None
+        soc = as_float("initial_soc", args["initial_soc"])
         name = args["cycle"]
         cyc = cycles.load(name)
         kinds = {"thermostat": ThermostatController, "ev": lambda: ConstantController(0.0, 1.0)}

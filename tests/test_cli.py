@@ -25,6 +25,8 @@ def test_simulate_rejects_bad_arguments(capsys):
     assert "outside the SoC window" in capsys.readouterr().err
     assert main(["simulate", "cycle=nope"]) == 2
     assert "Shipped cycles" in capsys.readouterr().err
+    assert main(["simulate", "initial_soc=abc"]) == 2  # the one number reader of every sub-command
+    assert "initial_soc must be a number, got 'abc'." in capsys.readouterr().err
 
 
 def test_version_prints_the_installed_version(capsys):

@@ -16,7 +16,7 @@ import sys
 
 def main(argv: list[str]) -> None:
     from phev_marl.analysis.stats import mean_ci
-    from phev_marl.train.trainer import _baselines
+    from phev_marl.train.results import _baselines
 
     for arg in argv:
         label, dirs = arg.split("=", 1)
