@@ -27,7 +27,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -39,12 +39,12 @@ from phev_marl.control.rule_based import RuleBasedController
 from phev_marl.sim.core import Simulator
 from phev_marl.sim.metrics import gap_to_optimum_pct, saving_pct
 from phev_marl.sim.params import Vehicle
-from phev_marl.sim.simulate import SimResult, simulate
+from phev_marl.sim.simulate import Controller, SimResult, simulate
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.rundir import RunInfo, check_run_dir
 
-__all__ = ["BASELINE_METHODS", "COLUMNS", "LEARNED_METHODS", "METHODS", "SYSTEMS", "compare",
-           "validate_methods"]
+__all__ = ["BASELINE_METHODS", "COLUMNS", "LEARNED_METHODS", "METHODS", "SYSTEMS", "compare", "drive_cases",
+           "markdown_table", "table_rows", "validate_methods"]
 
 BASELINE_METHODS = ("rule", "ecms", "aecms", "dp")
 # method name -> key under ``runs`` (``runs.multi_agent=RUN_DIR``)
@@ -73,6 +73,10 @@ _SUMMARY_KEYS = ("soc_end", "soc_error_pct", "engine_starts", "engine_starts_per
 # map's fuel alone (summary "fuel_g", what the environments' info reports).
 _FUEL_KEYS = {"fuel_l_per_100km": "fuel_total_l_per_100km", "fuel_corrected_l_per_100km": "fuel_total_corrected_l_per_100km",
               "fuel_g": "fuel_total_g", "fuel_corrected_g": "fuel_total_corrected_g", "fuel_map_g": "fuel_g"}
+
+
+_TRACE_NAMES = ("soc", "eng_speed_rad_per_s", "eng_torque_nm", "mode")
+"""The trace fields the plots need."""
 
 
 def validate_methods(methods: Iterable[str]) -> list[str]:
@@ -121,17 +125,17 @@ def _run_method(method: str, cycle, soc0: float, sim: Simulator, runs: dict[str,
     return simulate(ctrl, cycle, soc0, simulator=sim), f"run_dir={runs[LEARNED_METHODS[method]]}"
 
 
-def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequence[float], out_dir: str | Path,
+def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequence[float], out_dir: str | Path | None,
             runs: dict[str, str | Path] | None = None, dp_config: DPConfig | None = None,
             vehicle: Vehicle | None = None, plots: bool = True, verbose: bool = False,
-            allow_unfinished: bool = False) -> list[dict[str, Any]]:
+            allow_unfinished: bool = False, policies: Mapping[str, Controller] | None = None) -> list[dict[str, Any]]:
     """Run ``methods`` x ``cycles`` x ``initial_socs``; write compare.csv, compare.md and plots to ``out_dir``.
 
     Args:
         methods: names from :data:`METHODS`.
         cycles: cycle names (``"learning"`` = the learning cycle in its fixed order) or DriveCycles.
         initial_socs: initial SoCs, each strictly inside the battery window.
-        out_dir: output directory (created before any work).
+        out_dir: output directory (created before any work); None writes nothing (the rows are returned).
         runs: trainer run directories by key ``single_agent``, ``joint``, ``multi_agent`` (or the method
             names ``single``, ``joint``, ``multi``). Each must have been trained as its method's system.
             A learned method without one is skipped with a note, unless nothing else is left to compare.
@@ -139,6 +143,12 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
         plots: write the PNG plots (needs matplotlib).
         allow_unfinished: accept runs that did not finish (``metrics.json`` fewer episodes than
             ``trainer.episodes``, or status failed); their last checkpoint is used.
+        policies: more methods by name: any ``simulate`` controller (e.g. an
+            :class:`~phev_marl.control.ExportedPolicy` or a
+            :class:`~phev_marl.control.policy_function.FunctionPolicy` over another library's policy),
+            driven on every case at once where the cycles have equal time axes (one batched drive per
+            cycle length, :func:`drive_cases`). Their rows follow those of ``methods``;
+            :func:`phev_marl.evaluation.evaluate_policy` is this with the baselines.
 
     Returns:
         One row (dict with :data:`COLUMNS`) per run, in (cycle, initial SoC, method) order.
@@ -149,7 +159,15 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
     """
     veh = vehicle if vehicle is not None else load_vehicle()
     sim = Simulator(veh)
-    methods = validate_methods(methods)
+    policy_ctrls = dict(policies or {})
+    methods = validate_methods(methods) if (methods or not policy_ctrls) else []
+    for name, ctrl in policy_ctrls.items():
+        if not isinstance(name, str) or not name.strip() or name.strip().lower() in METHODS:
+            raise ValueError(f"policy name {name!r} must be a non-empty name other than the methods {', '.join(METHODS)} "
+                             "(e.g. policies.sb3_sac=...).")
+        if not callable(ctrl):
+            raise ValueError(f"policies[{name!r}] must be a simulate controller (ControllerInput -> (u_mg1, u_mg2)), "
+                             f"got {type(ctrl).__name__}; wrap a policy with phev_marl.control.policy_function.FunctionPolicy.")
     bat = veh.battery
     socs = [float(s) for s in initial_socs]
     if not socs:
@@ -181,44 +199,46 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
                 notes.append(f"{m}: run {str(run_dirs[key])!r} is {run_info[key].status} ({run_info[key].reason}); "
                              "used because allow_unfinished=true")
         active.append(m)
+    active += list(policy_ctrls)
     if not active:
         raise ValueError("nothing to compare: " + "; ".join(notes) + ". Give the run directories "
                          "(runs.multi_agent=DIR ...) or a baseline method (methods=rule,ecms,aecms,dp).")
     dp_cfg = dp_config if dp_config is not None else DPConfig()
-    out = make_out_dir(out_dir)
+    out = make_out_dir(out_dir) if out_dir is not None else None
     for n in notes:
         print(f"phev-marl compare: {n}")
 
+    record = _TRACE_NAMES if (plots and out is not None) else "summary"
+    policy_runs = {name: drive_cases(ctrl, cycle_objs, socs, sim, record) for name, ctrl in policy_ctrls.items()}
     rows: list[dict[str, Any]] = []
     traces: dict[tuple[str, str, float], dict[str, np.ndarray]] = {}
-    for cyc in cycle_objs:
-        for soc0 in socs:
-            group = []
+    for ci, cyc in enumerate(cycle_objs):
+        for si, soc0 in enumerate(socs):
+            runs_here: list[tuple[str, dict[str, Any], float, str]] = []
             for m in active:
-                t0 = time.perf_counter()
-                res, detail = _run_method(m, cyc, soc0, sim, run_dirs, dp_cfg)
-                wall = time.perf_counter() - t0
-                s = res.summary
-                row = {"method": m, "cycle": cyc.name, "initial_soc": soc0, "wall_time_s": wall, "detail": detail}
-                for key in _SUMMARY_KEYS:
-                    row[key] = s[key]
-                for key, src in _FUEL_KEYS.items():
-                    row[key] = s[src]
-                group.append(row)
-                traces[(m, cyc.name, soc0)] = {
-                    "soc": np.concatenate([[soc0], res.trace["soc"]]),
-                    "eng_speed_rad_per_s": res.trace["eng_speed_rad_per_s"].copy(),
-                    "eng_torque_nm": res.trace["eng_torque_nm"].copy(),
-                    "mode": res.trace["mode"].copy(),
-                }
+                if m in policy_runs:
+                    summary, trace, wall, detail = policy_runs[m][(ci, si)]
+                else:
+                    t0 = time.perf_counter()
+                    res, detail = _run_method(m, cyc, soc0, sim, run_dirs, dp_cfg)
+                    wall = time.perf_counter() - t0
+                    summary, trace = res.summary, res.trace
+                runs_here.append((m, summary, wall, detail))
+                if trace:
+                    traces[(m, cyc.name, soc0)] = {
+                        "soc": np.concatenate([[soc0], trace["soc"]]),
+                        "eng_speed_rad_per_s": trace["eng_speed_rad_per_s"].copy(),
+                        "eng_torque_nm": trace["eng_torque_nm"].copy(),
+                        "mode": trace["mode"].copy(),
+                    }
                 if verbose:
-                    print(f"  {cyc.name:>20s} soc0={soc0:.3f} {m:>6s}: corrected {row['fuel_corrected_l_per_100km']:.3f} "
-                          f"L/100km, end SoC {row['soc_end']:.4f} ({wall:.1f} s)")
-            if "dp" in active:
-                _same_soc_gaps(group, cyc, soc0, sim, dp_cfg)
-            _relative_metrics(group)
-            rows.extend(group)
+                    print(f"  {cyc.name:>20s} soc0={soc0:.3f} {m:>6s}: corrected "
+                          f"{summary['fuel_total_corrected_l_per_100km']:.3f} L/100km, end SoC {summary['soc_end']:.4f} "
+                          f"({wall:.1f} s)")
+            rows.extend(table_rows(runs_here, cyc, soc0, sim, dp_cfg))
 
+    if out is None:
+        return rows
     _write_csv(out / "compare.csv", rows)
     _write_markdown(out / "compare.md", rows, notes)
     meta = {"methods": active, "skipped": notes, "cycles": [c.name for c in cycle_objs], "initial_socs": socs,
@@ -229,6 +249,54 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
     if plots:
         _plots(out, rows, traces, veh, [c.name for c in cycle_objs], socs, active)
     return rows
+
+
+def drive_cases(controller: Controller, cycles: Sequence[Any], socs: Sequence[float], sim: Simulator,
+                record: str | Sequence[str] = "summary") -> dict[tuple[int, int], tuple[dict[str, Any], dict[str, np.ndarray], float, str]]:
+    """Drive every (cycle, initial SoC) case with ``controller``, all cases of one cycle length in one
+    batched :func:`~phev_marl.sim.simulate` call (one vehicle per case).
+
+    Returns:
+        ``(cycle index, SoC index) -> (summary, trace (T,) per recorded name, wall time share in s, detail)``;
+        the wall time of a batched drive is shared equally among its cases.
+    """
+    cases = [(ci, si) for ci in range(len(cycles)) for si in range(len(socs))]
+    groups: dict[tuple[int, bytes], list[tuple[int, int]]] = {}
+    for ci, si in cases:
+        c = cycles[ci]
+        groups.setdefault((c.n_steps, np.asarray(c.time_s, dtype=np.float64).tobytes()), []).append((ci, si))
+    out: dict[tuple[int, int], tuple[dict[str, Any], dict[str, np.ndarray], float, str]] = {}
+    for members in groups.values():
+        t0 = time.perf_counter()
+        res = simulate(controller, [cycles[ci] for ci, _ in members], np.array([socs[si] for _, si in members]),
+                       simulator=sim, record=record)
+        wall = (time.perf_counter() - t0) / len(members)
+        detail = f"batched: {len(members)} drives at once"
+        for j, key in enumerate(members):
+            out[key] = (res.summary[j], {k: v[:, j] for k, v in res.trace.items()}, wall, detail)
+    return out
+
+
+def table_rows(runs: Sequence[tuple[str, dict[str, Any], float, str]], cycle: Any, soc0: float, sim: Simulator,
+               dp_config: DPConfig) -> list[dict[str, Any]]:
+    """The comparison's rows of one (cycle, initial SoC) case: one per ``(method, summary, wall time, detail)``.
+
+    The one place the table's values are made (``compare`` and ``evaluate_policy`` both call it): the
+    summary's columns (docs/metrics.md), then with a ``dp`` run among them the same-SoC gap to DP of every
+    row, then the savings against rule-based, the corrected gap to DP and the rank.
+    """
+    group = []
+    for method, s, wall, detail in runs:
+        row = {"method": method, "cycle": cycle.name, "initial_soc": soc0, "wall_time_s": wall, "detail": detail}
+        for key in _SUMMARY_KEYS:
+            row[key] = s[key]
+        for key, src in _FUEL_KEYS.items():
+            row[key] = s[src]
+        group.append(row)
+    if any(r["method"] == "dp" for r in group):
+        _same_soc_gaps(group, cycle, soc0, sim, dp_config)
+    _relative_metrics(group)
+    return group
 
 
 def _relative(fn, value: float, base: dict[str, Any] | None, key: str) -> float:
@@ -280,6 +348,12 @@ def _fmt(x: Any, digits: int = 3) -> str:
 
 
 def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) -> None:
+    write_text_if_changed(path, markdown_table(rows, notes))
+
+
+def markdown_table(rows: Sequence[dict[str, Any]], notes: Sequence[str] = ()) -> str:
+    """The comparison table as Markdown (what ``compare.md`` holds and ``phev-marl compare`` prints):
+    one section per cycle, a row per (initial SoC, method), the same-SoC gap to DP first."""
     lines = ["# Comparison (paper Table 8 with the DP optimum)", "",
              "Fuel includes the engine starts' fuel (`engine.start_fuel_g` per start). "
              "Ranked on the same-SoC gap to DP: the method's raw fuel against the DP optimum from the same "
@@ -311,7 +385,7 @@ def _write_markdown(path: Path, rows: list[dict[str, Any]], notes: list[str]) ->
                          f"{r['engine_starts']} | {r['intervention_steps']} | {r['over_speed_steps']} | "
                          f"{r['shortfall_steps']} / {r['shortfall_energy_j'] / 3.6e6:.3f} |")
         lines.append("")
-    write_text_if_changed(path, "\n".join(lines))
+    return "\n".join(lines)
 
 
 def _plots(out: Path, rows, traces, veh: Vehicle, cycle_names: list[str], socs: list[float],
