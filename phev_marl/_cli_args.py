@@ -57,6 +57,8 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("initial_socs", "list[float]", "0.25,0.28,0.30", "initial SoCs"),
         Arg("out", "path", "compare_out", "output folder: compare.csv, compare.md, plots"),
         Arg("runs", "group", None, "runs.multi_agent=DIR runs.single_agent=DIR runs.joint=DIR ... (trained run dirs)"),
+        Arg("policies", "group", None, "policies.<name>=FILE.npz|.onnx|.pt or policies.<name>=module:callable "
+            "[policies.<name>.system=multi|joint|single]: any policy as the method <name>"),
         Arg("dp", "group", None, "DP settings: dp.soc_step, dp.n_u1, dp.n_u2, dp.terminal, dp.soc_tol, dp.credit_surplus, dp.prune"),
         Arg("plots", "bool", "true", "write the SoC and fuel plots"),
         Arg("verbose", "bool", "true", "print progress"),

@@ -82,6 +82,12 @@ class LearnedController(BaseController):
         self._layout: ObservationLayout | None = None
         self._rules: DrivingRules | None = None
         self._prev = np.zeros((0, 2))
+        self.decide_per_row = False
+        """True: a batched drive computes each vehicle's actions from its own observation row alone
+        (one :meth:`actions` call per row), so that each vehicle's decisions equal those of a drive of
+        its own bit for bit (a float32 matrix product's round-off can depend on the batch size).
+        ``phev_marl.evaluation`` sets it while it drives the cases of a comparison in one batch."""
+        self._rows = slice(None)  # the observation rows being decided (one row with decide_per_row)
 
     # -- what subclasses provide -------------------------------------------------------------------
 
@@ -120,6 +126,8 @@ class LearnedController(BaseController):
         self._prev = np.zeros((n, 2))
         self._soc_ref = np.zeros(n)
         self._obs = np.zeros((n, self._layout.size), dtype=np.float32)
+        self._u_rows = np.zeros((n, 2))
+        self._rows = slice(None)
         self._rules = DrivingRules.from_options(n, self.options, self.charge_ceiling)
 
     def _observe_into(self, obs: ControllerInput) -> np.ndarray:
@@ -151,14 +159,22 @@ class LearnedController(BaseController):
     def agent_observation(self, x: np.ndarray, agent: int) -> np.ndarray:
         """Agent ``agent``'s (0: mg1, 1: mg2) observations from mg1's ``x`` (N, features), as the env shows them."""
         out = x.copy()
-        self._layout.agent_features(out, agent, self._prev)
+        self._layout.agent_features(out, agent, self._prev[self._rows])
         return out
 
     def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
         if self._layout is None or self._prev.shape[0] != obs.soc.size:
             raise ValueError(f"{type(self).__name__}.reset(n, cycle, vehicle) must be called before the first step "
                              "(phev_marl.sim.simulate does this).")
-        u = self.actions(self._observe_into(obs))
+        x = self._observe_into(obs)
+        if self.decide_per_row and x.shape[0] > 1:
+            u = self._u_rows
+            for i in range(x.shape[0]):
+                self._rows = slice(i, i + 1)
+                u[i] = self.actions(x[self._rows])[0]
+            self._rows = slice(None)
+        else:
+            u = self.actions(x)
         self._prev[:] = u
         # the env's driving rules, with the state they keep (the engine's, updated by the observation)
         self._u1[:], self._u2[:] = self._rules.commands(u[:, 0], u[:, 1], self._soc_seen, self._soc_ref)

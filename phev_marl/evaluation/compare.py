@@ -34,6 +34,7 @@ import numpy as np
 from phev_marl import cycles as _cycles
 from phev_marl._io import make_out_dir, write_text_if_changed
 from phev_marl.control.dp import DPConfig, dp_fuel_to_end_soc, solve_dp
+from phev_marl.control.learned import LearnedController
 from phev_marl.control.ecms import AdaptiveECMSController, tune_equivalence_factor
 from phev_marl.control.rule_based import RuleBasedController
 from phev_marl.sim.core import Simulator
@@ -256,6 +257,10 @@ def drive_cases(controller: Controller, cycles: Sequence[Any], socs: Sequence[fl
     """Drive every (cycle, initial SoC) case with ``controller``, all cases of one cycle length in one
     batched :func:`~phev_marl.sim.simulate` call (one vehicle per case).
 
+    A learned controller decides each vehicle on its own observation row while it drives here
+    (:attr:`~phev_marl.control.learned.LearnedController.decide_per_row`): every case's numbers are
+    those of a drive of its own, whatever else is in the batch.
+
     Returns:
         ``(cycle index, SoC index) -> (summary, trace (T,) per recorded name, wall time share in s, detail)``;
         the wall time of a batched drive is shared equally among its cases.
@@ -268,8 +273,15 @@ def drive_cases(controller: Controller, cycles: Sequence[Any], socs: Sequence[fl
     out: dict[tuple[int, int], tuple[dict[str, Any], dict[str, np.ndarray], float, str]] = {}
     for members in groups.values():
         t0 = time.perf_counter()
-        res = simulate(controller, [cycles[ci] for ci, _ in members], np.array([socs[si] for _, si in members]),
-                       simulator=sim, record=record)
+        per_row = getattr(controller, "decide_per_row", None)
+        if isinstance(controller, LearnedController):
+            controller.decide_per_row = True
+        try:
+            res = simulate(controller, [cycles[ci] for ci, _ in members], np.array([socs[si] for _, si in members]),
+                           simulator=sim, record=record)
+        finally:
+            if isinstance(controller, LearnedController):
+                controller.decide_per_row = per_row
         wall = (time.perf_counter() - t0) / len(members)
         detail = f"batched: {len(members)} drives at once"
         for j, key in enumerate(members):
