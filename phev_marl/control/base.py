@@ -21,13 +21,13 @@ Example:
 
 from __future__ import annotations
 
-import abc
 from typing import Any
 
 import numpy as np
 
 from phev_marl import cycles as _cycles
 from phev_marl._validate import integer
+from phev_marl.control.controller import BaseController  # the base every controller shares (numpy only)
 from phev_marl.sim.kernel import (F_CLAMP_CHANGE_W, F_FUEL_RATE_G_PER_S, F_MODE, F_P_BATT_INTERNAL_W, F_SHORTFALL_NM,
                                   F_SOC, MODE_SERIES)
 from phev_marl.sim.core import Simulator, StepOutput
@@ -36,46 +36,6 @@ from phev_marl.sim.params import Vehicle
 
 __all__ = ["BaseController", "CandidateEvaluator", "Controller", "OpenLoopController", "action_grid",
            "from_actions"]
-
-
-class BaseController(abc.ABC):
-    """Base class: holds ``name`` and two preallocated command buffers ``_u1``, ``_u2`` of shape (N,).
-
-    Subclasses override :meth:`__call__` (and :meth:`reset` to set up per-drive state, calling
-    ``super().reset``). ``__call__`` must not allocate per step.
-
-    Example:
-        >>> import numpy as np
-        >>> from phev_marl.control.base import BaseController
-        >>> class AlwaysEV(BaseController):
-        ...     name = "ev"
-        ...     def __call__(self, obs):
-        ...         self._u2.fill(1.0)
-        ...         return self._u1, self._u2
-        >>> from phev_marl.sim import simulate
-        >>> simulate(AlwaysEV(), "udds", 0.5).summary["mode_share_ev"] > 0.99
-        True
-    """
-
-    name: str = "controller"
-
-    def __init__(self) -> None:
-        self._u1 = np.zeros(0)
-        self._u2 = np.zeros(0)
-        self.n = 0
-
-    def reset(self, n: int, cycle: Any, vehicle: Vehicle) -> None:
-        """Allocate the command buffers for ``n`` vehicles (called by ``simulate`` before step 0)."""
-        self.n = int(n)
-        self._u1 = np.zeros(self.n)
-        self._u2 = np.zeros(self.n)
-
-    @abc.abstractmethod
-    def __call__(self, obs: ControllerInput) -> tuple[np.ndarray, np.ndarray]:
-        """The commands ``(u_mg1, u_mg2)`` for the step described by ``obs``, arrays of shape (N,)."""
-
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}(name={self.name!r})"
 
 
 class OpenLoopController(BaseController):

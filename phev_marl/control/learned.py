@@ -12,16 +12,18 @@ export``) only add how the actions are computed from an observation.
 from __future__ import annotations
 
 import abc
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from phev_marl.control.base import BaseController
+from phev_marl.control.controller import BaseController
 from phev_marl.envs.observation import AGENT_FEATURES, ObservationLayout
 from phev_marl.envs.options import EnvOptions
 from phev_marl.envs.rules import DrivingRules
-from phev_marl.sim.params import Vehicle
-from phev_marl.sim.simulate import ControllerInput
+
+if TYPE_CHECKING:  # annotations only: a learned controller imports with numpy alone (docs/deployment.md)
+    from phev_marl.sim.params import Vehicle
+    from phev_marl.sim.simulate import ControllerInput
 
 __all__ = ["SYSTEMS", "LearnedController"]
 

@@ -20,10 +20,12 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from phev_marl.sim.params import Vehicle
+if TYPE_CHECKING:  # annotations only: this module imports numpy alone (an exported policy's layout, docs/deployment.md)
+    from phev_marl.sim.params import Vehicle
 
 __all__ = ["ACCEL_REF_MPS2", "AGENT_FEATURES", "DEFAULT_OBSERVATION", "OBSERVATION_FEATURES", "SOC_OBS_SCALE",
            "ObservationLayout", "check_one_actor", "resolve_observation"]
