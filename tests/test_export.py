@@ -281,3 +281,52 @@ def test_phev_marl_cli_lists_export() -> None:
     from phev_marl.cli import COMMANDS
 
     assert COMMANDS["export"][:2] == ("phev_marl.train.export", "export_main")
+
+
+def test_cli_export_says_what_it_is_doing(trained_run, tmp_path, capsys) -> None:
+    out = tmp_path / "staged.npz"
+    assert export_main([f"run_dir={trained_run}", f"out={out}"]) == 0
+    captured = capsys.readouterr()
+    stages = [line for line in captured.err.splitlines() if line.startswith("phev-marl export: ")]
+    assert [s.split(": ", 1)[1].split(" ", 1)[0] for s in stages] == ["loading", "building", "writing"], stages
+    assert str(trained_run) in stages[0] and str(out) in stages[2]
+    assert captured.out.startswith(f"wrote {out}")
+
+
+# numba, gymnasium, pettingzoo, torch and scipy refused: an exported numpy policy loads and acts anyway
+_NUMPY_ONLY = """
+import importlib.abc, json, sys
+BLOCKED = {"numba", "gymnasium", "pettingzoo", "torch", "torchrl", "tensordict", "scipy"}
+attempts = []
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            attempts.append(name)
+            raise ImportError(f"{name} is blocked: a numpy-only deployment")
+        return None
+
+sys.meta_path.insert(0, Block())
+import numpy as np
+from phev_marl.control import ExportedPolicy
+from phev_marl.envs import EnvOptions
+policy = ExportedPolicy.load(sys.argv[1])
+obs = np.asarray(json.loads(sys.argv[2]), np.float32)
+print(json.dumps({"actions": policy.act(obs).tolist(), "attempts": attempts,
+                  "default_env": policy.options == EnvOptions()}))
+"""
+
+
+def test_an_exported_numpy_policy_loads_and_acts_with_numpy_alone(trained_run, tmp_path) -> None:
+    out = tmp_path / "policy.npz"
+    assert export_main([f"run_dir={trained_run}", "format=numpy", f"out={out}"]) == 0
+    policy = ExportedPolicy.load(out)
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, policy.n_features)).astype(np.float32)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run([sys.executable, "-c", _NUMPY_ONLY, str(out), json.dumps(obs.tolist())],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["attempts"] == [], f"the numpy-only path tried to import {got['attempts']}"
+    np.testing.assert_array_equal(np.asarray(got["actions"]), policy.act(obs))
+    assert got["default_env"] is False  # this run observes more than the default env (the fixture's options)

@@ -38,6 +38,16 @@ FORBIDDEN_THIRD_PARTY: dict[str, tuple[str, ...]] = {
 """Third-party packages a layer's modules must not import (beyond the project layers above it).
 ``envs.torchrl_env`` is the env layer's optional TorchRL view and is imported with torch allowed."""
 
+NUMPY_ONLY: tuple[str, ...] = (
+    "phev_marl.envs", "phev_marl.envs.options", "phev_marl.envs.rules", "phev_marl.envs.observation",
+    "phev_marl.control", "phev_marl.control.controller", "phev_marl.control.learned",
+    "phev_marl.control.numpy_actor", "phev_marl.control.exported", "phev_marl.control.policy_function",
+)
+"""The modules of a numpy-only deployment (an exported policy, its options and observation layout,
+docs/deployment.md): they import neither the simulator's numba nor the views' packages nor scipy."""
+NUMPY_ONLY_FORBIDDEN = ("numba", "gymnasium", "pettingzoo", "torch", "torchrl", "tensordict", "scipy", "hydra",
+                        "omegaconf")
+
 OPTIONAL_HEAVY = {"phev_marl.envs.torchrl_env"}
 # Optional adapters for other libraries, imported only by their users: probed only where the library
 # is installed (BenchMARL pins its own torchrl and lives in a venv of its own, examples/isolated/).
@@ -135,6 +145,12 @@ def test_layer_imports_with_the_layers_above_blocked(layer: str) -> None:
         pytest.importorskip("torch")
         result = _probe(layer, heavy, ())
         assert result["attempts"] == [] and result["errors"] == {}, result
+
+
+def test_the_numpy_only_modules_import_with_numpy_alone() -> None:
+    result = _probe("control", list(NUMPY_ONLY), NUMPY_ONLY_FORBIDDEN)
+    assert result["attempts"] == [], f"the numpy-only modules tried to import {result['attempts']}"
+    assert result["errors"] == {}, result["errors"]
 
 
 def test_sim_imports_neither_gymnasium_nor_torch() -> None:

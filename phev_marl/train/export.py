@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -184,10 +184,12 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
     return path
 
 
-def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, policy: str = "best") -> Path:
+def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, policy: str = "best",
+                  progress: Callable[[str], None] | None = None) -> Path:
     """Export a ``phev-marl train`` run's deterministic policy (``best`` or ``last``); returns the file.
 
-    ``out`` defaults to ``<run_dir>/export/policy_<policy><suffix>``.
+    ``out`` defaults to ``<run_dir>/export/policy_<policy><suffix>``. ``progress`` receives one line per
+    stage (building the policy, writing the file); ``phev-marl export`` prints them to stderr.
 
     Raises:
         ValueError: naming the argument (format, policy, out's suffix) or the run dir.
@@ -196,13 +198,22 @@ def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, 
         raise ValueError(f"format must be one of {list(EXPORT_FORMATS)}, got {fmt!r}.")
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}.")
+    say = progress if progress is not None else (lambda line: None)
+    say(f"building the {policy} policy: the learner and its env from the run's config and checkpoint "
+        "(the first run on a machine also compiles the simulator) ...")
     ctrl = load_controller(run_dir, policy=policy)
     cfg = OmegaConf.load(Path(run_dir) / "config.yaml")
     name = str(cfg.vehicle.name)
     target = Path(out) if out is not None else Path(run_dir) / "export" / f"policy_{policy}{EXPORT_SUFFIXES[fmt]}"
     source = {"run_dir": str(Path(run_dir).resolve()), "policy": policy, "algorithm": str(cfg.agent.algorithm),
               "critic": str(cfg.agent.critic), "seed": int(cfg.seed)}
+    say(f"writing {target} ({fmt}) ...")
     return export_controller(ctrl, fmt, target, load_vehicle(name), name, source)
+
+
+def _stage(line: str) -> None:
+    """One line per stage of ``phev-marl export`` on stderr (stdout keeps the result line)."""
+    print(f"phev-marl export: {line}", file=sys.stderr, flush=True)
 
 
 def export_main(argv: list[str]) -> int:
@@ -224,8 +235,10 @@ def export_main(argv: list[str]) -> int:
             raise ValueError(f"run_dir is required: phev-marl export {example}")
         fmt = args.get("format", default("export", "format"))
         unfinished = args.get("allow_unfinished", default("export", "allow_unfinished"))
+        _stage(f"loading the run {args['run_dir']} ...")
         check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", unfinished))
-        path = export_policy(args["run_dir"], fmt, args.get("out"), args.get("policy", default("export", "policy")))
+        path = export_policy(args["run_dir"], fmt, args.get("out"), args.get("policy", default("export", "policy")),
+                             progress=_stage)
     except ValueError as exc:
         print(f"phev-marl export: {exc}", file=sys.stderr)
         return 2
