@@ -1,13 +1,17 @@
 """skrl IPPO and MAPPO on the two-agent PettingZoo env (``skrl.envs.wrappers.torch.wrap_env(..., "pettingzoo")``).
 
     PYTHONPATH=. python examples/skrl_ppo.py [--algo ippo|mappo] [--steps 20000] [--cycle udds]
+        [--score-cycles udds,wltc]
 
-Each agent has its own Gaussian policy and value net (IPPO: the value sees the agent's observation;
+Trains the default env (``multimode_phev_v0.parallel_env()``: ``EnvOptions()``, the env ``phev-marl
+train`` trains). Each agent has its own Gaussian policy and value net (IPPO: the value sees the agent's observation;
 MAPPO: the value sees the env's global state, ``env.state()``, which is the observation both agents
 share: the two differ only with agent features or a richer state). **``time_limit_bootstrap=True``**:
 skrl's default (False) treats the end of the cycle, a truncation, as a terminal state, so PPO's
 advantages would see a cliff at every cycle end. After training, one deterministic run of the
-cycle prints its fuel and SoC from the env's info.
+cycle prints its fuel and SoC from the env's info, then the comparison table of the two policies (their
+mean actions) beside rule-based, adaptive ECMS and DP on ``--score-cycles`` (default UDDS) from SoC
+0.28 (``phev_marl.evaluation.evaluate_policy`` with a dict of one function per agent).
 
 Expected output (``--algo mappo --steps 300`` on a 100 s UDDS segment, the fast-tier test's setting):
 
@@ -17,7 +21,7 @@ Expected output (``--algo mappo --steps 300`` on a 100 s UDDS segment, the fast-
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -57,7 +61,7 @@ def _models(env: Any, algo: str, hidden: int, device: Any) -> dict[str, dict[str
 
 
 def run(algo: str = "ippo", steps: int = 20000, cycle: Any = "learning", seed: int = 0, rollouts: int = 64,
-        hidden: int = 64) -> dict:
+        hidden: int = 64, score_cycles: Sequence[Any] = ("udds",)) -> dict:
     import torch
     from skrl.envs.wrappers.torch import wrap_env
     from skrl.memories.torch import RandomMemory
@@ -67,9 +71,10 @@ def run(algo: str = "ippo", steps: int = 20000, cycle: Any = "learning", seed: i
     from skrl.utils import set_seed
 
     from phev_marl.envs import multimode_phev_v0
+    from phev_marl.evaluation import evaluate_policy, markdown_table
 
     set_seed(seed)
-    raw = multimode_phev_v0.parallel_env(cycle=cycle, observation=["t_dem", "soc", "speed", "accel"])
+    raw = multimode_phev_v0.parallel_env(cycle=cycle)  # the default env
     env = wrap_env(raw, wrapper="pettingzoo")
     device = env.device
     models = _models(env, algo, hidden, device)
@@ -114,7 +119,18 @@ def run(algo: str = "ippo", steps: int = 20000, cycle: Any = "learning", seed: i
                 "mean_actions"].numpy().reshape(-1).clip(-1, 1).astype(np.float32) for uid in raw.agents}
         obs, _, _, _, info = raw.step(act)
     last = info["mg1"]
-    return {"algo": algo, "steps": steps, "cycle_ends": len(ends), "fuel_g": last["fuel_g"],
+
+    # The comparison table: each agent's policy, its mean action on its own observation (batched).
+    def mean_action(uid: str):
+        def act(obs: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                out = policies[uid].act({"observations": torch.as_tensor(obs)}, role="policy")[1]["mean_actions"]
+            return out.numpy().reshape(-1).clip(-1, 1)
+        return act
+
+    rows = evaluate_policy({uid: mean_action(uid) for uid in raw.possible_agents}, cycles=score_cycles,
+                           initial_socs=[0.28], system="multi", options=raw.options, name=f"skrl_{algo}")
+    return {"rows": rows, "table": markdown_table(rows), "algo": algo, "steps": steps, "cycle_ends": len(ends), "fuel_g": last["fuel_g"],
             "soc_initial": last["soc_initial"], "soc_end": last["soc"], "updated": updated,
             "time_limit_bootstrap": agent.cfg.time_limit_bootstrap}
 
@@ -125,10 +141,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--cycle", default="learning")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--score-cycles", default="udds", help="comma-separated cycles of the comparison table")
     a = p.parse_args()
-    r = run(a.algo, a.steps, a.cycle, a.seed)
+    r = run(a.algo, a.steps, a.cycle, a.seed, score_cycles=a.score_cycles.split(","))
     print(f"{r['algo']}: {r['steps']} steps, {r['cycle_ends']} cycle ends; last cycle: fuel {r['fuel_g']:.1f} g, "
           f"SoC {r['soc_initial']:.4f} -> {r['soc_end']:.4f}")
+    print(r["table"])
 
 
 if __name__ == "__main__":

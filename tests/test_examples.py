@@ -64,10 +64,27 @@ def test_recipe_runs_as_documented_in_a_fresh_process(tmp_path, script, args, li
                comments="")
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env.update(PYTHONPATH=str(EXAMPLES.parent), OMP_NUM_THREADS="1")  # the nets are tiny: one thread
-    proc = subprocess.run([sys.executable, f"examples/{script}", "--steps", "300", "--cycle", str(csv), *args],
+    proc = subprocess.run([sys.executable, f"examples/{script}", "--steps", "300", "--cycle", str(csv),
+                           "--score-cycles", str(csv), *args],
                           capture_output=True, text=True, env=env, timeout=600, cwd=EXAMPLES.parent)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.startswith(expect), proc.stdout
+    _check_table(proc.stdout, "udds_100s")
+
+
+def _check_table(text: str, cycle: str) -> None:
+    """The recipe printed the comparison table: its title, the cycle's section, the header with the
+    same-SoC gap to DP, and one row for each of rule-based, adaptive ECMS, DP and the trained policy."""
+    lines = text.splitlines()
+    assert "# Comparison (paper Table 8 with the DP optimum)" in lines, text
+    assert f"## {cycle}" in lines, text
+    header = next(line for line in lines if line.startswith("| Initial SoC | Method |"))
+    assert "| Same-SoC gap to DP (%) |" in header and "| Corrected fuel (L/100 km) |" in header
+    rows = [line for line in lines if line.startswith("| 0.28 |")]
+    assert [r.split("|")[2].strip() for r in rows[:3]] == ["Rule-based", "Adaptive ECMS", "DP optimum"], rows
+    assert len(rows) == 4, rows
+    gap = header.split("|").index(" Same-SoC gap to DP (%) ")
+    assert all(r.split("|")[gap].strip() not in ("", "–") for r in rows), rows  # a number in every row
 
 
 # -- what the recipes exist for, in this process --------------------------------------------------
@@ -77,7 +94,9 @@ def test_recipe_runs_as_documented_in_a_fresh_process(tmp_path, script, args, li
 def test_sb3_on_the_gym_envs_bootstraps_at_cycle_ends(algo, env) -> None:
     pytest.importorskip("stable_baselines3")
     r = _example("sb3_gym").run(algo, env, steps=300, cycle=SHORT, eval_cycle=SHORT, learning_starts=100,
-                                gradient_steps=1, train_freq=4, **_small())
+                                gradient_steps=1, train_freq=4, score_cycles=[SHORT], **_small())
+    _check_table(r["table"], SHORT.name)
+    assert [row["method"] for row in r["rows"]] == ["rule", "aecms", "dp", f"sb3_{algo}"]
     assert r["ended"] == 3 and r["truncated"] == 3  # every cycle end is a timeout in the replay buffer
     assert np.isfinite(r["fuel_g"]) and 0.15 <= r["soc_end"] <= 0.85
 
@@ -88,7 +107,8 @@ def test_sb3_through_supersuit_keeps_truncation_last_info_and_seed() -> None:
     from phev_marl.envs import multimode_phev_v0
 
     r = _example("sb3_supersuit").run(steps=300, vehicles=1, cycle=SHORT, seed=3, learning_starts=100,
-                                      gradient_steps=1, train_freq=4, **_small())
+                                      gradient_steps=1, train_freq=4, score_cycles=[SHORT], **_small())
+    _check_table(r["table"], SHORT.name)
     # 300 slot-steps = 150 steps of each agent of one vehicle (SB3 rounds up to train_freq): one cycle end per slot.
     assert r["slots"] == 2 and 150 <= r["slot_steps"] < 200
     assert r["ends_timeout"] == 2 and r["ends_terminal"] == 0  # both agents' cycle end bootstraps
@@ -125,7 +145,8 @@ def test_sb3_vec_env_seed_reproduces_episodes() -> None:
 @pytest.mark.parametrize("algo", ["ippo", "mappo"])
 def test_skrl_ppo_bootstraps_truncation_and_trains(algo) -> None:
     pytest.importorskip("skrl")
-    r = _example("skrl_ppo").run(algo, steps=300, cycle=SHORT, rollouts=64, hidden=16)
+    r = _example("skrl_ppo").run(algo, steps=300, cycle=SHORT, rollouts=64, hidden=16, score_cycles=[SHORT])
+    _check_table(r["table"], SHORT.name)
     assert r["time_limit_bootstrap"] == {"mg1": True, "mg2": True}  # skrl's default is False
     assert r["cycle_ends"] == 3 and r["updated"]
     assert np.isfinite(r["fuel_g"]) and 0.15 <= r["soc_end"] <= 0.85
@@ -149,8 +170,10 @@ from phev_marl import cycles
 from phev_marl.envs import render
 spec = importlib.util.spec_from_file_location("example_tianshou_sac", {str(EXAMPLES / "tianshou_sac.py")!r})
 mod = importlib.util.module_from_spec(spec); sys.modules[spec.name] = mod; spec.loader.exec_module(mod)
-r = mod.run(steps=200, cycle=cycles.load("udds").segment(0, 100), hidden=16, batch_size=16, watch_episodes=1)
-print(json.dumps({{"noted": render._HEADLESS_NOTED, **{{k: (v if isinstance(v, str) else float(v)) for k, v in r.items()}}}}))
+short = cycles.load("udds").segment(0, 100)
+r = mod.run(steps=200, cycle=short, hidden=16, batch_size=16, watch_episodes=1, score_cycles=[short])
+print(json.dumps({{"noted": render._HEADLESS_NOTED, **{{k: (v if isinstance(v, str) else float(v)) for k, v in r.items()
+                                                      if k != "rows"}}}}))
 """
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600,
@@ -161,6 +184,7 @@ print(json.dumps({{"noted": render._HEADLESS_NOTED, **{{k: (v if isinstance(v, s
     # start_timesteps (100) + 200 steps = 3 cycles of 100 steps, every end a truncation.
     assert r["buffer_rows"] == 300 and r["truncated"] == 3 and r["terminated"] == 0
     assert np.isfinite(r["test_return"])
+    _check_table(r["table"], "udds[0:100]")
 
 
 @pytest.mark.slow
