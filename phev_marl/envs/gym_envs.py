@@ -152,8 +152,9 @@ class MultiModePHEVJointEnv(_GymBase):
     ``info["r_local"]`` is the SoC term.
 
     Args:
-        As :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`; the two-agent rewards' options
-        (``relevance_ratio``, ``mg1_start_cost``, ``mg2_soc_term``) are not read and not accepted as overrides.
+        **overrides: as :class:`~phev_marl.envs.multimode_phev.MultiModePHEVEnv`; the two-agent rewards'
+            options (``relevance_ratio``, ``mg1_start_cost``, ``mg2_soc_term``) are not read and not
+            accepted as overrides.
 
     Example:
         >>> import gymnasium as gym
