@@ -78,6 +78,11 @@ def test_evaluate_policy_on_the_exported_policy_gives_compares_numbers(exported_
     as_fn = evaluate_policy(fn, cycles=cycles[:1], initial_socs=socs, dp_config=DP, name="fn")
     for a, b in zip([r for r in as_fn if r["method"] == "fn"], [r for r in got if r["method"] == "exported"][:2]):
         _same(a, b)
+    # decided on the whole batch: the same drives to float32 round-off of the actions, not bit for bit
+    whole = evaluate_policy(npz, cycles=cycles[:2], initial_socs=socs, dp_config=DP, baselines=(),
+                            name="exported", decide_per_row=False)
+    for a, b in zip(whole, [r for r in got if r["method"] == "exported"]):
+        assert a["fuel_l_per_100km"] == pytest.approx(b["fuel_l_per_100km"], rel=1e-6)
     table = markdown_table(got)
     assert "Same-SoC gap to DP (%)" in table.splitlines()[6] and "| exported |" in table
 

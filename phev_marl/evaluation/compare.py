@@ -129,7 +129,8 @@ def _run_method(method: str, cycle, soc0: float, sim: Simulator, runs: dict[str,
 def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequence[float], out_dir: str | Path | None,
             runs: dict[str, str | Path] | None = None, dp_config: DPConfig | None = None,
             vehicle: Vehicle | None = None, plots: bool = True, verbose: bool = False,
-            allow_unfinished: bool = False, policies: Mapping[str, Controller] | None = None) -> list[dict[str, Any]]:
+            allow_unfinished: bool = False, policies: Mapping[str, Controller] | None = None,
+            decide_per_row: bool = True) -> list[dict[str, Any]]:
     """Run ``methods`` x ``cycles`` x ``initial_socs``; write compare.csv, compare.md and plots to ``out_dir``.
 
     Args:
@@ -150,6 +151,7 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
             driven on every case at once where the cycles have equal time axes (one batched drive per
             cycle length, :func:`drive_cases`). Their rows follow those of ``methods``;
             :func:`phev_marl.evaluation.evaluate_policy` is this with the baselines.
+        decide_per_row: as :func:`drive_cases`.
 
     Returns:
         One row (dict with :data:`COLUMNS`) per run, in (cycle, initial SoC, method) order.
@@ -210,7 +212,8 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
         print(f"phev-marl compare: {n}")
 
     record = _TRACE_NAMES if (plots and out is not None) else "summary"
-    policy_runs = {name: drive_cases(ctrl, cycle_objs, socs, sim, record) for name, ctrl in policy_ctrls.items()}
+    policy_runs = {name: drive_cases(ctrl, cycle_objs, socs, sim, record, decide_per_row)
+                   for name, ctrl in policy_ctrls.items()}
     rows: list[dict[str, Any]] = []
     traces: dict[tuple[str, str, float], dict[str, np.ndarray]] = {}
     for ci, cyc in enumerate(cycle_objs):
@@ -253,13 +256,15 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
 
 
 def drive_cases(controller: Controller, cycles: Sequence[Any], socs: Sequence[float], sim: Simulator,
-                record: str | Sequence[str] = "summary") -> dict[tuple[int, int], tuple[dict[str, Any], dict[str, np.ndarray], float, str]]:
+                record: str | Sequence[str] = "summary", decide_per_row: bool = True) -> dict[tuple[int, int], tuple[dict[str, Any], dict[str, np.ndarray], float, str]]:
     """Drive every (cycle, initial SoC) case with ``controller``, all cases of one cycle length in one
     batched :func:`~phev_marl.sim.simulate` call (one vehicle per case).
 
-    A learned controller decides each vehicle on its own observation row while it drives here
-    (:attr:`~phev_marl.control.learned.LearnedController.decide_per_row`): every case's numbers are
-    those of a drive of its own, whatever else is in the batch.
+    With ``decide_per_row`` (default) a learned controller decides each vehicle on its own observation
+    row while it drives here (:attr:`~phev_marl.control.learned.LearnedController.decide_per_row`):
+    every case's numbers are those of a drive of its own, whatever else is in the batch. False calls
+    the policy once per step on the whole batch (faster for a policy with a large per-call cost; a
+    float32 product's round-off may then depend on the batch).
 
     Returns:
         ``(cycle index, SoC index) -> (summary, trace (T,) per recorded name, wall time share in s, detail)``;
@@ -275,7 +280,7 @@ def drive_cases(controller: Controller, cycles: Sequence[Any], socs: Sequence[fl
         t0 = time.perf_counter()
         per_row = getattr(controller, "decide_per_row", None)
         if isinstance(controller, LearnedController):
-            controller.decide_per_row = True
+            controller.decide_per_row = decide_per_row
         try:
             res = simulate(controller, [cycles[ci] for ci, _ in members], np.array([socs[si] for _, si in members]),
                            simulator=sim, record=record)

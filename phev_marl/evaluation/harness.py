@@ -110,8 +110,8 @@ def evaluate_policy(policy: Any, cycles: Sequence[Any] = ("udds", "wltc"), initi
                     system: str | None = None, options: EnvOptions | None = None,
                     baselines: Sequence[str] = DEFAULT_BASELINES, name: str = "policy", on: str | None = None,
                     vehicle: Vehicle | None = None, dp_config: DPConfig | None = None,
-                    out_dir: str | Path | None = None, plots: bool = False,
-                    verbose: bool = False) -> list[dict[str, Any]]:
+                    out_dir: str | Path | None = None, plots: bool = False, verbose: bool = False,
+                    decide_per_row: bool = True) -> list[dict[str, Any]]:
     """The comparison table (``phev-marl compare``'s rows) of ``policy`` beside ``baselines``.
 
     Args:
@@ -134,6 +134,9 @@ def evaluate_policy(policy: Any, cycles: Sequence[Any] = ("udds", "wltc"), initi
         vehicle, dp_config: as :func:`~phev_marl.evaluation.compare.compare`.
         out_dir: also write compare.csv, compare.md, compare.json there (default: write nothing).
         plots: with ``out_dir``, the plots too.
+        decide_per_row: True (default): each case decided on its own observation row, so every row
+            equals a drive of its own (:func:`~phev_marl.evaluation.compare.drive_cases`); False: the
+            policy called once per step on all cases of a batch (faster for a costly call).
 
     Returns:
         The rows (dicts of :data:`~phev_marl.evaluation.compare.COLUMNS`) per (cycle, initial SoC):
@@ -144,4 +147,4 @@ def evaluate_policy(policy: Any, cycles: Sequence[Any] = ("udds", "wltc"), initi
             raise ValueError(f"baselines: unknown method {b!r}; expected some of {', '.join(BASELINE_METHODS)}.")
     ctrl = as_controller(policy, system=system, options=options, name=name, on=on)
     return compare(list(baselines), list(cycles), list(initial_socs), out_dir, dp_config=dp_config, vehicle=vehicle,
-                   plots=plots, verbose=verbose, policies={name: ctrl})
+                   plots=plots, verbose=verbose, policies={name: ctrl}, decide_per_row=decide_per_row)
