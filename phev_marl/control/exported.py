@@ -4,7 +4,8 @@
 observation and driving rules) over an exported file in one of three formats:
 
 * ``numpy`` (``.npz``, loadable with ``allow_pickle=False``): the actor weights and the observation
-  layout; runs with numpy alone (no torch import). Both agents' MLPs are fused into one MLP with
+  layout; loads and acts with numpy alone (this module and what it imports need neither numba, nor
+  gymnasium, pettingzoo, torch or scipy: docs/deployment.md, "The numpy-only guarantee"). Both agents' MLPs are fused into one MLP with
   block-diagonal weights, so a decision is one matrix product per layer, into preallocated float32
   buffers.
 * ``onnx`` (``.onnx``, needs ``onnxruntime``) and ``torchscript`` (``.pt``, needs ``torch``): the same
