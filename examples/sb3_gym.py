@@ -18,6 +18,10 @@ Expected output (``--algo sac --steps 300 --cycle udds``, the fast-tier test's s
     sac on phev_marl/MultiModePHEV-Joint-v0: 300 steps, 1 episodes ended (1 truncated, 0 terminated)
     udds with the trained policy: fuel 0.0 g, SoC 0.2800 -> 0.2611
 
+Then the comparison table (as ``phev-marl compare`` prints it): ``# Comparison (paper Table 8 with the
+DP optimum)``, a section per ``--score-cycles`` cycle, a row each for Rule-based, Adaptive ECMS, DP
+optimum and the trained policy, the same-SoC gap to DP among the columns.
+
 (300 steps are a smoke run: the policy has not learnt to charge; tens of thousands of steps are a
 start, see docs/integrations.md.)
 """

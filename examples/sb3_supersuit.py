@@ -20,6 +20,10 @@ setting):
     SAC, one policy for both agents: 300 slot-steps, 2 slots x 150 steps; 2 cycle ends per slot
     replay buffer: 2 ends stored as timeouts, 0 as terminal
     last info of the cycle: fuel_g 0.0 g, SoC 0.2762 (the reset info is under info['reset_info'])
+
+Then the comparison table (as ``phev-marl compare`` prints it): ``# Comparison (paper Table 8 with the
+DP optimum)``, a section per ``--score-cycles`` cycle, a row each for Rule-based, Adaptive ECMS, DP
+optimum and the trained policy, the same-SoC gap to DP among the columns.
 """
 
 from __future__ import annotations

@@ -13,9 +13,14 @@ cycle prints its fuel and SoC from the env's info, then the comparison table of 
 mean actions) beside rule-based, adaptive ECMS and DP on ``--score-cycles`` (default UDDS) from SoC
 0.28 (``phev_marl.evaluation.evaluate_policy`` with a dict of one function per agent).
 
-Expected output (``--algo mappo --steps 300`` on a 100 s UDDS segment, the fast-tier test's setting):
+Expected output (``--algo mappo --steps 300`` on a 100 s UDDS segment as ``--cycle`` and ``--score-cycles``,
+the fast-tier test's setting):
 
-    mappo: 300 steps, 3 cycle ends; last cycle: fuel 444.7 g, SoC 0.2800 -> 0.3722
+    mappo: 300 steps, 3 cycle ends; last cycle: fuel 399.3 g, SoC 0.2800 -> 0.3630
+
+Then the comparison table (as ``phev-marl compare`` prints it): ``# Comparison (paper Table 8 with the
+DP optimum)``, a section per ``--score-cycles`` cycle, a row each for Rule-based, Adaptive ECMS, DP
+optimum and the trained policy, the same-SoC gap to DP among the columns.
 """
 
 from __future__ import annotations

@@ -16,6 +16,10 @@ warning and the episodes run without a window.
 Expected output (``--steps 300`` on a 100 s UDDS segment, the fast-tier test's setting):
 
     tianshou SAC on phev_marl/MultiModePHEV-Joint-v0: 300 steps, 1 epochs; watched 1 episodes, return -1520.2
+
+Then the comparison table (as ``phev-marl compare`` prints it): ``# Comparison (paper Table 8 with the
+DP optimum)``, a section per ``--score-cycles`` cycle, a row each for Rule-based, Adaptive ECMS, DP
+optimum and the trained policy, the same-SoC gap to DP among the columns.
 """
 
 from __future__ import annotations
