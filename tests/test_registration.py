@@ -42,13 +42,13 @@ assert spec.entry_point == "phev_marl.envs.gym_envs:MultiModePHEVSingleEnv"
 assert gym.envs.registration.__loader__ is gym.envs.registration.__spec__.loader
 assert "registry" in gym.envs.registration.__loader__.get_source("gymnasium.envs.registration")
 env = gym.make("phev_marl/MultiModePHEV-Joint-v0", cycle="udds")
-assert env.reset(seed=0)[0].shape == (2,)
+assert env.reset(seed=0)[0].shape == (5,)  # the default observation: five features
 vec = gym.make_vec("phev_marl/MultiModePHEV-Single-v0", num_envs=2, cycle="udds")
-assert type(vec).__name__ == "MultiModePHEVSingleVectorEnv" and vec.reset(seed=0)[0].shape == (2, 2)
+assert type(vec).__name__ == "MultiModePHEVSingleVectorEnv" and vec.reset(seed=0)[0].shape == (2, 5)
 sync = gym.make_vec("phev_marl/MultiModePHEV-Single-v0", num_envs=2, vectorization_mode="sync", cycle="udds")
 print(sync.reset(seed=0)[0].shape)
 """)
-    assert out.strip() == "(2, 2)"
+    assert out.strip() == "(2, 5)"
 
 
 def test_sb3_subproc_vec_env_with_spawn_and_forkserver(tmp_path) -> None:
@@ -69,4 +69,4 @@ def test_sb3_subproc_vec_env_with_spawn_and_forkserver(tmp_path) -> None:
                 venv.close()
                 print(method, obs.shape)
         """, "spawn", "forkserver")
-    assert out.splitlines() == ["spawn (2, 2)", "forkserver (2, 2)"]
+    assert out.splitlines() == ["spawn (2, 5)", "forkserver (2, 5)"]
