@@ -106,4 +106,4 @@ def test_skrl_pettingzoo_wrapper_steps_through_an_episode() -> None:
         steps += 1
         assert rewards["mg2"].shape == (1, 1) and not terminated["mg1"].any()
     assert steps == SHORT.n_steps
-    assert env.state()["mg1"].shape[-1] == 2
+    assert env.state()["mg1"].shape[-1] == 5

@@ -38,8 +38,17 @@ def _field_comments(cls: type) -> dict[str, str]:
                 for tok in tokenize.generate_tokens(io.StringIO(source).readline) if tok.type == tokenize.COMMENT}
     body = ast.parse(source).body[0]
     assert isinstance(body, ast.ClassDef)
-    return {node.target.id: comments[node.lineno] for node in body.body
-            if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.lineno in comments}
+    lines = source.splitlines()
+    out: dict[str, str] = {}
+    for node in body.body:  # the comment stands beside the field (any of its lines) or on the line above it
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            found = [comments[n] for n in range(node.lineno, (node.end_lineno or node.lineno) + 1) if n in comments]
+            above = node.lineno - 1
+            if not found and above in comments and lines[above - 1].lstrip().startswith("#"):
+                found = [comments[above]]
+            if found:
+                out[node.target.id] = found[-1]
+    return out
 
 
 @lru_cache(maxsize=1)
