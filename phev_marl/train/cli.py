@@ -56,14 +56,15 @@ def _task(cfg: Any) -> None:
         print(f"phev-marl train: invalid config: {exc}", file=sys.stderr)
         raise _Exit(EXIT_BAD_CONFIG) from None
 
-    from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError, TrainingInterrupted  # heavy: torch
+    from phev_marl.train.trainer import (NonFiniteError, RunDirLocked, Trainer, TrainerError,  # heavy: torch
+                                         TrainingInterrupted)
     from phev_marl.train.logging import quiet_torchrl
 
     quiet_torchrl(hydra_cfg.verbose)  # TorchRL's INFO lines stay out of the run's output unless asked for
 
     try:
         trainer = Trainer(cfg, run_dir, hydra_cfg=HydraConfig.get())
-    except (ConfigError, TrainerError) as exc:
+    except (ConfigError, TrainerError, RunDirLocked) as exc:
         print(f"phev-marl train: {exc}", file=sys.stderr)
         _remove_if_empty(run_dir)
         if multirun:

@@ -21,11 +21,13 @@ Run directory layout::
     checkpoints/last.pt      networks, targets, optimisers, OU state, RNG states, counters, history
     checkpoints/replay.pt    the replay buffer (trainer.save_replay_buffer=true)
     metrics.json             computation_time_s, convergence_episode, eval, history
+    .lock                    while a training owns the run dir: its pid, host, start (train.lock)
 
 The loop's parts live beside it: :mod:`~phev_marl.train.selection` (validation and the kept policy),
 :mod:`~phev_marl.train.checkpoint` (run-dir checks, checkpoint, random states, resume),
 :mod:`~phev_marl.train.episodes` (episode ends and records), :mod:`~phev_marl.train.guards` (the NaN
-guard), :mod:`~phev_marl.train.signals` (SIGINT/SIGTERM), :mod:`phev_marl.threads` (CPU threads) and
+guard), :mod:`~phev_marl.train.signals` (SIGINT/SIGTERM), :mod:`~phev_marl.train.lock` (one training
+per run dir), :mod:`phev_marl.threads` (CPU threads) and
 :mod:`~phev_marl.train.results` (the result and its tables). :mod:`~phev_marl.train.callbacks` hooks
 code into the loop without changing it (``Trainer(..., callbacks=[...])``).
 
@@ -41,6 +43,7 @@ from __future__ import annotations
 import json
 import random
 import time
+import weakref
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -63,6 +66,7 @@ from phev_marl.train.config import ConfigError, flatten, to_container
 from phev_marl.train.episodes import EpisodeEnds, EpisodeRecord, episode_record, episode_scalars, mean_record
 from phev_marl.train.guards import NonFiniteError, check_finite
 from phev_marl.train.learners import build_learner
+from phev_marl.train.lock import RunDirLocked, RunLock
 from phev_marl.train.logging import RunLogger, eval_figure
 from phev_marl.train.policy import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, controller_from_learner, summary_of
 from phev_marl.train.results import (CONVERGENCE_CRITERION, HPARAM_METRICS, TrainResult, convergence_episode,
@@ -73,7 +77,8 @@ from phev_marl.train.signals import StopSignal, TrainingInterrupted
 
 # Also importable from here, as before the loop's parts had their own modules: resolve_threads,
 # set_threads (phev_marl.threads), selection_key, SOC_ERROR_LIMIT_PCT (train.selection), RESUME_FREE_KEYS.
-__all__ = ["HPARAM_METRICS", "Callback", "EpisodeRecord", "NonFiniteError", "TrainResult", "Trainer", "TrainerError",
+__all__ = ["HPARAM_METRICS", "Callback", "EpisodeRecord", "NonFiniteError", "RunDirLocked", "TrainResult", "Trainer",
+           "TrainerError",
            "TrainingInterrupted", "convergence_episode", "hparam_metrics", "same_soc_gaps"]
 
 
@@ -95,6 +100,8 @@ class Trainer:
     Raises:
         TrainerError: ``trainer.resume=true`` without ``checkpoints/last.pt`` in ``run_dir``, or a
             run directory that already holds a run and ``trainer.resume=false``.
+        RunDirLocked: another training owns ``run_dir`` (its ``.lock``: :mod:`~phev_marl.train.lock`);
+            nothing in the run directory was read or written.
         ConfigError: ``trainer.num_threads`` above the cores this process may use.
     """
 
@@ -104,6 +111,18 @@ class Trainer:
             cfg = OmegaConf.structured(cfg)
         self.cfg = cfg
         self.run_dir = Path(run_dir)
+        # One training owns the run dir: the lock comes before any check or write in it (train.lock).
+        self._lock = RunLock(self.run_dir)
+        self._lock.acquire()
+        weakref.finalize(self, self._lock.release)  # a Trainer that never trains gives it back when dropped
+        try:
+            self._build(hydra_cfg, callbacks)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _build(self, hydra_cfg: Any, callbacks: Sequence[Callback]) -> None:
+        cfg = self.cfg
         t = cfg.trainer
         # Everything is checked before anything is written: a rejected resume leaves the run untouched.
         saved = check_start(cfg, self.run_dir)
@@ -349,6 +368,13 @@ class Trainer:
         (with ``error``) if it raised; a killed run stays ``running``. SIGINT and SIGTERM stop it after
         the current round of updates (:mod:`~phev_marl.train.signals`).
         """
+        self._lock.acquire()  # held since __init__, unless an earlier train() gave it back
+        try:
+            return self._train_locked()
+        finally:
+            self._lock.release()  # every way out: done, an error, SIGINT/SIGTERM, a second signal
+
+    def _train_locked(self) -> TrainResult:
         self.status, self.error = "running", None
         with self._stop:
             try:
