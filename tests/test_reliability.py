@@ -220,6 +220,7 @@ def test_signal_writes_checkpoint_and_exits(tmp_path, signum, code) -> None:
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == code, err
     assert "Traceback" not in err and "trainer.resume=true" in err
+    assert not (run / ".lock").exists(), "the run dir's lock goes with the interrupted training"
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["status"] == "interrupted"
     state = read_checkpoint(checkpoint_path(run))

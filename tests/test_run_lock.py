@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -24,7 +25,7 @@ from phev_marl.train.config import default_config
 from phev_marl.train.lock import LOCK_FILE, RunDirLocked, RunLock, StaleLockWarning, read_owner
 from phev_marl.train.policy import checkpoint_path, read_checkpoint
 from phev_marl.train.rundir import check_run_dir, read_run
-from phev_marl.train.trainer import Trainer
+from phev_marl.train.trainer import Trainer, TrainingInterrupted
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -120,6 +121,21 @@ def test_lock_is_released_when_training_raises(tmp_path, monkeypatch) -> None:
         trainer.train()
     assert not (run / LOCK_FILE).exists()
     assert json.loads((run / "metrics.json").read_text())["status"] == "failed"
+
+
+class _Signals(Callback):
+    def on_episodes_end(self, records) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)  # the trainer's handler: stop after this round
+
+
+def test_lock_is_released_when_a_signal_stops_training(tmp_path) -> None:
+    run = tmp_path / "run"
+    trainer = Trainer(micro_cfg(**{"trainer.episodes": 50}), run, callbacks=[_Signals()])
+    with pytest.raises(TrainingInterrupted) as info:
+        trainer.train()
+    assert info.value.exit_code == 143
+    assert not (run / LOCK_FILE).exists()
+    assert json.loads((run / "metrics.json").read_text())["status"] == "interrupted"
 
 
 def test_a_refused_start_releases_the_lock_and_leaves_no_folder(tmp_path) -> None:
