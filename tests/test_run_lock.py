@@ -230,3 +230,11 @@ def test_two_trainings_into_one_run_dir_started_together(tmp_path) -> None:
     assert f"seed: {winner}\n" in (run / "config.yaml").read_text()
     assert read_checkpoint(checkpoint_path(run))["config"]["seed"] == winner
     assert read_run(run).status == "ok"
+
+
+def test_unreadable_lock_is_not_taken_over(tmp_path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / LOCK_FILE).write_text("")
+    with pytest.raises(RunDirLocked, match=r"locked by an unreadable .*\.lock; if no training runs into it, delete"):
+        RunLock(run).acquire()

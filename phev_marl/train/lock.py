@@ -102,7 +102,8 @@ class RunLock:
         self.run_dir = Path(run_dir)
         self.path = self.run_dir / LOCK_FILE
         self._key = str(self.run_dir.resolve())
-        self._ino: int | None = None
+        self._ino: int | None = None  # the lock file this object created, while it holds it
+        self._pid = 0
         self._created: list[Path] = []  # folders acquire() made, removed again if empty on release
 
     @property
@@ -127,11 +128,13 @@ class RunLock:
                 owner = read_owner(self.run_dir)
                 if owner is None:  # released meanwhile: try again
                     continue
-                if not owner:  # being written by its creator this instant
+                for _ in range(50):  # an empty file: its creator writes it this instant
+                    if owner != {}:
+                        break
                     time.sleep(0.02)
                     owner = read_owner(self.run_dir)
-                    if owner is None:
-                        continue
+                if owner is None:
+                    continue
                 if self._is_stale(owner or {}):
                     self._take_over(owner or {})
                     continue
@@ -145,8 +148,8 @@ class RunLock:
         """Give the lock back (delete the file if it is still this process's). Idempotent."""
         if self._ino is None:
             return
-        try:
-            if os.stat(self.path).st_ino == self._ino:
+        try:  # a forked child leaves its parent's lock alone
+            if self._pid == os.getpid() and os.stat(self.path).st_ino == self._ino:
                 os.unlink(self.path)
         except OSError:
             pass
@@ -185,7 +188,7 @@ class RunLock:
                  "proc_start": _proc_start(os.getpid())}
         try:
             os.write(fd, json.dumps(owner).encode())
-            self._ino = os.fstat(fd).st_ino
+            self._ino, self._pid = os.fstat(fd).st_ino, os.getpid()
         finally:
             os.close(fd)
         return True
