@@ -21,11 +21,11 @@ import torch
 from phev_marl.cli import main as cli_main
 from phev_marl.train.callbacks import Callback
 from phev_marl.train.cli import train_main
-from phev_marl.train.config import default_config
 from phev_marl.train.lock import LOCK_FILE, RunDirLocked, RunLock, StaleLockWarning, read_owner
 from phev_marl.train.policy import checkpoint_path, read_checkpoint
 from phev_marl.train.rundir import check_run_dir, read_run
 from phev_marl.train.trainer import Trainer, TrainingInterrupted
+from test_reliability import micro_cfg as reliability_cfg  # one micro config for the run-dir tests
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,29 +36,8 @@ def _one_thread():
 
 
 def micro_cfg(**over):
-    """Episodes of 20 steps, 10 steps a batch, validation on one case, evaluation on UDDS."""
-    cfg = default_config()
-    cfg.env.num_envs = 2
-    cfg.trainer.episodes = 2
-    cfg.trainer.max_episode_steps = 20
-    cfg.trainer.frames_per_batch = 20
-    cfg.trainer.updates_per_batch = 2
-    cfg.trainer.learning_starts = 20
-    cfg.trainer.eval_every = 0
-    cfg.trainer.eval_cycles = ["udds"]
-    cfg.trainer.validation_cycles = ["learning_fixed"]
-    cfg.trainer.validation_socs = [0.28]
-    cfg.trainer.progress = False
-    cfg.trainer.compare_baselines = False
-    cfg.trainer.save_replay_buffer = True
-    cfg.logger.backend = "none"
-    cfg.agent.actor_cells = cfg.agent.critic_cells = 16
-    for k, v in over.items():
-        node, key = cfg, k.split(".")
-        for part in key[:-1]:
-            node = getattr(node, part)
-        setattr(node, key[-1], v)
-    return cfg
+    """The reliability tests' micro run (episodes of 20 steps, one validation case), two episodes."""
+    return reliability_cfg(**{"trainer.episodes": 2, **over})
 
 
 def _files(run: Path) -> dict[str, bytes]:
