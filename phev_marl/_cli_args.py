@@ -92,6 +92,18 @@ COMMAND_ARGS: dict[str, dict[str, Arg]] = {
         Arg("std_from", "float", None, "first episode of the reward std (Table 7)"),
         Arg("figures", "bool", "true", "write the figures"),
     ),
+    "studies": _table(
+        Arg("studies", "list[str]", "critic_depth,learning_rate,ou_noise,relevance_ratio,systems",
+            "the studies to run (docs/reproduction.md)"),
+        Arg("seeds", "list[int]", "0,1,2,3,4", "the seed axis of every study"),
+        Arg("n_jobs", "int", "2", "jobs at a time (Hydra's joblib launcher; 1: one after the other)"),
+        Arg("out", "path", "multirun", "one sweep dir per study: <out>/<study>; wall_times.json"),
+        Arg("report_dir", "path", None, "the report's folder (default: <out>/report)"),
+        Arg("report", "bool", "true", "run `phev-marl report` on the finished studies"),
+        Arg("rerun", "bool", "false", "train a study again although its sweep dir holds a finished multirun"),
+        Arg("dry_run", "bool", "false", "print the commands, run nothing"),
+        Arg("train", "group", None, "train.<key>=value: a `phev-marl train` override given to every job"),
+    ),
     "export": _table(
         Arg("run_dir", "path", None, "a `phev-marl train` run directory", required=True),
         Arg("format", "str", "numpy", "numpy (.npz, runs with numpy alone) | onnx (.onnx, extra 'export') | torchscript (.pt)"),

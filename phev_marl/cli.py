@@ -8,6 +8,7 @@ Arguments after the sub-command are Hydra-style ``key=value`` overrides.
     phev-marl compare methods=rule,ecms,aecms,dp cycles=udds,wltc out=DIR
     phev-marl dp cycle=wltc initial_soc=0.28
     phev-marl report sweep_dir=multirun/...
+    phev-marl studies [studies=systems,...]  # the five studies' multiruns, then the report
     phev-marl export run_dir=... format=numpy|onnx|torchscript out=policy.npz
 """
 
@@ -30,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "compare": ("phev_marl.evaluation.cli", "compare_main", "the comparison table (paper Table 8) with DP"),
     "dp": ("phev_marl.control.cli", "dp_main", "dynamic-programming optimum for a cycle"),
     "report": ("phev_marl.analysis.cli", "report_main", "aggregate a Hydra multirun sweep"),
+    "studies": ("phev_marl.analysis.studies", "studies_main", "the paper's five studies: the multiruns and the report"),
     "export": ("phev_marl.train.export", "export_main", "write a trained policy as numpy (.npz), onnx or torchscript"),
 }
 

@@ -1,0 +1,83 @@
+"""``phev-marl studies``: the five studies' commands compose, finished studies are kept, bad arguments
+are refused before anything runs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from phev_marl.analysis.studies import STUDIES, study_command, studies_main
+from phev_marl.train.config import register_configs, validate
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def test_dry_run_prints_one_train_command_per_study(capsys) -> None:
+    assert studies_main(["dry_run=true", "seeds=0,1", "n_jobs=3", "train.trainer=smoke"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == len(STUDIES)
+    for line, (name, overrides) in zip(lines, STUDIES.items()):
+        assert line.startswith("phev-marl train ")
+        assert all(o in line.split() for o in overrides)
+        assert f"hydra.sweep.dir=multirun/{name}" in line
+        assert "seed=0,1" in line and "hydra.launcher.n_jobs=3" in line and line.endswith("trainer=smoke")
+
+
+@pytest.mark.parametrize("study", list(STUDIES))
+def test_each_study_composes_and_validates(study) -> None:
+    """The overrides of each study (the first value of each swept key) give a valid training config."""
+    cmd = study_command(study, Path("sweep"), [0], 1)
+    overrides = [o.split(",")[0] for o in cmd[cmd.index("train") + 1:] if o != "-m" and not o.startswith("hydra.")]
+    register_configs()
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            cfg = compose(config_name="config", overrides=overrides)
+    finally:
+        GlobalHydra.instance().clear()
+    validate(cfg)
+    assert cfg.seed == 0
+
+
+def _finished_sweep(root: Path, study: str, status: str = "done") -> Path:
+    sweep = root / study
+    (sweep / "0").mkdir(parents=True)
+    (sweep / "multirun.yaml").write_text("hydra: {}\n")
+    (sweep / "0" / "metrics.json").write_text(json.dumps({"status": status}))
+    return sweep
+
+
+def test_a_finished_study_is_kept_and_timed(tmp_path, capsys) -> None:
+    _finished_sweep(tmp_path, "ou_noise")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 0
+    assert "holds a finished multirun; kept" in capsys.readouterr().out
+    after = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    assert after == sorted([*before, Path("wall_times.json")])  # nothing trained, nothing else written
+    assert set(json.loads((tmp_path / "wall_times.json").read_text())) == {"total"}
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["studies=atlantis"], "studies must be some of"),
+    (["studies="], "studies must be some of"),
+    (["seeds=-1"], "seeds must be integers"),
+    (["seeds=a"], "seeds must be an integer"),
+    (["n_jobs=0"], "n_jobs must be an integer >= 1"),
+    (["dry_run=maybe"], "dry_run"),
+    (["bogus=1"], "bogus"),
+])
+def test_bad_arguments_are_refused_before_anything_runs(tmp_path, capsys, argv, message) -> None:
+    out = tmp_path / "out"
+    assert studies_main([*argv, f"out={out}"]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_an_unwritable_out_is_refused(tmp_path, capsys) -> None:
+    (tmp_path / "file").write_text("")
+    assert studies_main([f"out={tmp_path / 'file'}"]) == 2
+    assert "out=" in capsys.readouterr().err
