@@ -118,10 +118,10 @@ def studies_main(argv: Sequence[str]) -> int:
     atomic_write_bytes(out / "wall_times.json", (json.dumps(wall, indent=2) + "\n").encode())
     print(f"wall times [s]: {json.dumps(wall)} ({out / 'wall_times.json'})", flush=True)
     if report:
-        from phev_marl.analysis.cli import report_main  # same layer; imported here so that dry_run stays light
         done = [str(out / n) for n in names if _finished(out / n)]
-        if done:
-            rc = report_main([f"sweep_dir={','.join(done)}", f"out={report_dir}"])
+        if done:  # `phev-marl report` in a child process too (it belongs to the CLI layer, above this one)
+            rc = subprocess.call([sys.executable, "-m", "phev_marl.cli", "report", f"sweep_dir={','.join(done)}",
+                                  f"out={report_dir}"])
             if rc:
                 return rc
     return 1 if failed else 0
