@@ -58,7 +58,15 @@ def test_a_finished_study_is_kept_and_timed(tmp_path, capsys) -> None:
     assert "holds a finished multirun; kept" in capsys.readouterr().out
     after = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
     assert after == sorted([*before, Path("wall_times.json")])  # nothing trained, nothing else written
-    assert set(json.loads((tmp_path / "wall_times.json").read_text())) == {"total"}
+    assert set(json.loads((tmp_path / "wall_times.json").read_text())) == {"total", "this_command"}
+
+
+def test_a_kept_study_keeps_its_recorded_wall_time(tmp_path) -> None:
+    _finished_sweep(tmp_path, "ou_noise")
+    (tmp_path / "wall_times.json").write_text(json.dumps({"ou_noise": 1151.0, "total": 1151.0}))
+    assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 0
+    wall = json.loads((tmp_path / "wall_times.json").read_text())
+    assert wall["ou_noise"] == 1151.0 and wall["total"] == 1151.0
 
 
 @pytest.mark.parametrize("argv,message", [

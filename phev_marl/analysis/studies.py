@@ -10,7 +10,8 @@ fresh) into ``<out>/<study>``, with the seed axis and the joblib launcher added;
 dir already holds a finished multirun (``multirun.yaml`` and every job's ``metrics.json`` with
 status ``done``) is not trained again unless ``rerun=true``. Then ``phev-marl report`` writes the
 tables, verdicts and figures of every trained study into ``report`` (default ``<out>/report``).
-The wall time of each study and of the whole command goes to ``<out>/wall_times.json`` and is printed.
+The wall time of each study (kept from an earlier command for a kept study), their sum (``total``) and
+this command's (``this_command``) go to ``<out>/wall_times.json`` and are printed.
 
 Example:
     >>> studies_main(["dry_run=true", "studies=systems"])  # doctest: +SKIP
@@ -67,6 +68,15 @@ def _finished(sweep_dir: Path) -> bool:
     return bool(jobs)
 
 
+def _read_wall_times(path: Path) -> dict[str, float]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return {k: float(v) for k, v in data.items() if k in STUDIES and isinstance(v, (int, float))} \
+        if isinstance(data, dict) else {}
+
+
 def studies_main(argv: Sequence[str]) -> int:
     """Run ``phev-marl studies key=value ...``; return the exit code (0: every study trained and
     reported; 1: a study's multirun failed, the others still ran; 2: a bad argument)."""
@@ -98,7 +108,7 @@ def studies_main(argv: Sequence[str]) -> int:
     except ValueError as exc:
         print(f"phev-marl studies: {exc}", file=sys.stderr)
         return 2
-    wall: dict[str, float] = {}
+    wall = _read_wall_times(out / "wall_times.json")  # a kept study keeps the time it took when it ran
     failed: list[str] = []
     start = time.perf_counter()
     for name, cmd in commands.items():
@@ -114,7 +124,8 @@ def studies_main(argv: Sequence[str]) -> int:
             failed.append(name)
             if rc in (130, 143):  # the user stopped it: stop here too
                 return rc
-    wall["total"] = round(time.perf_counter() - start, 1)
+    wall["this_command"] = round(time.perf_counter() - start, 1)
+    wall["total"] = round(sum(v for k, v in wall.items() if k in STUDIES), 1)
     atomic_write_bytes(out / "wall_times.json", (json.dumps(wall, indent=2) + "\n").encode())
     print(f"wall times [s]: {json.dumps(wall)} ({out / 'wall_times.json'})", flush=True)
     if report:
