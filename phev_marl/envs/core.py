@@ -36,15 +36,16 @@ import numpy as np
 
 from phev_marl import cycles as _cycles
 from phev_marl._validate import number as finite_number  # the project's one number validator
+from phev_marl.envs import core_step as _cs
+from phev_marl.envs.core_step import INFO_KEYS, advance_batch, observe_batch
 from phev_marl.envs.cycle_mix import LEARNING_ORDERS, ORDER_INDEX, cycle_mix
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.envs.options import EnvArgumentError, EnvOptions, make_options
-from phev_marl.envs.rewards import step_reward_terms
 from phev_marl.envs.rules import DrivingRules
-from phev_marl.sim.kernel import FIELD_INDEX, MODE_NAMES, MODE_SERIES
+from phev_marl.sim.kernel import FIELD_INDEX, MODE_NAMES, S_ENG_OPERATING_TEMP_C
 from phev_marl.sim.core import Simulator, StepOutput
 from phev_marl.sim.metrics import corrected_fuel_g
-from phev_marl.sim.params import RPM_PER_RAD_PER_S, Vehicle
+from phev_marl.sim.params import Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
 __all__ = ["AGENTS", "INFO_KEYS", "BatchedCore", "EnvArguments", "check_env_arguments", "vehicle_seeds"]
@@ -52,32 +53,11 @@ __all__ = ["AGENTS", "INFO_KEYS", "BatchedCore", "EnvArguments", "check_env_argu
 AGENTS: tuple[str, str] = ("mg1", "mg2")
 """Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
 
-INFO_KEYS: tuple[str, ...] = (
-    "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
-    "wheel_power_kw", "shortfall_nm", "eng_speed_rpm", "eng_torque_nm", "mg1_torque_nm", "mg2_torque_nm",
-    "battery_power_kw", "r_global", "r_local", "action_clipped", "soc_initial", "engine_starts", "fuel_total_g",
-    "distance_km",
-)
-"""Keys of every ``info`` dict, at reset and at every step; every value is a Python float (one vehicle)
-or a float array (a batch)."""
+# INFO_KEYS (imported above): the keys of every ``info`` dict, at reset and at every step; every value is a
+# Python float (one vehicle) or a float array (a batch). core_step defines them: it writes them.
 
-_F = FIELD_INDEX
-# Kernel output rows the info reads directly: info key -> (row, scale).
-_INFO_ROWS: dict[str, tuple[int, float]] = {
-    "loss_batt_kw": (_F["loss_batt_w"], 1e-3),
-    "mode": (_F["mode"], 1.0),
-    "t_dem_nm": (_F["t_dem_nm"], 1.0),
-    "wheel_power_kw": (_F["p_wheel_w"], 1e-3),
-    "shortfall_nm": (_F["shortfall_nm"], 1.0),
-    "eng_speed_rpm": (_F["eng_speed_rad_per_s"], RPM_PER_RAD_PER_S),
-    "eng_torque_nm": (_F["eng_torque_nm"], 1.0),
-    "mg1_torque_nm": (_F["mg1_torque_nm"], 1.0),
-    "mg2_torque_nm": (_F["mg2_torque_nm"], 1.0),
-    "battery_power_kw": (_F["p_batt_w"], 1e-3),
-}
-_I_SOC, _I_FUEL, _I_P_LOSS, _I_LOSS_ENG = _F["soc"], _F["fuel_rate_g_per_s"], _F["p_loss_w"], _F["loss_eng_w"]
-_I_P_CHEM = _F["p_batt_internal_w"]
-_I_LOSS_MG1, _I_LOSS_MG2, _I_P_BRAKE, _I_MODE = _F["loss_mg1_w"], _F["loss_mg2_w"], _F["p_brake_w"], _F["mode"]
+_I_MODE = FIELD_INDEX["mode"]
+_INFO_COLUMN = {key: _cs.S_INFO + j for j, key in enumerate(INFO_KEYS)}
 
 
 def vehicle_seeds(seed: int, n: int) -> list[int]:
@@ -216,7 +196,7 @@ class BatchedCore:
         self.charge_ceiling = opts.env_charge_ceiling
         """The ceiling this env applies (``charge_ceiling`` with ``charge_ceiling_in_training``), or None."""
         self.rules = DrivingRules.from_options(n, opts, self.charge_ceiling)
-        """The driving rules from actions to commands, with their per-vehicle state (the engine's, the ceiling's)."""
+        """The driving rules from actions to commands; their state arrays are views of the core's state."""
         self.observation = self.layout.names
         self.obs_size = self.layout.size
         self.t_ref_nm = self.layout.t_ref_nm
@@ -249,48 +229,89 @@ class BatchedCore:
         self.cycles: list[_cycles.DriveCycle | None] = [None] * n_variants
         # A phase order's steps are the learning cycle's; a fixed cycle's are set when it is built.
         self.variant_steps = np.full(n_variants, learning.n_steps, dtype=np.int64)
-        self.speed_mps = np.zeros((n_variants, steps))
-        self.accel_mps2 = np.zeros((n_variants, steps))
+        # The per-sample tables, one row each of `cyc` (core_step.CYCLE_ROWS): sample k of variant j at
+        # column j * (steps + 1) + k; the attributes are views of it.
+        self._cyc = np.zeros((len(_cs.CYCLE_ROWS), n_variants * (steps + 1)))
+        per_variant = self._cyc.reshape(len(_cs.CYCLE_ROWS), n_variants, steps + 1)
+        self.speed_mps = per_variant[_cs.C_SPEED, :, :steps]
+        self.accel_mps2 = per_variant[_cs.C_ACCEL, :, :steps]
         self.t_dem_nm = np.zeros((n_variants, steps))
-        self.distance_km = np.zeros((n_variants, steps + 1))  # distance driven before step k, km
+        self.distance_km = per_variant[_cs.C_DIST]  # distance driven before step k, km
         # With braking_soc or charge_ceiling: the SoC a stop from sample k's speed returns (what the SoC
         # term and feature add; what the ceiling counts).
-        self.braking_soc_k = np.zeros((n_variants, steps + 1))
+        self.braking_soc_k = per_variant[_cs.C_BRAKE]
         self.table = np.zeros((n_variants, steps + 1, self.obs_size), dtype=np.float32)
+        self._table_rows = self.table.reshape(-1, self.obs_size)
         for j, template in fixed.items():
             self._build_variant(j, template)
 
-        # Per-vehicle episode state (set by reset).
-        self.variant = np.zeros(n, dtype=np.int64)
-        self.k = np.zeros(n, dtype=np.int64)
-        self.episode_steps = np.full(n, int(self.variant_steps[0]), dtype=np.int64)  # of each one's cycle
-        self.started = np.zeros(n, dtype=bool)
-        self.soc = np.full(n, self.initial_soc_range[0])
-        self.initial_soc = self.soc.copy()
-        self.soc_ref = self.soc.copy()
-        self.fuel_rate_sum_g_per_s = np.zeros(n)
-        self.n_clipped = np.zeros(n, dtype=np.int64)
-        self.prev_u = np.zeros((n, 2))
-        self.failed = np.zeros(n, dtype=bool)
-        self.engine_on = self.rules.engine_on  # the engine ran in the last step (the rules' state)
-        self.engine_starts = np.zeros(n, dtype=np.int64)
-        self._seen = np.zeros(n)  # with a ceiling: the SoC plus a stop's return
+        # Per-vehicle episode state (set by reset), packed for the compiled step (core_step: one row per
+        # vehicle); every attribute below is a view of a column.
+        self._fs = np.zeros((n, _cs.N_FLOAT))
+        self._ints = np.zeros((n, len(_cs.INT_COLUMNS)), dtype=np.int64)
+        self._flags = np.zeros((n, len(_cs.FLAG_COLUMNS)), dtype=bool)
+        fs, ints, flags = self._fs, self._ints, self._flags
+        self.variant = ints[:, _cs.K_VAR]
+        self.k = ints[:, _cs.K_K]
+        self.episode_steps = ints[:, _cs.K_EP]  # of each one's cycle
+        self.episode_steps[:] = self.variant_steps[0]
+        self.started = flags[:, _cs.B_STARTED]
+        self.soc = fs[:, _cs.S_SOC]
+        self.initial_soc = fs[:, _cs.S_SOC0]
+        self.soc_ref = fs[:, _cs.S_REF]
+        self.soc[:] = self.initial_soc[:] = self.soc_ref[:] = self.initial_soc_range[0]
+        self.fuel_rate_sum_g_per_s = fs[:, _cs.S_FUEL]
+        self.n_clipped = ints[:, _cs.K_CLIP]
+        self.prev_u = fs[:, _cs.S_U1:_cs.S_U2 + 1]
+        self.failed = flags[:, _cs.B_FAILED]
+        # The rules' state is the core's: the compiled step updates it.
+        self.rules.engine_on = self.engine_on = flags[:, _cs.B_ENGINE]  # the engine ran in the last step
+        self.rules.blocked = flags[:, _cs.B_BLOCKED]
+        self.rules.run_s = ints[:, _cs.K_RUN]
+        self.engine_starts = ints[:, _cs.K_STARTS]
         # Each vehicle's generator state just before its latest reset drew from it: a trainer that
         # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
         self.rng_state_at_reset: list[dict[str, Any] | None] = [None] * n
         eng = self.vehicle.engine
         self._start_loss_w = float(eng.start_fuel_g * eng.fuel_lhv_j_per_g / self.vehicle.dt_s)
-        self.r_global = np.zeros(n)
-        self.r_soc = np.zeros(n)
-        self.r_local_mg1 = np.zeros(n)  # MG1's local term: r_soc, plus the start's loss with mg1_start_cost
-        self.r_engine = np.zeros(n)
-        self.r_local_mg2 = np.zeros(n)
-        self.p_loss_kw = np.zeros(n)
-        self.loss_eng_kw = np.zeros(n)
+        self.r_global = fs[:, _cs.S_RG]
+        self.r_soc = fs[:, _cs.S_RSOC]
+        self.r_local_mg1 = fs[:, _cs.S_RL1]  # MG1's local term: r_soc, plus the start's loss with mg1_start_cost
+        self.r_engine = fs[:, _cs.S_RENG]
+        self.r_local_mg2 = fs[:, _cs.S_RL2]
+        self.p_loss_kw = fs[:, _cs.S_PLOSS]
+        self.loss_eng_kw = fs[:, _cs.S_LENG]
         self.out = StepOutput(n)
         self.out.buffer[:] = 0.0
-        self._v, self._a = np.zeros(n), np.zeros(n)
-        self._soc_seen = (np.zeros(n), np.zeros(n))  # with braking_soc: the SoC before and after, as rewarded
+        # The kernel's buffer as the kernel loop takes it (kernel.step_batch: one vehicle's is the first
+        # column of a two-column buffer), and the warm engine's temperature (no thermal state).
+        buf = self.out.buffer
+        self._kout = buf.base.T if n == 1 else buf
+        sc = self.sim.kp.sc
+        self._warm = sc[S_ENG_OPERATING_TEMP_C:S_ENG_OPERATING_TEMP_C + 1]
+        self._scratch = np.zeros((5, n))
+        self._u = np.zeros((n, 2))
+        self._obs = np.zeros((n, self.obs_size), dtype=np.float32)
+        self._all = np.arange(n, dtype=np.int64)
+        self._ocv_varies = bat.open_circuit_voltage_curve is not None
+        idx = self.layout.index
+        rules = self.rules
+        params = {
+            "mg1_start_threshold": rules.mg1_start_threshold, "mg1_min_load": rules.mg1_min_load,
+            "mg1_min_on_s": rules.mg1_min_on_s, "has_ceiling": rules.charge_ceiling is not None,
+            "charge_ceiling": rules.charge_ceiling or 0.0, "braking_soc": self.braking_soc,
+            "alpha": self.alpha, "beta_low": self.beta_low, "beta_high": self.beta_high,
+            "soc_shaping": self.soc_shaping, "equivalence_factor": self.equivalence_factor,
+            "motor_losses": self.reward_includes_motor_losses, "mg1_start_cost": self.mg1_start_cost,
+            "mg2_soc_term": self.mg2_soc_term, "relevance_ratio": self.relevance_ratio,
+            "start_loss_w": self._start_loss_w, "dt_s": self.dt_s, "start_fuel_g": eng.start_fuel_g,
+            "stride": steps + 1, "i_soc": idx.get("soc", -1), "i_prev": idx.get("prev_actions", -1),
+            "i_engine": idx.get("engine_on", -1), "i_agent": idx.get("agent_id", -1),
+            "i_own": idx.get("own_prev_action", -1), "ocv_varies": self._ocv_varies,
+            "capacity_c": bat.capacity_c, "ocv_v": bat.open_circuit_voltage_v,
+            "fuel_per_j": self.vehicle.charge_equivalent_efficiency * eng.fuel_lhv_j_per_g,
+        }
+        self._prm = np.array([float(params[name]) for name in _cs.PARAMS])
 
     # -- cycles ----------------------------------------------------------------------------------
 
@@ -352,9 +373,11 @@ class BatchedCore:
         self.failed[idx] = False
         self.rules.reset(idx)
         self.engine_starts[idx] = 0
-        for arr in (self.r_global, self.r_soc, self.r_local_mg1, self.r_engine, self.r_local_mg2, self.p_loss_kw,
-                    self.loss_eng_kw):
-            arr[idx] = 0.0
+        self._fs[idx, _cs.S_RG:_cs.S_RS + 1] = 0.0  # the reward terms, the step's losses and the rewards
+        observe_batch(self._kout, self._cyc, self._table_rows, self._fs, self._ints, self._flags, self._prm,
+                      self._obs, idx)
+        if self._ocv_varies:
+            self._fs[:, _cs.I_FUEL_CORR] = corrected_fuel_g(self.fuel_g, self.initial_soc, self.soc, self.vehicle)
 
     @property
     def done(self) -> np.ndarray:
@@ -377,93 +400,64 @@ class BatchedCore:
         """Actions (N, m) float64 clipped to [-1, 1]; values outside count in ``info["action_clipped"]``.
 
         NaN or inf raises ValueError naming the action (``names[j]`` for column ``j``) and, for a
-        batch, the vehicle; nothing is counted or changed then.
+        batch, the vehicle; nothing is counted or changed then. (:meth:`drive` does the same check in
+        its compiled step.)
         """
         peak = np.abs(u).max()
         if peak <= 1.0:  # the common case, in one reduction (False for NaN)
             return u
         if not math.isfinite(peak):
             i, j = (int(x[0]) for x in np.nonzero(~np.isfinite(u)))
-            where = f" (vehicle {i})" if self.n > 1 else ""
-            raise ValueError(
-                f"action for {names[j]}{where} is {float(u[i, j])!r}: NaN or inf is not a valid command; actions "
-                "must be finite values in [-1, 1] (check the policy output for NaNs)."
-            )
+            raise self._action_error(names, i, j, float(u[i, j]))
         outside = np.abs(u) > 1.0
         self.n_clipped += outside.sum(axis=1)
         return np.clip(u, -1.0, 1.0)
 
+    def _action_error(self, names: Sequence[str], i: int, j: int, value: float) -> ValueError:
+        where = f" (vehicle {i})" if self.n > 1 else ""
+        return ValueError(
+            f"action for {names[j]}{where} is {value!r}: NaN or inf is not a valid command; actions "
+            "must be finite values in [-1, 1] (check the policy output for NaNs)."
+        )
+
     def advance(self, u_mg1: np.ndarray, u_mg2: np.ndarray) -> None:
-        """Drive every vehicle's step ``k`` with actions already in [-1, 1] (mapped by :func:`sim_commands`);
-        update SoC, fuel and the reward terms. Every vehicle must be inside its episode."""
-        k = self.k
-        if (k >= self.episode_steps).any() or not self.started.all():
-            raise ValueError("advance() called for a vehicle outside its episode; reset it first.")
-        flat = self.variant * self.n_steps + k
-        np.take(self.speed_mps, flat, out=self._v)
-        np.take(self.accel_mps2, flat, out=self._a)
-        # each vehicle's row k in the per-sample tables (the braking SoC), for the ceiling and the SoC term
-        rows = self._sample_rows() if self.braking_soc or self.charge_ceiling is not None else None
-        seen = None
-        if self.charge_ceiling is not None:  # the ceiling counts what a stop from the speed returns
-            seen = np.add(self.soc, self.braking_soc_k.reshape(-1)[rows], out=self._seen)
-        c1, c2 = self.rules.commands(np.asarray(u_mg1, dtype=np.float64), np.asarray(u_mg2, dtype=np.float64),
-                                     seen, self.soc_ref)
-        soc_before = self.soc  # read by the kernel and the SoC term, then updated last
-        self.sim.step(self._v, self._a, np.ascontiguousarray(c1), np.ascontiguousarray(c2, dtype=np.float64),
-                      soc_before, self.out, check=False)
-        o = self.out.buffer
-        soc = o[_I_SOC]
-        self.fuel_rate_sum_g_per_s += o[_I_FUEL]
-        p_loss_w = o[_I_P_LOSS]
-        if self.reward_includes_motor_losses:
-            p_loss_w = p_loss_w + (o[_I_LOSS_MG1] + o[_I_LOSS_MG2] + o[_I_P_BRAKE])
-        # An engine start (off before, on in this step; the first step counts, as in the simulator's
-        # summary) burns start_fuel_g on top of the map, for no work: an engine loss of that fuel's
-        # energy in this step, in P_loss and Loss_eng (docs/env.md, "Rewards").
-        on = o[_I_MODE] >= MODE_SERIES
-        start = self.rules.track(on)
-        self.engine_starts += start
-        start_loss_w = start * self._start_loss_w
-        self.p_loss_kw[:] = (p_loss_w + start_loss_w) * 1e-3
-        self.loss_eng_kw[:] = (o[_I_LOSS_ENG] + start_loss_w) * 1e-3
-        seen_before, seen_after = soc_before, soc
-        if self.braking_soc:  # the SoC term counts the charge a stop from the speed would bring back
-            bs = self.braking_soc_k.reshape(-1)
-            seen_before, seen_after = self._soc_seen
-            np.add(soc_before, bs[rows], out=seen_before)
-            np.add(soc, bs[rows + 1], out=seen_after)
-        self.r_global[:], self.r_soc[:], self.r_engine[:] = step_reward_terms(
-            self.p_loss_kw, self.loss_eng_kw, seen_before, seen_after, self.soc_ref, self.alpha, self.beta_low,
-            self.soc_shaping, self.beta_high, o[_I_P_CHEM] * 1e-3, self.equivalence_factor)
-        if self.mg1_start_cost:  # MG1 decides the series starts: its own reward sees their whole fuel
-            self.r_local_mg1[:] = self.r_soc - self.alpha * 1e-3 * start_loss_w
-        else:
-            self.r_local_mg1[:] = self.r_soc
-        if self.mg2_soc_term:  # MG2 can charge too (parallel load shifting): its reward sees the SoC term
-            np.add(self.r_engine, self.r_soc, out=self.r_local_mg2)
-        else:
-            self.r_local_mg2[:] = self.r_engine
-        self.prev_u[:, 0] = u_mg1
-        self.prev_u[:, 1] = u_mg2
-        self.k += 1
-        if math.isfinite(soc.sum() + p_loss_w.sum()):  # one test for the common case
-            self.soc[:] = soc
-        else:  # never in normal operation: the simulator keeps the state finite
-            ok = np.isfinite(soc) & np.isfinite(p_loss_w)
-            self.soc[ok] = soc[ok]
-            self.failed |= ~ok
+        """Drive every vehicle's step ``k`` with actions already in [-1, 1] (mapped by the driving rules,
+        :class:`~phev_marl.envs.rules.DrivingRules`); update SoC, fuel, the reward terms, the rewards, the
+        observation and the info. Every vehicle must be inside its episode."""
+        u = self._u
+        u[:, 0] = u_mg1
+        u[:, 1] = u_mg2
+        self.drive(u)
+
+    def drive(self, u: np.ndarray, names: Sequence[str] = (), checked: int = 0) -> None:
+        """:meth:`advance` with the actions ``u`` (N, 2) float64 (C-ordered), of which the first ``checked``
+        columns are checked and clipped in place as :meth:`check_actions` does (``names`` name them in
+        errors): one compiled call (:func:`phev_marl.envs.core_step.advance_batch`).
+
+        Raises:
+            ValueError: a NaN or inf action (naming it), or a vehicle outside its episode; nothing is
+                changed then.
+        """
+        kp = self.sim.kp
+        code = advance_batch(kp.sc, kp.tab, kp.idx, self._warm, self._kout, self._cyc, self._table_rows, self._fs,
+                             self._ints, self._flags, self._prm, u, checked, self._scratch, self._obs)
+        if code:
+            if code == _cs.ADVANCE_OUTSIDE_EPISODE:
+                raise ValueError("advance() called for a vehicle outside its episode; reset it first.")
+            i, j = divmod(code - 2, 2)
+            raise self._action_error(names, i, j, float(u[i, j]))
+        if self._ocv_varies:
+            self._fs[:, _cs.I_FUEL_CORR] = corrected_fuel_g(self.fuel_g, self.initial_soc, self.soc, self.vehicle)
 
     # -- outputs ---------------------------------------------------------------------------------
 
     def agent_rewards(self) -> tuple[np.ndarray, np.ndarray]:
         """The two agents' rewards of the last step (eq. 24): ``R_rel * r_global + r_local``."""
-        shared = self.relevance_ratio * self.r_global
-        return shared + self.r_local_mg1, shared + self.r_local_mg2
+        return self._fs[:, _cs.S_R1].copy(), self._fs[:, _cs.S_R2].copy()
 
     def single_reward(self) -> np.ndarray:
         """The single-agent and joint reward of the last step (eq. 22): ``r_global + r_soc``."""
-        return self.r_global + self.r_soc
+        return self._fs[:, _cs.S_RS].copy()
 
     def _sample_rows(self) -> np.ndarray:
         """Each vehicle's row ``k`` (the instant before step ``k``) in the flattened per-sample tables
@@ -472,11 +466,20 @@ class BatchedCore:
 
     def observe(self) -> np.ndarray:
         """Fresh float32 observations (N, obs_size) for the step each vehicle is about to drive."""
-        rows = self._sample_rows()
-        obs = self.table.reshape(-1, self.obs_size)[rows]
-        soc = self.soc + self.braking_soc_k.reshape(-1)[rows] if self.braking_soc else self.soc
-        self.layout.state_features(obs, soc, self.soc_ref, self.prev_u, self.engine_on)
-        return obs
+        observe_batch(self._kout, self._cyc, self._table_rows, self._fs, self._ints, self._flags, self._prm,
+                      self._obs, self._all)
+        return self._obs.copy()
+
+    def last_step(self, i: int = 0) -> tuple[np.ndarray, dict[str, float], list[float], bool, bool]:
+        """Vehicle ``i`` after its last :meth:`drive` (the N = 1 views, in one read): its observation (a
+        fresh float32 array), its info dict, its rewards ``[r_mg1, r_mg2, r_single, r_local_mg2]``, failed
+        (terminated) and truncated."""
+        row = self._fs[i].tolist()
+        info = dict(zip(INFO_KEYS, row[_cs.S_INFO:]))
+        failed = bool(self._flags[i, _cs.B_FAILED])
+        k, _, steps = self._ints[i, :3].tolist()
+        return (self._obs[i].copy(), info, [row[_cs.S_R1], row[_cs.S_R2], row[_cs.S_RS], row[_cs.S_RL2]], failed,
+                k >= steps and not failed)
 
     @property
     def fuel_g(self) -> np.ndarray:
@@ -489,46 +492,13 @@ class BatchedCore:
         ``r_local`` is MG1's local term (the SoC term, plus the start cost with ``mg1_start_cost``); the
         two-agent views replace it for MG2.
         """
-        o = self.out.buffer
-        live = self.stepped
-        out: dict[str, np.ndarray] = {}
-        for key in keys:
-            if key == "fuel_g":
-                v = self.fuel_g
-            elif key == "fuel_corrected_g":
-                v = corrected_fuel_g(self.fuel_g, self.initial_soc, self.soc, self.vehicle)
-            elif key == "soc":
-                v = self.soc.copy()
-            elif key == "p_loss_kw":
-                v = self.p_loss_kw.copy()
-            elif key == "loss_eng_kw":
-                v = self.loss_eng_kw.copy()
-            elif key == "r_global":
-                v = self.r_global.copy()
-            elif key == "r_local":
-                v = self.r_local_mg1.copy()
-            elif key == "action_clipped":
-                v = self.n_clipped.astype(np.float64)
-            elif key == "soc_initial":
-                v = self.initial_soc.copy()
-            elif key == "engine_starts":
-                v = self.engine_starts.astype(np.float64)
-            elif key == "fuel_total_g":
-                v = self.fuel_g + self.engine_starts * self.vehicle.engine.start_fuel_g
-            elif key == "distance_km":
-                v = self.distance_km.reshape(-1)[self._sample_rows()]
-            else:
-                row, scale = _INFO_ROWS[key]
-                v = o[row] * scale if scale != 1.0 else o[row].copy()
-                if not live.all():
-                    v[~live] = 0.0
-            out[key] = v
-        return out
+        fs = self._fs
+        return {key: fs[:, _INFO_COLUMN[key]].copy() for key in keys}
 
     def info(self, i: int = 0) -> dict[str, float]:
         """The info dict (:data:`INFO_KEYS`, Python floats) of vehicle ``i``'s last step (the N = 1 views):
         :meth:`info_arrays` read at ``i``."""
-        return {key: float(v[i]) for key, v in self.info_arrays().items()}
+        return dict(zip(INFO_KEYS, self._fs[i, _cs.S_INFO:].tolist()))
 
     def status_line(self, i: int = 0) -> str:
         """One line for ``render_mode="ansi"``."""

@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from phev_marl._validate import number as finite_number
-from phev_marl.envs.actions import joint_commands, single_commands
+from phev_marl.envs.actions import action_array, joint_commands, single_commands
 from phev_marl.envs.core import BatchedCore
 from phev_marl.envs.options import MULTI_ONLY_OPTIONS, EnvOptions
 from phev_marl.envs.observation import check_one_actor
@@ -75,17 +75,19 @@ class _GymBase(gymnasium.Env):
         self._rendering.update()
         return self.core.observe()[0], self.core.info(0)
 
-    def _drive(self, u: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
+    def _drive(self, u: np.ndarray, names: tuple[str, ...]) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
+        """Drive one step with ``u`` (1, 2), whose first ``len(names)`` columns are the actions as given."""
         core = self.core
-        core.advance(u[:, 0], u[:, 1])
+        core.drive(u, names, len(names))  # checks, clips and counts the actions
         self._rendering.update()
-        failed = bool(core.failed[0])
-        return (core.observe()[0], float(core.single_reward()[0]), failed, bool(core.truncated[0]), core.info(0))
+        obs, info, rewards, failed, truncated = core.last_step(0)
+        return obs, rewards[2], failed, truncated, info
 
     def _check_running(self) -> None:
-        if not self.core.started[0]:
+        core = self.core
+        if not core.started[0]:
             raise ValueError("step() called before reset(); call reset() first.")
-        if self.core.done[0]:
+        if core.failed[0] or core.k[0] >= core.episode_steps[0]:  # core.done[0], without its arrays
             raise ValueError("step() called after the episode ended (truncated at the end of the cycle); call reset().")
 
     def render(self) -> str | np.ndarray | None:
@@ -137,8 +139,10 @@ class MultiModePHEVSingleEnv(_GymBase):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1 = action[0]`` and ``u_mg2 = u_mg2_constant``."""
         self._check_running()
-        return self._drive(single_commands(self.core, self._u, action, (1,), _ACTION_NAMES[0], self.u_mg2_constant,
-                                           _ACTION_NAMES[0]))
+        u = self._u
+        u[0, 0] = action_array(_ACTION_NAMES[0], action, (1,))[0]
+        u[0, 1] = self.u_mg2_constant
+        return self._drive(u, _ACTION_NAMES[:1])
 
 
 class MultiModePHEVJointEnv(_GymBase):
@@ -177,8 +181,8 @@ class MultiModePHEVJointEnv(_GymBase):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, float]]:
         """Drive one 1 s step with ``u_mg1, u_mg2 = action``."""
         self._check_running()
-        return self._drive(joint_commands(self.core, self._u, action, (2,), "the joint action [u_mg1, u_mg2]",
-                                          _ACTION_NAMES))
+        self._u[0] = action_array("the joint action [u_mg1, u_mg2]", action, (2,))
+        return self._drive(self._u, _ACTION_NAMES)
 
 
 def _autoreset_mode(value: Any) -> AutoresetMode:

@@ -38,6 +38,9 @@ __all__ = [
 ]
 
 
+_AGENT_NAMES: tuple[str, str] = ("agent 'mg1'", "agent 'mg2'")
+
+
 class MultiModePHEVEnv(ParallelEnv):
     """``multimode_phev_v0``: two agents share the energy management of a multi-mode (i-MMD) PHEV.
 
@@ -164,7 +167,7 @@ class MultiModePHEVEnv(ParallelEnv):
         core = self.core
         if not self.agents:
             raise ValueError("step() called with no live agents (the episode has ended); call reset() first.")
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict {{'mg1': array, 'mg2': array}}, got {type(actions).__name__}.")
         if len(actions) != 2 or "mg1" not in actions or "mg2" not in actions:
             missing = [a for a in AGENTS if a not in actions]
@@ -175,19 +178,14 @@ class MultiModePHEVEnv(ParallelEnv):
         u = self._u
         u[0, 0] = action_array("agent 'mg1'", actions["mg1"], (1,))[0]
         u[0, 1] = action_array("agent 'mg2'", actions["mg2"], (1,))[0]
-        u = core.check_actions(u, ("agent 'mg1'", "agent 'mg2'"))
-        core.advance(u[:, 0], u[:, 1])
+        core.drive(u, _AGENT_NAMES, 2)  # checks, clips and counts both actions
         self._rendering.update()
-        r1, r2 = core.agent_rewards()
-        obs = core.observe()[0]
-        info1 = core.info(0)
+        obs, info1, (r1, r2, _, r_local_mg2), failed, end = core.last_step(0)
         info2 = dict(info1)
-        info2["r_local"] = float(core.r_local_mg2[0])
-        failed = bool(core.failed[0])
-        end = bool(core.truncated[0])
+        info2["r_local"] = r_local_mg2
         if failed or end:
             self.agents = []
-        return ({"mg1": obs, "mg2": self._mg2_observation(obs)}, {"mg1": float(r1[0]), "mg2": float(r2[0])},
+        return ({"mg1": obs, "mg2": self._mg2_observation(obs)}, {"mg1": r1, "mg2": r2},
                 {"mg1": failed, "mg2": failed}, {"mg1": end, "mg2": end}, {"mg1": info1, "mg2": info2})
 
     def state(self) -> np.ndarray:
