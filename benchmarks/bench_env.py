@@ -1,15 +1,21 @@
 """Steps per second of the envs (a benchmark that prints figures, never a test).
 
-    PYTHONPATH=. python benchmarks/bench_env.py [--steps 20000] [--repeats 5] [--torchrl-steps 2000]
+    PYTHONPATH=. python benchmarks/bench_env.py [--steps 20000] [--repeats 5] [--torchrl-steps 2000] [--batch 1024]
 
 Figures are medians over ``--repeats`` timed runs on the learning cycle with uniform random actions
 drawn beforehand (the env's cost, not the sampler's), resetting at every end of cycle:
 
-* ``ParallelEnv.step``: ``multimode_phev_v0.parallel_env()`` (target >= 20 k steps/s);
+* ``ParallelEnv.step``: ``multimode_phev_v0.parallel_env()`` (target >= 100 k steps/s on a quiet 2-core machine);
 * ``ParallelEnv.step + space.sample``: the same with ``action_space(agent).sample()`` each step;
 * the two Gymnasium envs, unwrapped and through ``gymnasium.make`` (passive checker, order enforcing);
 * ``Simulator.step`` alone (N = 1), the floor set by the physics call;
+* the batched views at N = ``--batch`` vehicles, in vehicle-steps per second: the Single-v0 vector env
+  (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``) and the native batched TorchRL
+  env's ``step`` (``make_torchrl_env("multi", num_envs=N)``, if torchrl is installed);
 * TorchRL ``PettingZooWrapper`` (``ALL_IN_ONE_GROUP``) ``rollout`` steps per second, if torchrl is installed.
+
+Every row's median and the load average (``/proc/loadavg``) at the start are printed: figures taken
+beside other work are not the env's speed.
 """
 
 from __future__ import annotations
@@ -80,6 +86,45 @@ def bench_simulator(steps: int, repeats: int) -> float:
     return _median_rate(run, steps, repeats)
 
 
+def bench_vector(n: int, steps: int, repeats: int) -> float:
+    """Single-v0 vector env of ``n`` vehicles: vehicle-steps per second (auto-resets included)."""
+    import gymnasium as gym
+
+    env = gym.make_vec("phev_marl/MultiModePHEV-Single-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    env.reset(seed=0)
+    acts = list(np.random.default_rng(0).uniform(-1, 1, (8, n, 1)).astype(np.float32))
+
+    def run(m: int) -> None:
+        for i in range(m):
+            env.step(acts[i % 8])
+
+    calls = max(steps // n, 20)
+    return _median_rate(run, calls, repeats) * n
+
+
+def bench_torchrl_batched(n: int, steps: int, repeats: int) -> float | None:
+    """The native batched TorchRL env (two agents, ``n`` vehicles) stepped with random actions:
+    vehicle-steps per second."""
+    try:
+        import torch
+        from phev_marl.envs import make_torchrl_env
+    except ImportError:
+        return None
+    env = make_torchrl_env("multi", num_envs=n, seed=0)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+    actions = [torch.rand((n, 2, 1), generator=gen) * 2 - 1 for _ in range(8)]
+
+    def run(m: int) -> None:
+        nonlocal td
+        for i in range(m):
+            td.set(("agents", "action"), actions[i % 8])
+            td = env.step_and_maybe_reset(td)[1]
+
+    calls = max(steps // n, 20)
+    return _median_rate(run, calls, repeats) * n
+
+
 def bench_torchrl(steps: int, repeats: int) -> float | None:
     try:
         import torch  # noqa: F401
@@ -105,7 +150,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--torchrl-steps", type=int, default=2000)
+    parser.add_argument("--batch", type=int, default=1024, help="vehicles of the batched views' rows")
     args = parser.parse_args()
+    with open("/proc/loadavg") as f:
+        load = f.read().split()[0]
     import gymnasium as gym
 
     rows = [
@@ -119,10 +167,15 @@ def main() -> None:
         ("Joint-v0 step (gymnasium.make)", bench_gym(gym.make("phev_marl/MultiModePHEV-Joint-v0"), 2,
                                                      args.steps, args.repeats)),
     ]
+    n = args.batch
+    rows.append((f"Single-v0 vector env (N={n}), vehicle-steps", bench_vector(n, 50 * args.steps, args.repeats)))
+    batched = bench_torchrl_batched(n, 50 * args.steps, args.repeats)
+    rows.append((f"batched TorchRL env step (N={n}), vehicle-steps", float("nan") if batched is None else batched))
     torchrl_rate = bench_torchrl(args.torchrl_steps, args.repeats)
     rows.append(("TorchRL PettingZooWrapper rollout (ALL_IN_ONE_GROUP)",
                  float("nan") if torchrl_rate is None else torchrl_rate))
-    print(f"median of {args.repeats} runs; {args.steps} env steps ({args.torchrl_steps} for TorchRL)")
+    print(f"median of {args.repeats} runs; {args.steps} env steps ({args.torchrl_steps} for TorchRL, "
+          f"{50 * args.steps} vehicle-steps batched); load average {load} at the start")
     for name, rate in rows:
         text = "not installed" if rate != rate else f"{rate:10.0f} steps/s  ({1e6 / rate:7.2f} us/step)"
         print(f"  {name:<54} {text}")

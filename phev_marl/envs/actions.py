@@ -10,7 +10,7 @@ import numpy as np
 if TYPE_CHECKING:
     from phev_marl.envs.core import BatchedCore
 
-__all__ = ["action_array", "joint_commands", "single_commands"]
+__all__ = ["action_array", "action_value", "joint_commands", "single_commands"]
 
 
 def action_array(who: str, action: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -31,6 +31,14 @@ def action_array(who: str, action: Any, shape: tuple[int, ...]) -> np.ndarray:
             f"np.zeros({shape}, dtype=np.float32) with values in [-1, 1]."
         )
     return arr.astype(np.float64)
+
+
+def action_value(who: str, action: Any) -> Any:
+    """The one value of an action of shape (1,), checked as :func:`action_array` checks it (a float
+    array passes without a conversion: the N = 1 views write it into their float64 commands)."""
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+        return action[0]
+    return action_array(who, action, (1,))[0]
 
 
 def joint_commands(core: BatchedCore, u: np.ndarray, action: Any, shape: tuple[int, ...], who: str,

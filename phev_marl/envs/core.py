@@ -312,6 +312,9 @@ class BatchedCore:
             "fuel_per_j": self.vehicle.charge_equivalent_efficiency * eng.fuel_lhv_j_per_g,
         }
         self._prm = np.array([float(params[name]) for name in _cs.PARAMS])
+        kp = self.sim.kp
+        self._step_args = (kp.sc, kp.tab, kp.idx, self._warm, self._kout, self._cyc, self._table_rows, self._fs,
+                           self._ints, self._flags, self._prm)
 
     # -- cycles ----------------------------------------------------------------------------------
 
@@ -438,9 +441,7 @@ class BatchedCore:
             ValueError: a NaN or inf action (naming it), or a vehicle outside its episode; nothing is
                 changed then.
         """
-        kp = self.sim.kp
-        code = advance_batch(kp.sc, kp.tab, kp.idx, self._warm, self._kout, self._cyc, self._table_rows, self._fs,
-                             self._ints, self._flags, self._prm, u, checked, self._scratch, self._obs)
+        code = advance_batch(*self._step_args, u, checked, self._scratch, self._obs)
         if code:
             if code == _cs.ADVANCE_OUTSIDE_EPISODE:
                 raise ValueError("advance() called for a vehicle outside its episode; reset it first.")

@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from phev_marl._validate import number as finite_number
-from phev_marl.envs.actions import action_array, joint_commands, single_commands
+from phev_marl.envs.actions import action_array, action_value, joint_commands, single_commands
 from phev_marl.envs.core import BatchedCore
 from phev_marl.envs.options import MULTI_ONLY_OPTIONS, EnvOptions
 from phev_marl.envs.observation import check_one_actor
@@ -140,7 +140,7 @@ class MultiModePHEVSingleEnv(_GymBase):
         """Drive one 1 s step with ``u_mg1 = action[0]`` and ``u_mg2 = u_mg2_constant``."""
         self._check_running()
         u = self._u
-        u[0, 0] = action_array(_ACTION_NAMES[0], action, (1,))[0]
+        u[0, 0] = action_value(_ACTION_NAMES[0], action)
         u[0, 1] = self.u_mg2_constant
         return self._drive(u, _ACTION_NAMES[:1])
 

@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo.utils.env import ParallelEnv
 
-from phev_marl.envs.actions import action_array
+from phev_marl.envs.actions import action_array, action_value
 from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore
 from phev_marl.envs.options import EnvOptions
 from phev_marl.envs.rules import MG1_ON_THRESHOLD, sim_commands
@@ -176,8 +176,8 @@ class MultiModePHEVEnv(ParallelEnv):
                 f"actions must have exactly the keys {list(AGENTS)}; missing {missing}, unknown {unknown}."
             )
         u = self._u
-        u[0, 0] = action_array("agent 'mg1'", actions["mg1"], (1,))[0]
-        u[0, 1] = action_array("agent 'mg2'", actions["mg2"], (1,))[0]
+        u[0, 0] = action_value(_AGENT_NAMES[0], actions["mg1"])
+        u[0, 1] = action_value(_AGENT_NAMES[1], actions["mg2"])
         core.drive(u, _AGENT_NAMES, 2)  # checks, clips and counts both actions
         self._rendering.update()
         obs, info1, (r1, r2, _, r_local_mg2), failed, end = core.last_step(0)
