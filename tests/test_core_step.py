@@ -18,7 +18,7 @@ from phev_marl import cycles
 from phev_marl.envs.core import INFO_KEYS, BatchedCore
 from phev_marl.envs.rewards import step_reward_terms
 from phev_marl.envs.rules import DrivingRules
-from phev_marl.sim.kernel import FIELD_INDEX, MODE_SERIES
+from phev_marl.sim.kernel import FIELD_INDEX, MODE_SERIES, PARALLEL_THRESHOLD
 from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
@@ -129,12 +129,14 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_compiled_step_equals_the_numpy_definitions(case: str) -> None:
+@pytest.mark.parametrize("case, n, steps", [(case, 3, 260) for case in CASES]
+                         + [("default_all_features_braking_soc", PARALLEL_THRESHOLD + 5, 30)])
+def test_compiled_step_equals_the_numpy_definitions(case: str, n: int, steps: int) -> None:
+    """N = 3 over several episodes, and one batch on the kernel's parallel loop."""
     kw = dict(CASES[case])
     if kw.get("initial_soc", 0) is None:
         kw.pop("initial_soc")
-    n, seed = 3, 5
+    seed = 5
     core = BatchedCore(n, cycle=MIX, **kw)
     ref = Reference(BatchedCore(n, cycle=MIX, **kw))
     seeds = [seed + i for i in range(n)]
@@ -143,7 +145,7 @@ def test_compiled_step_equals_the_numpy_definitions(case: str) -> None:
     ref.reset(np.arange(n), ref_rngs)
     act = np.random.default_rng(1)
     names = ("a", "b")
-    for step in range(260):
+    for step in range(steps):
         np.testing.assert_array_equal(core.observe(), ref.observe(), err_msg=f"observation before step {step}")
         info, ref_info = core.info_arrays(), ref.info()
         for key in INFO_KEYS:
@@ -181,3 +183,24 @@ def test_drive_rejects_nan_and_outside_episode_and_changes_nothing() -> None:
     with pytest.raises(ValueError, match="outside its episode"):
         core.drive(np.zeros((2, 2)))
     assert core.k[0] == 0
+
+
+def test_a_copied_or_unpickled_core_keeps_its_state_views_on_its_packed_state() -> None:
+    """copy.deepcopy and pickle copy views apart from their base (SuperSuit deep-copies the env): the
+    core binds its state attributes to its own packed arrays again, so the copy steps as the original."""
+    import copy
+    import pickle
+
+    core = BatchedCore(2, cycle=SEGMENT, initial_soc=(0.25, 0.35))
+    core.reset(np.arange(2), [np.random.default_rng(i) for i in range(2)])
+    core.advance(np.array([0.4, -0.2]), np.array([0.5, 1.0]))
+    for twin in (copy.deepcopy(core), pickle.loads(pickle.dumps(core))):
+        assert np.shares_memory(twin.soc, twin._fs) and np.shares_memory(twin.rules.engine_on, twin._flags)
+        twin.reset([1], [np.random.default_rng(9)])
+        ref = copy.deepcopy(core)
+        ref.reset([1], [np.random.default_rng(9)])
+        for _ in range(5):
+            for c in (twin, ref):
+                c.advance(np.array([0.4, 0.9]), np.array([0.5, -0.3]))
+            np.testing.assert_array_equal(twin.observe(), ref.observe())
+            assert twin.info(1) == ref.info(1) and twin.k.tolist() == ref.k.tolist()

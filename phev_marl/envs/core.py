@@ -37,12 +37,12 @@ import numpy as np
 from phev_marl import cycles as _cycles
 from phev_marl._validate import number as finite_number  # the project's one number validator
 from phev_marl.envs import core_step as _cs
-from phev_marl.envs.core_step import INFO_KEYS, advance_batch, observe_batch
+from phev_marl.envs.core_step import INFO_KEYS, advance_batch, finish_batch, observe_batch, prepare_batch
 from phev_marl.envs.cycle_mix import LEARNING_ORDERS, ORDER_INDEX, cycle_mix
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.envs.options import EnvArgumentError, EnvOptions, make_options
 from phev_marl.envs.rules import DrivingRules
-from phev_marl.sim.kernel import FIELD_INDEX, MODE_NAMES, S_ENG_OPERATING_TEMP_C
+from phev_marl.sim.kernel import FIELD_INDEX, MODE_NAMES, PARALLEL_THRESHOLD, S_ENG_OPERATING_TEMP_C, step_batch
 from phev_marl.sim.core import Simulator, StepOutput
 from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import Vehicle
@@ -232,68 +232,21 @@ class BatchedCore:
         # The per-sample tables, one row each of `cyc` (core_step.CYCLE_ROWS): sample k of variant j at
         # column j * (steps + 1) + k; the attributes are views of it.
         self._cyc = np.zeros((len(_cs.CYCLE_ROWS), n_variants * (steps + 1)))
-        per_variant = self._cyc.reshape(len(_cs.CYCLE_ROWS), n_variants, steps + 1)
-        self.speed_mps = per_variant[_cs.C_SPEED, :, :steps]
-        self.accel_mps2 = per_variant[_cs.C_ACCEL, :, :steps]
         self.t_dem_nm = np.zeros((n_variants, steps))
-        self.distance_km = per_variant[_cs.C_DIST]  # distance driven before step k, km
-        # With braking_soc or charge_ceiling: the SoC a stop from sample k's speed returns (what the SoC
-        # term and feature add; what the ceiling counts).
-        self.braking_soc_k = per_variant[_cs.C_BRAKE]
         self.table = np.zeros((n_variants, steps + 1, self.obs_size), dtype=np.float32)
-        self._table_rows = self.table.reshape(-1, self.obs_size)
-        for j, template in fixed.items():
-            self._build_variant(j, template)
-
         # Per-vehicle episode state (set by reset), packed for the compiled step (core_step: one row per
-        # vehicle); every attribute below is a view of a column.
+        # vehicle); the state attributes are views of their columns (_bind_views).
         self._fs = np.zeros((n, _cs.N_FLOAT))
         self._ints = np.zeros((n, len(_cs.INT_COLUMNS)), dtype=np.int64)
         self._flags = np.zeros((n, len(_cs.FLAG_COLUMNS)), dtype=bool)
-        fs, ints, flags = self._fs, self._ints, self._flags
-        self.variant = ints[:, _cs.K_VAR]
-        self.k = ints[:, _cs.K_K]
-        self.episode_steps = ints[:, _cs.K_EP]  # of each one's cycle
-        self.episode_steps[:] = self.variant_steps[0]
-        self.started = flags[:, _cs.B_STARTED]
-        self.soc = fs[:, _cs.S_SOC]
-        self.initial_soc = fs[:, _cs.S_SOC0]
-        self.soc_ref = fs[:, _cs.S_REF]
-        self.soc[:] = self.initial_soc[:] = self.soc_ref[:] = self.initial_soc_range[0]
-        self.fuel_rate_sum_g_per_s = fs[:, _cs.S_FUEL]
-        self.n_clipped = ints[:, _cs.K_CLIP]
-        self.prev_u = fs[:, _cs.S_U1:_cs.S_U2 + 1]
-        self.failed = flags[:, _cs.B_FAILED]
-        # The rules' state is the core's: the compiled step updates it.
-        self.rules.engine_on = self.engine_on = flags[:, _cs.B_ENGINE]  # the engine ran in the last step
-        self.rules.blocked = flags[:, _cs.B_BLOCKED]
-        self.rules.run_s = ints[:, _cs.K_RUN]
-        self.engine_starts = ints[:, _cs.K_STARTS]
-        # Each vehicle's generator state just before its latest reset drew from it: a trainer that
-        # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
-        self.rng_state_at_reset: list[dict[str, Any] | None] = [None] * n
-        eng = self.vehicle.engine
-        self._start_loss_w = float(eng.start_fuel_g * eng.fuel_lhv_j_per_g / self.vehicle.dt_s)
-        self.r_global = fs[:, _cs.S_RG]
-        self.r_soc = fs[:, _cs.S_RSOC]
-        self.r_local_mg1 = fs[:, _cs.S_RL1]  # MG1's local term: r_soc, plus the start's loss with mg1_start_cost
-        self.r_engine = fs[:, _cs.S_RENG]
-        self.r_local_mg2 = fs[:, _cs.S_RL2]
-        self.p_loss_kw = fs[:, _cs.S_PLOSS]
-        self.loss_eng_kw = fs[:, _cs.S_LENG]
         self.out = StepOutput(n)
-        self.out.buffer[:] = 0.0
-        # The kernel's buffer as the kernel loop takes it (kernel.step_batch: one vehicle's is the first
-        # column of a two-column buffer), and the warm engine's temperature (no thermal state).
-        buf = self.out.buffer
-        self._kout = buf.base.T if n == 1 else buf
-        sc = self.sim.kp.sc
-        self._warm = sc[S_ENG_OPERATING_TEMP_C:S_ENG_OPERATING_TEMP_C + 1]
         self._scratch = np.zeros((5, n))
         self._u = np.zeros((n, 2))
         self._obs = np.zeros((n, self.obs_size), dtype=np.float32)
         self._all = np.arange(n, dtype=np.int64)
         self._ocv_varies = bat.open_circuit_voltage_curve is not None
+        eng = self.vehicle.engine
+        self._start_loss_w = float(eng.start_fuel_g * eng.fuel_lhv_j_per_g / self.vehicle.dt_s)
         idx = self.layout.index
         rules = self.rules
         params = {
@@ -312,9 +265,69 @@ class BatchedCore:
             "fuel_per_j": self.vehicle.charge_equivalent_efficiency * eng.fuel_lhv_j_per_g,
         }
         self._prm = np.array([float(params[name]) for name in _cs.PARAMS])
+        self._bind_views()
+        for j, template in fixed.items():
+            self._build_variant(j, template)
+        self.episode_steps[:] = self.variant_steps[0]
+        self.soc[:] = self.initial_soc[:] = self.soc_ref[:] = self.initial_soc_range[0]
+        # Each vehicle's generator state just before its latest reset drew from it: a trainer that
+        # restores these and resets again replays the same episodes (phev_marl.train.trainer, resume).
+        self.rng_state_at_reset: list[dict[str, Any] | None] = [None] * n
+
+    def _bind_views(self) -> None:
+        """The attributes that are views of the packed arrays (again after a copy or unpickling, which
+        copy views apart from their base)."""
+        n, steps = self.n, self.n_steps
+        per_variant = self._cyc.reshape(len(_cs.CYCLE_ROWS), -1, steps + 1)
+        self.speed_mps = per_variant[_cs.C_SPEED, :, :steps]
+        self.accel_mps2 = per_variant[_cs.C_ACCEL, :, :steps]
+        self.distance_km = per_variant[_cs.C_DIST]  # distance driven before step k, km
+        # With braking_soc or charge_ceiling: the SoC a stop from sample k's speed returns (what the SoC
+        # term and feature add; what the ceiling counts).
+        self.braking_soc_k = per_variant[_cs.C_BRAKE]
+        self._table_rows = self.table.reshape(-1, self.obs_size)
+        fs, ints, flags = self._fs, self._ints, self._flags
+        self.variant = ints[:, _cs.K_VAR]
+        self.k = ints[:, _cs.K_K]
+        self.episode_steps = ints[:, _cs.K_EP]  # of each one's cycle
+        self.started = flags[:, _cs.B_STARTED]
+        self.soc = fs[:, _cs.S_SOC]
+        self.initial_soc = fs[:, _cs.S_SOC0]
+        self.soc_ref = fs[:, _cs.S_REF]
+        self.fuel_rate_sum_g_per_s = fs[:, _cs.S_FUEL]
+        self.n_clipped = ints[:, _cs.K_CLIP]
+        self.prev_u = fs[:, _cs.S_U1:_cs.S_U2 + 1]
+        self.failed = flags[:, _cs.B_FAILED]
+        # The rules' state is the core's: the compiled step updates it.
+        self.rules.engine_on = self.engine_on = flags[:, _cs.B_ENGINE]  # the engine ran in the last step
+        self.rules.blocked = flags[:, _cs.B_BLOCKED]
+        self.rules.run_s = ints[:, _cs.K_RUN]
+        self.engine_starts = ints[:, _cs.K_STARTS]
+        self.r_global = fs[:, _cs.S_RG]
+        self.r_soc = fs[:, _cs.S_RSOC]
+        self.r_local_mg1 = fs[:, _cs.S_RL1]  # MG1's local term: r_soc, plus the start's loss with mg1_start_cost
+        self.r_engine = fs[:, _cs.S_RENG]
+        self.r_local_mg2 = fs[:, _cs.S_RL2]
+        self.p_loss_kw = fs[:, _cs.S_PLOSS]
+        self.loss_eng_kw = fs[:, _cs.S_LENG]
+        # The kernel's buffer as the kernel loop takes it (kernel.step_batch: one vehicle's is the first
+        # column of a two-column buffer); a copied buffer is put back into that layout.
+        buf = self.out.buffer
+        if not (buf.flags.f_contiguous if n > 1 else (buf.base is not None and buf.base.shape == (2, buf.shape[0]))):
+            fresh = StepOutput(n)
+            fresh.buffer[:] = buf
+            self.out = fresh
+            buf = fresh.buffer
+        self._kout = buf.base.T if n == 1 else buf
+        # the warm engine's temperature (no thermal state), as kernel.step_batch passes it
+        self._warm = self.sim.kp.sc[S_ENG_OPERATING_TEMP_C:S_ENG_OPERATING_TEMP_C + 1]
         kp = self.sim.kp
         self._step_args = (kp.sc, kp.tab, kp.idx, self._warm, self._kout, self._cyc, self._table_rows, self._fs,
                            self._ints, self._flags, self._prm)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     # -- cycles ----------------------------------------------------------------------------------
 
@@ -441,7 +454,15 @@ class BatchedCore:
             ValueError: a NaN or inf action (naming it), or a vehicle outside its episode; nothing is
                 changed then.
         """
-        code = advance_batch(*self._step_args, u, checked, self._scratch, self._obs)
+        if self.n < PARALLEL_THRESHOLD:
+            code = advance_batch(*self._step_args, u, checked, self._scratch, self._obs)
+        else:  # the same three parts, with the kernel's parallel loop (compiled only where it runs)
+            code = prepare_batch(self._cyc, self._fs, self._ints, self._flags, self._prm, u, checked, self._scratch)
+            if not code:
+                s = self._scratch
+                step_batch(self.sim.kp, s[0], s[1], s[2], s[3], s[4], self._kout)
+                finish_batch(self._kout, self._cyc, self._table_rows, self._fs, self._ints, self._flags, self._prm,
+                             u, s, self._obs)
         if code:
             if code == _cs.ADVANCE_OUTSIDE_EPISODE:
                 raise ValueError("advance() called for a vehicle outside its episode; reset it first.")

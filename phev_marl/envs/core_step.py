@@ -4,10 +4,11 @@ info of N vehicles in one numba call on preallocated arrays.
 :class:`~phev_marl.envs.core.BatchedCore` keeps each vehicle's state in three packed arrays (float64
 ``fs``, int64 ``ints``, bool ``flags``, one row per vehicle, the columns below) and calls
 :func:`advance_batch` once a step: at N = 1 every numpy call costs about a microsecond of fixed
-overhead, and the step's two dozen small array operations took 90 % of a PettingZoo step
+overhead, and the step's fifty small array operations took most of a PettingZoo step
 (docs/env.md, "Performance"). The physics is the simulator's own loop
-(:func:`phev_marl.sim.kernel._step_serial`, or ``_step_parallel`` from
-:data:`~phev_marl.sim.kernel.PARALLEL_THRESHOLD` vehicles on), called from here.
+(:func:`phev_marl.sim.kernel._step_serial`, called from here; from
+:data:`~phev_marl.sim.kernel.PARALLEL_THRESHOLD` vehicles on the core runs
+:func:`prepare_batch`, :func:`phev_marl.sim.kernel.step_batch`'s parallel loop and :func:`finish_batch`).
 
 The rules are those of :class:`~phev_marl.envs.rules.DrivingRules`, the rewards those of
 :func:`phev_marl.envs.rewards.step_reward_terms` and the observation that of
@@ -29,7 +30,7 @@ from phev_marl.sim import kernel as _k
 from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
 __all__ = ["ADVANCE_OK", "ADVANCE_OUTSIDE_EPISODE", "CYCLE_ROWS", "FLAG_COLUMNS", "FLOAT_COLUMNS", "INFO_KEYS",
-           "INT_COLUMNS", "PARAMS", "advance_batch", "observe_batch"]
+           "INT_COLUMNS", "PARAMS", "advance_batch", "finish_batch", "observe_batch", "prepare_batch"]
 
 INFO_KEYS: tuple[str, ...] = (
     "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
@@ -87,8 +88,7 @@ assert len(FLOAT_COLUMNS) == N_FLOAT and len(PARAMS) == P_FUELJ + 1
 
 ADVANCE_OK = 0
 ADVANCE_OUTSIDE_EPISODE = 1
-""":func:`advance_batch`'s return codes; a code ``c >= 2`` is a NaN or inf action of vehicle
-``(c - 2) // 2``, column ``(c - 2) % 2``."""
+""":func:`advance_batch`'s return codes (a code ``c >= 2`` is a NaN or inf action)."""
 
 _THR = MG1_ON_THRESHOLD
 _BAND = CHARGE_CEILING_BAND
@@ -96,7 +96,6 @@ _SOC_SCALE = SOC_OBS_SCALE
 _ID_MG1 = AGENT_ID[0]
 _RPM = RPM_PER_RAD_PER_S
 _SERIES = float(_k.MODE_SERIES)
-_PARALLEL_THRESHOLD = _k.PARALLEL_THRESHOLD
 _F_SOC, _F_FUEL, _F_PLOSS, _F_LENG = _k.F_SOC, _k.F_FUEL_RATE_G_PER_S, _k.F_P_LOSS_W, _k.F_LOSS_ENG_W
 _F_CHEM, _F_LMG1, _F_LMG2, _F_BRAKE = _k.F_P_BATT_INTERNAL_W, _k.F_LOSS_MG1_W, _k.F_LOSS_MG2_W, _k.F_P_BRAKE_W
 _F_MODE, _F_LBATT, _F_TDEM, _F_PWHEEL = _k.F_MODE, _k.F_LOSS_BATT_W, _k.F_T_DEM_NM, _k.F_P_WHEEL_W
@@ -194,15 +193,10 @@ def observe_batch(kout, cyc, table, fs, ints, flags, prm, obs, idx):
 
 
 @njit(cache=True)
-def advance_batch(sc, tab, kidx, warm, kout, cyc, table, fs, ints, flags, prm, u, n_checked, scratch, obs):
-    """Drive every vehicle's step ``k`` with the actions ``u`` (N, 2) and write its state, reward terms,
-    rewards, observation and info; ``kout`` gets the kernel's outputs.
-
-    The first ``n_checked`` columns of ``u`` are the agents' actions as given: NaN or inf returns a
-    code (see :data:`ADVANCE_OUTSIDE_EPISODE`) with nothing changed; values outside [-1, 1] are
-    clipped in ``u`` and counted (``n_clipped``). A vehicle outside its episode returns
-    :data:`ADVANCE_OUTSIDE_EPISODE`, nothing changed. ``scratch`` (5, N) holds the kernel's inputs.
-    """
+def prepare_batch(cyc, fs, ints, flags, prm, u, n_checked, scratch):
+    """The step's first half: check (and clip and count) the actions, then the driving rules' commands
+    and the kernel's inputs into ``scratch`` (5, N): speed, acceleration, u_mg1, u_mg2, SoC. Returns
+    :data:`ADVANCE_OK` or an error code (:func:`advance_batch`), nothing changed then."""
     n = fs.shape[0]
     for i in range(n):
         for j in range(n_checked):
@@ -244,14 +238,15 @@ def advance_batch(sc, tab, kidx, warm, kout, cyc, table, fs, ints, flags, prm, u
                 c2 = c2 if c2 >= 0.0 else 0.0
         scratch[2, i] = c1
         scratch[3, i] = c2
+    return ADVANCE_OK
 
-    if n >= _PARALLEL_THRESHOLD:
-        _k._step_parallel(sc, tab, kidx, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], warm, warm,
-                          kout)
-    else:
-        _k._step_serial(sc, tab, kidx, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], warm, warm,
-                        kout)
 
+@njit(cache=True)
+def finish_batch(kout, cyc, table, fs, ints, flags, prm, u, scratch, obs):
+    """The step's second half, after the kernel wrote ``kout``: fuel, engine starts, the reward terms
+    and rewards, the state, the observation and the info of every vehicle."""
+    n = fs.shape[0]
+    stride = np.int64(prm[P_STRIDE])
     alpha, beta_low, beta_high, shaping = prm[P_ALPHA], prm[P_BLOW], prm[P_BHIGH], prm[P_SHAPE]
     eqf, start_loss, rrel = prm[P_EQF], prm[P_STARTLOSS], prm[P_RREL]
     for i in range(n):
@@ -305,4 +300,24 @@ def advance_batch(sc, tab, kidx, warm, kout, cyc, table, fs, ints, flags, prm, u
         else:  # never in normal operation: the simulator keeps the state finite
             flags[i, B_FAILED] = True
         _observe_info(kout, cyc, table, fs, ints, flags, prm, obs, i)
+
+
+@njit(cache=True)
+def advance_batch(sc, tab, kidx, warm, kout, cyc, table, fs, ints, flags, prm, u, n_checked, scratch, obs):
+    """Drive every vehicle's step ``k`` with the actions ``u`` (N, 2) and write its state, reward terms,
+    rewards, observation and info; ``kout`` gets the kernel's outputs. One call: :func:`prepare_batch`,
+    the kernel's serial loop, :func:`finish_batch` (from ``kernel.PARALLEL_THRESHOLD`` vehicles on, the
+    core calls the three itself, with the kernel's parallel loop between them, so that a small batch
+    never compiles that loop).
+
+    The first ``n_checked`` columns of ``u`` are the agents' actions as given: NaN or inf returns a
+    code ``c >= 2``: vehicle ``(c - 2) // 2``, column ``(c - 2) % 2``, nothing changed; values outside
+    [-1, 1] are clipped in ``u`` and counted (``n_clipped``). A vehicle outside its episode returns
+    :data:`ADVANCE_OUTSIDE_EPISODE`, nothing changed. ``scratch`` (5, N) holds the kernel's inputs.
+    """
+    code = prepare_batch(cyc, fs, ints, flags, prm, u, n_checked, scratch)
+    if code != ADVANCE_OK:
+        return code
+    _k._step_serial(sc, tab, kidx, scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], warm, warm, kout)
+    finish_batch(kout, cyc, table, fs, ints, flags, prm, u, scratch, obs)
     return ADVANCE_OK
