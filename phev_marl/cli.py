@@ -21,6 +21,7 @@ import sys
 import phev_marl
 
 from phev_marl._cli_args import COMMAND_ARGS, help_text, keys, wants_help
+from phev_marl._io import RunFileError, os_error_line
 from phev_marl._completion import completion_request, completion_script
 
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -89,7 +90,16 @@ def _main(argv: list[str] | None = None) -> int:
         print(f"phev-marl {name}: missing dependency {exc.name!r}; install the extra: pip install 'phev-marl[train]'",
               file=sys.stderr)
         return 2
-    result = getattr(module, func_name)(rest)
+    try:
+        result = getattr(module, func_name)(rest)
+    except RunFileError as exc:  # a damaged run file or export the sub-command did not turn into a message itself
+        print(f"phev-marl {name}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a disk that fills or a folder made read-only while the command runs
+        if isinstance(exc, BrokenPipeError):
+            raise
+        print(f"phev-marl {name}: {os_error_line(exc)}", file=sys.stderr)
+        return 2
     return int(result or 0)
 
 

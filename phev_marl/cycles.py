@@ -56,6 +56,9 @@ MAX_SPEED_KMH: float = 250.0
 regulatory cycles reach 131 km/h). ``load(path, max_speed_kmh=...)`` raises it explicitly."""
 
 MAX_ACCEL_MPS2: float = 6.0
+MAX_DURATION_S: float = 1e6
+"""The longest cycle a file may describe, s (11.6 days at 1 Hz: a million steps); a longer one is almost
+surely a wrong time column (ms, a Unix time stamp), and resampling it to 1 s would fill the memory."""
 """Largest acceleration or deceleration between two 1 Hz samples of a cycle file, m/s^2 (US06, the
 harshest regulatory cycle, reaches 3.8 m/s^2; 6 m/s^2 is about the grip limit of a road car).
 ``load(path, max_accel_mps2=...)`` raises it explicitly."""
@@ -511,6 +514,12 @@ def _parse_csv(text: str, source: str, name: str, *, max_speed_kmh: float = MAX_
                 f"{source}, line {line_no}: time_s = {t:g} does not increase (previous row, line "
                 f"{lines[-1]}, has {times[-1]:g}); time must be strictly increasing. Sort the "
                 "rows and remove duplicates."
+            )
+        if times and t - times[0] > MAX_DURATION_S:
+            raise ValueError(
+                f"{source}, line {line_no}: time_s = {t:g} is {t - times[0]:g} s after the first row (line "
+                f"{lines[0]}), beyond the longest cycle of {MAX_DURATION_S:g} s (phev_marl.cycles.MAX_DURATION_S); "
+                "the time column must be in seconds. Fix the row or the unit."
             )
         times.append(t)
         speeds.append(v * to_mps)

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from phev_marl._cli_args import as_bool, as_float, as_int, parse_overrides
-from phev_marl._io import make_out_dir
+from phev_marl._io import check_output
 from phev_marl._validate import integer, number
 from phev_marl.analysis.figures import (
     plot_agent_curves,
@@ -60,6 +60,7 @@ from phev_marl.analysis.sweep import (
     write_job_table,
     write_text,
 )
+from phev_marl.train.rundir import run_files
 
 from phev_marl._cli_args import COMMAND_ARGS
 
@@ -392,7 +393,8 @@ def build_report(sweep_dirs: Sequence[str | Path], out: str | Path | None = None
                                  f"its evaluation cycles: {have}. Pick one of them or leave fe_cycle out.")
     single = len(sweeps) == 1
     out_dir = Path(out) if out is not None else (sweeps[0].sweep_dir / "report" if single else Path("report"))
-    make_out_dir(out_dir)
+    check_output(out_dir, "out", folder=True,  # before any work: writable, not a job's own files
+                 protected=[f for sw in sweeps for j in sw.jobs if j.path for f in run_files(sw.sweep_dir / j.path)])
     report = Report(sweeps=sweeps, out=out_dir)
     used: dict[str, int] = {}
     groups = []

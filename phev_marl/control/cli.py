@@ -23,7 +23,7 @@ import numpy as np
 
 from phev_marl import cycles as _cycles
 from phev_marl._cli_args import as_bool, as_float, as_int, check_keys, keys, parse_overrides
-from phev_marl._io import make_out_dir
+from phev_marl._io import check_output
 from phev_marl.control.dp import DPConfig, convergence_check, solve_dp
 from phev_marl.sim.vehicle import load_vehicle
 
@@ -78,7 +78,7 @@ def _dp(argv: list[str]) -> int:
     dp_cfg = dp_config_from_args(cfg)
     convergence = as_bool("convergence", cfg.get("convergence", "false"))
     vehicle = load_vehicle(cfg["vehicle"]) if "vehicle" in cfg else None  # ValueError naming the vehicles
-    out = make_out_dir(cfg.get("out", f"dp_{cfg['cycle']}_{soc0:g}"))
+    out = check_output(cfg.get("out", f"dp_{cfg['cycle']}_{soc0:g}"), "out", folder=True)  # before the solve
     res = solve_dp(cyc, soc0, dp_cfg, vehicle=vehicle)
     info = res.describe()
     if convergence:

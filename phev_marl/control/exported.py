@@ -16,6 +16,13 @@ command already filled in for a ``single`` policy) and carries the same metadata
 system, the env options it was trained with, the observation's layout and scaling, action bounds, the
 SoC target's calibration); docs/deployment.md describes it.
 
+Every file also carries the SHA-256 of its content (:data:`SHA_KEY`: an ``.npz`` entry over every
+other entry, a TorchScript extra file over every other record of the archive, an ONNX
+``metadata_props`` entry over the rest of the serialized model), checked at load: a flipped byte is
+refused with :class:`ExportFileError` naming the file, as is a file that cannot be read, carries
+non-finite weights or damaged metadata. Files exported before the hash existed load without the
+check, with a warning.
+
 Example:
     >>> from phev_marl.control import ExportedPolicy
     >>> from phev_marl.sim import simulate
@@ -26,21 +33,27 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import math
-from collections.abc import Callable
+import warnings
+import zipfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from phev_marl._io import RunFileError
 from phev_marl.control.learned import SYSTEMS, LearnedController
 from phev_marl.control.numpy_actor import ACTIVATIONS, NumpyActor
 from phev_marl.envs.observation import ACCEL_REF_MPS2, OBSERVATION_FEATURES, SOC_OBS_SCALE, ObservationLayout
 from phev_marl.envs.options import EnvArgumentError, EnvOptions
 
-__all__ = ["ACTIVATIONS", "EXPORT_FORMATS", "EXPORT_FORMAT_VERSION", "EXPORT_SUFFIXES", "SYSTEMS",
-           "ExportedPolicy", "LearnedController", "NumpyActor", "format_of"]
+__all__ = ["ACTIVATIONS", "EXPORT_FORMATS", "EXPORT_FORMAT_VERSION", "EXPORT_SUFFIXES", "SHA_KEY", "SYSTEMS",
+           "ExportFileError", "ExportedPolicy", "LearnedController", "NumpyActor", "arrays_sha256", "format_of",
+           "onnx_with_sha", "torchscript_sha256"]
 
 EXPORT_FORMATS: tuple[str, ...] = ("numpy", "onnx", "torchscript")
 EXPORT_SUFFIXES: dict[str, str] = {"numpy": ".npz", "onnx": ".onnx", "torchscript": ".pt"}
@@ -52,6 +65,77 @@ READ_FORMAT_VERSIONS: tuple[int, ...] = (2, 3)
 METADATA_KEY = "phev_marl"
 """Name of the metadata entry: an ``.npz`` array, an ONNX ``metadata_props`` key, a TorchScript extra file
 (``phev_marl.json``)."""
+
+
+SHA_KEY = "phev_marl_sha256"
+"""The content hash's name: an ``.npz`` entry, an ONNX ``metadata_props`` key; TorchScript: the extra file
+``phev_marl.sha256``."""
+_TS_SHA_FILE = "phev_marl.sha256"
+
+
+class ExportFileError(RunFileError, ValueError):
+    """An exported file that cannot be used: unreadable or truncated, altered after it was written (its
+    content hash), non-finite weights, missing or damaged metadata; the message names the file."""
+
+
+def arrays_sha256(arrays: Mapping[str, np.ndarray]) -> str:
+    """The SHA-256 of an ``.npz`` export's entries (all but :data:`SHA_KEY`, by name: dtype, shape, bytes)."""
+    h = hashlib.sha256()
+    for name in sorted(k for k in arrays if k != SHA_KEY):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def torchscript_sha256(data: bytes) -> str:
+    """The SHA-256 of a TorchScript archive's records, but its hash file and ``.data/serialization_id``
+    (torch derives that id from the other records); names without the archive's top folder."""
+    h = hashlib.sha256()
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        names = sorted(z.namelist(), key=lambda n: n.split("/", 1)[-1])
+        for name in names:
+            rel = name.split("/", 1)[-1]
+            if rel in (f"extra/{_TS_SHA_FILE}", ".data/serialization_id"):
+                continue
+            content = z.read(name)
+            h.update(f"{rel}|{len(content)}|".encode())
+            h.update(content)
+    return h.hexdigest()
+
+
+# An ONNX ModelProto's metadata_props entry (field 14) {key: SHA_KEY, value: 64 hex digits}, as protobuf
+# serializes it: tag 0x72, length 84, then key (field 1) and value (field 2).
+_ONNX_SHA_PREFIX = b"\x72\x54\x0a\x10" + SHA_KEY.encode() + b"\x12\x40"
+
+
+def onnx_with_sha(data: bytes, with_entry: bytes) -> bytes:
+    """Check that ``with_entry`` is ``data`` (a serialized ONNX model) plus one :data:`SHA_KEY` entry
+    holding ``sha256(data)``; return it (RuntimeError if protobuf placed the bytes otherwise)."""
+    stripped, sha = _onnx_split(with_entry)
+    if stripped != data or sha != hashlib.sha256(data).hexdigest():
+        raise RuntimeError("the ONNX model's content hash could not be placed in its metadata; export numpy or "
+                           "torchscript instead.")
+    return with_entry
+
+
+def _onnx_split(data: bytes) -> tuple[bytes, str | None]:
+    """A serialized ONNX model without its :data:`SHA_KEY` entry, and the hash it held (None: no entry)."""
+    i = data.find(_ONNX_SHA_PREFIX)
+    if i < 0:
+        return data, None
+    j = i + len(_ONNX_SHA_PREFIX)
+    return data[:i] + data[j + 64:], data[j:j + 64].decode("ascii", "replace")
+
+
+def _check_sha(path: Path, stored: str | None, actual: str) -> None:
+    if stored is None:
+        warnings.warn(f"exported policy {str(path)!r} carries no content hash (exported by a phev-marl before files "
+                      "had one); it is loaded without the check.", stacklevel=4)
+    elif stored != actual:
+        raise ExportFileError(f"exported policy {str(path)!r} fails its content check (sha256 {actual[:16]}... differs "
+                              f"from the {stored[:16]}... it was written with): the file was altered or damaged. "
+                              "Export it again with `phev-marl export`.")
 
 
 def format_of(path: str | Path) -> str:
@@ -89,7 +173,19 @@ def file_options(meta: dict[str, Any], source: str) -> EnvOptions:
 
 
 def check_metadata(meta: Any, source: str) -> dict[str, Any]:
-    """The metadata of an exported file, validated (ValueError naming the field and the file)."""
+    """The metadata of an exported file, validated (:class:`ExportFileError` naming the field and the file)."""
+    try:
+        return _check_metadata(meta, source)
+    except ExportFileError:
+        raise
+    except ValueError as exc:
+        raise ExportFileError(str(exc)) from None
+    except (TypeError, KeyError, AttributeError) as exc:
+        raise ExportFileError(f"{source}: the {METADATA_KEY!r} metadata is damaged ({type(exc).__name__}: {exc}); "
+                              "re-export the policy with `phev-marl export`.") from None
+
+
+def _check_metadata(meta: Any, source: str) -> dict[str, Any]:
     if not isinstance(meta, dict):
         raise ValueError(f"{source}: the {METADATA_KEY!r} metadata is not a JSON object; re-export the policy with "
                          "`phev-marl export`.")
@@ -156,7 +252,14 @@ class ExportedPolicy(LearnedController):
         fmt = format if format is not None else format_of(p)
         if fmt not in EXPORT_FORMATS:
             raise ValueError(f"format must be one of {list(EXPORT_FORMATS)}, got {fmt!r}.")
-        meta, forward = _LOADERS[fmt](p)
+        try:
+            meta, forward = _LOADERS[fmt](p)
+        except (ExportFileError, ImportError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - the backend's own error on a damaged file (zip, protobuf, JSON ...)
+            detail = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else "no detail"
+            raise ExportFileError(f"exported policy {str(p)!r} is unreadable or damaged as a {fmt} file "
+                                  f"({type(exc).__name__}: {detail}); export it again with `phev-marl export`.") from None
         return cls(meta, forward, fmt, p)
 
     def act(self, x: np.ndarray) -> np.ndarray:
@@ -180,13 +283,32 @@ class ExportedPolicy(LearnedController):
         return f"ExportedPolicy(format={self.format!r}, system={self.system!r}, path={str(self.path)!r})"
 
 
+def _json(text: str, path: Path) -> Any:
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise ExportFileError(f"{path}: the {METADATA_KEY!r} metadata is not valid JSON ({exc}); re-export the policy "
+                              "with `phev-marl export`.") from None
+
+
+def _check_finite(path: Path, named: Mapping[str, Any]) -> None:
+    bad = [name for name, a in named.items() if not np.all(np.isfinite(np.asarray(a, dtype=np.float64)))]
+    if bad:
+        raise ExportFileError(f"exported policy {str(path)!r} holds non-finite (NaN or inf) weights in {bad[:3]}; its "
+                              "actions would be NaN. Export a policy with finite weights.")
+
+
 def _load_numpy(path: Path) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
     with np.load(path, allow_pickle=False) as f:
         if METADATA_KEY not in f:
-            raise ValueError(f"{path}: no {METADATA_KEY!r} entry; it was not written by `phev-marl export`.")
-        meta = check_metadata(json.loads(str(f[METADATA_KEY])), str(path))
-        n_nets, n_layers = int(f["n_nets"]), int(f["n_layers"])
-        weights = [[(f[f"net{i}_w{j}"], f[f"net{i}_b{j}"]) for j in range(n_layers)] for i in range(n_nets)]
+            raise ExportFileError(f"{path}: no {METADATA_KEY!r} entry; it was not written by `phev-marl export`.")
+        arrays = {name: f[name] for name in f.files}
+    _check_sha(path, str(arrays[SHA_KEY]) if SHA_KEY in arrays else None, arrays_sha256(arrays))
+    meta = check_metadata(_json(str(arrays[METADATA_KEY]), path), str(path))
+    n_nets, n_layers = int(arrays["n_nets"]), int(arrays["n_layers"])
+    weights = [[(arrays[f"net{i}_w{j}"], arrays[f"net{i}_b{j}"]) for j in range(n_layers)] for i in range(n_nets)]
+    _check_finite(path, {f"net{i}_{k}{j}": a for i, layers in enumerate(weights) for j, wb in enumerate(layers)
+                         for k, a in zip("wb", wb)})
     actor = NumpyActor(weights, meta["activation"], meta["activation_param"], meta["system"],
                        np.asarray(meta["low"]), np.asarray(meta["high"]), meta["mg2_rule"])
     if actor.n_features != meta["observation_size"]:
@@ -203,11 +325,14 @@ def _load_onnx(path: Path) -> tuple[dict[str, Any], Callable[[np.ndarray], np.nd
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
-    sess = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+    data = path.read_bytes()
+    stripped, stored = _onnx_split(data)
+    _check_sha(path, stored, hashlib.sha256(stripped).hexdigest())
+    sess = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
     props = sess.get_modelmeta().custom_metadata_map
     if METADATA_KEY not in props:
-        raise ValueError(f"{path}: no {METADATA_KEY!r} metadata; it was not written by `phev-marl export`.")
-    meta = check_metadata(json.loads(props[METADATA_KEY]), str(path))
+        raise ExportFileError(f"{path}: no {METADATA_KEY!r} metadata; it was not written by `phev-marl export`.")
+    meta = check_metadata(_json(props[METADATA_KEY], path), str(path))
     name_in = sess.get_inputs()[0].name
     name_out = sess.get_outputs()[0].name
 
@@ -222,11 +347,16 @@ def _load_torchscript(path: Path) -> tuple[dict[str, Any], Callable[[np.ndarray]
         import torch
     except ImportError as exc:
         raise ImportError(f"running {path} needs torch: pip install torch") from exc
-    extra = {f"{METADATA_KEY}.json": ""}
-    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    data = path.read_bytes()
+    extra = {f"{METADATA_KEY}.json": "", _TS_SHA_FILE: ""}
+    module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
     if not extra[f"{METADATA_KEY}.json"]:
-        raise ValueError(f"{path}: no {METADATA_KEY}.json extra file; it was not written by `phev-marl export`.")
-    meta = check_metadata(json.loads(extra[f"{METADATA_KEY}.json"]), str(path))
+        raise ExportFileError(f"{path}: no {METADATA_KEY}.json extra file; it was not written by `phev-marl export`.")
+    stored = extra[_TS_SHA_FILE]
+    _check_sha(path, stored.decode() if isinstance(stored, bytes) else (stored or None), torchscript_sha256(data))
+    meta = check_metadata(_json(extra[f"{METADATA_KEY}.json"], path), str(path))
+    _check_finite(path, {k: v.detach().float().numpy() for k, v in module.state_dict().items()
+                         if v.is_floating_point()})
     module.eval()
 
     def forward(x: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from phev_marl import cycles as _cycles
-from phev_marl._io import make_out_dir, write_text_if_changed
+from phev_marl._io import check_output, write_text_if_changed
 from phev_marl.control.dp import DPConfig, dp_fuel_to_end_soc, solve_dp
 from phev_marl.control.learned import LearnedController
 from phev_marl.control.ecms import AdaptiveECMSController, tune_equivalence_factor
@@ -42,7 +42,7 @@ from phev_marl.sim.metrics import gap_to_optimum_pct, saving_pct
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.simulate import Controller, SimResult, simulate
 from phev_marl.sim.vehicle import load_vehicle
-from phev_marl.train.rundir import RunInfo, check_run_dir
+from phev_marl.train.rundir import RunInfo, check_run_dir, run_files
 
 __all__ = ["BASELINE_METHODS", "COLUMNS", "LEARNED_METHODS", "METHODS", "SYSTEMS", "compare", "drive_cases",
            "markdown_table", "table_rows", "validate_methods"]
@@ -207,7 +207,10 @@ def compare(methods: Sequence[str], cycles: Sequence[Any], initial_socs: Sequenc
         raise ValueError("nothing to compare: " + "; ".join(notes) + ". Give the run directories "
                          "(runs.multi_agent=DIR ...) or a baseline method (methods=rule,ecms,aecms,dp).")
     dp_cfg = dp_config if dp_config is not None else DPConfig()
-    out = make_out_dir(out_dir) if out_dir is not None else None
+    # before any work: a writable folder, not one of the compared runs' own files
+    out = (check_output(out_dir, "out", folder=True, protected=[f for d in run_dirs.values() if d
+                                                                 for f in run_files(d)])
+           if out_dir is not None else None)
     for n in notes:
         print(f"phev-marl compare: {n}")
 

@@ -3,8 +3,11 @@
 ``checkpoints/last.pt`` holds the networks, targets, optimisers, OU state, counters, history and the
 random states of torch, numpy, Python and every vehicle's episode generator; ``checkpoints/replay.pt``
 the replay buffer (``trainer.save_replay_buffer=true``). Both are written through the one atomic
-writer (:func:`phev_marl._io.atomic_write_bytes`), the buffer first, so a kill leaves a whole pair. A
-resume (:func:`check_start`) checks the checkpoint against the config before anything is written;
+writer (:func:`phev_marl._io.atomic_write_bytes`), the buffer first, so a kill leaves a whole pair.
+The checkpoint carries the SHA-256 of its payload (:mod:`phev_marl.train.integrity`) and of the
+replay file's bytes (``replay_sha256``), both checked when they are read. A resume
+(:func:`check_start`, :func:`load_replay`) reads and checks the checkpoint and the buffer before
+anything is written;
 :func:`restore_rng` then puts the random states back once everything that draws has been built, so a
 checkpoint taken at the start of every vehicle's episode continues bit for bit.
 
@@ -15,6 +18,7 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
 import io
 import random
 import warnings
@@ -26,6 +30,7 @@ import torch
 
 from phev_marl._io import atomic_write_bytes
 from phev_marl.train.config import flatten, to_container
+from phev_marl.train.integrity import with_integrity
 from phev_marl.train.policy import CheckpointError, read_checkpoint
 from phev_marl.train.rundir import CHECKPOINT_DIR, checkpoint_path
 
@@ -90,19 +95,25 @@ def _check_resume(cfg: Any, ckpt: Path) -> dict[str, Any]:
     return state
 
 
-def _atomic_torch_save(obj: Any, path: Path) -> None:
-    """``torch.save`` through the one atomic writer (phev_marl._io): a kill leaves the old or the new file."""
+def _atomic_torch_save(obj: Any, path: Path) -> bytes:
+    """``torch.save`` through the one atomic writer (phev_marl._io): a kill leaves the old or the new file.
+    Returns the bytes written."""
     buf = io.BytesIO()
     torch.save(obj, buf)
-    atomic_write_bytes(path, buf.getvalue())
+    data = buf.getvalue()
+    atomic_write_bytes(path, data)
+    return data
 
 
 def save(run_dir: Path, state: dict[str, Any], buffer: Any = None) -> None:
     """Write ``state`` to ``checkpoints/last.pt``, after the replay ``buffer`` (if given) to ``replay.pt``:
-    a checkpoint never points past its buffer."""
+    a checkpoint never points past its buffer. The checkpoint records the replay file's SHA-256
+    (``replay_sha256``) and its own payload's (``integrity``, :func:`~phev_marl.train.integrity.with_integrity`)."""
+    state = dict(state)
     if buffer is not None:
-        _atomic_torch_save(buffer.state_dict(), run_dir / CHECKPOINT_DIR / REPLAY_NAME)
-    _atomic_torch_save(state, checkpoint_path(run_dir))
+        data = _atomic_torch_save(buffer.state_dict(), run_dir / CHECKPOINT_DIR / REPLAY_NAME)
+        state["replay_sha256"] = hashlib.sha256(data).hexdigest()
+    _atomic_torch_save(with_integrity(state), checkpoint_path(run_dir))
 
 
 def load_replay(buffer: Any, run_dir: Path, state: dict[str, Any], save_replay_buffer: bool, episode: int) -> None:
@@ -110,17 +121,29 @@ def load_replay(buffer: Any, run_dir: Path, state: dict[str, Any], save_replay_b
     cannot continue bit for bit (a checkpoint in the middle of episodes, or no buffer).
 
     Raises:
-        TrainerError: the replay file is unreadable (it names the file and how to go on).
+        TrainerError: the replay file is unreadable, or differs from the one the checkpoint recorded
+            (``replay_sha256``); it names the file and how to go on. Nothing is written.
     """
     replay = run_dir / CHECKPOINT_DIR / REPLAY_NAME
     exact = bool(state.get("exact_resume", False))
     if save_replay_buffer and replay.is_file():
         try:
-            buffer.load_state_dict(torch.load(replay, map_location="cpu", weights_only=True))
+            data = replay.read_bytes()
+        except OSError as exc:
+            raise TrainerError(f"cannot resume: the replay buffer {replay} cannot be read ({exc.strerror or exc}). "
+                               "Nothing was written.") from None
+        expected = state.get("replay_sha256")
+        if expected is not None and hashlib.sha256(data).hexdigest() != expected:
+            raise TrainerError(f"cannot resume: the replay buffer {replay} differs from the one checkpoint "
+                               f"{checkpoint_path(run_dir)} was saved with (its sha256); it was altered, damaged or "
+                               "is from another save. Delete it to resume with an empty buffer, or restore it. "
+                               "Nothing was written.")
+        try:
+            buffer.load_state_dict(torch.load(io.BytesIO(data), map_location="cpu", weights_only=True))
         except Exception as exc:  # noqa: BLE001 - any failure to read it is a damaged file
             raise TrainerError(f"cannot resume: the replay buffer {replay} is unreadable ({type(exc).__name__}: "
                                f"{str(exc).splitlines()[0] if str(exc) else ''}); delete it to resume with an "
-                               "empty buffer, or restore it.") from None
+                               "empty buffer, or restore it. Nothing was written.") from None
     else:
         exact = False
     if not exact:

@@ -29,7 +29,7 @@ from phev_marl._validate import choice, integer, number
 from phev_marl.threads import check_threads
 
 __all__ = ["Choice", "ConfigError", "Context", "CycleName", "Integer", "ListOf", "Number", "Soc", "Threads",
-           "check_cycle_name", "check_fields", "check_known_keys", "checked", "get"]
+           "check_cycle_name", "check_fields", "check_known_keys", "checked", "field_type", "get"]
 
 TEST_CYCLES: tuple[str, ...] = ("udds", "wltc", "wltc_class3b", "wltp")
 """The test cycles of Table 8 (and their aliases): never validation cycles."""
@@ -192,6 +192,19 @@ def check_fields(cfg: Any, schema: type, ctx: Context, prefix: str = "", skip: S
             check_fields(cfg, kind, ctx, key + ".", skip)
         elif "check" in f.metadata:
             f.metadata["check"](key, get(cfg, key), ctx)
+
+
+def field_type(schema: type, key: str) -> Any:
+    """The declared type of the dotted ``key`` in ``schema`` (its nested schemas too); None if it has none."""
+    kind: Any = schema
+    for part in key.split("."):
+        if not dataclasses.is_dataclass(kind):
+            return None
+        names = {f.name: k for f, k in _schema_fields(kind)}
+        if part not in names:
+            return None
+        kind = names[part]
+    return kind
 
 
 def check_known_keys(cfg: Any, schema: type, prefix: str = "") -> None:

@@ -22,10 +22,12 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 
 from phev_marl._cli_args import as_bool, as_float, default, keys, parse_overrides
-from phev_marl._io import atomic_write_bytes, make_out_dir
-from phev_marl.train.config import ConfigError, check_cycle_name, conf_search_path, register_configs, validate
+from phev_marl._io import RunFileError, atomic_write_bytes, check_output, os_error_line
+from phev_marl.train.checks import field_type
+from phev_marl.train.config import (ConfigError, TrainConfig, check_cycle_name, conf_search_path, register_configs,
+                                    validate)
 from phev_marl.train.config_help import register_help_resolver
-from phev_marl.train.rundir import REJECTED_FILE, check_run_dir
+from phev_marl.train.rundir import REJECTED_FILE, check_run_dir, run_files
 
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]  # conf_search_path: re-exported
 
@@ -64,8 +66,8 @@ def _task(cfg: Any) -> None:
 
     try:
         trainer = Trainer(cfg, run_dir, hydra_cfg=HydraConfig.get())
-    except (ConfigError, TrainerError, RunDirLocked) as exc:
-        print(f"phev-marl train: {exc}", file=sys.stderr)
+    except (ConfigError, TrainerError, RunDirLocked, RunFileError, OSError) as exc:
+        print(f"phev-marl train: {os_error_line(exc) if isinstance(exc, OSError) else exc}", file=sys.stderr)
         _remove_if_empty(run_dir)
         if multirun:
             raise
@@ -86,6 +88,9 @@ def _task(cfg: Any) -> None:
     except NonFiniteError as exc:
         print(f"phev-marl train: stopped: {exc}", file=sys.stderr)
         raise _Exit(1) from None
+    except OSError as exc:  # a full disk, a run dir made read-only while it trains
+        print(f"phev-marl train: stopped: {os_error_line(exc)}", file=sys.stderr)
+        raise _Exit(EXIT_BAD_CONFIG) from None
     finally:
         if worker is not None and result is None:  # a run that stops early prints no baselines
             worker.stop()
@@ -124,6 +129,34 @@ def _remove_if_empty(path: Path) -> None:
         pass
 
 
+def _check_hydra_dirs(argv: list[str]) -> None:
+    """``hydra.run.dir`` / ``hydra.sweep.dir`` given on the command line: a folder this process can
+    write in, or one it can create (Hydra makes it before the task runs, so an unusable one is refused
+    here, before Hydra; nothing is created)."""
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        key = key.lstrip("+")
+        if sep and key in ("hydra.run.dir", "hydra.sweep.dir") and value and "${" not in value:
+            check_output(value, key, folder=True, create=False)
+
+
+def _check_integer_overrides(argv: list[str]) -> None:
+    """An integer key given a float (``agent.buffer_size=1e11``): a clear message, before Hydra's own
+    conversion error."""
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        key, value = key.lstrip("+~"), value.strip()
+        if not sep or "," in value or field_type(TrainConfig, key) is not int:
+            continue
+        try:
+            number = float(value)
+        except ValueError:
+            continue  # not a number: Hydra and validate() name it
+        if not value.lstrip("+-").isdigit():
+            hint = f"; write {int(number)}" if number.is_integer() and abs(number) < 1e30 else ""
+            raise ConfigError(f"invalid config: {key} must be an integer, got {value}{hint}.")
+
+
 def train_main(argv: list[str]) -> int:
     """Run ``phev-marl train`` with Hydra overrides; return the exit code.
 
@@ -135,6 +168,12 @@ def train_main(argv: list[str]) -> int:
     """
 
 
+    try:
+        _check_hydra_dirs(argv)
+        _check_integer_overrides(argv)
+    except ValueError as exc:
+        print(f"phev-marl train: {exc}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
     register_configs()
     register_help_resolver()  # the key descriptions of `phev-marl train --help` (conf/config.yaml, hydra.help)
     main = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(_task)
@@ -187,7 +226,7 @@ def evaluate_main(argv: list[str]) -> int:
         unfinished = args.get("allow_unfinished", default("evaluate", "allow_unfinished"))
         check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", unfinished))
         if "out" in args:
-            make_out_dir(Path(args["out"]).parent, "out (its folder)")
+            check_output(args["out"], "out", protected=run_files(args["run_dir"]))
         for c in cycles:
             try:
                 check_cycle_name("cycle", c)
@@ -202,7 +241,11 @@ def evaluate_main(argv: list[str]) -> int:
 
     print(summary_table({"learned": results}))
     if "out" in args:
-        atomic_write_bytes(args["out"], json.dumps(results, indent=2).encode())
+        try:
+            atomic_write_bytes(args["out"], json.dumps(results, indent=2).encode())
+        except OSError as exc:
+            print(f"phev-marl evaluate: {os_error_line(exc)}", file=sys.stderr)
+            return EXIT_BAD_CONFIG
     return 0
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -36,10 +37,11 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 from phev_marl._validate import choice, integer
 from phev_marl.envs.core import check_env_arguments
+from phev_marl.envs.observation import OBSERVATION_FEATURES
 from phev_marl.envs.options import MULTI_ONLY_OPTIONS, OPTION_NAMES, EnvArgumentError, EnvOptions
 from phev_marl.sim.vehicle import available_vehicles
 from phev_marl.train.checks import (Choice, ConfigError, Context, CycleName, Integer, ListOf, Number, Soc, Threads,
-                                    check_cycle_name, check_fields, check_known_keys, checked, get)
+                                    check_cycle_name, check_fields, check_known_keys, checked, field_type, get)
 
 __all__ = [
     "AgentConfig",
@@ -239,7 +241,7 @@ class TrainerConfig:
     # worst validation SoC error of a policy that counts as charge-sustaining, %
     selection_soc_error_pct: float = checked(Number(low=0.0, high=100.0, low_open=True))
     # test cycles: before training and at the end
-    eval_cycles: list[str] = checked(ListOf(CycleName(), "cycle names", "[udds,wltc]", nonempty=False))
+    eval_cycles: list[str] = checked(ListOf(CycleName(), "cycle names", "[udds,wltc]"))
     # SoC at the start of each evaluation, 1; null = env.initial_soc
     eval_initial_soc: Optional[float] = checked(Soc(nullable=True))
     checkpoint_every: int = checked(Integer(low=1))  # save a checkpoint every k episodes (and at the end)
@@ -275,7 +277,7 @@ class TrainConfig:
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     # seeds torch, numpy and the environment
-    seed: int = checked(Integer(low=0, hint="seeds are non-negative integers"))
+    seed: int = checked(Integer(low=0, high=2**32 - 1, hint="numpy's seeds are integers in [0, 2**32 - 1]"))
     run_name: str = MISSING  # experiment name (sweep folders, TensorBoard run name)
 
 
@@ -424,6 +426,10 @@ def check_overrides(cfg: Any, overrides: Any) -> None:
     system, algorithm = _get(cfg, "agent.system"), _get(cfg, "agent.algorithm")
     for ov in overrides or ():
         key = str(ov).split("=", 1)[0].lstrip("+~")
+        value = str(ov).split("=", 1)[1].strip() if "=" in str(ov) else ""
+        if field_type(TrainConfig, key) is bool and value.lower() not in ("true", "false"):
+            # OmegaConf would turn 2 or 0.5 into a bool without a word
+            raise ConfigError(f"{key} must be true or false, got {value!r}; e.g. {key}=true.")
         if key in MULTI_ONLY_KEYS and system != "multi":
             raise ConfigError(f"{key} applies only to agent.system=multi (the two agents' hand-shaking); "
                               f"agent.system={system} does not read it: drop {key} or set agent.system=multi.")
@@ -458,6 +464,10 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
     if system != "multi" and _get(cfg, "agent.critic") == "centralised":
         raise ConfigError(f"agent.critic=centralised needs agent.system=multi (got agent.system={system}); "
                           "a single-agent critic always sees the whole action.")
+    eps_init, eps_end = _get(cfg, "agent.noise.eps_init"), _get(cfg, "agent.noise.eps_end")
+    if eps_end > eps_init:
+        raise ConfigError(f"agent.noise.eps_end ({eps_end}) must be <= agent.noise.eps_init ({eps_init}): the noise "
+                          "anneals down; lower eps_end or raise eps_init.")
     batch, buffer = _get(cfg, "agent.batch_size"), _get(cfg, "agent.buffer_size")
     if buffer < batch:
         raise ConfigError(f"agent.buffer_size ({buffer}) must be >= agent.batch_size ({batch}).")
@@ -466,11 +476,52 @@ def validate(cfg: DictConfig | TrainConfig, overrides: Any = None) -> None:
         raise ConfigError(f"trainer.frames_per_batch ({fpb}) must be a multiple of env.num_envs ({num_envs}): each "
                           f"batch holds the same number of steps of every vehicle; e.g. "
                           f"trainer.frames_per_batch={num_envs * max(1, fpb // num_envs)}.")
+    check_memory(cfg, num_envs)
     shifts = _get(cfg, "trainer.validation_ref_shifts")
     if _get(cfg, "env.soc_ref") is not None and any(float(x) != 0.0 for x in shifts):
         raise ConfigError(f"trainer.validation_ref_shifts={list(shifts)} moves the target off each drive's initial "
                           f"SoC, but env.soc_ref={_get(cfg, 'env.soc_ref')} fixes it; set trainer.validation_ref_shifts=[0.0] "
                           "or env.soc_ref=null.")
+
+
+def physical_memory_bytes() -> int | None:
+    """This machine's physical memory (``os.sysconf``), None where the system does not say."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def memory_estimate(cfg: DictConfig | TrainConfig) -> dict[str, float]:
+    """A lower bound of the memory a training allocates, bytes: the replay buffer (float32 observations
+    and next observations, actions, rewards and flags per agent and transition, allocated whole at the
+    first write), the networks (parameters, targets, gradients and two Adam moments) and one
+    collected batch."""
+    agents = 2 if _get(cfg, "agent.system") == "multi" else 1
+    features = sum(OBSERVATION_FEATURES.get(str(n), 1) for n in _get(cfg, "env.observation"))
+    transition = 4 * agents * (2 * features + 8)
+    def mlp(inputs: int, cells: int, depth: int, outputs: int) -> int:
+        return inputs * cells + max(depth - 1, 0) * cells * cells + cells * outputs + depth * cells + outputs
+    actor = mlp(features, _get(cfg, "agent.actor_cells"), _get(cfg, "agent.actor_depth"), 2)
+    critic = mlp(agents * (features + 2), _get(cfg, "agent.critic_cells"), _get(cfg, "agent.critic_depth"), 1)
+    return {"agent.buffer_size (replay buffer)": float(_get(cfg, "agent.buffer_size")) * transition,
+            "agent.actor_cells / agent.critic_cells (networks)": 4.0 * 5 * agents * (actor + critic),
+            "trainer.frames_per_batch (a batch)": 2.0 * float(_get(cfg, "trainer.frames_per_batch")) * transition}
+
+
+def check_memory(cfg: DictConfig | TrainConfig, num_envs: int) -> None:
+    """ConfigError when :func:`memory_estimate` exceeds this machine's physical memory, naming the
+    sizes and the estimate, before anything is allocated or written."""
+    total_mem = physical_memory_bytes()
+    if total_mem is None:
+        return
+    parts = memory_estimate(cfg)
+    parts["env.num_envs (the vehicles' state)"] = float(num_envs) * 64 * 1024  # the core's per-vehicle arrays
+    need = sum(parts.values())
+    if need > total_mem:
+        shown = ", ".join(f"{k}: {v / 2**30:.3g} GiB" for k, v in parts.items() if v > 0.01 * need)
+        raise ConfigError(f"the config needs at least {need / 2**30:.3g} GiB of memory ({shown}), more than the "
+                          f"{total_mem / 2**30:.3g} GiB of this machine; lower those sizes.")
 
 
 def _check_env(cfg: DictConfig | TrainConfig) -> tuple[Any, int]:

@@ -24,6 +24,8 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import sys
 from pathlib import Path
@@ -35,17 +37,24 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from phev_marl._cli_args import as_bool, default, help_text, keys, parse_overrides, wants_help
+import phev_marl
 from phev_marl.control.exported import (
+    _TS_SHA_FILE,
     EXPORT_FORMAT_VERSION,
     EXPORT_FORMATS,
     EXPORT_SUFFIXES,
     METADATA_KEY,
+    SHA_KEY,
+    arrays_sha256,
     check_metadata,
+    onnx_with_sha,
+    torchscript_sha256,
 )
 from phev_marl.envs.observation import ACCEL_REF_MPS2, SOC_OBS_SCALE, ObservationLayout
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.policy import POLICIES, PolicyController, load_controller
-from phev_marl.train.rundir import check_run_dir
+from phev_marl._io import atomic_write_bytes, check_output, os_error_line
+from phev_marl.train.rundir import check_run_dir, run_files
 
 __all__ = ["DeployedActor", "export_controller", "export_main", "export_policy", "metadata"]
 
@@ -107,6 +116,7 @@ def metadata(ctrl: PolicyController, vehicle: Any, vehicle_name: str, activation
         "activation": activation,
         "activation_param": activation_param,
         "vehicle": vehicle_name,
+        "package_version": phev_marl.__version__,
         "input": "observation (N, observation_size) float32",
         "output": "action (N, 2) float32: [u_mg1, u_mg2] in [-1, 1], the env's actions",
     }
@@ -134,9 +144,16 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
         raise ValueError(f"the policy observes {[n for n in ctrl.observation if n in ('agent_id', 'own_prev_action')]}: "
                          "its two agents see different observations, which the exported formats (one input for both "
                          "agents) do not carry yet; export a policy trained without agent_id / own_prev_action.")
+    bad = [f"net{i}_{k}{j}" for i, layers in enumerate(ctrl.layers) for j, wb in enumerate(layers)
+           for k, a in zip("wb", wb) if not np.all(np.isfinite(a))]
+    if bad:
+        raise ValueError(f"the policy's weights are not finite (NaN or inf in {bad[:3]}): its actions would be NaN; "
+                         "nothing was exported. Export an earlier checkpoint or retrain.")
     meta = metadata(ctrl, vehicle, vehicle_name, ctrl.activation, ctrl.activation_param, source)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(meta)
+    # Each format is built in memory with its content hash (phev_marl.control.exported.SHA_KEY), then
+    # written through the one atomic writer: a failed export leaves no half file.
     if fmt == "numpy":
         arrays: dict[str, np.ndarray] = {METADATA_KEY: np.array(text), "n_nets": np.array(len(ctrl.layers)),
                                          "n_layers": np.array(len(ctrl.layers[0]))}
@@ -144,15 +161,24 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
             for j, (w, b) in enumerate(layers):
                 arrays[f"net{i}_w{j}"] = w
                 arrays[f"net{i}_b{j}"] = b
-        with open(path, "wb") as fh:  # np.savez adds .npz to a str path without it; a file object keeps the name
-            np.savez(fh, **arrays)
+        arrays[SHA_KEY] = np.array(arrays_sha256(arrays))
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        atomic_write_bytes(path, buf.getvalue())
         return path
     module = DeployedActor(ctrl).eval()
     example = torch.zeros(1, meta["observation_size"])
     if fmt == "torchscript":
         with torch.no_grad():
             traced = torch.jit.trace(module, example, check_inputs=[(torch.zeros(3, meta["observation_size"]),)])
-        torch.jit.save(traced, str(path), _extra_files={f"{METADATA_KEY}.json": text})
+        first = io.BytesIO()
+        torch.jit.save(traced, first, _extra_files={f"{METADATA_KEY}.json": text})
+        sha = torchscript_sha256(first.getvalue())
+        final = io.BytesIO()
+        torch.jit.save(traced, final, _extra_files={f"{METADATA_KEY}.json": text, _TS_SHA_FILE: sha})
+        if torchscript_sha256(final.getvalue()) != sha:
+            raise RuntimeError("torch.jit.save wrote different records twice; the content hash cannot be placed.")
+        atomic_write_bytes(path, final.getvalue())
         return path
     try:
         import onnx
@@ -161,26 +187,33 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
     import warnings
 
     names = {"input_names": ["observation"], "output_names": ["action"], "opset_version": ONNX_OPSET}
+    graph = path.with_name(path.name + ".graph.tmp")  # torch writes the graph to a path; the file is written below
     try:
-        # The TorchScript-based exporter: 0.04 s for this graph and no onnxscript. torch 2.9+ announces
-        # its removal; where it is gone, the torch.export-based exporter below takes over.
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(module, (example,), str(path), dynamic_axes={"observation": {0: "batch"},
-                              "action": {0: "batch"}}, dynamo=False, **names)
-    except Exception as legacy_error:  # noqa: BLE001 - any failure of the deprecated path: try the new one
         try:
-            import onnxscript  # noqa: F401
-        except ImportError as exc:
-            raise ImportError(f"torch's TorchScript-based ONNX exporter failed ({legacy_error}); its successor "
-                              "needs onnxscript: pip install onnxscript") from exc
-        torch.onnx.export(module, (example,), str(path), dynamo=True, verbose=False,
-                          dynamic_shapes={"obs": {0: torch.export.Dim("batch")}}, **names)
-    model = onnx.load(str(path))
+            # The TorchScript-based exporter: 0.04 s for this graph and no onnxscript. torch 2.9+ announces
+            # its removal; where it is gone, the torch.export-based exporter below takes over.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                torch.onnx.export(module, (example,), str(graph), dynamic_axes={"observation": {0: "batch"},
+                                  "action": {0: "batch"}}, dynamo=False, **names)
+        except Exception as legacy_error:  # noqa: BLE001 - any failure of the deprecated path: try the new one
+            try:
+                import onnxscript  # noqa: F401
+            except ImportError as exc:
+                raise ImportError(f"torch's TorchScript-based ONNX exporter failed ({legacy_error}); its successor "
+                                  "needs onnxscript: pip install onnxscript") from exc
+            torch.onnx.export(module, (example,), str(graph), dynamo=True, verbose=False,
+                              dynamic_shapes={"obs": {0: torch.export.Dim("batch")}}, **names)
+        model = onnx.load(str(graph))
+    finally:
+        graph.unlink(missing_ok=True)
     entry = model.metadata_props.add()
     entry.key, entry.value = METADATA_KEY, text
     onnx.checker.check_model(model)
-    onnx.save(model, str(path))
+    data = model.SerializeToString()
+    entry = model.metadata_props.add()
+    entry.key, entry.value = SHA_KEY, hashlib.sha256(data).hexdigest()
+    atomic_write_bytes(path, onnx_with_sha(data, model.SerializeToString()))
     return path
 
 
@@ -201,10 +234,12 @@ def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, 
     say = progress if progress is not None else (lambda line: None)
     say(f"building the {policy} policy: the learner and its env from the run's config and checkpoint "
         "(the first run on a machine also compiles the simulator) ...")
-    ctrl = load_controller(run_dir, policy=policy)
-    cfg = OmegaConf.load(Path(run_dir) / "config.yaml")
-    name = str(cfg.vehicle.name)
     target = Path(out) if out is not None else Path(run_dir) / "export" / f"policy_{policy}{EXPORT_SUFFIXES[fmt]}"
+    check_output(target, "out", protected=run_files(run_dir))  # before the work: never a run's own files
+    info = check_run_dir(run_dir, allow_unfinished=True)
+    ctrl = load_controller(run_dir, policy=policy)
+    cfg = OmegaConf.create(info.config)
+    name = str(cfg.vehicle.name)
     source = {"run_dir": str(Path(run_dir).resolve()), "policy": policy, "algorithm": str(cfg.agent.algorithm),
               "critic": str(cfg.agent.critic), "seed": int(cfg.seed)}
     say(f"writing {target} ({fmt}) ...")
@@ -237,6 +272,8 @@ def export_main(argv: list[str]) -> int:
         unfinished = args.get("allow_unfinished", default("export", "allow_unfinished"))
         _stage(f"loading the run {args['run_dir']} ...")
         check_run_dir(args["run_dir"], allow_unfinished=as_bool("allow_unfinished", unfinished))
+        if "out" in args:
+            check_output(args["out"], "out", protected=run_files(args["run_dir"]))
         path = export_policy(args["run_dir"], fmt, args.get("out"), args.get("policy", default("export", "policy")),
                              progress=_stage)
     except ValueError as exc:
@@ -245,5 +282,8 @@ def export_main(argv: list[str]) -> int:
     except ImportError as exc:
         print(f"phev-marl export: {exc}", file=sys.stderr)
         return 3
+    except OSError as exc:
+        print(f"phev-marl export: {os_error_line(exc)}", file=sys.stderr)
+        return 2
     print(f"wrote {path} ({fmt}); run it with phev_marl.control.ExportedPolicy.load({str(path)!r})")
     return 0

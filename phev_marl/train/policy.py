@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from phev_marl._io import RunFileError
 from phev_marl.control.learned import LearnedController
 from phev_marl.control.numpy_actor import NumpyActor
 from phev_marl.envs.gym_envs import MultiModePHEVSingleEnv
@@ -30,9 +31,10 @@ from phev_marl.sim.core import Simulator
 from phev_marl.sim.simulate import simulate
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.config import default_config
+from phev_marl.train.integrity import check_integrity, non_finite_tensors
 from phev_marl.train.learners import build_learner
 from phev_marl.train.nets import mlp_layers
-from phev_marl.train.rundir import CONFIG_FILE, check_run_dir, checkpoint_path  # checkpoint_path: re-exported
+from phev_marl.train.rundir import check_run_dir, checkpoint_path  # checkpoint_path: re-exported
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "CheckpointError", "PolicyController", "SUMMARY_KEYS",
            "checkpoint_path", "evaluate_run", "load_controller", "read_checkpoint", "summary_of"]
@@ -128,9 +130,10 @@ CHECKPOINT_VERSION = 2
 loadable with ``torch.load(weights_only=True)``). Version 1 (no ``format`` entry) is not read."""
 
 
-class CheckpointError(ValueError):
-    """A checkpoint cannot be used: missing, truncated, foreign, from another format version, or not
-    matching the run's config; the message names the file."""
+class CheckpointError(RunFileError):
+    """A checkpoint cannot be used: missing, truncated, foreign, from another format version, altered
+    after it was written (its content hash), with non-finite weights, or not matching the run's
+    config; the message names the file."""
 
 
 def read_checkpoint(path: str | Path, system: str | None = None) -> dict[str, Any]:
@@ -146,7 +149,8 @@ def read_checkpoint(path: str | Path, system: str | None = None) -> dict[str, An
     Raises:
         CheckpointError: naming ``path``: missing, unreadable or truncated, unsafe (objects other than
             tensors and plain types), foreign (no phev-marl format entry), another format version,
-            or another system.
+            altered after it was written (its content hash, :mod:`phev_marl.train.integrity`; a file
+            without one is read with a warning), non-finite weights, or another system.
     """
     import pickle
 
@@ -169,9 +173,21 @@ def read_checkpoint(path: str | Path, system: str | None = None) -> dict[str, An
     if version != CHECKPOINT_VERSION:
         raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r}; this phev-marl reads version "
                               f"{CHECKPOINT_VERSION}. Retrain with this version.")
+    try:
+        check_integrity(state, str(path))
+    except ValueError as exc:
+        raise CheckpointError(str(exc)) from None
     missing = [k for k in ("system", "learner", "episode") if k not in state]
     if missing:
         raise CheckpointError(f"checkpoint {str(path)!r} lacks {missing}; it is damaged. Restore it or retrain.")
+    if not isinstance(state["learner"], dict) or not isinstance(state["learner"].get("loss"), dict):
+        raise CheckpointError(f"checkpoint {str(path)!r} lacks the networks (learner.loss); it is damaged. Restore it "
+                              "or retrain.")
+    bad = non_finite_tensors({"learner": state["learner"], "best": state.get("best")})
+    if bad:
+        raise CheckpointError(f"checkpoint {str(path)!r} holds non-finite (NaN or inf) weights in {bad[:3]}"
+                              f"{' ...' if len(bad) > 3 else ''}; it cannot be evaluated, exported or resumed. Use an "
+                              "earlier checkpoint or retrain.")
     if system is not None and state["system"] != system:
         raise CheckpointError(f"checkpoint {str(path)!r} holds an agent.system={state['system']} run, not {system}.")
     return state
@@ -181,9 +197,20 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     # The files are checked by the one run-dir check; whether the run finished is the caller's question
     # (evaluate and compare ask it up front, see phev_marl.train.rundir.check_run_dir).
     info = check_run_dir(run_dir, allow_unfinished=True)
-    cfg = OmegaConf.load(info.path / CONFIG_FILE)
+    cfg = OmegaConf.create(info.config)  # read safely and checked by check_run_dir
     state = read_checkpoint(info.checkpoint, system=str(cfg.agent.system))
     return cfg, state
+
+
+def load_learner_state(learner: Any, state: dict[str, Any], source: str | Path) -> None:
+    """``learner.load_state_dict(state["learner"])``; CheckpointError naming ``source`` when the
+    checkpoint's networks do not fit the learner its config builds (missing or misshapen entries)."""
+    try:
+        learner.load_state_dict(state["learner"])
+    except (KeyError, RuntimeError, ValueError, TypeError, AttributeError, IndexError) as exc:
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise CheckpointError(f"checkpoint {str(source)!r} does not fit the networks of its run's config "
+                              f"({type(exc).__name__}: {detail[:200]}); it is damaged. Restore it or retrain.") from None
 
 
 POLICIES: tuple[str, ...] = ("best", "last")
@@ -219,11 +246,14 @@ def load_controller(run_dir: str | Path, agent: str | None = None, policy: str =
                                                                       if k in cfg.env}}
     cfg = OmegaConf.merge(default_config(), cfg, {"env": env})
     learner = build_learner(cfg)
-    learner.load_state_dict(state["learner"])
+    load_learner_state(learner, state, checkpoint_path(run_dir))
     learner.env.close()
     best = state.get("best")
     kept = policy == "best" and best is not None
     actor_state = best["actor"] if kept else None
+    if kept and not isinstance(actor_state, dict):
+        raise CheckpointError(f"checkpoint {str(checkpoint_path(run_dir))!r}: its kept policy (best.actor) is damaged; "
+                              "evaluate policy=last or restore the file.")
     # the kept policy's calibrated target (trainer.validation_ref_shifts; 0 for runs saved before it and for "last")
     shift = float(best.get("ref_shift", 0.0)) if kept else 0.0
     return controller_from_learner(learner, agent=agent, actor_state=actor_state, soc_ref_shift=shift)

@@ -26,15 +26,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from phev_marl._io import RunFileError
+
 __all__ = ["CHECKPOINT_DIR", "CHECKPOINT_NAME", "CONFIG_FILE", "METRICS_FILE", "REJECTED_FILE", "RunInfo",
            "check_run_dir",
            "checkpoint_path",
-           "load_yaml", "read_run", "run_status"]
+           "load_yaml", "read_run", "run_files", "run_status"]
 
 CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"
+LOCK_FILE = ".lock"
+HYDRA_DIR = ".hydra"
+TB_DIR = "tb"
+RUN_FILES: tuple[str, ...] = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_DIR, LOCK_FILE, HYDRA_DIR, TB_DIR)
+"""A run directory's own files and folders: only ``phev-marl train`` writes them; every other
+sub-command refuses an ``out=`` that is or lies inside one (:func:`run_files`)."""
 REJECTED_FILE = "rejected.json"
 """A sweep dir's list of jobs whose config was rejected before any work (no run dir is left):
 ``[{"job": int, "overrides": [str], "error": str}, ...]``, written by ``phev-marl train -m``."""
@@ -43,6 +51,13 @@ REJECTED_FILE = "rejected.json"
 def checkpoint_path(run_dir: str | Path) -> Path:
     """Where a run keeps its latest checkpoint: ``<run_dir>/checkpoints/last.pt``."""
     return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINT_NAME
+
+
+def run_files(run_dir: str | Path) -> list[Path]:
+    """The paths of ``run_dir``'s own files and folders (:data:`RUN_FILES`), for
+    :func:`phev_marl._io.check_output`'s ``protected``. ``<run_dir>/export/`` (``phev-marl export``'s
+    default) and any other new name in the run directory stay free."""
+    return [Path(run_dir) / name for name in RUN_FILES]
 
 
 @dataclass
@@ -83,11 +98,25 @@ class RunInfo:
 
 
 def load_yaml(path: str | Path) -> Any:
-    """A YAML file of a run directory, parsed safely (no Python objects)."""
+    """A YAML file of a run directory, parsed safely (no Python objects).
+
+    Raises:
+        RunFileError: naming the file, when it is not valid YAML or holds Python tags (``!!python/...``).
+    """
     import yaml  # PyYAML, a dependency of Hydra and OmegaConf; imported only when a run is read
 
-    with open(path, encoding="utf-8") as fh:
-        return yaml.safe_load(fh)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunFileError(f"{str(path)!r} is not a readable YAML file ({type(exc).__name__}: {first}); it is "
+                           "damaged or not written by phev-marl. Restore it (the checkpoint keeps the run's config) "
+                           "or retrain.") from None
+
+
+def _kind(value: Any) -> str:
+    return "null" if value is None else f"a {type(value).__name__}"
 
 
 def run_status(metrics: dict[str, Any] | None, episodes_target: int | None) -> tuple[str, str]:
@@ -122,19 +151,32 @@ def read_run(run_dir: str | Path) -> RunInfo:
     if not cfg_file.is_file():
         cfg_file = path / ".hydra" / "config.yaml"
     if cfg_file.is_file():
-        cfg = load_yaml(cfg_file)
-        info.config = cfg if isinstance(cfg, dict) else {}
+        try:
+            cfg = load_yaml(cfg_file)
+        except RunFileError as exc:
+            info.status, info.reason = "failed", str(exc)
+            return info
+        if not isinstance(cfg, dict):
+            info.status, info.reason = "failed", f"{cfg_file} holds {_kind(cfg)}, not a mapping of config keys"
+            return info
+        info.config = cfg
     trainer = info.config.get("trainer")
     target = trainer.get("episodes") if isinstance(trainer, dict) else None
     info.episodes_target = int(target) if isinstance(target, int) else None
     mfile = path / METRICS_FILE
     if mfile.is_file():
         try:
-            info.metrics = json.loads(mfile.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            metrics = json.loads(mfile.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             info.status, info.reason = "failed", f"metrics.json unreadable ({exc.__class__.__name__})"
             return info
-        info.episodes = int(info.metrics.get("episodes") or 0)
+        episodes = metrics.get("episodes", 0) if isinstance(metrics, dict) else None
+        if not isinstance(metrics, dict) or not isinstance(episodes, (int, type(None))) or isinstance(episodes, bool):
+            what = _kind(metrics) if not isinstance(metrics, dict) else f"episodes={episodes!r}"
+            info.status, info.reason = "failed", f"metrics.json is damaged (holds {what}, not the trainer's object)"
+            return info
+        info.metrics = metrics
+        info.episodes = int(episodes or 0)
     info.status, info.reason = run_status(info.metrics, info.episodes_target)
     return info
 
@@ -152,18 +194,24 @@ def check_run_dir(run_dir: str | Path, *, system: str | None = None, allow_unfin
 
     Raises:
         ValueError: naming the directory, what is wrong and how to fix it.
+        RunFileError: its ``config.yaml`` is damaged (not YAML, Python tags, not a run's config).
     """
     path = Path(run_dir)
     if not path.is_dir():
         raise ValueError(f"{key}: run dir {str(path)!r} does not exist; pass the folder of a finished "
                          "`phev-marl train` run.")
     info = read_run(path)
-    if not info.checkpoint.is_file():
-        raise ValueError(f"{key}: run dir {str(path)!r} has no checkpoint (expected {info.checkpoint}); "
-                         "train it first (phev-marl train hydra.run.dir=...) or pick a finished run.")
     if not (path / CONFIG_FILE).is_file():
         raise ValueError(f"{key}: run dir {str(path)!r} has no {CONFIG_FILE}; it was not written by "
                          "`phev-marl train`.")
+    cfg = load_yaml(path / CONFIG_FILE)  # RunFileError naming the file when it is damaged
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("agent"), dict) or not isinstance(cfg.get("vehicle"), dict):
+        raise RunFileError(f"{key}: {str(path / CONFIG_FILE)!r} holds {_kind(cfg)} without the agent and vehicle "
+                           "groups, not a run's config; restore it or retrain.")
+    info.config = cfg
+    if not info.checkpoint.is_file():
+        raise ValueError(f"{key}: run dir {str(path)!r} has no checkpoint (expected {info.checkpoint}); "
+                         "train it first (phev-marl train hydra.run.dir=...) or pick a finished run.")
     if system is not None and info.system != system:
         raise ValueError(f"{key}: run dir {str(path)!r} was trained with agent.system={info.system}, not "
                          f"{system}; pass a run of agent.system={system} (or give this run under the key of "

@@ -68,7 +68,8 @@ from phev_marl.train.guards import NonFiniteError, check_finite
 from phev_marl.train.learners import build_learner
 from phev_marl.train.lock import RunDirLocked, RunLock
 from phev_marl.train.logging import RunLogger, eval_figure
-from phev_marl.train.policy import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, controller_from_learner, summary_of
+from phev_marl.train.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, checkpoint_path,
+                                    controller_from_learner, load_learner_state, summary_of)
 from phev_marl.train.results import (CONVERGENCE_CRITERION, HPARAM_METRICS, TrainResult, convergence_episode,
                                      hparam_metrics)
 from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE
@@ -127,9 +128,6 @@ class Trainer:
         # Everything is checked before anything is written: a rejected resume leaves the run untouched.
         saved = check_start(cfg, self.run_dir)
         self.num_threads = check_threads("trainer.num_threads", resolve_threads(t.num_threads), error=ConfigError)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
-        self._write_config(hydra_cfg)
 
         set_threads(self.num_threads)
         seed = int(cfg.seed)
@@ -168,9 +166,19 @@ class Trainer:
         self._round_updates = 0
         self._episode_t0 = 0.0
         self.callbacks = Callbacks(self, [ProgressBar(bool(t.progress)), *callbacks])
-        if saved is not None:
-            self._load_checkpoint(saved)
+        if saved is not None:  # the networks and the replay buffer are read and checked before any write
+            try:
+                self._load_checkpoint(saved)
+            except TrainerError:
+                raise
+            except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                raise TrainerError(f"cannot resume: checkpoint {checkpoint_path(self.run_dir)} has a missing or damaged "
+                                   f"entry ({type(exc).__name__}: {exc}); restore it or retrain. Nothing was "
+                                   "written.") from None
             self._resumed = True
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / CHECKPOINT_DIR).mkdir(exist_ok=True)
+        self._write_config(hydra_cfg)
         enabled = cfg.logger.backend == "tensorboard"
         self.log = RunLogger(self.run_dir, str(cfg.logger.log_dir), purge_step=self.episode + 1 if self._resumed else None,
                              enabled=enabled)
@@ -274,7 +282,10 @@ class Trainer:
         """Counters, networks, history and the replay buffer from a checked checkpoint. The random
         states are restored later (:func:`~phev_marl.train.checkpoint.restore_rng`), once everything
         that draws has been built."""
-        self.learner.load_state_dict(state["learner"])
+        try:
+            load_learner_state(self.learner, state, checkpoint_path(self.run_dir))
+        except CheckpointError as exc:
+            raise TrainerError(f"cannot resume: {exc}") from None
         self.episode = int(state["episode"])
         self.frames = int(state["frames"])
         self.updates = int(state["updates"])
