@@ -45,12 +45,19 @@ def atomic_write_bytes(path: str | Path, data: bytes, *, fsync: bool = True) -> 
     """
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        if fsync:
-            fh.flush()
-            os.fsync(fh.fileno())
-    os.replace(tmp, p)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:  # a full disk, a kill: no half-written .tmp left beside the target
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
 
 
 def write_bytes_if_changed(path: str | Path, data: bytes) -> bool:

@@ -19,6 +19,7 @@ import pytest
 import torch
 
 from phev_marl.control import ExportedPolicy
+from phev_marl.control.exported import SHA_KEY, arrays_sha256
 from phev_marl.sim import load_vehicle, simulate
 from phev_marl.train.export import export_controller, export_main
 from phev_marl.train.learners import build_learner
@@ -246,6 +247,7 @@ def test_exported_policy_refuses_a_vehicle_with_another_observation_scaling(trai
     meta = json.loads(str(arrays["phev_marl"]))
     meta["t_ref_nm"] *= 1.5  # as if trained on a stronger vehicle
     arrays["phev_marl"] = np.array(json.dumps(meta))
+    arrays[SHA_KEY] = np.array(arrays_sha256(arrays))  # a consistent file: its content hash matches
     bad = tmp_path / "other_vehicle.npz"
     with open(bad, "wb") as fh:
         np.savez(fh, **arrays)
@@ -253,6 +255,7 @@ def test_exported_policy_refuses_a_vehicle_with_another_observation_scaling(trai
         simulate(ExportedPolicy.load(bad), "udds", 0.28)
     meta["format_version"] = 99
     arrays["phev_marl"] = np.array(json.dumps(meta))
+    arrays[SHA_KEY] = np.array(arrays_sha256(arrays))
     with open(bad, "wb") as fh:
         np.savez(fh, **arrays)
     with pytest.raises(ValueError, match="format_version"):

@@ -189,14 +189,19 @@ class PHEVTorchRLEnv(EnvBase):
             raise ValueError("step() reached a vehicle whose episode has ended; reset it first (pass a '_reset' mask, "
                              "or use a collector or rollout, which do this).")
         n, names = core.n, _ACTION_NAMES[self.system]
+        key = (GROUP, "action") if self.system == "multi" else "action"
+        action = tensordict.get(key, None)
+        if not isinstance(action, torch.Tensor):
+            raise ValueError(f"step() needs the action at key {key!r} of the tensordict, got "
+                             f"{'none' if action is None else type(action).__name__}; set it (e.g. td = "
+                             "env.rand_action(td), or run the policy) before env.step(td).")
+        act = action.detach().cpu().numpy()
         if self.system == "multi":
-            act = tensordict.get((GROUP, "action")).detach().cpu().numpy().reshape(n, 2)
-            u = joint_commands(core, self._u, act, (n, 2), "the agents", names)
+            u = joint_commands(core, self._u, act.reshape(n, 2) if act.size == 2 * n else act, (n, 2), "the agents",
+                               names)
         elif self.system == "single":
-            act = tensordict.get("action").detach().cpu().numpy()
             u = single_commands(core, self._u, act, (n, 1), "action", self.u_mg2_constant, names[0])
         else:
-            act = tensordict.get("action").detach().cpu().numpy()
             u = joint_commands(core, self._u, act, (n, 2), "action", names)
         core.advance(u[:, 0], u[:, 1])
         return self._output(with_reward=True)

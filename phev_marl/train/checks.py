@@ -29,7 +29,8 @@ from phev_marl._validate import choice, integer, number
 from phev_marl.threads import check_threads
 
 __all__ = ["Choice", "ConfigError", "Context", "CycleName", "Integer", "ListOf", "Number", "Soc", "Threads",
-           "check_cycle_name", "check_fields", "check_known_keys", "checked", "field_type", "get"]
+           "check_cycle_name", "check_fields", "check_known_keys", "check_override_types", "checked", "field_type",
+           "get"]
 
 TEST_CYCLES: tuple[str, ...] = ("udds", "wltc", "wltc_class3b", "wltp")
 """The test cycles of Table 8 (and their aliases): never validation cycles."""
@@ -205,6 +206,27 @@ def field_type(schema: type, key: str) -> Any:
             return None
         kind = names[part]
     return kind
+
+
+def check_override_types(schema: type, overrides: Sequence[str]) -> None:
+    """ConfigError for a command-line override whose text does not fit its field's type, before
+    Hydra converts it: a bool given anything but true/false (OmegaConf turns ``2`` into true), an
+    integer given a float (``agent.buffer_size=1e11``: Hydra's own conversion error otherwise)."""
+    for ov in overrides:
+        key, sep, value = str(ov).partition("=")
+        key, value = key.lstrip("+~"), value.strip()
+        if not sep or "," in value or value.startswith(("${", "[", "{")):  # sweeps, interpolations, lists
+            continue
+        kind = field_type(schema, key)
+        if kind is bool and value.lower() not in ("true", "false"):
+            raise ConfigError(f"{key} must be true or false, got {value!r}; e.g. {key}=true.")
+        if kind is int and not value.lstrip("+-").isdigit() and value.lower() != "null":
+            try:
+                number_ = float(value)
+            except ValueError:
+                continue  # not a number: the field's own check names it
+            hint = f"; write {int(number_)}" if number_.is_integer() and abs(number_) < 1e30 else ""
+            raise ConfigError(f"{key} must be an integer, got {value}{hint}.")
 
 
 def check_known_keys(cfg: Any, schema: type, prefix: str = "") -> None:

@@ -23,7 +23,7 @@ from hydra.types import RunMode
 
 from phev_marl._cli_args import as_bool, as_float, default, keys, parse_overrides
 from phev_marl._io import RunFileError, atomic_write_bytes, check_output, os_error_line
-from phev_marl.train.checks import field_type
+from phev_marl.train.checks import check_override_types
 from phev_marl.train.config import (ConfigError, TrainConfig, check_cycle_name, conf_search_path, register_configs,
                                     validate)
 from phev_marl.train.config_help import register_help_resolver
@@ -140,23 +140,6 @@ def _check_hydra_dirs(argv: list[str]) -> None:
             check_output(value, key, folder=True, create=False)
 
 
-def _check_integer_overrides(argv: list[str]) -> None:
-    """An integer key given a float (``agent.buffer_size=1e11``): a clear message, before Hydra's own
-    conversion error."""
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        key, value = key.lstrip("+~"), value.strip()
-        if not sep or "," in value or field_type(TrainConfig, key) is not int:
-            continue
-        try:
-            number = float(value)
-        except ValueError:
-            continue  # not a number: Hydra and validate() name it
-        if not value.lstrip("+-").isdigit():
-            hint = f"; write {int(number)}" if number.is_integer() and abs(number) < 1e30 else ""
-            raise ConfigError(f"invalid config: {key} must be an integer, got {value}{hint}.")
-
-
 def train_main(argv: list[str]) -> int:
     """Run ``phev-marl train`` with Hydra overrides; return the exit code.
 
@@ -170,7 +153,10 @@ def train_main(argv: list[str]) -> int:
 
     try:
         _check_hydra_dirs(argv)
-        _check_integer_overrides(argv)
+        check_override_types(TrainConfig, argv)  # before Hydra converts them
+    except ConfigError as exc:
+        print(f"phev-marl train: invalid config: {exc}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
     except ValueError as exc:
         print(f"phev-marl train: {exc}", file=sys.stderr)
         return EXIT_BAD_CONFIG

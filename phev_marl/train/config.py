@@ -41,7 +41,8 @@ from phev_marl.envs.observation import OBSERVATION_FEATURES
 from phev_marl.envs.options import MULTI_ONLY_OPTIONS, OPTION_NAMES, EnvArgumentError, EnvOptions
 from phev_marl.sim.vehicle import available_vehicles
 from phev_marl.train.checks import (Choice, ConfigError, Context, CycleName, Integer, ListOf, Number, Soc, Threads,
-                                    check_cycle_name, check_fields, check_known_keys, checked, field_type, get)
+                                    check_cycle_name, check_fields, check_known_keys, check_override_types,
+                                    checked, get)
 
 __all__ = [
     "AgentConfig",
@@ -423,13 +424,10 @@ def check_overrides(cfg: Any, overrides: Any) -> None:
     """Reject command-line overrides of keys the chosen system or algorithm does not read (they would
     be dropped without a word): ``env.relevance_ratio`` / ``agent.critic`` unless ``agent.system=multi``,
     ``agent.td3.*`` unless ``agent.algorithm=td3``."""
+    check_override_types(TrainConfig, [str(ov) for ov in overrides or ()])
     system, algorithm = _get(cfg, "agent.system"), _get(cfg, "agent.algorithm")
     for ov in overrides or ():
         key = str(ov).split("=", 1)[0].lstrip("+~")
-        value = str(ov).split("=", 1)[1].strip() if "=" in str(ov) else ""
-        if field_type(TrainConfig, key) is bool and value.lower() not in ("true", "false"):
-            # OmegaConf would turn 2 or 0.5 into a bool without a word
-            raise ConfigError(f"{key} must be true or false, got {value!r}; e.g. {key}=true.")
         if key in MULTI_ONLY_KEYS and system != "multi":
             raise ConfigError(f"{key} applies only to agent.system=multi (the two agents' hand-shaking); "
                               f"agent.system={system} does not read it: drop {key} or set agent.system=multi.")

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from phev_marl._io import RunFileError
+from phev_marl.train.lock import LOCK_FILE
 
 __all__ = ["CHECKPOINT_DIR", "CHECKPOINT_NAME", "CONFIG_FILE", "METRICS_FILE", "REJECTED_FILE", "RunInfo",
            "check_run_dir",
@@ -37,7 +38,6 @@ CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
 CHECKPOINT_DIR = "checkpoints"
 CHECKPOINT_NAME = "last.pt"
-LOCK_FILE = ".lock"
 HYDRA_DIR = ".hydra"
 TB_DIR = "tb"
 RUN_FILES: tuple[str, ...] = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_DIR, LOCK_FILE, HYDRA_DIR, TB_DIR)
