@@ -445,3 +445,26 @@ def test_the_torchrl_env_names_a_missing_action() -> None:
     td = env.reset()
     with pytest.raises(ValueError, match=r"step\(\) needs the action at key \('agents', 'action'\)"):
         env.step(td)
+
+
+def test_exports_without_a_hash_load_with_a_warning(exports, tmp_path) -> None:
+    """Files exported before the content hash: loaded unchecked, and the warning says so."""
+    from phev_marl.control.exported import _onnx_split
+
+    arrays = _npz_arrays(exports["numpy"])
+    del arrays[SHA_KEY]
+    old = {"numpy": _write_npz(tmp_path / "old.npz", arrays)}
+    extra = {"phev_marl.json": ""}
+    module = torch.jit.load(str(exports["torchscript"]), _extra_files=extra)
+    old["torchscript"] = tmp_path / "old.pt"
+    torch.jit.save(module, str(old["torchscript"]), _extra_files={"phev_marl.json": extra["phev_marl.json"]})
+    if "onnx" in exports:
+        old["onnx"] = tmp_path / "old.onnx"
+        stripped, sha = _onnx_split(exports["onnx"].read_bytes())
+        assert sha is not None
+        old["onnx"].write_bytes(stripped)
+    x = np.zeros((2, ExportedPolicy.load(exports["numpy"]).n_features), np.float32)
+    for fmt, path in old.items():
+        with pytest.warns(UserWarning, match=r"carries no content hash"):
+            policy_ = ExportedPolicy.load(path)
+        assert np.allclose(policy_.act(x), ExportedPolicy.load(exports[fmt]).act(x), atol=1e-6), fmt

@@ -73,7 +73,7 @@ SHA_KEY = "phev_marl_sha256"
 _TS_SHA_FILE = "phev_marl.sha256"
 
 
-class ExportFileError(RunFileError, ValueError):
+class ExportFileError(RunFileError):
     """An exported file that cannot be used: unreadable or truncated, altered after it was written (its
     content hash), non-finite weights, missing or damaged metadata; the message names the file."""
 
@@ -353,7 +353,8 @@ def _load_torchscript(path: Path) -> tuple[dict[str, Any], Callable[[np.ndarray]
     if not extra[f"{METADATA_KEY}.json"]:
         raise ExportFileError(f"{path}: no {METADATA_KEY}.json extra file; it was not written by `phev-marl export`.")
     stored = extra[_TS_SHA_FILE]
-    _check_sha(path, stored.decode() if isinstance(stored, bytes) else (stored or None), torchscript_sha256(data))
+    _check_sha(path, (stored.decode("ascii", "replace") if isinstance(stored, bytes) else stored) or None,
+               torchscript_sha256(data))
     meta = check_metadata(_json(extra[f"{METADATA_KEY}.json"], path), str(path))
     _check_finite(path, {k: v.detach().float().numpy() for k, v in module.state_dict().items()
                          if v.is_floating_point()})

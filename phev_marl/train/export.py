@@ -236,9 +236,8 @@ def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, 
         "(the first run on a machine also compiles the simulator) ...")
     target = Path(out) if out is not None else Path(run_dir) / "export" / f"policy_{policy}{EXPORT_SUFFIXES[fmt]}"
     check_output(target, "out", protected=run_files(run_dir))  # before the work: never a run's own files
-    info = check_run_dir(run_dir, allow_unfinished=True)
-    ctrl = load_controller(run_dir, policy=policy)
-    cfg = OmegaConf.create(info.config)
+    ctrl = load_controller(run_dir, policy=policy)  # checks the run dir and its files first
+    cfg = OmegaConf.load(Path(run_dir) / "config.yaml")
     name = str(cfg.vehicle.name)
     source = {"run_dir": str(Path(run_dir).resolve()), "policy": policy, "algorithm": str(cfg.agent.algorithm),
               "critic": str(cfg.agent.critic), "seed": int(cfg.seed)}

@@ -197,7 +197,7 @@ def _load_run(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     # The files are checked by the one run-dir check; whether the run finished is the caller's question
     # (evaluate and compare ask it up front, see phev_marl.train.rundir.check_run_dir).
     info = check_run_dir(run_dir, allow_unfinished=True)
-    cfg = OmegaConf.create(info.config)  # read safely and checked by check_run_dir
+    cfg = OmegaConf.load(info.path / "config.yaml")  # checked by check_run_dir (safe YAML, a run's config)
     state = read_checkpoint(info.checkpoint, system=str(cfg.agent.system))
     return cfg, state
 

@@ -201,6 +201,9 @@ def check_run_dir(run_dir: str | Path, *, system: str | None = None, allow_unfin
         raise ValueError(f"{key}: run dir {str(path)!r} does not exist; pass the folder of a finished "
                          "`phev-marl train` run.")
     info = read_run(path)
+    if not info.checkpoint.is_file():
+        raise ValueError(f"{key}: run dir {str(path)!r} has no checkpoint (expected {info.checkpoint}); "
+                         "train it first (phev-marl train hydra.run.dir=...) or pick a finished run.")
     if not (path / CONFIG_FILE).is_file():
         raise ValueError(f"{key}: run dir {str(path)!r} has no {CONFIG_FILE}; it was not written by "
                          "`phev-marl train`.")
@@ -209,9 +212,6 @@ def check_run_dir(run_dir: str | Path, *, system: str | None = None, allow_unfin
         raise RunFileError(f"{key}: {str(path / CONFIG_FILE)!r} holds {_kind(cfg)} without the agent and vehicle "
                            "groups, not a run's config; restore it or retrain.")
     info.config = cfg
-    if not info.checkpoint.is_file():
-        raise ValueError(f"{key}: run dir {str(path)!r} has no checkpoint (expected {info.checkpoint}); "
-                         "train it first (phev-marl train hydra.run.dir=...) or pick a finished run.")
     if system is not None and info.system != system:
         raise ValueError(f"{key}: run dir {str(path)!r} was trained with agent.system={info.system}, not "
                          f"{system}; pass a run of agent.system={system} (or give this run under the key of "
