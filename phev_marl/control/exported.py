@@ -52,7 +52,8 @@ from phev_marl.envs.observation import ACCEL_REF_MPS2, OBSERVATION_FEATURES, SOC
 from phev_marl.envs.options import EnvArgumentError, EnvOptions
 
 __all__ = ["ACTIVATIONS", "EXPORT_FORMATS", "EXPORT_FORMAT_VERSION", "EXPORT_SUFFIXES", "SHA_KEY", "SYSTEMS",
-           "ExportFileError", "ExportedPolicy", "LearnedController", "NumpyActor", "arrays_sha256", "format_of",
+           "TORCHSCRIPT_SHA_FILE", "ExportFileError", "ExportedPolicy", "LearnedController", "NumpyActor",
+           "arrays_sha256", "format_of",
            "onnx_with_sha", "torchscript_sha256"]
 
 EXPORT_FORMATS: tuple[str, ...] = ("numpy", "onnx", "torchscript")
@@ -70,7 +71,7 @@ METADATA_KEY = "phev_marl"
 SHA_KEY = "phev_marl_sha256"
 """The content hash's name: an ``.npz`` entry, an ONNX ``metadata_props`` key; TorchScript: the extra file
 ``phev_marl.sha256``."""
-_TS_SHA_FILE = "phev_marl.sha256"
+TORCHSCRIPT_SHA_FILE = "phev_marl.sha256"
 
 
 class ExportFileError(RunFileError):
@@ -96,7 +97,7 @@ def torchscript_sha256(data: bytes) -> str:
         names = sorted(z.namelist(), key=lambda n: n.split("/", 1)[-1])
         for name in names:
             rel = name.split("/", 1)[-1]
-            if rel in (f"extra/{_TS_SHA_FILE}", ".data/serialization_id"):
+            if rel in (f"extra/{TORCHSCRIPT_SHA_FILE}", ".data/serialization_id"):
                 continue
             content = z.read(name)
             h.update(f"{rel}|{len(content)}|".encode())
@@ -348,11 +349,11 @@ def _load_torchscript(path: Path) -> tuple[dict[str, Any], Callable[[np.ndarray]
     except ImportError as exc:
         raise ImportError(f"running {path} needs torch: pip install torch") from exc
     data = path.read_bytes()
-    extra = {f"{METADATA_KEY}.json": "", _TS_SHA_FILE: ""}
+    extra = {f"{METADATA_KEY}.json": "", TORCHSCRIPT_SHA_FILE: ""}
     module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
     if not extra[f"{METADATA_KEY}.json"]:
         raise ExportFileError(f"{path}: no {METADATA_KEY}.json extra file; it was not written by `phev-marl export`.")
-    stored = extra[_TS_SHA_FILE]
+    stored = extra[TORCHSCRIPT_SHA_FILE]
     _check_sha(path, (stored.decode("ascii", "replace") if isinstance(stored, bytes) else stored) or None,
                torchscript_sha256(data))
     meta = check_metadata(_json(extra[f"{METADATA_KEY}.json"], path), str(path))

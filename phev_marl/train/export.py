@@ -36,15 +36,16 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from phev_marl._cli_args import as_bool, default, help_text, keys, parse_overrides, wants_help
 import phev_marl
+from phev_marl._cli_args import as_bool, default, help_text, keys, parse_overrides, wants_help
+from phev_marl._io import atomic_write_bytes, check_output, os_error_line
 from phev_marl.control.exported import (
-    _TS_SHA_FILE,
     EXPORT_FORMAT_VERSION,
     EXPORT_FORMATS,
     EXPORT_SUFFIXES,
     METADATA_KEY,
     SHA_KEY,
+    TORCHSCRIPT_SHA_FILE,
     arrays_sha256,
     check_metadata,
     onnx_with_sha,
@@ -53,7 +54,6 @@ from phev_marl.control.exported import (
 from phev_marl.envs.observation import ACCEL_REF_MPS2, SOC_OBS_SCALE, ObservationLayout
 from phev_marl.sim.vehicle import load_vehicle
 from phev_marl.train.policy import POLICIES, PolicyController, load_controller
-from phev_marl._io import atomic_write_bytes, check_output, os_error_line
 from phev_marl.train.rundir import check_run_dir, run_files
 
 __all__ = ["DeployedActor", "export_controller", "export_main", "export_policy", "metadata"]
@@ -175,7 +175,7 @@ def export_controller(ctrl: PolicyController, fmt: str, out: str | Path, vehicle
         torch.jit.save(traced, first, _extra_files={f"{METADATA_KEY}.json": text})
         sha = torchscript_sha256(first.getvalue())
         final = io.BytesIO()
-        torch.jit.save(traced, final, _extra_files={f"{METADATA_KEY}.json": text, _TS_SHA_FILE: sha})
+        torch.jit.save(traced, final, _extra_files={f"{METADATA_KEY}.json": text, TORCHSCRIPT_SHA_FILE: sha})
         if torchscript_sha256(final.getvalue()) != sha:
             raise RuntimeError("torch.jit.save wrote different records twice; the content hash cannot be placed.")
         atomic_write_bytes(path, final.getvalue())
@@ -235,8 +235,9 @@ def export_policy(run_dir: str | Path, fmt: str, out: str | Path | None = None, 
     say(f"building the {policy} policy: the learner and its env from the run's config and checkpoint "
         "(the first run on a machine also compiles the simulator) ...")
     target = Path(out) if out is not None else Path(run_dir) / "export" / f"policy_{policy}{EXPORT_SUFFIXES[fmt]}"
+    check_run_dir(run_dir, allow_unfinished=True)  # a run dir, before its export/ folder is made
     check_output(target, "out", protected=run_files(run_dir))  # before the work: never a run's own files
-    ctrl = load_controller(run_dir, policy=policy)  # checks the run dir and its files first
+    ctrl = load_controller(run_dir, policy=policy)
     cfg = OmegaConf.load(Path(run_dir) / "config.yaml")
     name = str(cfg.vehicle.name)
     source = {"run_dir": str(Path(run_dir).resolve()), "policy": policy, "algorithm": str(cfg.agent.algorithm),
