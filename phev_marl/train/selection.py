@@ -144,3 +144,13 @@ class Selection:
         self.best = {"episode": step, "score": list(result.key), "actor": actor(), "cases": result.cases,
                      "ref_shift": result.ref_shift}
         return True
+
+    def state(self) -> dict[str, Any]:
+        """The selection so far (``history`` and ``best``), as a checkpoint holds it: restored with
+        :meth:`load_state`, the run validates and keeps policies as it would have without a stop."""
+        return {"history": list(self.history), "best": self.best}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state` (the history and the kept policy with its weights and target)."""
+        self.history = list(state["history"])
+        self.best = state.get("best")

@@ -159,6 +159,10 @@ class Trainer:
         self.eval_best: dict[str, dict[str, float]] = {}
         self.eval_gaps: dict[str, float] = {}  # the kept policy's same-SoC gap to DP per test cycle, %
         self._update_credit = 0.0
+        # The selection a continued run goes on from when it differs from this run's own: set where the
+        # run ends with a validation only because it ends there (an uninterrupted run would not validate).
+        self._resume_selection: dict[str, Any] | None = None
+        self._batch_ends_left = 0  # episode ends of the current batch not yet closed (a run's last batch)
         self._resumed = False
         self._saved_rng: dict[str, Any] | None = None
         self._stop = StopSignal()
@@ -263,9 +267,15 @@ class Trainer:
             "eval_last": self.eval_last,
             "eval_best": self.eval_best,
             "best": self.best,
-            # Every vehicle sits at the start of an episode: a resume replays that reset and continues
-            # bit for bit (with the replay buffer saved). Otherwise the running episodes restart.
-            "exact_resume": bool(np.all(env_core(self.learner).k == 0)) and keep_buffer,
+            # The validation history and kept policy (weights, target) a resumed run continues with: this
+            # run's, less a validation it ran only because it ended here (train.selection.Selection.state).
+            "resume_selection": (self._resume_selection if self._resume_selection is not None
+                                 else self.selection.state()),
+            # Every vehicle sits at the start of an episode and every episode end of the batch was closed:
+            # a resume replays that reset and continues bit for bit (with the replay buffer saved).
+            # Otherwise the running episodes restart.
+            "exact_resume": (bool(np.all(env_core(self.learner).k == 0)) and keep_buffer
+                             and self._batch_ends_left == 0),
             "rng": rng_state(self.learner),
         }
         save(self.run_dir, state, self.buffer if keep_buffer else None)
@@ -283,11 +293,13 @@ class Trainer:
         self.time_update_s = float(state.get("time_update_s", 0.0))
         self.time_eval_s = float(state.get("time_eval_s", 0.0))
         self.history = [EpisodeRecord(**h) for h in state["history"]]
-        self.selection.history = list(state["eval_history"])
         self.eval_start = dict(state["eval_start"])
         self.eval_last = dict(state["eval_last"])
         self.eval_best = dict(state.get("eval_best") or {})
-        self.selection.best = state.get("best")
+        own = {"history": state["eval_history"], "best": state.get("best")}
+        go_on = state.get("resume_selection")  # absent in checkpoints of earlier versions
+        # A run that trains on continues the schedule's selection; one with nothing left to train keeps its own.
+        self.selection.load_state(go_on if go_on is not None and self.episode < int(self.cfg.trainer.episodes) else own)
         self._saved_rng = state["rng"]
         load_replay(self.buffer, self.run_dir, state, bool(self.cfg.trainer.save_replay_buffer), self.episode)
 
@@ -455,16 +467,19 @@ class Trainer:
         self.callbacks.on_batch_collected(batch)
         if t.update_schedule == "step":
             self._update(batch, self._step_updates(n))
-        validated = False  # in this batch (at most one validation a batch)
+        validated = checkpoint = False  # in this batch (at most one validation a batch)
         dones = batch.get(("next", "done")).reshape(self._n_envs, steps, -1).any(-1)
+        self._batch_ends_left = int(dones.sum())
         for j, vehicles in self._ends.groups(dones):
-            final, validated_now = self._end_episodes(batch, j, vehicles, frames_before)
-            validated = validated or validated_now
+            final, validated_now, due = self._end_episodes(batch, j, vehicles, frames_before, validated)
+            validated, checkpoint = validated or validated_now, checkpoint or due
             if final:
                 return True
         if not validated and _crossed(frames_before, self.frames, int(t.eval_every_frames)):
             self.validate(self.episode)  # between episode ends: more candidates for the selection
             self._tick()
+        if checkpoint:  # after the batch's validations: a resume goes on with the same schedule and history
+            self._save_checkpoint()
         self._ends.carry(steps)
         if self._stop.signum is not None:
             self._interrupt()
@@ -503,16 +518,19 @@ class Trainer:
         self.callbacks.on_train_step(losses[-n:])
         return n
 
-    def _end_episodes(self, batch: Any, j: int, vehicles: Iterator[int], frames_before: int) -> tuple[bool, bool]:
+    def _end_episodes(self, batch: Any, j: int, vehicles: Iterator[int], frames_before: int,
+                      validated_before: bool) -> tuple[bool, bool, bool]:
         """The episodes of ``vehicles`` that end at step ``j`` of ``batch``: one TensorBoard point, one
-        ``metrics.json`` write, one checkpoint (when due) for them all (the batched backend's vehicles
-        run in step). Returns (training is done, a validation ran)."""
+        ``metrics.json`` write for them all (the batched backend's vehicles run in step), and the
+        checkpoint at the end of training. ``validated_before``: a validation ran earlier in this batch.
+        Returns (training is done, a validation ran, a checkpoint is due at the end of the batch)."""
         t = self.cfg.trainer
         target = int(t.episodes)
         episode_before = self.episode
         records = []
         for i in vehicles:
             ep_frames = self._ends.close(i, j)
+            self._batch_ends_left -= 1
             if t.update_schedule == "episode":
                 self._update(batch, round(ep_frames * float(t.updates_per_frame)))
             self.episode += 1
@@ -528,7 +546,15 @@ class Trainer:
                 break
         final = self.episode >= target
         self.log.scalars(episode_scalars(mean_record(records), self.updates), self.episode)
-        validated = final or _crossed(episode_before, self.episode, int(t.eval_every))
+        scheduled = _crossed(episode_before, self.episode, int(t.eval_every))
+        if final and not scheduled:
+            # Also scheduled here: the frames' validation after this batch's episode ends, if none ran
+            # earlier in the batch (and every end of the batch was closed, as a longer run would).
+            scheduled = (not validated_before and self._batch_ends_left == 0
+                         and _crossed(frames_before, self.frames, int(t.eval_every_frames)))
+            if not scheduled:  # this validation is the run's end only: a longer run goes on without it
+                self._resume_selection = self.selection.state()
+        validated = final or scheduled
         if validated:
             self.validate(self.episode)
             self._tick()
@@ -537,12 +563,12 @@ class Trainer:
             self._tick()
         self.log.flush()
         self._write_metrics()
-        if final or _crossed(episode_before, self.episode, int(t.checkpoint_every)):
+        if final:
             self._save_checkpoint()
         self.callbacks.on_episodes_end(records)
         self._losses, self._round_updates = [], 0
         self._episode_t0 = time.perf_counter()
-        return final, validated
+        return final, validated, not final and _crossed(episode_before, self.episode, int(t.checkpoint_every))
 
     def _interrupt(self) -> None:
         """Write the checkpoint and metrics of an interrupted run, then raise TrainingInterrupted."""
