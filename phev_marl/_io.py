@@ -30,12 +30,19 @@ def atomic_write_bytes(path: str | Path, data: bytes, *, fsync: bool = True) -> 
     """
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        if fsync:
-            fh.flush()
-            os.fsync(fh.fileno())
-    os.replace(tmp, p)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:  # e.g. SIGINT mid-write: the target stays as it was, no temporary file stays
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
 
 
 def write_bytes_if_changed(path: str | Path, data: bytes) -> bool:

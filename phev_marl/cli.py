@@ -21,6 +21,7 @@ import sys
 import phev_marl
 
 from phev_marl._cli_args import COMMAND_ARGS, help_text, keys, wants_help
+from phev_marl._signals import handle_signals
 from phev_marl._completion import completion_request, completion_script
 
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -43,11 +44,25 @@ def _usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        return _main(argv)
-    except BrokenPipeError:  # e.g. `phev-marl compare --help | head`: the reader left; not an error
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
-        return 0
+    """Run ``phev-marl <command> [key=value ...]``; return the exit code.
+
+    SIGINT (Ctrl-C) or SIGTERM at any moment, start-up included, stops the command with one line on
+    stderr and exit code 130 or 143, never a traceback (:mod:`phev_marl._signals`; ``train`` first
+    finishes its round of updates and writes a checkpoint, a second signal stops it at once).
+    """
+    with handle_signals(ignore_after_stop=True):
+        try:
+            return _main(argv)
+        except BrokenPipeError:  # e.g. `phev-marl compare --help | head`: the reader left; not an error
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+            return 0
+        except KeyboardInterrupt as exc:  # SignalStop, or a Ctrl-C that came before the handler
+            name = getattr(exc, "name", "SIGINT")
+            detail = getattr(exc, "detail", "")
+            command = (list(sys.argv[1:] if argv is None else argv) or [""])[0]
+            where = f"phev-marl {command}" if command in COMMANDS else "phev-marl"
+            print(f"{where}: {name} received; stopped at once{'; ' + detail if detail else ''}", file=sys.stderr)
+            return int(getattr(exc, "exit_code", 130))
 
 
 def version() -> str:

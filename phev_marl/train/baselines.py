@@ -17,6 +17,7 @@ from __future__ import annotations
 import multiprocessing
 from typing import Any, Sequence
 
+from phev_marl._signals import children_ignore_sigint
 from phev_marl.control import RuleBasedController, dp_fuel_to_end_soc, solve_dp
 from phev_marl.sim import simulate
 from phev_marl.sim.core import Simulator
@@ -91,7 +92,8 @@ class BaselineWorker:
             self._recv, send = ctx.Pipe(duplex=False)
             self._proc = ctx.Process(target=_work, args=(send, list(cycles), float(soc0), str(vehicle_name),
                                                          list(keys)), daemon=True, name="phev-marl-baselines")
-            self._proc.start()
+            with children_ignore_sigint():  # Ctrl-C reaches the process group: the parent stops the worker
+                self._proc.start()
             send.close()
         except Exception as exc:  # noqa: BLE001 - any failure to start: the rows are computed in process
             self.error = f"could not start the worker: {type(exc).__name__}: {exc}"

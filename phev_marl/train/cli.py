@@ -39,9 +39,6 @@ class _Exit(SystemExit):
 
 def _task(cfg: Any) -> None:
     """The Hydra task: validate, then train in Hydra's output dir."""
-
-
-
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
     # In a multirun a rejected job must fail alone (an exception), not end the sweep (SystemExit).
@@ -71,15 +68,21 @@ def _task(cfg: Any) -> None:
             raise
         raise _Exit(EXIT_BAD_CONFIG) from None
     worker = None
-    if cfg.trainer.compare_baselines:  # the rule-based and DP rows do not depend on the policy: computed meanwhile
-        from phev_marl.train.baselines import BaselineWorker
-        from phev_marl.train.policy import SUMMARY_KEYS
-
-        worker = BaselineWorker([str(c) for c in cfg.trainer.eval_cycles], trainer.eval_soc, str(cfg.vehicle.name),
-                                SUMMARY_KEYS)
-    result = None
     try:
+        if cfg.trainer.compare_baselines:  # the rule-based and DP rows do not depend on the policy: computed meanwhile
+            from phev_marl.train.baselines import BaselineWorker
+            from phev_marl.train.policy import SUMMARY_KEYS
+
+            worker = BaselineWorker([str(c) for c in cfg.trainer.eval_cycles], trainer.eval_soc,
+                                    str(cfg.vehicle.name), SUMMARY_KEYS)
         result = trainer.train()
+        print(result.table())
+        if worker is not None:
+            rows = worker.result()
+            if rows is None:
+                print(f"phev-marl train: baseline rows computed here ({worker.error})", file=sys.stderr)
+            print(result.baseline_table(rows))
+        print(f"run dir: {run_dir}")
     except TrainingInterrupted as exc:
         print(f"phev-marl train: interrupted: {exc}", file=sys.stderr)
         raise _Exit(exc.exit_code) from None
@@ -87,15 +90,8 @@ def _task(cfg: Any) -> None:
         print(f"phev-marl train: stopped: {exc}", file=sys.stderr)
         raise _Exit(1) from None
     finally:
-        if worker is not None and result is None:  # a run that stops early prints no baselines
+        if worker is not None:  # a run that stops early prints no baselines (a no-op once collected)
             worker.stop()
-    print(result.table())
-    if worker is not None:
-        rows = worker.result()
-        if rows is None:
-            print(f"phev-marl train: baseline rows computed here ({worker.error})", file=sys.stderr)
-        print(result.baseline_table(rows))
-    print(f"run dir: {run_dir}")
 
 
 _rejected_in_process: list[dict[str, Any]] = []
@@ -133,8 +129,6 @@ def train_main(argv: list[str]) -> int:
     Returns:
         0 on success, 2 for a rejected config (the message names the key), Hydra's code otherwise.
     """
-
-
     register_configs()
     register_help_resolver()  # the key descriptions of `phev-marl train --help` (conf/config.yaml, hydra.help)
     main = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(_task)
@@ -206,5 +200,7 @@ def evaluate_main(argv: list[str]) -> int:
     return 0
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(train_main(sys.argv[1:]))
+if __name__ == "__main__":  # pragma: no cover - the console script's path: signals as `phev-marl train`
+    from phev_marl.cli import main
+
+    sys.exit(main(["train", *sys.argv[1:]]))

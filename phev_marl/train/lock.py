@@ -34,6 +34,8 @@ try:
 except ImportError:  # pragma: no cover - not POSIX: a stale lock is taken over without the guard
     fcntl = None  # type: ignore[assignment]
 
+from phev_marl._signals import deferred
+
 __all__ = ["LOCK_FILE", "RunDirLocked", "RunLock", "StaleLockWarning", "read_owner"]
 
 LOCK_FILE = ".lock"
@@ -122,9 +124,10 @@ class RunLock:
         self._make_dirs()
         try:
             for _ in range(100):
-                if self._create():
-                    _HELD[self._key] = self
-                    return
+                with deferred():  # a signal meanwhile acts once the lock is held, and is given back below
+                    if self._create():
+                        _HELD[self._key] = self
+                        return
                 owner = read_owner(self.run_dir)
                 if owner is None:  # released meanwhile: try again
                     continue
@@ -141,6 +144,8 @@ class RunLock:
                 raise self._locked(owner or {})
             raise RunDirLocked(f"run dir {self.run_dir} is contended: could not take its lock {self.path}")
         except BaseException:
+            if self.held:  # a stop that came as it was taken (SIGINT, SIGTERM): given back at once
+                self.release()
             self._remove_created()
             raise
 
@@ -148,14 +153,15 @@ class RunLock:
         """Give the lock back (delete the file if it is still this process's). Idempotent."""
         if self._ino is None:
             return
-        try:  # a forked child leaves its parent's lock alone
-            if self._pid == os.getpid() and os.stat(self.path).st_ino == self._ino:
-                os.unlink(self.path)
-        except OSError:
-            pass
-        self._ino = None
-        if _HELD.get(self._key) is self:
-            del _HELD[self._key]
+        with deferred():  # not cut by SIGINT/SIGTERM: the file goes with the training
+            try:  # a forked child leaves its parent's lock alone
+                if self._pid == os.getpid() and os.stat(self.path).st_ino == self._ino:
+                    os.unlink(self.path)
+            except OSError:
+                pass
+            self._ino = None
+            if _HELD.get(self._key) is self:
+                del _HELD[self._key]
         self._remove_created()
 
     # -- parts ------------------------------------------------------------------------------------

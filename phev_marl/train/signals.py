@@ -2,8 +2,11 @@
 
 The first signal only sets a flag (:attr:`StopSignal.signum`): the trainer finishes the current round of
 updates, writes a checkpoint and ``metrics.json`` (``status: interrupted``) and raises
-:class:`TrainingInterrupted`. A second signal stops at once (``KeyboardInterrupt``); the files on disk
-are written atomically, so they stay whole.
+:class:`TrainingInterrupted`. A second signal stops at once (:class:`~phev_marl._signals.SignalStop`, a
+``KeyboardInterrupt``); the files on disk are written atomically, so they stay whole. The handler is the
+process's one (:mod:`phev_marl._signals`): the ``phev-marl`` command holds it from its first line, so
+that a signal before or after training stops it with one line too; a library caller gets it for the
+duration of ``Trainer.train``.
 
 Example:
     >>> with StopSignal() as stop:
@@ -13,12 +16,15 @@ Example:
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["StopSignal", "TrainingInterrupted"]
+from phev_marl._signals import SignalStop, graceful
+
+__all__ = ["SignalStop", "StopSignal", "TrainingInterrupted"]
 
 
 class TrainingInterrupted(Exception):
@@ -35,35 +41,33 @@ class TrainingInterrupted(Exception):
 
 
 class StopSignal:
-    """While entered, SIGINT and SIGTERM set :attr:`signum` (the first one) instead of stopping the
-    process; a second one raises ``KeyboardInterrupt``. The previous handlers come back on exit. Outside
-    the main thread nothing is installed (signals stay with the caller)."""
+    """While entered, the first SIGINT or SIGTERM sets :attr:`signum` instead of stopping the process; a
+    second one raises :class:`~phev_marl._signals.SignalStop` (a ``KeyboardInterrupt``). The previous
+    handlers come back on exit. Outside the main thread nothing is installed (signals stay with the
+    caller)."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self._old: dict[int, Any] = {}
+        self._section: Any = None
 
     @property
     def name(self) -> str:
         """The received signal's name (``SIGINT``), or ``""``."""
         return "" if self.signum is None else signal.Signals(self.signum).name
 
-    def _handler(self, signum: int, frame: Any) -> None:  # noqa: ARG002
-        if self.signum is not None:
-            raise KeyboardInterrupt
+    def _on_signal(self, signum: int) -> None:
         self.signum = signum
-        print(f"\nphev-marl train: {signal.Signals(signum).name} received; stopping after this round of updates "
-              "(again to stop at once)", file=sys.stderr, flush=True)
+        # os.write, not print: the handler may run inside a write to sys.stderr (a reentrant print raises)
+        os.write(sys.stderr.fileno(), f"\nphev-marl train: {signal.Signals(signum).name} received; stopping after "
+                 "this round of updates (again to stop at once)\n".encode())
 
     def __enter__(self) -> StopSignal:
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._old[signum] = signal.signal(signum, self._handler)
-            except ValueError:  # not the main thread: signals stay with the caller
-                pass
+        self.signum = None
+        section = graceful(self._on_signal)
+        section.__enter__()
+        self._section = section
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        for signum, handler in self._old.items():
-            signal.signal(signum, handler)
-        self._old = {}
+    def __exit__(self, *exc: Any) -> Any:
+        section, self._section = self._section, None
+        return section.__exit__(*exc) if section is not None else None

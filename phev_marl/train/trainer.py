@@ -71,9 +71,9 @@ from phev_marl.train.logging import RunLogger, eval_figure
 from phev_marl.train.policy import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, controller_from_learner, summary_of
 from phev_marl.train.results import (CONVERGENCE_CRITERION, HPARAM_METRICS, TrainResult, convergence_episode,
                                      hparam_metrics)
-from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE
+from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE, checkpoint_path
 from phev_marl.train.selection import SELECTION_RULE, SOC_ERROR_LIMIT_PCT, Selection, selection_key  # noqa: F401
-from phev_marl.train.signals import StopSignal, TrainingInterrupted
+from phev_marl.train.signals import SignalStop, StopSignal, TrainingInterrupted
 
 # Also importable from here, as before the loop's parts had their own modules: resolve_threads,
 # set_threads (phev_marl.threads), selection_key, SOC_ERROR_LIMIT_PCT (train.selection), RESUME_FREE_KEYS.
@@ -393,8 +393,10 @@ class Trainer:
                 return self._train()
             except TrainingInterrupted:
                 raise
-            except KeyboardInterrupt:  # a second signal: stop at once; the files on disk are whole
+            except KeyboardInterrupt as exc:  # a second signal: stop at once; the files on disk are whole
                 self.status, self.error = "interrupted", "stopped at once by a second signal (no new checkpoint)"
+                if isinstance(exc, SignalStop):
+                    exc.detail = self._resume_hint()
                 try:
                     self._write_metrics()
                 finally:
@@ -433,6 +435,13 @@ class Trainer:
         self._save_checkpoint()
         self.log.close()
         return self._result()
+
+    def _resume_hint(self) -> str:
+        """Where a run stopped at once can go on from (its last checkpoint on disk)."""
+        if not checkpoint_path(self.run_dir).is_file():
+            return f"no checkpoint in {self.run_dir} yet"
+        return (f"{self.run_dir} keeps its last checkpoint; continue with the same command plus trainer.resume=true "
+                f"hydra.run.dir={self.run_dir}")
 
     def _tick(self) -> None:
         """Bring ``computation_time_s`` up to now (this process's time plus a resumed run's before it)."""
