@@ -29,7 +29,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["STOP_SIGNALS", "SignalStop", "children_ignore_sigint", "deferred", "graceful", "handle_signals", "stop_requested"]
+__all__ = ["STOP_SIGNALS", "SignalStop", "children_ignore_sigint", "deferred", "graceful", "handle_signals",
+           "stop_requested"]
 
 STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)
 """The signals that stop a command."""

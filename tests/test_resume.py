@@ -25,7 +25,8 @@ SCHEDULES = {
 }
 
 FAST = ("multi", "batched", "episodes")
-CASES = [pytest.param(system, backend, schedule, marks=[] if (system, backend, schedule) == FAST else [pytest.mark.slow])
+CASES = [pytest.param(system, backend, schedule,
+                      marks=[] if (system, backend, schedule) == FAST else [pytest.mark.slow])
          for system in ("multi", "single", "joint") for backend in ("batched", "pettingzoo") for schedule in SCHEDULES]
 
 

@@ -29,17 +29,46 @@ TRAIN = ["trainer=smoke", "logger=none", "env.num_envs=4", "trainer.frames_per_b
          "agent.batch_size=64", "trainer.episodes=100000"]
 
 
+# The console script, with every checkpoint written after a signal taking 3 s (a slow disk): a second
+# signal then comes while the first one's checkpoint is being written.
+SLOW_SAVE = """import sys, time
+import phev_marl.train.trainer as trainer
+from phev_marl._signals import stop_requested
+from phev_marl.cli import main
+save = trainer.save
+def slow(*args, **kwargs):
+    if stop_requested() is not None:
+        time.sleep(3.0)
+    save(*args, **kwargs)
+trainer.save = slow
+sys.exit(main(sys.argv[1:]))
+"""
+_RUNNING: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_run_left():
+    yield
+    while _RUNNING:
+        proc = _RUNNING.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 class _Run:
     """A ``phev-marl train`` subprocess in its own process group, its output in files."""
 
-    def __init__(self, tmp: Path, *extra: str, env: dict[str, str] | None = None) -> None:
+    def __init__(self, tmp: Path, *extra: str, env: dict[str, str] | None = None, slow_save: bool = False) -> None:
         self.run = tmp / "run"
         self.out, self.err = tmp / "stdout.txt", tmp / "stderr.txt"
+        entry = ["-c", SLOW_SAVE] if slow_save else ["-m", "phev_marl.cli"]
         with open(self.out, "w") as out, open(self.err, "w") as err:
-            self.proc = subprocess.Popen([sys.executable, "-m", "phev_marl.cli", "train", *TRAIN, *extra,
-                                          f"hydra.run.dir={self.run}"], cwd=REPO, stdout=out, stderr=err,
+            self.proc = subprocess.Popen([sys.executable, *entry, "train", *TRAIN, *extra, f"hydra.run.dir={self.run}"],
+                                         cwd=REPO, stdout=out, stderr=err,
                                          env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
                                          start_new_session=True)
+        _RUNNING.append(self.proc)
 
     def stderr(self) -> str:
         return self.err.read_text()
@@ -102,9 +131,15 @@ def _numba_compiling(run: _Run) -> bool:
     return "compiling the simulator" in run.stderr()
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-@pytest.mark.parametrize("phase", ["imports", "after 1.5 s", "building", "numba compile"])
-def test_signal_during_start_up_stops_with_one_line(tmp_path, signum, phase) -> None:
+FAST_START = {("imports", signal.SIGINT), ("after 1.5 s", signal.SIGTERM), ("building", signal.SIGINT),
+              ("numba compile", signal.SIGTERM)}
+
+
+@pytest.mark.parametrize("phase,signum", [
+    pytest.param(phase, signum, id=f"{phase}-{signal.Signals(signum).name}",
+                 marks=[] if (phase, signum) in FAST_START else [pytest.mark.slow])
+    for phase in ("imports", "after 1.5 s", "building", "numba compile") for signum in (signal.SIGINT, signal.SIGTERM)])
+def test_signal_during_start_up_stops_with_one_line(tmp_path, phase, signum) -> None:
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba")} if phase == "numba compile" else None  # no cached kernel
     run = _Run(tmp_path, env=env)
     run.wait_for("handler", run.handler_installed, 60)
@@ -124,13 +159,16 @@ def test_signal_during_start_up_stops_with_one_line(tmp_path, signum, phase) -> 
         last.startswith(f"phev-marl train: interrupted: {signal.Signals(signum).name}"), err
 
 
-@pytest.mark.parametrize("signum,gap_s,group", [(signal.SIGINT, 0.4, True), (signal.SIGTERM, 1.0, False),
-                                                 pytest.param(signal.SIGINT, 1.0, False, marks=pytest.mark.slow),
-                                                 pytest.param(signal.SIGTERM, 0.4, True, marks=pytest.mark.slow)])
-def test_second_signal_during_training_stops_at_once_with_one_line(tmp_path, signum, gap_s, group) -> None:
-    """``group``: the signal goes to the process group, as Ctrl-C in a terminal does, so that the
-    baselines' worker process gets it too (it ignores SIGINT; the trainer stops it)."""
-    run = _Run(tmp_path, *(["trainer.compare_baselines=true"] if group else []))
+@pytest.mark.parametrize("signum,gap_s,group,slow_save", [
+    pytest.param(signal.SIGTERM, 1.0, False, True, id="SIGTERM-1.0s-mid-checkpoint"),
+    pytest.param(signal.SIGINT, 0.4, True, True, id="SIGINT-0.4s-group-mid-checkpoint", marks=pytest.mark.slow),
+    pytest.param(signal.SIGINT, 1.0, False, False, id="SIGINT-1.0s", marks=pytest.mark.slow),
+    pytest.param(signal.SIGTERM, 0.4, True, False, id="SIGTERM-0.4s-group", marks=pytest.mark.slow)])
+def test_second_signal_during_training_stops_at_once_with_one_line(tmp_path, signum, gap_s, group, slow_save) -> None:
+    """``group``: the signals go to the process group, as Ctrl-C in a terminal does, so that the
+    baselines' worker process gets them too (it ignores SIGINT; the trainer stops it). ``slow_save``:
+    the second signal comes while the first one's checkpoint is written; else wherever it falls."""
+    run = _Run(tmp_path, *(["trainer.compare_baselines=true"] if group else []), slow_save=slow_save)
     run.wait_for("episodes", lambda: run.episodes() >= 4)
     send = (lambda: os.killpg(run.proc.pid, signum)) if group else (lambda: run.proc.send_signal(signum))
     send()
@@ -139,8 +177,14 @@ def test_second_signal_during_training_stops_at_once_with_one_line(tmp_path, sig
         send()
     err = run.finish(signum)
     assert err.count("received; stopping after this round of updates") == 1, err
-    assert json.loads((run.run / "metrics.json").read_text())["status"] == "interrupted"
+    metrics = json.loads((run.run / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted"
     assert read_checkpoint(checkpoint_path(run.run))["episode"] >= 4
+    if slow_save:  # stopped at once, in the middle of writing the checkpoint: the last one stays
+        last = err.strip().splitlines()[-1]
+        assert last.startswith(f"phev-marl train: {signal.Signals(signum).name} received; stopped at once; ") and \
+            "trainer.resume=true" in last, err
+        assert metrics["error"].startswith("stopped at once by a second signal")
 
 
 # -- the handler itself, in this process ---------------------------------------------------------------

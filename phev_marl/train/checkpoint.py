@@ -1,7 +1,8 @@
 """A run's checkpoint: the run-directory checks before a start, writing, reading back, and the random states.
 
-``checkpoints/last.pt`` holds the networks, targets, optimisers, OU state, counters, history and the
-random states of torch, numpy, Python and every vehicle's episode generator; ``checkpoints/replay.pt``
+``checkpoints/last.pt`` holds the networks, targets, optimisers, OU state, counters, history, the
+selection a continued run goes on with (``resume_selection``: validation history, kept policy and its
+target) and the random states of torch, numpy, Python and every vehicle's episode generator; ``checkpoints/replay.pt``
 the replay buffer (``trainer.save_replay_buffer=true``). Both are written through the one atomic
 writer (:func:`phev_marl._io.atomic_write_bytes`), the buffer first, so a kill leaves a whole pair. A
 resume (:func:`check_start`) checks the checkpoint against the config before anything is written;

@@ -8,7 +8,8 @@ collected batch (``trainer.update_schedule=step``) or all at once when an episod
 ``phev_marl.sim.simulate`` (the same physics) before training, every ``trainer.eval_every``
 episodes and at the end.
 
-Per finished episode, in this order: TensorBoard scalars, flush, ``metrics.json``, checkpoint. A
+Per finished episode, in this order: TensorBoard scalars, flush, ``metrics.json``, checkpoint (at the
+end of the batch, after its validations, so that a resume continues the validation schedule). A
 run killed at any point keeps everything it flushed; ``trainer.resume=true`` restarts from the last
 checkpoint and tells TensorBoard to drop events logged after it (``purge_step``), so the logged
 episodes continue with no gap and no duplicate.
