@@ -138,8 +138,8 @@ def children_ignore_sigint() -> Iterator[None]:
     """Processes started inside ignore SIGINT for life (a spawned child keeps an ignored signal):
     Ctrl-C in a terminal reaches the whole process group, and the parent stops its children itself.
     A SIGINT to this process meanwhile is held and acts on the section's end."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield  # no signal masks (not POSIX): children keep the default
         return
     blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # held, not lost, while ignored
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
