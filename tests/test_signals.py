@@ -169,7 +169,7 @@ def test_second_signal_during_training_stops_at_once_with_one_line(tmp_path, sig
     baselines' worker process gets them too (it ignores SIGINT; the trainer stops it). ``slow_save``:
     the second signal comes while the first one's checkpoint is written; else wherever it falls."""
     run = _Run(tmp_path, *(["trainer.compare_baselines=true"] if group else []), slow_save=slow_save)
-    run.wait_for("episodes", lambda: run.episodes() >= 4)
+    run.wait_for("a checkpoint", lambda: run.episodes() >= 4 and checkpoint_path(run.run).exists())
     send = (lambda: os.killpg(run.proc.pid, signum)) if group else (lambda: run.proc.send_signal(signum))
     send()
     time.sleep(gap_s)
