@@ -91,10 +91,10 @@ def handle_signals(ignore_after_stop: bool = False) -> Iterator[None]:
     ``ignore_after_stop`` once a signal came, both signals are ignored for the rest of the process
     (the process is ending: a late signal must not turn a clean stop into a traceback or a kill)."""
     st = _STATE
+    if threading.current_thread() is not threading.main_thread():  # signals stay with the main thread
+        yield
+        return
     if st.depth == 0:
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
         st.first, st.pending = None, None
         for signum in STOP_SIGNALS:
             st.old[signum] = signal.signal(signum, _handler)
