@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from phev_marl._cli_args import as_bool, as_int, as_list, keys, parse_overrides
-from phev_marl._io import atomic_write_bytes, make_out_dir
+from phev_marl._io import atomic_write_bytes, check_output
 
 __all__ = ["STUDIES", "study_command", "studies_main"]
 
@@ -104,7 +104,8 @@ def studies_main(argv: Sequence[str]) -> int:
             for cmd in commands.values():
                 print(" ".join(["phev-marl", *cmd[3:]]))
             return 0
-        make_out_dir(out, "out")
+        check_output(out, "out", folder=True)
+        check_output(report_dir, "report_dir", folder=True, create=False)  # created by the report
     except ValueError as exc:
         print(f"phev-marl studies: {exc}", file=sys.stderr)
         return 2
