@@ -126,7 +126,7 @@ def studies_main(argv: Sequence[str]) -> int:
             if rc in (130, 143):  # the user stopped it: stop here too
                 return rc
     wall["this_command"] = round(time.perf_counter() - start, 1)
-    wall["total"] = round(sum(v for k, v in wall.items() if k in STUDIES), 1)
+    wall["total"] = round(float(sum(v for k, v in wall.items() if k in STUDIES)), 1)
     atomic_write_bytes(out / "wall_times.json", (json.dumps(wall, indent=2) + "\n").encode())
     print(f"wall times [s]: {json.dumps(wall)} ({out / 'wall_times.json'})", flush=True)
     if report:
