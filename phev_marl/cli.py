@@ -17,13 +17,14 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import os
+import signal
 import sys
 
 import phev_marl
 
 from phev_marl._cli_args import COMMAND_ARGS, help_text, keys, wants_help
 from phev_marl._io import RunFileError, os_error_line
-from phev_marl._signals import handle_signals
+from phev_marl._signals import handle_signals, stop_requested
 from phev_marl._completion import completion_request, completion_script
 
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -53,19 +54,26 @@ def main(argv: list[str] | None = None) -> int:
     stderr and exit code 130 or 143, never a traceback (:mod:`phev_marl._signals`; ``train`` first
     finishes its round of updates and writes a checkpoint, a second signal stops it at once).
     """
+    command = (list(sys.argv[1:] if argv is None else argv) or [""])[0]
+    where = f"phev-marl {command}" if command in COMMANDS else "phev-marl"
     with handle_signals(ignore_after_stop=True):
         try:
-            return _main(argv)
+            code = _main(argv)
         except BrokenPipeError:  # e.g. `phev-marl compare --help | head`: the reader left; not an error
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
             return 0
         except KeyboardInterrupt as exc:  # SignalStop, or a Ctrl-C that came before the handler
             name = getattr(exc, "name", "SIGINT")
             detail = getattr(exc, "detail", "")
-            command = (list(sys.argv[1:] if argv is None else argv) or [""])[0]
-            where = f"phev-marl {command}" if command in COMMANDS else "phev-marl"
             print(f"{where}: {name} received; stopped at once{'; ' + detail if detail else ''}", file=sys.stderr)
             return int(getattr(exc, "exit_code", 130))
+        signum = stop_requested()
+        if signum is not None and code != 128 + signum:
+            # The stop came where a library turned it into its own error (Hydra reports an exception
+            # raised inside its config composition as a failed config, exit 1): still the signal's code.
+            print(f"{where}: {signal.Signals(signum).name} received; stopped at once", file=sys.stderr)
+            return 128 + signum
+        return code
 
 
 def version() -> str:
