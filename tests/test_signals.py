@@ -213,3 +213,32 @@ def test_a_deferred_section_is_not_cut_and_the_signal_acts_at_its_end() -> None:
                 time.sleep(0.05)
                 done.append(True)
     assert done == [True]
+
+
+def test_a_stop_a_library_turned_into_its_own_error_keeps_the_signal_code(monkeypatch, capsys) -> None:
+    """A signal raised inside a library that reports it as its own error (Hydra does so inside its
+    config composition: exit 1 with a message) still ends ``phev-marl`` with the signal's code."""
+    import types
+
+    import phev_marl.cli as cli
+
+    def swallowing_command(argv):  # noqa: ARG001
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler raises here
+        except BaseException:  # noqa: BLE001 - what the library does
+            print("library: 'NoneType' object has no attribute '_invalidate_flags_cache'", file=sys.stderr)
+            return 1
+        return 0
+
+    module = types.ModuleType("phev_marl_test_swallowing_command")
+    module.main = swallowing_command
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    monkeypatch.setitem(cli.COMMANDS, "swallow", (module.__name__, "main", "a command whose library swallows the stop"))
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        assert cli.main(["swallow"]) == 143
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    assert capsys.readouterr().err.splitlines()[-1] == "phev-marl swallow: SIGTERM received; stopped at once"
