@@ -70,7 +70,8 @@ def resolve_threads(value: Any) -> int:
     """The thread count ``trainer.num_threads`` asks for: an integer as given, or for ``"auto"``
     :data:`AUTO_THREADS`, but 1 where the process may use fewer than two cores
     (:func:`available_cores`) or is a job of a launcher that runs its jobs side by side on this
-    machine: Hydra's joblib launcher (a loky worker) or ``submitit_local`` (``SUBMITIT_LOCAL_JOB_ID`` set).
+    machine: Hydra's joblib launcher (a loky worker) or ``submitit_local`` (``SUBMITIT_LOCAL_JOB_ID`` set);
+    and never more than ``OMP_NUM_THREADS`` where the environment sets it.
 
     Two processes with two spinning OpenMP threads each on two cores run 5x slower than with one
     thread each (measured: 160 s of updates against 24 s for the same 128 episodes), so jobs that share
@@ -83,7 +84,18 @@ def resolve_threads(value: Any) -> int:
     if str(value) != "auto":
         return int(value)
     side_by_side = foreign_start_method() is not None or "SUBMITIT_LOCAL_JOB_ID" in os.environ
-    return 1 if available_cores() < AUTO_THREADS or side_by_side else AUTO_THREADS
+    n = 1 if available_cores() < AUTO_THREADS or side_by_side else AUTO_THREADS
+    return min(n, _omp_num_threads() or n)
+
+
+def _omp_num_threads() -> int | None:
+    """``OMP_NUM_THREADS`` where it is set to a positive integer (a job scheduler's, a test runner's or
+    the user's cap on every OpenMP pool of the process), else None."""
+    try:
+        value = int(os.environ.get("OMP_NUM_THREADS", ""))
+    except ValueError:
+        return None
+    return value if value > 0 else None
 
 
 def set_threads(n: int) -> None:

@@ -1,8 +1,8 @@
 """Hydra config tree, schemas and validation of the trainer (phev_marl.train.config, conf/).
 
 Composition tests use Hydra's compose API on the shipped tree; the CLI tests run ``phev-marl train``
-in a subprocess and check that a rejected config exits nonzero, names the key and leaves no run
-directory (no training started).
+(in this process through ``phev_marl.cli.main``, once as the console command in a subprocess) and check
+that a rejected config exits nonzero, names the key and leaves no run directory (no training started).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+from phev_marl.cli import main as cli_main
 from phev_marl.train.cli import conf_search_path
 from phev_marl.train.config import (ConfigError, TrainConfig, default_config, flatten, register_configs, to_container,
                                     validate)
@@ -304,36 +305,39 @@ def _cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     ("++trainer.bogus=1", "trainer.bogus is not a config key"),
     ("trainer.num_threads=10000", "trainer.num_threads must be an integer in [1, "),
 ])
-def test_cli_rejects_bad_config_before_training(tmp_path, override, key) -> None:
+def test_cli_rejects_bad_config_before_training(tmp_path, monkeypatch, capfd, override, key) -> None:
+    monkeypatch.chdir(tmp_path)
     run_dir = tmp_path / "run"
-    proc = _cli(["train", override, f"hydra.run.dir={run_dir}", "trainer=smoke"], tmp_path)
-    assert proc.returncode != 0
-    assert key in proc.stderr, proc.stderr
+    assert cli_main(["train", override, f"hydra.run.dir={run_dir}", "trainer=smoke"]) != 0
+    out, err = capfd.readouterr()
+    assert key in err, err
     assert not run_dir.exists() or not any(run_dir.iterdir()), "a rejected config must leave no run content"
-    assert "Initialized LazyTensorStorage" not in proc.stderr + proc.stdout, "training must not start"
+    assert "Initialized LazyTensorStorage" not in err + out, "training must not start"
 
 
 def test_cli_resume_without_checkpoint_is_rejected(tmp_path) -> None:
+    """The console command in a process of its own: exit code 2 and the key named on stderr."""
     run_dir = tmp_path / "run"
     proc = _cli(["train", "trainer=smoke", "trainer.resume=true", f"hydra.run.dir={run_dir}"], tmp_path)
     assert proc.returncode == 2
     assert "trainer.resume" in proc.stderr
 
 
-def test_cli_evaluate_rejects_missing_run_dir(tmp_path) -> None:
-    proc = _cli(["evaluate", f"run_dir={tmp_path / 'nothing'}", "cycle=wltc"], tmp_path)
-    assert proc.returncode == 2
-    assert "nothing" in proc.stderr and "run dir" in proc.stderr
-    proc = _cli(["evaluate", f"run_dir={tmp_path}", "speed=3"], tmp_path)
-    assert proc.returncode == 2 and "unknown key 'speed'" in proc.stderr
+def test_cli_evaluate_rejects_missing_run_dir(tmp_path, capsys) -> None:
+    assert cli_main(["evaluate", f"run_dir={tmp_path / 'nothing'}", "cycle=wltc"]) == 2
+    err = capsys.readouterr().err
+    assert "nothing" in err and "run dir" in err
+    assert cli_main(["evaluate", f"run_dir={tmp_path}", "speed=3"]) == 2
+    assert "unknown key 'speed'" in capsys.readouterr().err
 
 
-def test_help_offers_no_schema_as_an_option(tmp_path) -> None:
-    proc = _cli(["train", "--help"], tmp_path)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "_schema" not in proc.stdout
-    assert "agent: iddpg, joint, maddpg, single" in proc.stdout
-    assert "trainer: default, quick, smoke, study_quick" in proc.stdout
+def test_help_offers_no_schema_as_an_option(tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["train", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "_schema" not in out
+    assert "agent: iddpg, joint, maddpg, single" in out
+    assert "trainer: default, quick, smoke, study_quick" in out
 
 
 @pytest.mark.parametrize("launcher", ["submitit_local", "submitit_slurm"])

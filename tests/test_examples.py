@@ -70,6 +70,12 @@ def test_recipe_runs_as_documented_in_a_fresh_process(tmp_path, script, args, li
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.startswith(expect), proc.stdout
     _check_table(proc.stdout, "udds_100s")
+    if script == "tianshou_sac.py":
+        # Tianshou's high-level API watches the policy with render_mode="human" by default: without a
+        # display the env says so once (logged) and the watch episode runs. Its start_timesteps (100) and
+        # the 300 steps are 4 cycles of 100 steps in the buffer, every end a truncation.
+        assert "buffer: 4 truncated, 0 terminated; watched 1 episodes" in proc.stdout, proc.stdout
+        assert "render_mode='human' found no display" in proc.stderr, proc.stderr[-3000:]
 
 
 def _check_table(text: str, cycle: str) -> None:
@@ -150,41 +156,6 @@ def test_skrl_ppo_bootstraps_truncation_and_trains(algo) -> None:
     assert r["time_limit_bootstrap"] == {"mg1": True, "mg2": True}  # skrl's default is False
     assert r["cycle_ends"] == 3 and r["updated"]
     assert np.isfinite(r["fuel_g"]) and 0.15 <= r["soc_end"] <= 0.85
-
-
-def test_tianshou_high_level_sac_with_its_default_watch() -> None:
-    """Tianshou's high-level API watches the policy with render_mode="human" by default: without a display
-    the env says so once (logged) and the watch episode runs. In a subprocess: Tianshou configures the
-    root logger with the stream it finds at import, which in-process is pytest's captured stderr (closed
-    after the test, so later log records would write to a closed file)."""
-    pytest.importorskip("tianshou")
-    pytest.importorskip("rliable")  # tianshou.highlevel imports it
-    import json
-    import os
-    import subprocess
-
-    code = f"""
-import importlib.util, json, sys, torch
-torch.set_num_threads(1)
-from phev_marl import cycles
-from phev_marl.envs import render
-spec = importlib.util.spec_from_file_location("example_tianshou_sac", {str(EXAMPLES / "tianshou_sac.py")!r})
-mod = importlib.util.module_from_spec(spec); sys.modules[spec.name] = mod; spec.loader.exec_module(mod)
-short = cycles.load("udds").segment(0, 100)
-r = mod.run(steps=200, cycle=short, hidden=16, batch_size=16, watch_episodes=1, score_cycles=[short])
-print(json.dumps({{"noted": render._HEADLESS_NOTED, **{{k: (v if isinstance(v, str) else float(v)) for k, v in r.items()
-                                                      if k != "rows"}}}}))
-"""
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600,
-                          cwd=EXAMPLES.parent)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    r = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert r["noted"]  # the watch env was built with render_mode="human"
-    # start_timesteps (100) + 200 steps = 3 cycles of 100 steps, every end a truncation.
-    assert r["buffer_rows"] == 300 and r["truncated"] == 3 and r["terminated"] == 0
-    assert np.isfinite(r["test_return"])
-    _check_table(r["table"], "udds[0:100]")
 
 
 @pytest.mark.slow

@@ -44,8 +44,10 @@ def test_installed_wheel_loads_every_cycle_and_the_vehicle_outside_the_repo(whee
         "v = s.load_vehicle(); assert 'envdata' in v.provenance['file'];"
         "print(s.simulate(s.ThermostatController(), 'udds', 0.3).summary['shortfall_steps'])"
     )
+    # The kernel interpreted (NUMBA_DISABLE_JIT): the fresh install has no numba cache, and compiling it there
+    # would take half a minute; the compiled kernel is what every other test runs.
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600,
-                          env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
+                          env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin", "NUMBA_DISABLE_JIT": "1"})
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "0"
 

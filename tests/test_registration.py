@@ -51,7 +51,9 @@ print(sync.reset(seed=0)[0].shape)
     assert out.strip() == "(2, 5)"
 
 
-def test_sb3_subproc_vec_env_with_spawn_and_forkserver(tmp_path) -> None:
+@pytest.mark.parametrize("method", ["spawn", pytest.param("forkserver", marks=pytest.mark.slow)])
+def test_sb3_subproc_vec_env_with_spawn_and_forkserver(tmp_path, method) -> None:
+    """Each worker a fresh interpreter that finds the ids (spawn in the fast tier, forkserver too in the slow)."""
     pytest.importorskip("stable_baselines3")
     out = _run(tmp_path, """
         import sys
@@ -68,5 +70,5 @@ def test_sb3_subproc_vec_env_with_spawn_and_forkserver(tmp_path) -> None:
                 obs, *_ = venv.step(np.zeros((2, 1), np.float32))
                 venv.close()
                 print(method, obs.shape)
-        """, "spawn", "forkserver")
-    assert out.splitlines() == ["spawn (2, 5)", "forkserver (2, 5)"]
+        """, method)
+    assert out.splitlines() == [f"{method} (2, 5)"]

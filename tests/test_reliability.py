@@ -29,6 +29,7 @@ from phev_marl.train.cli import train_main
 from phev_marl.train.config import ConfigError, default_config, validate
 from phev_marl.train.policy import CheckpointError, checkpoint_path, read_checkpoint
 from phev_marl.train.trainer import NonFiniteError, Trainer, TrainerError
+from tiny_runs import SMOKE
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -101,10 +102,10 @@ def test_keys_the_system_does_not_read_are_rejected() -> None:
 
 def test_rejected_run_and_sweep_leave_no_run_dir(tmp_path, capsys) -> None:
     run = tmp_path / "run"
-    assert train_main(["trainer=smoke", "logger=none", "env.initial_soc=0.9", f"hydra.run.dir={run}"]) == 2
+    assert train_main([*SMOKE, "env.initial_soc=0.9", f"hydra.run.dir={run}"]) == 2
     assert not run.exists()
     sweep = tmp_path / "sweep"
-    code = train_main(["-m", "trainer=smoke", "logger=none", "env.initial_soc=0.9,0.95", f"hydra.sweep.dir={sweep}"])
+    code = train_main(["-m", *SMOKE, "env.initial_soc=0.9,0.95", f"hydra.sweep.dir={sweep}"])
     assert code == 2
     err = capsys.readouterr().err
     assert "sweep job 0 rejected" in err and "sweep job 1 rejected" in err and "Traceback" not in err
@@ -123,18 +124,18 @@ def _files(run: Path) -> dict[str, bytes]:
 
 def test_failed_resume_leaves_the_run_untouched(tmp_path) -> None:
     run = tmp_path / "run"
-    assert train_main(["trainer=smoke", "logger=none", "trainer.episodes=1", f"hydra.run.dir={run}"]) == 0
+    assert train_main([*SMOKE, "trainer.episodes=1", f"hydra.run.dir={run}"]) == 0
     before = _files(run)
     assert "config.yaml" in before and ".hydra/config.yaml" in before
     for bad in (["agent.actor_depth=2"], ["trainer.episodes=0"], ["env.relevance_ratio=0.5"]):
-        code = train_main(["trainer=smoke", "logger=none", "trainer.episodes=1", *bad, "trainer.resume=true",
+        code = train_main([*SMOKE, "trainer.episodes=1", *bad, "trainer.resume=true",
                            f"hydra.run.dir={run}"])
         assert code == 2, bad
         assert _files(run) == before, f"{bad} changed the run dir"
     run2 = tmp_path / "run2"
-    assert train_main(["trainer=smoke", "logger=none", "trainer.episodes=64", f"hydra.run.dir={run2}"]) == 0
+    assert train_main([*SMOKE, "trainer.episodes=8", f"hydra.run.dir={run2}"]) == 0
     before = _files(run2)
-    assert train_main(["trainer=smoke", "logger=none", "trainer.episodes=3", "trainer.resume=true",
+    assert train_main([*SMOKE, "trainer.episodes=3", "trainer.resume=true",
                        f"hydra.run.dir={run2}"]) == 2, "fewer episodes than already trained"
     assert _files(run2) == before
     assert cli_main(["evaluate", f"run_dir={run2}", "cycle=udds"]) == 0
@@ -144,8 +145,11 @@ def _state(trainer: Trainer) -> dict[str, torch.Tensor]:
     return {k: v.clone() for k, v in trainer.learner.loss.state_dict().items() if isinstance(v, torch.Tensor)}
 
 
-@pytest.mark.parametrize("system", ["multi", "single", "joint"])
-@pytest.mark.parametrize("backend", ["batched", "pettingzoo"])
+@pytest.mark.parametrize(("backend", "system"), [
+    ("batched", "multi"), ("pettingzoo", "joint"),  # the fast tier's: each backend once, and the others in the slow tier
+    *(pytest.param(b, s, marks=pytest.mark.slow) for b, s in
+      [("batched", "single"), ("batched", "joint"), ("pettingzoo", "multi"), ("pettingzoo", "single")]),
+])
 def test_resume_equals_an_uninterrupted_run_bit_for_bit(tmp_path, system, backend) -> None:
     n = 2 if backend == "batched" else 1
     whole = Trainer(micro_cfg(system, backend, **{"trainer.episodes": 4 * n}), tmp_path / "whole")
@@ -191,8 +195,7 @@ def test_resume_keeps_the_averaged_policy(tmp_path) -> None:
 
 def _start_training(run: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "phev_marl.cli", "train", "trainer=smoke", "logger=none",
-                             "env.num_envs=4", "trainer.frames_per_batch=40", "trainer.learning_starts=100",
+    return subprocess.Popen([sys.executable, "-m", "phev_marl.cli", "train", *SMOKE, "trainer.learning_starts=100",
                              "agent.batch_size=64", "trainer.episodes=100000", f"hydra.run.dir={run}"],
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -227,8 +230,7 @@ def test_signal_writes_checkpoint_and_exits(tmp_path, signum, code) -> None:
     assert state["episode"] == metrics["episodes"] >= 4
     if signum == signal.SIGINT:  # and the run goes on from there
         more = state["episode"] + 4
-        assert train_main(["trainer=smoke", "logger=none", "env.num_envs=4", "trainer.frames_per_batch=40",
-                           "trainer.learning_starts=100", "agent.batch_size=64", f"trainer.episodes={more}",
+        assert train_main([*SMOKE, "trainer.learning_starts=100", "agent.batch_size=64", f"trainer.episodes={more}",
                            "trainer.resume=true", f"hydra.run.dir={run}"]) == 0
         assert json.loads((run / "metrics.json").read_text())["status"] == "done"
 

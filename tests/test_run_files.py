@@ -32,6 +32,7 @@ from phev_marl.train.config import ConfigError, default_config, validate
 from phev_marl.train.integrity import INTEGRITY_KEY, with_integrity
 from phev_marl.train.policy import CheckpointError, checkpoint_path, read_checkpoint
 from phev_marl.train.trainer import Trainer, TrainerError
+from tiny_runs import SMOKE
 from test_reliability import micro_cfg
 
 
@@ -118,7 +119,7 @@ def test_unwritable_outputs_are_refused_before_any_work(run, tmp_path, monkeypat
     _one_line_error(capsys, "cannot write in")
     assert cli_main(["compare", "methods=rule", "cycles=udds", "initial_socs=0.28", f"out={ro}"]) == 2
     _one_line_error(capsys, "cannot write in")
-    assert train_main(["trainer=smoke", "logger=none", f"hydra.run.dir={ro}/r"]) == 2
+    assert train_main([*SMOKE, f"hydra.run.dir={ro}/r"]) == 2
     _one_line_error(capsys, "hydra.run.dir", "cannot write in")
     sweep = tmp_path / "sweep"
     sweep.mkdir()
@@ -141,7 +142,7 @@ def test_an_output_that_is_a_folder_or_lies_under_a_file_is_refused(run, tmp_pat
     _one_line_error(capsys, "is an existing folder")
     assert cli_main(["export", f"run_dir={run}", "format=numpy", f"out={a_file}/p.npz"]) == 2
     _one_line_error(capsys, "which is a file")
-    assert train_main(["trainer=smoke", "logger=none", f"hydra.run.dir={a_file}"]) == 2
+    assert train_main([*SMOKE, f"hydra.run.dir={a_file}"]) == 2
     _one_line_error(capsys, "hydra.run.dir", "is a file, not a folder")
     assert a_file.read_text() == "x"
 
@@ -328,7 +329,7 @@ def test_a_flipped_bit_in_last_pt_is_refused_naming_the_file(run, capsys) -> Non
     assert cli_main(["evaluate", f"run_dir={run}", "cycle=udds"]) == 2
     _one_line_error(capsys, "last.pt", "fails its content check")
     before = _digest(run)
-    assert train_main(["trainer=smoke", "logger=none", "trainer.episodes=4", "trainer.resume=true",
+    assert train_main([*SMOKE, "trainer.episodes=4", "trainer.resume=true",
                        f"hydra.run.dir={run}"]) == 2
     _one_line_error(capsys, "cannot resume", "fails its content check")
     assert _digest(run) == before
@@ -416,7 +417,7 @@ def test_a_flipped_byte_in_an_export_is_refused_naming_the_file(exports, tmp_pat
 ])
 def test_values_are_rejected_before_the_run_dir_is_written(tmp_path, override, match, capsys) -> None:
     run = tmp_path / "run"
-    assert train_main(["trainer=smoke", "logger=none", override, f"hydra.run.dir={run}"]) == 2
+    assert train_main([*SMOKE, override, f"hydra.run.dir={run}"]) == 2
     err = _one_line_error(capsys)
     assert __import__("re").search(match, err), err
     assert not run.exists()

@@ -25,6 +25,7 @@ from phev_marl.train.lock import LOCK_FILE, RunDirLocked, RunLock, StaleLockWarn
 from phev_marl.train.policy import checkpoint_path, read_checkpoint
 from phev_marl.train.rundir import check_run_dir, read_run
 from phev_marl.train.trainer import Trainer, TrainingInterrupted
+from tiny_runs import SMOKE
 from test_reliability import micro_cfg as reliability_cfg  # one micro config for the run-dir tests
 
 REPO = Path(__file__).resolve().parents[1]
@@ -158,7 +159,7 @@ def test_live_lock_refuses_a_second_training_before_anything_changes(tmp_path, o
     with pytest.raises(RunDirLocked, match=match):
         Trainer(micro_cfg(), run)
     assert _files(run) == before
-    smoke = ["trainer=smoke", "logger=none", "env.num_envs=4", "trainer.frames_per_batch=40", f"hydra.run.dir={run}"]
+    smoke = [*SMOKE, f"hydra.run.dir={run}"]
     for extra in ([], ["trainer.resume=true"]):
         assert train_main([*smoke, *extra]) == 2
         err = capsys.readouterr().err
@@ -191,8 +192,7 @@ def test_two_trainings_into_one_run_dir_started_together(tmp_path) -> None:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
 
     def start(seed: int) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "phev_marl.cli", "train", "trainer=smoke", "logger=none",
-                                 "env.num_envs=4", "trainer.frames_per_batch=40", "trainer.episodes=8",
+        return subprocess.Popen([sys.executable, "-m", "phev_marl.cli", "train", *SMOKE, "trainer.episodes=8",
                                  f"seed={seed}", f"hydra.run.dir={run}"],
                                 cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -21,12 +21,12 @@ from omegaconf import OmegaConf
 
 from phev_marl._signals import SignalStop, deferred, graceful, handle_signals
 from phev_marl.train.policy import checkpoint_path, read_checkpoint
+from tiny_runs import SMOKE
 
 REPO = Path(__file__).resolve().parents[1]
 CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 # The reliability tests' Ctrl-C run: smoke with 4 vehicles, updates from the third batch, no end.
-TRAIN = ["trainer=smoke", "logger=none", "env.num_envs=4", "trainer.frames_per_batch=40", "trainer.learning_starts=100",
-         "agent.batch_size=64", "trainer.episodes=100000"]
+TRAIN = [*SMOKE, "trainer.learning_starts=100", "agent.batch_size=64", "trainer.episodes=100000"]
 
 
 # The console script, with every checkpoint written after a signal taking 3 s (a slow disk): a second

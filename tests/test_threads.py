@@ -51,7 +51,17 @@ def test_set_threads_rejects_counts_outside_the_cores(monkeypatch) -> None:
 
 def test_auto_is_one_thread_on_one_core(monkeypatch) -> None:
     monkeypatch.delenv("SUBMITIT_LOCAL_JOB_ID", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     monkeypatch.setattr(threads.os, "sched_getaffinity", lambda pid: {0}, raising=False)
     assert threads.resolve_threads("auto") == 1
     monkeypatch.setattr(threads.os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
     assert threads.resolve_threads("auto") == threads.AUTO_THREADS
+
+
+@pytest.mark.parametrize(("omp", "expected"), [("1", 1), ("8", None), ("", None), ("junk", None), ("0", None)])
+def test_auto_never_exceeds_omp_num_threads(monkeypatch, omp, expected) -> None:
+    monkeypatch.delenv("SUBMITIT_LOCAL_JOB_ID", raising=False)
+    monkeypatch.setattr(threads.os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", omp)
+    assert threads.resolve_threads("auto") == (expected or threads.AUTO_THREADS)
+    assert threads.resolve_threads(2) == 2  # an explicit count is the user's

@@ -26,6 +26,7 @@ from phev_marl.train.config import default_config, validate
 from phev_marl.train.learners import build_learner
 from phev_marl.train.policy import SUMMARY_KEYS, controller_from_learner, load_controller, summary_of
 from phev_marl.train.trainer import Trainer, TrainerError, convergence_episode
+from tiny_runs import ONE_CASE, ONE_VALIDATION_CASE
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,7 +37,7 @@ def _one_thread():
 
 
 def tiny_cfg(backend: str = "pettingzoo", **over):
-    """A config of a few hundred frames: 3 episodes of 40 steps, eval on UDDS, no figures.
+    """A config of a few hundred frames: 3 episodes of 40 steps, validation on one case, eval on UDDS, no figures.
 
     ``backend="pettingzoo"`` (one vehicle through TorchRL's wrappers) or ``"batched"`` (4 vehicles).
     """
@@ -50,6 +51,8 @@ def tiny_cfg(backend: str = "pettingzoo", **over):
     cfg.trainer.updates_per_frame = 0.25
     cfg.trainer.eval_every = 0
     cfg.trainer.eval_cycles = ["udds"]
+    for key, value in ONE_VALIDATION_CASE.items():
+        OmegaConf.update(cfg, key, value, merge=False)
     cfg.trainer.progress = False
     cfg.trainer.compare_baselines = False
     cfg.logger.figures = False
@@ -240,7 +243,8 @@ def test_policy_ema_averages_the_actor_steps_and_is_what_validation_keeps(tmp_pa
     off.env.close()
 
     over = {"agent.policy_ema_tau": 0.05, "trainer.validation_cycles": ["learning_fixed"],
-            "trainer.validation_socs": [0.28]}
+            "trainer.validation_socs": [0.28],
+            "trainer.validation_ref_shifts": list(default_config().trainer.validation_ref_shifts)}
     trainer = Trainer(tiny_cfg("batched", **over), tmp_path / "run")
     trainer.train()
     kept = trainer.best
@@ -744,7 +748,7 @@ def _cli(args: list[str], cwd: Path, timeout: int = 300) -> subprocess.Completed
 
 def test_cli_smoke_train_then_evaluate(tmp_path) -> None:
     run = tmp_path / "run"
-    proc = _cli(["train", "trainer=smoke", "trainer.eval_cycles=[udds]", "logger.figures=false",
+    proc = _cli(["train", "trainer=smoke", *ONE_CASE, "trainer.eval_cycles=[udds]", "logger.figures=false",
                  f"hydra.run.dir={run}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "multi-agent" in proc.stdout and "udds" in proc.stdout
@@ -761,7 +765,7 @@ def test_submitit_local_sweep(tmp_path) -> None:
     """A 2-job multirun on the submitit_local launcher (each job a smoke run)."""
     sweep = tmp_path / "sweep"
     proc = _cli(["train", "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
-                 "trainer=smoke", "trainer.episodes=1", "trainer.eval_cycles=[udds]", "logger.figures=false",
+                 "trainer=smoke", *ONE_CASE, "trainer.episodes=1", "trainer.eval_cycles=[udds]", "logger.figures=false",
                  "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for job in ("0", "1"):
@@ -1021,6 +1025,7 @@ def test_auto_threads_take_two_cores_but_one_in_a_side_by_side_job_or_on_one_cor
 
     assert resolve_threads(3) == 3 and resolve_threads("1") == 1  # an integer is obeyed
     monkeypatch.delenv("SUBMITIT_LOCAL_JOB_ID", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)  # tests/conftest.py caps it at 1
     monkeypatch.setattr(threads_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
     assert resolve_threads("auto") == 2
     monkeypatch.setattr(threads_mod.os, "sched_getaffinity", lambda pid: {0}, raising=False)

@@ -126,13 +126,12 @@ def _optimal_line(fuel_map: Map2D, tmax: Curve1D, mg1: MachineParams, mg1_ratio:
                        mg1_ratio * np.interp(mg1_ratio * speeds, mg1.max_torque.x, mg1.max_torque.y))
     p_max = float(np.max(speeds * t_cap))
     powers = np.linspace(0.0, p_max, 401)
-    best = np.empty_like(powers)
-    fuel = np.empty_like(speeds)
-    for k, p in enumerate(powers):
-        torque = p / speeds
-        interp2_many(fuel_map.x, fuel_map.y, fuel_map.z, speeds, torque, fuel)
-        fuel[torque > t_cap * (1 - 1e-9)] = np.inf
-        best[k] = speeds[int(np.argmin(fuel))]
+    torque = powers[:, None] / speeds[None, :]  # every (power, speed) pair in one lookup
+    fuel = np.empty(torque.size)
+    interp2_many(fuel_map.x, fuel_map.y, fuel_map.z, np.broadcast_to(speeds, torque.shape).ravel(), torque.ravel(), fuel)
+    fuel = fuel.reshape(torque.shape)
+    fuel[torque > t_cap * (1 - 1e-9)] = np.inf
+    best = speeds[np.argmin(fuel, axis=1)]
     best = np.maximum.accumulate(best)  # a monotone line: no speed jumps between neighbouring powers
     return Curve1D(powers, best, name="engine.optimal_line")
 
