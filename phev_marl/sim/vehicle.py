@@ -260,15 +260,44 @@ def load_vehicle(name_or_path: str | Path | None = None) -> Vehicle:
             )
     if not path.exists():
         raise ValueError(f"vehicle file {path} does not exist.")
-    with open(path, "rb") as fh:
-        try:
-            spec = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML ({exc}).") from None
+    text = path.read_bytes()
+    try:
+        spec = tomllib.loads(text.decode())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc}).") from None
     for sec in _SECTIONS:
         if sec not in spec:
             raise ValueError(f"{path}: missing section [{sec}]; see envs/vehicles/immd_phev.toml for the layout.")
     maps_root = path.parent.parent if (path.parent.parent / "components").exists() else root
+    stamp = (text, _files_stamp(spec, maps_root))
+    cached = _LOADED.get(str(path.resolve()))
+    if cached is not None and cached[0] == stamp:  # the same file and maps as last time: the same vehicle
+        return cached[1]
+    vehicle = _build(spec, path, maps_root)
+    _LOADED[str(path.resolve())] = (stamp, vehicle)
+    return vehicle
+
+
+_LOADED: dict[str, tuple[tuple, Vehicle]] = {}
+"""The vehicles this process loaded, by file, with the file's text and its maps' sizes and modification
+times: a vehicle is immutable (frozen dataclasses, derived tables cached on it), so a file loaded again
+unchanged gives the same object, and its parsing, its optimal line and its derived tables run once."""
+
+
+def _files_stamp(spec: dict, maps_root: Path) -> tuple:
+    """Size and modification time of each file the spec names (its maps and curves)."""
+    out = []
+    for sec in spec.values():
+        for value in sec.values() if isinstance(sec, dict) else ():
+            if isinstance(value, str) and value.endswith(".csv"):
+                f = maps_root / value
+                st = f.stat() if f.is_file() else None
+                out.append((str(f), st and st.st_mtime_ns, st and st.st_size))
+    return tuple(out)
+
+
+def _build(spec: dict, path: Path, maps_root: Path) -> Vehicle:
+    """The vehicle of a parsed TOML spec (``path``: the file, for messages and provenance)."""
     prov: dict = {"file": str(path)}
     try:
         body = BodyParams(**spec["body"])

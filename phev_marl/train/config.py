@@ -23,7 +23,9 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import importlib.util
 import os
 from dataclasses import dataclass, field
@@ -345,13 +347,35 @@ def default_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     register_configs()
     if GlobalHydra.instance().is_initialized():  # inside a Hydra app (or a test's compose context)
         return compose("config", overrides=list(overrides))
+    # A copy of the composition, which is the same for the same tree and overrides (about 0.2 s each).
     path = conf_search_path()
+    return copy.deepcopy(_composed(path, tuple(str(o) for o in overrides), _tree_stamp(path)))
+
+
+@functools.lru_cache(maxsize=64)
+def _composed(path: str, overrides: tuple[str, ...], stamp: tuple) -> DictConfig:
+    """``default_config``'s composition of the tree at ``path`` (``stamp``: the tree's files as they were)."""
     if path.startswith("pkg://"):
         ctx = initialize_config_module(config_module=path[len("pkg://"):], version_base="1.3")
     else:
         ctx = initialize_config_dir(config_dir=path, version_base="1.3")
     with ctx:
         return compose("config", overrides=list(overrides))
+
+
+def _tree_stamp(path: str) -> tuple:
+    """The YAML files of the config tree at ``path`` with their sizes and modification times: an edited
+    tree composes anew."""
+    if path.startswith("pkg://"):
+        spec = importlib.util.find_spec(path[len("pkg://"):])
+        root = Path(next(iter(spec.submodule_search_locations))) if spec and spec.submodule_search_locations else None
+    else:
+        root = Path(path)
+    stamp = []
+    for f in sorted(root.rglob("*.yaml")) if root is not None else ():
+        st = f.stat()
+        stamp.append((str(f), st.st_mtime_ns, st.st_size))
+    return tuple(stamp)
 
 
 SUBMITIT_FOLDER = "${hydra.sweep.dir}/.submitit"
