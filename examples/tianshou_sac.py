@@ -85,9 +85,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--cycle", default="learning")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hidden", type=int, default=256, help="units of each hidden layer of the actor and critics")
+    p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--score-cycles", default="udds", help="comma-separated cycles of the comparison table")
     a = p.parse_args()
-    r = run(a.env, a.steps, a.cycle, a.seed, score_cycles=a.score_cycles.split(","))
+    r = run(a.env, a.steps, a.cycle, a.seed, hidden=a.hidden, batch_size=a.batch_size,
+            score_cycles=a.score_cycles.split(","))
     print(f"tianshou SAC on {r['env_id']}: {r['steps']} steps, {r['epochs']} epochs; buffer: {r['truncated']} "
           f"truncated, {r['terminated']} terminated; watched {r['watched']} episodes; best test return "
           f"{r['test_return']:.1f}")

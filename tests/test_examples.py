@@ -49,7 +49,8 @@ RECIPES = [  # (script, its arguments after the short cycle, the library, the st
     ("sb3_gym.py", ["--algo", "sac"], "stable_baselines3", "sac on phev_marl/MultiModePHEV-Joint-v0: 300 steps"),
     ("sb3_supersuit.py", ["--vehicles", "1"], "supersuit", "SAC, one policy for both agents: 300 slot-steps, 2 slots"),
     ("skrl_ppo.py", [], "skrl", "ippo: 300 steps"),
-    ("tianshou_sac.py", [], "rliable", "tianshou SAC on phev_marl/MultiModePHEV-Joint-v0: 300 steps"),
+    ("tianshou_sac.py", ["--hidden", "16", "--batch-size", "16"], "rliable",
+     "tianshou SAC on phev_marl/MultiModePHEV-Joint-v0: 300 steps"),
 ]
 
 
