@@ -33,7 +33,7 @@ from phev_marl._io import atomic_write_bytes
 from phev_marl.train.config import flatten, to_container
 from phev_marl.train.integrity import with_integrity
 from phev_marl.train.policy import CheckpointError, read_checkpoint
-from phev_marl.train.rundir import CHECKPOINT_DIR, checkpoint_path
+from phev_marl.train.rundir import CHECKPOINT_DIR, checkpoint_path, start_problem
 
 __all__ = ["REPLAY_NAME", "RESUME_FREE_KEYS", "TrainerError", "check_start", "env_core", "load_replay",
            "restore_rng", "rng_state", "save"]
@@ -63,15 +63,10 @@ def check_start(cfg: Any, run_dir: str | Path) -> dict[str, Any] | None:
             of another version or system, of a config that differs in a key other than
             :data:`RESUME_FREE_KEYS` / ``logger.*``, or of more episodes than ``trainer.episodes``.
     """
-    run_dir = Path(run_dir)
-    ckpt = checkpoint_path(run_dir)
-    if cfg.trainer.resume and not ckpt.is_file():
-        raise TrainerError(f"trainer.resume=true but {ckpt} does not exist; point hydra.run.dir at the run "
-                           "to continue, or drop trainer.resume.")
-    if not cfg.trainer.resume and ckpt.is_file():
-        raise TrainerError(f"{run_dir} already holds a run ({ckpt}); continue it with trainer.resume=true "
-                           "or pick a new hydra.run.dir.")
-    return _check_resume(cfg, ckpt) if cfg.trainer.resume else None
+    problem = start_problem(run_dir, bool(cfg.trainer.resume))
+    if problem is not None:
+        raise TrainerError(problem)
+    return _check_resume(cfg, checkpoint_path(run_dir)) if cfg.trainer.resume else None
 
 
 def _check_resume(cfg: Any, ckpt: Path) -> dict[str, Any]:

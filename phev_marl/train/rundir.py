@@ -53,6 +53,21 @@ def checkpoint_path(run_dir: str | Path) -> Path:
     return Path(run_dir) / CHECKPOINT_DIR / CHECKPOINT_NAME
 
 
+def start_problem(run_dir: str | Path, resume: bool) -> str | None:
+    """Why a training cannot start in ``run_dir`` with ``trainer.resume=resume``, from its files alone
+    (a resume without ``checkpoints/last.pt``; a new run where one was trained), or None. The CLI asks
+    before it loads torch, the trainer again before it writes anything."""
+    run_dir = Path(run_dir)
+    ckpt = checkpoint_path(run_dir)
+    if resume and not ckpt.is_file():
+        return (f"trainer.resume=true but {ckpt} does not exist; point hydra.run.dir at the run to continue, "
+                "or drop trainer.resume.")
+    if not resume and ckpt.is_file():
+        return (f"{run_dir} already holds a run ({ckpt}); continue it with trainer.resume=true or pick a new "
+                "hydra.run.dir.")
+    return None
+
+
 def run_files(run_dir: str | Path) -> list[Path]:
     """The paths of ``run_dir``'s own files and folders (:data:`RUN_FILES`), for
     :func:`phev_marl._io.check_output`'s ``protected``. ``<run_dir>/export/`` (``phev-marl export``'s
