@@ -748,8 +748,8 @@ def _cli(args: list[str], cwd: Path, timeout: int = 300) -> subprocess.Completed
 
 def test_cli_smoke_train_then_evaluate(tmp_path) -> None:
     run = tmp_path / "run"
-    proc = _cli(["train", "trainer=smoke", *ONE_CASE, "trainer.eval_cycles=[udds]", "logger.figures=false",
-                 f"hydra.run.dir={run}"], tmp_path)
+    proc = _cli(["train", "trainer=smoke", *ONE_CASE, "env.num_envs=4", "trainer.frames_per_batch=40",
+                 "trainer.eval_cycles=[udds]", "logger.figures=false", f"hydra.run.dir={run}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "multi-agent" in proc.stdout and "udds" in proc.stdout
     assert "[torchrl]" not in proc.stdout and "\033[" not in proc.stdout  # TorchRL's coloured INFO lines
@@ -765,7 +765,8 @@ def test_submitit_local_sweep(tmp_path) -> None:
     """A 2-job multirun on the submitit_local launcher (each job a smoke run)."""
     sweep = tmp_path / "sweep"
     proc = _cli(["train", "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
-                 "trainer=smoke", *ONE_CASE, "trainer.episodes=1", "trainer.eval_cycles=[udds]", "logger.figures=false",
+                 "trainer=smoke", *ONE_CASE, "env.num_envs=4", "trainer.frames_per_batch=40", "trainer.episodes=1",
+                 "trainer.eval_cycles=[udds]", "logger.figures=false",
                  "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for job in ("0", "1"):
