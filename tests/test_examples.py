@@ -52,10 +52,14 @@ RECIPES = [  # (script, its arguments after the short cycle, the library, the st
     ("tianshou_sac.py", ["--hidden", "16", "--batch-size", "16"], "rliable",
      "tianshou SAC on phev_marl/MultiModePHEV-Joint-v0: 300 steps"),
 ]
+SLOW_RECIPES = {"sb3_supersuit.py", "skrl_ppo.py"}
+"""Run as documented only in the slow tier: the fast tier runs their ``run()`` in this process (below), and
+a fresh process's plain ids through the other two recipes and tests/test_registration.py."""
 
 
-@pytest.mark.parametrize(("script", "args", "library", "expect"), RECIPES,
-                         ids=[f"{r[0]}{'-' + r[1][1] if r[1] else ''}" for r in RECIPES])
+@pytest.mark.parametrize(("script", "args", "library", "expect"),
+                         [pytest.param(*r, marks=[pytest.mark.slow] if r[0] in SLOW_RECIPES else [],
+                                       id=r[0].removesuffix(".py")) for r in RECIPES])
 def test_recipe_runs_as_documented_in_a_fresh_process(tmp_path, script, args, library, expect) -> None:
     """``PYTHONPATH=. python examples/<script> --steps 300 --cycle <100 s of UDDS> ...``: the plain
     Gymnasium ids resolve from the recipe's own ``import phev_marl``."""
