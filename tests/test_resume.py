@@ -1,9 +1,12 @@
 """A run split into two trainings with a resume selects and evaluates as the uninterrupted run.
 
 The checkpoint holds the validation history and the kept policy (weights, target) that a longer run
-goes on with: a validation the first training ran only because it ended there does not count. The
-runs are the reliability tests' micro runs (episodes of 20 steps); one case runs in the fast tier,
-every system on both backends and both validation schedules under ``-m slow``.
+goes on with: a validation the first training ran only because it ended there does not count. It
+also holds what the next step continues from (``resume_state``: the running episodes, the OU noise
+and the rest of the collector's carrier, the batch whose episode ends it did not close yet), so a
+split at any episode, in the middle of a batch and of the other vehicles' episodes, continues bit for
+bit. The runs are the reliability tests' micro runs (episodes of 20 steps); one case of each test
+runs in the fast tier, every system on both backends and both validation schedules under ``-m slow``.
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ import pytest
 import torch
 from test_reliability import micro_cfg  # one micro config for the run-dir tests
 
+from phev_marl.train.integrity import with_integrity
 from phev_marl.train.policy import checkpoint_path, read_checkpoint
+from phev_marl.train.resume_state import RESUME_STATE_KEY
 from phev_marl.train.trainer import Trainer
 
 SCHEDULES = {
@@ -84,11 +89,131 @@ def test_a_finished_run_resumed_with_nothing_left_keeps_its_own_selection(tmp_pa
     assert [v["episode"] for v in again.eval_history] == [0, 2]
 
 
-def test_a_split_that_leaves_episode_ends_unclosed_is_not_exact(tmp_path) -> None:
-    """Two vehicles end their episodes together; a run of 1 episode closes one of them. Its checkpoint
-    cannot continue bit for bit, and says so."""
-    Trainer(_cfg("multi", "batched", "episodes", **{"trainer.episodes": 1}), tmp_path / "run").train()
+# -- a split at any episode ------------------------------------------------------------------------
+
+# Batches of 15 steps, episodes of 20: every checkpoint but the first falls inside the vehicles' episodes.
+# batched: 4 vehicles that end their episodes together at step 4 or 9 of a batch; the split at 6 episodes
+# closes two of the four ends of the third batch. pettingzoo: one vehicle, batches of 30 steps, two
+# episode ends in the second batch; the split at 3 closes the first of them.
+ANY_SPLIT = {"batched": {"env.num_envs": 4, "trainer.frames_per_batch": 60, "split": 6, "whole": 16, "eval": 8},
+             "pettingzoo": {"env.num_envs": 1, "trainer.frames_per_batch": 30, "split": 3, "whole": 6, "eval": 2}}
+ANY_SCHEDULES = {
+    "episodes": lambda c: {"trainer.eval_every": c["eval"]},
+    "frames": lambda c: {"trainer.eval_every_frames": 20 * c["env.num_envs"]},  # one a vehicle's episode
+}
+
+
+def _any_cfg(system: str, backend: str, schedule: str, **over):
+    c = ANY_SPLIT[backend]
+    fixed = {k: v for k, v in c.items() if "." in k}
+    return micro_cfg(system, backend, **{"trainer.eval_cycles": ["udds", "wltc"], **fixed,
+                                         **ANY_SCHEDULES[schedule](c), **over})
+
+
+def _everything(trainer: Trainer, run) -> dict:
+    """What the bar compares: selection, kept target, validation and test results, and each episode."""
+    metrics = json.loads((run / "metrics.json").read_text())
+    timing = ("frames_per_s", "wall_time_s")
+    history = [{k: v for k, v in h.items() if k not in timing} for h in metrics["history"]]
+    return {**_selection(trainer, run), "history": history, "frames": metrics["frames"],
+            "updates": metrics["updates"], "episodes": metrics["episodes"]}
+
+
+def _split_and_resume(tmp_path, system, backend, schedule, **over):
+    c = ANY_SPLIT[backend]
+    whole = Trainer(_any_cfg(system, backend, schedule, **{"trainer.episodes": c["whole"], **over}), tmp_path / "whole")
+    whole.train()
+    first = Trainer(_any_cfg(system, backend, schedule, **{"trainer.episodes": c["split"], **over}), tmp_path / "split")
+    first.train()
+    state = read_checkpoint(checkpoint_path(tmp_path / "split"))
+    second = Trainer(_any_cfg(system, backend, schedule, **{"trainer.episodes": c["whole"], "trainer.resume": True,
+                                                            **over}), tmp_path / "split")
+    second.train()
+    return whole, first, second, state
+
+
+ANY_CASES = [pytest.param(system, backend, schedule,
+                          marks=[] if (system, backend, schedule) == FAST else [pytest.mark.slow])
+             for system in ("multi", "single", "joint") for backend in ("batched", "pettingzoo")
+             for schedule in ANY_SCHEDULES]
+
+
+@pytest.mark.parametrize("system,backend,schedule", ANY_CASES)
+def test_a_split_at_any_episode_resumes_bit_for_bit(tmp_path, system, backend, schedule) -> None:
+    whole, first, second, state = _split_and_resume(tmp_path, system, backend, schedule)
+    c = ANY_SPLIT[backend]
+    assert state["exact_resume"] is True and state["episode"] == c["split"]
+    rs = state[RESUME_STATE_KEY]
+    # The split falls inside a batch whose other episode ends are still open, and inside episodes.
+    assert rs["open_batch"] is not None and rs["batch_ends_left"] > 0
+    assert first.history[-1].frames < state["frames"]
+    a, b = _everything(whole, tmp_path / "whole"), _everything(second, tmp_path / "split")
+    assert a["episodes"] == b["episodes"] == c["whole"]
+    assert a == b  # the same episodes, history, kept episode, target, scores and UDDS/WLTC results, to the last digit
+    assert set(a["eval"]) == {"udds", "wltc"} and len(a["validation_history"]) >= 3
+    wa, wb = whole.best["actor"], second.best["actor"]
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    la, lb = whole.learner.state_dict()["loss"], second.learner.state_dict()["loss"]
+    assert all(torch.equal(la[k], lb[k]) for k in la)  # the last networks and targets too
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["batched", "pettingzoo"])
+def test_a_split_at_any_episode_resumes_bit_for_bit_with_the_episode_schedule(tmp_path, backend) -> None:
+    """Updates at each episode end (``trainer.update_schedule=episode``): the resumed run makes the
+    updates of the ends the first one left open, in the same order."""
+    over = {"trainer.update_schedule": "episode", "trainer.updates_per_frame": 0.25}
+    whole, _, second, _ = _split_and_resume(tmp_path, "multi", backend, "episodes", **over)
+    assert _everything(whole, tmp_path / "whole") == _everything(second, tmp_path / "split")
+
+
+def test_a_split_twice_in_one_batch_resumes_bit_for_bit(tmp_path) -> None:
+    """Split at 5 and again at 6 episodes (one end of the same group each), then run to the end."""
+    c = ANY_SPLIT["batched"]
+    cfg = lambda **o: _any_cfg("multi", "batched", "episodes", **o)  # noqa: E731
+    whole = Trainer(cfg(**{"trainer.episodes": c["whole"]}), tmp_path / "whole")
+    whole.train()
+    Trainer(cfg(**{"trainer.episodes": 5}), tmp_path / "split").train()
+    Trainer(cfg(**{"trainer.episodes": 6, "trainer.resume": True}), tmp_path / "split").train()
+    last = Trainer(cfg(**{"trainer.episodes": c["whole"], "trainer.resume": True}), tmp_path / "split")
+    last.train()
+    assert _everything(whole, tmp_path / "whole") == _everything(last, tmp_path / "split")
+
+
+def _as_earlier_version(run) -> None:
+    """Rewrite the run's checkpoint as a phev-marl before ``resume_state`` wrote it: without the entry,
+    exact only where every vehicle stands at the start of an episode with every end of its batch closed."""
+    state = read_checkpoint(checkpoint_path(run))
+    resume = state.pop(RESUME_STATE_KEY)
+    state.pop("integrity")
+    steps_driven = resume["env"]["core"]["ints"][:, 0]  # core_step.INT_COLUMNS: "k" first
+    at_start = resume["batch_ends_left"] == 0 and bool((steps_driven == 0).all())
+    state["exact_resume"] = bool(state["exact_resume"] and at_start)
+    torch.save(with_integrity(state), checkpoint_path(run))
+
+
+def test_a_checkpoint_of_an_earlier_version_mid_episode_resumes_with_the_warning(tmp_path) -> None:
+    """Without ``resume_state`` the running episodes restart: the run goes on, not bit for bit, and says so."""
+    cfg = lambda **o: _any_cfg("multi", "batched", "episodes", **o)  # noqa: E731
+    Trainer(cfg(**{"trainer.episodes": 6}), tmp_path / "run").train()
+    _as_earlier_version(tmp_path / "run")
     assert read_checkpoint(checkpoint_path(tmp_path / "run"))["exact_resume"] is False
     with pytest.warns(UserWarning, match="not bit for bit"):
-        Trainer(_cfg("multi", "batched", "episodes", **{"trainer.episodes": 2, "trainer.resume": True}),
-                tmp_path / "run")
+        resumed = Trainer(cfg(**{"trainer.episodes": 8, "trainer.resume": True}), tmp_path / "run")
+    result = resumed.train()
+    assert result.episodes == 8 and [h.episode for h in resumed.history] == list(range(1, 9))
+    # The restarted episodes are whole episodes of 20 steps.
+    assert [h.steps for h in resumed.history[6:]] == [20, 20]
+
+
+def test_a_checkpoint_of_an_earlier_version_at_episode_starts_still_resumes_bit_for_bit(tmp_path) -> None:
+    """An earlier version's exact checkpoint (every vehicle at an episode start) replays that reset."""
+    cfg = lambda **o: _cfg("multi", "batched", "episodes", **o)  # noqa: E731
+    whole = Trainer(cfg(**{"trainer.episodes": 8}), tmp_path / "whole")
+    whole.train()
+    Trainer(cfg(**{"trainer.episodes": 2}), tmp_path / "split").train()
+    _as_earlier_version(tmp_path / "split")
+    assert read_checkpoint(checkpoint_path(tmp_path / "split"))["exact_resume"] is True
+    second = Trainer(cfg(**{"trainer.episodes": 8, "trainer.resume": True}), tmp_path / "split")
+    second.train()
+    assert _everything(whole, tmp_path / "whole") == _everything(second, tmp_path / "split")

@@ -48,7 +48,8 @@ from phev_marl.sim.metrics import corrected_fuel_g
 from phev_marl.sim.params import Vehicle
 from phev_marl.sim.vehicle import load_vehicle
 
-__all__ = ["AGENTS", "INFO_KEYS", "BatchedCore", "EnvArguments", "check_env_arguments", "vehicle_seeds"]
+__all__ = ["AGENTS", "INFO_KEYS", "BatchedCore", "EnvArguments", "check_env_arguments", "load_generator_states",
+           "vehicle_seeds"]
 
 AGENTS: tuple[str, str] = ("mg1", "mg2")
 """Agent names: ``mg1`` commands the generator MG1, ``mg2`` the traction motor MG2."""
@@ -74,6 +75,24 @@ def vehicle_seeds(seed: int, n: int) -> list[int]:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}.")
     return [int(seed) + i for i in range(int(n))]
 
+
+
+def load_generator_states(generators: Sequence[np.random.Generator], states: Sequence[dict[str, Any]]) -> None:
+    """Put the bit-generator ``states`` (``Generator.bit_generator.state`` dicts) back into ``generators``,
+    in order: what a view's ``load_episode_state`` does with the states its ``episode_state`` saved.
+
+    Raises:
+        ValueError: another number of states, or a state of another bit generator, naming it.
+    """
+    if len(states) != len(generators):
+        raise ValueError(f"episode state entry 'rngs': expected {len(generators)} generator states (one per "
+                         f"vehicle), got {len(states)}; load a state of the same env.")
+    for i, (g, st) in enumerate(zip(generators, states)):
+        kind = type(g.bit_generator).__name__
+        if not isinstance(st, dict) or st.get("bit_generator") != kind:
+            raise ValueError(f"episode state entry 'rngs[{i}]': expected a {kind} state, got "
+                             f"{st.get('bit_generator') if isinstance(st, dict) else type(st).__name__!r}.")
+        g.bit_generator.state = st
 
 
 def _resolve_vehicle(vehicle: Vehicle | str | None, soc_window: Sequence[float] | None) -> Vehicle:
@@ -328,6 +347,72 @@ class BatchedCore:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._bind_views()
+
+    # -- state ----------------------------------------------------------------------------------
+
+    _STATE_ARRAYS: tuple[tuple[str, str], ...] = (("fs", "_fs"), ("ints", "_ints"), ("flags", "_flags"))
+
+    def state_dict(self) -> dict[str, Any]:
+        """Every vehicle's episode state, to continue it later (:meth:`load_state_dict`): copies of the
+        packed state arrays (``fs``, ``ints``, ``flags``: :mod:`~phev_marl.envs.core_step`'s columns,
+        which hold each vehicle's cycle variant, step, SoC, target, the rules' state, the last rewards
+        and info), the last kernel outputs (``kernel_out``, which the info is read from) and each
+        vehicle's generator state before its latest reset (``rng_state_at_reset``). The generators
+        themselves belong to the views (they seed them). Plain numpy arrays and Python values.
+
+        Example:
+            >>> import numpy as np
+            >>> core = BatchedCore(2, cycle="udds")
+            >>> core.reset(np.arange(2), [np.random.default_rng(i) for i in range(2)])
+            >>> core.advance(np.zeros(2), np.ones(2))
+            >>> other = BatchedCore(2, cycle="udds")
+            >>> other.load_state_dict(core.state_dict())
+            >>> other.k.tolist(), bool(np.array_equal(other.soc, core.soc))
+            ([1, 1], True)
+        """
+        state: dict[str, Any] = {name: getattr(self, attr).copy() for name, attr in self._STATE_ARRAYS}
+        state["kernel_out"] = self.out.buffer.copy()
+        state["rng_state_at_reset"] = list(self.rng_state_at_reset)
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Put back the episode state :meth:`state_dict` returned (of a core with the same options,
+        vehicle and ``num_envs``); the cycle variants it refers to are built first. The arrays are
+        copied into the core's own (the attributes stay views of them).
+
+        Raises:
+            ValueError: an entry is missing or of another shape or type (a state of another env),
+                naming it.
+        """
+        arrays = [(name, attr, getattr(self, attr)) for name, attr in self._STATE_ARRAYS]
+        arrays.append(("kernel_out", "", self.out.buffer))
+        for name, _, own in arrays:
+            value = np.asarray(state[name]) if name in state else None
+            if value is None or value.shape != own.shape or value.dtype != own.dtype:
+                got = "nothing" if value is None else f"{value.dtype} {value.shape}"
+                raise ValueError(f"env state entry {name!r}: expected {own.dtype} {own.shape} (an env of {self.n} "
+                                 f"vehicles with these options), got {got}; load a state of the same env.")
+        at_reset = state.get("rng_state_at_reset")
+        if not isinstance(at_reset, (list, tuple)) or len(at_reset) != self.n:
+            raise ValueError(f"env state entry 'rng_state_at_reset': expected a list of {self.n} generator states, "
+                             f"got {type(at_reset).__name__}; load a state of the same env.")
+        variants = np.asarray(state["ints"])[:, _cs.K_VAR]
+        if variants.min() < 0 or variants.max() >= len(self.cycles):
+            raise ValueError(f"env state entry 'ints': cycle variants {sorted(set(variants.tolist()))} outside this "
+                             f"env's 0..{len(self.cycles) - 1}; load a state of the same env.")
+        for j in sorted(set(variants.tolist())):
+            if self.cycles[j] is None:  # a phase order of the learning cycle not drawn yet here
+                self._build_variant(j, _cycles.learning_cycle_for_order(self._order_of(j)))
+        for name, _, own in arrays:
+            own[...] = np.asarray(state[name])
+        self.rng_state_at_reset = list(at_reset)
+
+    def _order_of(self, j: int) -> tuple[int, ...]:
+        """The phase order of variant ``j`` of a reshuffled learning-cycle entry."""
+        e = max(i for i, first in enumerate(self._entry_first) if first <= j)
+        if self._entries[e] is not None:
+            raise ValueError(f"cycle variant {j} is a fixed cycle; it has no phase order.")
+        return LEARNING_ORDERS[j - self._entry_first[e]]
 
     # -- cycles ----------------------------------------------------------------------------------
 

@@ -25,7 +25,7 @@ from gymnasium.vector.utils import batch_space
 
 from phev_marl._validate import number as finite_number
 from phev_marl.envs.actions import action_array, action_value, joint_commands, single_commands
-from phev_marl.envs.core import BatchedCore
+from phev_marl.envs.core import BatchedCore, load_generator_states
 from phev_marl.envs.options import MULTI_ONLY_OPTIONS, EnvOptions
 from phev_marl.envs.observation import check_one_actor
 from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
@@ -82,6 +82,18 @@ class _GymBase(gymnasium.Env):
         self._rendering.update()
         obs, info, rewards, failed, truncated = core.last_step(0)
         return obs, rewards[2], failed, truncated, info
+
+    def episode_state(self) -> dict[str, Any]:
+        """The running episode, to continue it later in another env of the same options
+        (:meth:`load_episode_state`): the core's state (:meth:`BatchedCore.state_dict
+        <phev_marl.envs.core.BatchedCore.state_dict>`) and the generator's state."""
+        return {"core": self.core.state_dict(), "rngs": [self.np_random.bit_generator.state]}
+
+    def load_episode_state(self, state: dict[str, Any]) -> None:
+        """Continue the episode :meth:`episode_state` returned (the next ``step`` and ``reset`` are
+        those the saved env would have made). ValueError for a state of another env, naming the entry."""
+        load_generator_states([self.np_random], state["rngs"])
+        self.core.load_state_dict(state["core"])
 
     def _check_running(self) -> None:
         core = self.core

@@ -18,7 +18,7 @@ from gymnasium.utils import seeding
 from pettingzoo.utils.env import ParallelEnv
 
 from phev_marl.envs.actions import action_array, action_value
-from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore
+from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore, load_generator_states as _load_rngs
 from phev_marl.envs.options import EnvOptions
 from phev_marl.envs.rules import MG1_ON_THRESHOLD, sim_commands
 from phev_marl.envs.render import RENDER_FPS, RENDER_MODES, Rendering
@@ -187,6 +187,27 @@ class MultiModePHEVEnv(ParallelEnv):
             self.agents = []
         return ({"mg1": obs, "mg2": self._mg2_observation(obs)}, {"mg1": r1, "mg2": r2},
                 {"mg1": failed, "mg2": failed}, {"mg1": end, "mg2": end}, {"mg1": info1, "mg2": info2})
+
+    def episode_state(self) -> dict[str, Any]:
+        """The running episode, to continue it later in another env of the same options
+        (:meth:`load_episode_state`): the core's state (:meth:`BatchedCore.state_dict
+        <phev_marl.envs.core.BatchedCore.state_dict>`), the live agents and the generator's state."""
+        return {"core": self.core.state_dict(), "agents": list(self.agents),
+                "rngs": [self.np_random.bit_generator.state]}
+
+    def load_episode_state(self, state: dict[str, Any]) -> None:
+        """Continue the episode :meth:`episode_state` returned: the next ``step`` is the one the saved
+        env would have driven, with the same draws at the next ``reset``.
+
+        Raises:
+            ValueError: a state of another env (naming the entry).
+        """
+        agents = list(state["agents"])
+        if any(a not in AGENTS for a in agents):
+            raise ValueError(f"episode state entry 'agents': expected names of {list(AGENTS)}, got {agents}.")
+        _load_rngs([self.np_random], state["rngs"])
+        self.core.load_state_dict(state["core"])
+        self.agents = agents
 
     def state(self) -> np.ndarray:
         """The global state: the (shared) observation."""

@@ -44,7 +44,7 @@ from torchrl.envs import EnvBase
 
 from phev_marl._validate import number as finite_number
 from phev_marl.envs.actions import joint_commands, single_commands
-from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore, vehicle_seeds
+from phev_marl.envs.core import AGENTS, INFO_KEYS, BatchedCore, load_generator_states, vehicle_seeds
 from phev_marl.envs.options import MULTI_ONLY_OPTIONS
 from phev_marl.envs.observation import check_one_actor
 
@@ -160,6 +160,27 @@ class PHEVTorchRLEnv(EnvBase):
         if not self._rngs:
             self._set_seed(None)
         return self._rngs
+
+    # -- episode state ---------------------------------------------------------------------------
+
+    def episode_state(self) -> dict[str, Any]:
+        """Every vehicle's running episode, to continue it later in another env of the same options
+        and ``num_envs`` (:meth:`load_episode_state`): the core's state
+        (:meth:`BatchedCore.state_dict <phev_marl.envs.core.BatchedCore.state_dict>`: cycle variant,
+        step, SoC, target, rules, last rewards and info of each vehicle) and each vehicle's generator
+        state (what its next reset draws). Numpy arrays and Python values (not ``nn.Module.state_dict``,
+        which holds the module's tensors)."""
+        return {"core": self.core.state_dict(), "rngs": [g.bit_generator.state for g in self.vehicle_rngs]}
+
+    def load_episode_state(self, state: dict[str, Any]) -> None:
+        """Continue the episodes :meth:`episode_state` returned: the next step of every vehicle, and
+        every later reset, are those the saved env would have made.
+
+        Raises:
+            ValueError: a state of another env (other options or number of vehicles), naming the entry.
+        """
+        load_generator_states(self.vehicle_rngs, state["rngs"])
+        self.core.load_state_dict(state["core"])
 
     # -- reset and step --------------------------------------------------------------------------
 

@@ -2,15 +2,19 @@
 
 ``checkpoints/last.pt`` holds the networks, targets, optimisers, OU state, counters, history, the
 selection a continued run goes on with (``resume_selection``: validation history, kept policy and its
-target) and the random states of torch, numpy, Python and every vehicle's episode generator; ``checkpoints/replay.pt``
-the replay buffer (``trainer.save_replay_buffer=true``). Both are written through the one atomic
-writer (:func:`phev_marl._io.atomic_write_bytes`), the buffer first, so a kill leaves a whole pair.
+target), the random states of torch, numpy, Python and every vehicle's episode generator, and what
+the next step continues from (``resume_state``, :mod:`phev_marl.train.resume_state`: the running
+episodes, the collector's carrier, the batch in progress); ``checkpoints/replay.pt`` the replay
+buffer (``trainer.save_replay_buffer=true``). Both are written through the one atomic writer
+(:func:`phev_marl._io.atomic_write_bytes`), the buffer first, so a kill leaves a whole pair.
 The checkpoint carries the SHA-256 of its payload (:mod:`phev_marl.train.integrity`) and of the
 replay file's bytes (``replay_sha256``), both checked when they are read. A resume
 (:func:`check_start`, :func:`load_replay`) reads and checks the checkpoint and the buffer before
 anything is written;
-:func:`restore_rng` then puts the random states back once everything that draws has been built, so a
-checkpoint taken at the start of every vehicle's episode continues bit for bit.
+:func:`restore_rng` then puts the random states back once everything that draws has been built, and
+:func:`phev_marl.train.resume_state.restore` the running episodes, so that a resume continues bit for
+bit from any checkpoint (a checkpoint of an earlier version without ``resume_state``: from one taken
+at the start of every vehicle's episode).
 
 Example:
     >>> check_start(cfg, "outputs/train/run")  # doctest: +SKIP
@@ -190,15 +194,19 @@ def _as_tuple(x: Any) -> Any:
     return tuple(_as_tuple(v) for v in x) if isinstance(x, (list, tuple)) else x
 
 
-def restore_rng(rng: dict[str, Any], learner: Any, collector: Any) -> None:
+def restore_rng(rng: dict[str, Any], learner: Any, collector: Any, replay_reset: bool = True) -> None:
     """Restore the random states :func:`rng_state` saved, after the collector was built (building it
-    resets the env and runs the policy), then replay the env's last reset so every vehicle starts the
-    episode the uninterrupted run would have driven."""
+    resets the env and runs the policy). ``replay_reset``: then replay the env's last reset so every
+    vehicle starts the episode it was driving (a checkpoint without ``resume_state``, of an earlier
+    version); else the env's generators are left to :func:`phev_marl.train.resume_state.restore`,
+    which puts back the running episodes themselves."""
     torch.set_rng_state(rng["torch"])
     n = rng["numpy"]
     np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
                          n["cached_gaussian"]))
     random.setstate(_as_tuple(rng["python"]))
+    if not replay_reset:
+        return
     gens = _env_rngs(learner)
     at_reset = rng.get("env_at_reset") or []
     for g, st, st0 in zip(gens, rng["env"], at_reset + [None] * (len(gens) - len(at_reset))):

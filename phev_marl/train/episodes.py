@@ -137,13 +137,27 @@ class EpisodeEnds:
         self._frames = np.zeros(n_envs, dtype=np.int64)  # steps of each vehicle's running episode before this batch
         self._last_end = np.full(n_envs, -1, dtype=np.int64)  # step of each vehicle's last end in this batch
 
-    def groups(self, dones: Any) -> Iterator[tuple[int, Iterator[int]]]:
+    def groups(self, dones: Any, closed: int = 0) -> Iterator[tuple[int, Iterator[int]]]:
         """``(step, vehicles)`` of the episodes that end in a batch whose ``done`` flags are ``dones``
-        (``[vehicles, steps]``), in time order: one group per step."""
-        self._last_end[:] = -1
-        ends = sorted((int(j), int(i)) for i, j in np.argwhere(np.asarray(dones)))  # (step, vehicle)
+        (``[vehicles, steps]``), in time order: one group per step. ``closed > 0``: the batch's first
+        ``closed`` ends were closed already (a batch continued from a checkpoint, with this object's
+        state as :meth:`state_dict` saved it then); the groups start after them."""
+        if closed == 0:
+            self._last_end[:] = -1
+        ends = sorted((int(j), int(i)) for i, j in np.argwhere(np.asarray(dones)))[closed:]  # (step, vehicle)
         for j, group in itertools.groupby(ends, key=lambda e: e[0]):
             yield j, (i for _, i in group)
+
+    def state_dict(self) -> dict[str, list[int]]:
+        """The frames of each vehicle's running episode and its last end in the batch (to continue)."""
+        return {"frames": self._frames.tolist(), "last_end": self._last_end.tolist()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Put back what :meth:`state_dict` returned (of as many vehicles); ValueError otherwise."""
+        frames, last_end = np.asarray(state["frames"], dtype=np.int64), np.asarray(state["last_end"], dtype=np.int64)
+        if frames.shape != self._frames.shape or last_end.shape != self._last_end.shape:
+            raise ValueError(f"episode ends state: expected {self._frames.size} vehicles, got {frames.size}.")
+        self._frames[:], self._last_end[:] = frames, last_end
 
     def close(self, vehicle: int, step: int) -> int:
         """End ``vehicle``'s episode at ``step`` of this batch; returns its frames."""

@@ -71,6 +71,7 @@ from phev_marl.train.lock import RunDirLocked, RunLock
 from phev_marl.train.logging import RunLogger, eval_figure
 from phev_marl.train.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, checkpoint_path,
                                     controller_from_learner, load_learner_state, summary_of)
+from phev_marl.train.resume_state import RESUME_STATE_KEY, OpenBatch, capture, restore
 from phev_marl.train.results import (CONVERGENCE_CRITERION, HPARAM_METRICS, TrainResult, convergence_episode,
                                      hparam_metrics)
 from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE, checkpoint_path
@@ -162,6 +163,12 @@ class Trainer:
         # run ends with a validation only because it ends there (an uninterrupted run would not validate).
         self._resume_selection: dict[str, Any] | None = None
         self._batch_ends_left = 0  # episode ends of the current batch not yet closed (a run's last batch)
+        self._open: OpenBatch | None = None  # the batch whose episode ends are being closed
+        self._collector: Collector | None = None
+        # What a checkpoint written where the run reached its target continues from (train.resume_state),
+        # taken there, before the validation and evaluation a longer run would not run.
+        self._held: dict[str, Any] | None = None
+        self._resume_state: dict[str, Any] | None = None  # a resumed run's, put back once the collector is built
         self._resumed = False
         self._saved_rng: dict[str, Any] | None = None
         self._stop = StopSignal()
@@ -257,6 +264,7 @@ class Trainer:
 
     def _save_checkpoint(self) -> None:
         keep_buffer = bool(self.cfg.trainer.save_replay_buffer)
+        resume = dict(self._held if self._held is not None else self._capture())
         state = {
             "format": CHECKPOINT_FORMAT,
             "version": CHECKPOINT_VERSION,
@@ -280,12 +288,11 @@ class Trainer:
             # run's, less a validation it ran only because it ended here (train.selection.Selection.state).
             "resume_selection": (self._resume_selection if self._resume_selection is not None
                                  else self.selection.state()),
-            # Every vehicle sits at the start of an episode and every episode end of the batch was closed:
-            # a resume replays that reset and continues bit for bit (with the replay buffer saved).
-            # Otherwise the running episodes restart.
-            "exact_resume": (bool(np.all(env_core(self.learner).k == 0)) and keep_buffer
-                             and self._batch_ends_left == 0),
-            "rng": rng_state(self.learner),
+            # The running episodes, the collector's carrier and the open batch are saved (resume_state):
+            # with the replay buffer, a resume continues bit for bit from any episode.
+            "exact_resume": keep_buffer,
+            "rng": resume.pop("rng"),
+            RESUME_STATE_KEY: resume,
         }
         save(self.run_dir, state, self.buffer if keep_buffer else None)
 
@@ -313,6 +320,7 @@ class Trainer:
         # A run that trains on continues the schedule's selection; one with nothing left to train keeps its own.
         self.selection.load_state(go_on if go_on is not None and self.episode < int(self.cfg.trainer.episodes) else own)
         self._saved_rng = state["rng"]
+        self._resume_state = state.get(RESUME_STATE_KEY)  # absent in checkpoints of earlier versions
         load_replay(self.buffer, self.run_dir, state, bool(self.cfg.trainer.save_replay_buffer), self.episode)
 
     # -- evaluation ---------------------------------------------------------------------------------
@@ -434,9 +442,11 @@ class Trainer:
         collector = self._start_collector()
         try:
             self.callbacks.on_train_start()
-            for batch in collector:
-                if self._on_batch(batch):
-                    break
+            # A run resumed from a checkpoint written in the middle of a batch first closes its other ends.
+            if self._open is None or not self._close_batch():
+                for batch in collector:
+                    if self._on_batch(batch):
+                        break
         finally:
             collector.shutdown()
             self.callbacks.on_train_end()
@@ -464,14 +474,29 @@ class Trainer:
         init_random = max(0, int(t.init_random_frames) - self.frames)
         collector = Collector(self.learner.env, self.learner.exploration, frames_per_batch=int(t.frames_per_batch),
                               total_frames=-1, init_random_frames=init_random if init_random > 0 else None)
-        if self._saved_rng is not None:  # a resumed run: after everything that draws was built
-            restore_rng(self._saved_rng, self.learner, collector)
-            self._saved_rng = None
-        set_threads(self.num_threads)  # again: building the collector ran the kernel
+        self._collector = collector
         self._ends = EpisodeEnds(self._n_envs)
         self._losses, self._round_updates = [], 0
+        if self._saved_rng is not None:  # a resumed run: after everything that draws was built
+            restore_rng(self._saved_rng, self.learner, collector, replay_reset=self._resume_state is None)
+            self._saved_rng = None
+        if self._resume_state is not None:  # the running episodes, the carrier, the open batch
+            r = restore(self._resume_state, self.learner, collector, self._ends)
+            self._open, self._batch_ends_left = r.open_batch, r.batch_ends_left
+            self._losses, self._round_updates = r.losses, r.round_updates
+            self._resume_state = None
+        set_threads(self.num_threads)  # again: building the collector ran the kernel
         self._episode_t0 = time.perf_counter()
         return collector
+
+    def _capture(self, open_batch: OpenBatch | None = None, keep_losses: bool = True) -> dict[str, Any]:
+        """What the next step continues from (train.resume_state) and the random states, now."""
+        assert self._collector is not None  # a checkpoint is written only while the collector runs
+        state = capture(self.learner, self._collector, self._ends, batch_ends_left=self._batch_ends_left,
+                        losses=self._losses if keep_losses else [],
+                        round_updates=self._round_updates if keep_losses else 0, open_batch=open_batch)
+        state["rng"] = rng_state(self.learner)
+        return state
 
     def _on_batch(self, batch: Any) -> bool:
         """One collected batch: store it, update (``step`` schedule), close the episodes that end in it,
@@ -479,7 +504,6 @@ class Trainer:
         t = self.cfg.trainer
         n = batch.numel()
         batch = batch.reshape(self._n_envs, -1)  # [vehicles, steps]; the pettingzoo backend has one vehicle
-        steps = batch.shape[1]
         frames_before = self.frames
         self.buffer.extend(batch.select(*self.learner.keys.replay).reshape(-1))
         self.frames += n
@@ -488,20 +512,31 @@ class Trainer:
         self.callbacks.on_batch_collected(batch)
         if t.update_schedule == "step":
             self._update(batch, self._step_updates(n))
-        validated = checkpoint = False  # in this batch (at most one validation a batch)
-        dones = batch.get(("next", "done")).reshape(self._n_envs, steps, -1).any(-1)
+        dones = batch.get(("next", "done")).reshape(self._n_envs, batch.shape[1], -1).any(-1)
         self._batch_ends_left = int(dones.sum())
-        for j, vehicles in self._ends.groups(dones):
-            final, validated_now, due = self._end_episodes(batch, j, vehicles, frames_before, validated)
-            validated, checkpoint = validated or validated_now, checkpoint or due
+        self._open = OpenBatch(batch, dones, frames_before)
+        return self._close_batch()
+
+    def _close_batch(self) -> bool:
+        """Close the episode ends of the open batch (from its first one not yet closed), validate between
+        episode ends (``trainer.eval_every_frames``), checkpoint. Returns whether training is done."""
+        ob = self._open
+        assert ob is not None
+        closed = int(ob.dones.sum()) - self._batch_ends_left  # before a checkpoint that cut this batch
+        for j, vehicles in self._ends.groups(ob.dones, closed):
+            final, validated_now, due = self._end_episodes(ob.batch, j, vehicles, ob.frames_before, ob.validated,
+                                                           ob.group_start)
+            ob.group_start = None
+            ob.validated, ob.checkpoint = ob.validated or validated_now, ob.checkpoint or due  # (at most one validation a batch)
             if final:
                 return True
-        if not validated and _crossed(frames_before, self.frames, int(t.eval_every_frames)):
+        if not ob.validated and _crossed(ob.frames_before, self.frames, int(self.cfg.trainer.eval_every_frames)):
             self.validate(self.episode)  # between episode ends: more candidates for the selection
             self._tick()
-        if checkpoint:  # after the batch's validations: a resume goes on with the same schedule and history
+        self._ends.carry(ob.steps)
+        self._open = None
+        if ob.checkpoint:  # after the batch's validations: a resume goes on with the same schedule and history
             self._save_checkpoint()
-        self._ends.carry(steps)
         if self._stop.signum is not None:
             self._interrupt()
         return False
@@ -540,15 +575,17 @@ class Trainer:
         return n
 
     def _end_episodes(self, batch: Any, j: int, vehicles: Iterator[int], frames_before: int,
-                      validated_before: bool) -> tuple[bool, bool, bool]:
+                      validated_before: bool, group_start: int | None = None) -> tuple[bool, bool, bool]:
         """The episodes of ``vehicles`` that end at step ``j`` of ``batch``: one TensorBoard point, one
         ``metrics.json`` write for them all (the batched backend's vehicles run in step), and the
-        checkpoint at the end of training. ``validated_before``: a validation ran earlier in this batch.
-        Returns (training is done, a validation ran, a checkpoint is due at the end of the batch)."""
+        checkpoint at the end of training. ``validated_before``: a validation ran earlier in this batch;
+        ``group_start``: the episode count before this group, of which a checkpoint closed the first
+        ones (None: all of ``vehicles`` are the group). Returns (training is done, a validation ran, a
+        checkpoint is due at the end of the batch)."""
         t = self.cfg.trainer
         target = int(t.episodes)
-        episode_before = self.episode
-        records = []
+        episode_before = self.episode if group_start is None else group_start
+        records = self.history[episode_before:self.episode]  # closed before the checkpoint that cut the group
         for i in vehicles:
             ep_frames = self._ends.close(i, j)
             self._batch_ends_left -= 1
@@ -566,8 +603,11 @@ class Trainer:
             if self.episode >= target:
                 break
         final = self.episode >= target
+        rest = list(vehicles) if final else []  # this group's ends past the target: a longer run closes them here
         self.log.scalars(episode_scalars(mean_record(records), self.updates), self.episode)
-        scheduled = _crossed(episode_before, self.episode, int(t.eval_every))
+        # A longer run validates (and owes a checkpoint) after the whole group.
+        scheduled = not rest and _crossed(episode_before, self.episode, int(t.eval_every))
+        due = not rest and _crossed(episode_before, self.episode, int(t.checkpoint_every))
         if final and not scheduled:
             # Also scheduled here: the frames' validation after this batch's episode ends, if none ran
             # earlier in the batch (and every end of the batch was closed, as a longer run would).
@@ -575,11 +615,19 @@ class Trainer:
                          and _crossed(frames_before, self.frames, int(t.eval_every_frames)))
             if not scheduled:  # this validation is the run's end only: a longer run goes on without it
                 self._resume_selection = self.selection.state()
-        validated = final or scheduled
-        if validated:
+        if scheduled:
             self.validate(self.episode)
             self._tick()
         if final:
+            # What a longer run goes on from: here, before the validation and evaluation of the run's end.
+            ob = self._open
+            assert ob is not None
+            self._held = self._capture(OpenBatch(
+                ob.batch, ob.dones, ob.frames_before, validated=ob.validated or scheduled,
+                checkpoint=ob.checkpoint or due, group_start=episode_before if rest else None), keep_losses=bool(rest))
+            if not scheduled:
+                self.validate(self.episode)
+                self._tick()
             self._final_evaluation()
             self._tick()
         self.log.flush()
@@ -589,7 +637,7 @@ class Trainer:
         self.callbacks.on_episodes_end(records)
         self._losses, self._round_updates = [], 0
         self._episode_t0 = time.perf_counter()
-        return final, validated, not final and _crossed(episode_before, self.episode, int(t.checkpoint_every))
+        return final, scheduled, not final and due
 
     def _interrupt(self) -> None:
         """Write the checkpoint and metrics of an interrupted run, then raise TrainingInterrupted."""
