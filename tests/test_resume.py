@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from test_reliability import micro_cfg  # one micro config for the run-dir tests
@@ -20,7 +21,7 @@ from test_reliability import micro_cfg  # one micro config for the run-dir tests
 from phev_marl.train.integrity import with_integrity
 from phev_marl.train.policy import checkpoint_path, read_checkpoint
 from phev_marl.train.resume_state import RESUME_STATE_KEY
-from phev_marl.train.trainer import Trainer
+from phev_marl.train.trainer import Trainer, TrainerError
 
 SCHEDULES = {
     # Validations at 0, 2n, 4n: the split at n falls between two of them.
@@ -91,12 +92,14 @@ def test_a_finished_run_resumed_with_nothing_left_keeps_its_own_selection(tmp_pa
 
 # -- a split at any episode ------------------------------------------------------------------------
 
-# Batches of 15 steps, episodes of 20: every checkpoint but the first falls inside the vehicles' episodes.
-# batched: 4 vehicles that end their episodes together at step 4 or 9 of a batch; the split at 6 episodes
-# closes two of the four ends of the third batch. pettingzoo: one vehicle, batches of 30 steps, two
-# episode ends in the second batch; the split at 3 closes the first of them.
+# Episodes of 20 steps; the split falls between two validations of the episode schedule, inside a batch
+# with episode ends after it and inside the running episodes. batched: 4 vehicles, batches of 15 steps;
+# the four vehicles end episodes 5-8 together at step 9 of the third batch, and the split at 6 closes
+# two of them (the vehicles are 5 steps into their next episodes at the end of the batch). pettingzoo:
+# one vehicle, batches of 35 steps; episodes 2 and 3 end at steps 4 and 24 of the second batch, and the
+# split at 2 closes the first (the vehicle is 10 steps into episode 4 at the end of the batch).
 ANY_SPLIT = {"batched": {"env.num_envs": 4, "trainer.frames_per_batch": 60, "split": 6, "whole": 16, "eval": 8},
-             "pettingzoo": {"env.num_envs": 1, "trainer.frames_per_batch": 30, "split": 3, "whole": 6, "eval": 2}}
+             "pettingzoo": {"env.num_envs": 1, "trainer.frames_per_batch": 35, "split": 2, "whole": 6, "eval": 4}}
 ANY_SCHEDULES = {
     "episodes": lambda c: {"trainer.eval_every": c["eval"]},
     "frames": lambda c: {"trainer.eval_every_frames": 20 * c["env.num_envs"]},  # one a vehicle's episode
@@ -217,3 +220,103 @@ def test_a_checkpoint_of_an_earlier_version_at_episode_starts_still_resumes_bit_
     second = Trainer(cfg(**{"trainer.episodes": 8, "trainer.resume": True}), tmp_path / "split")
     second.train()
     assert _everything(whole, tmp_path / "whole") == _everything(second, tmp_path / "split")
+
+
+def test_a_damaged_resume_state_is_refused_before_anything_is_written(tmp_path) -> None:
+    cfg = lambda **o: _any_cfg("multi", "batched", "episodes", **o)  # noqa: E731
+    run = tmp_path / "run"
+    Trainer(cfg(**{"trainer.episodes": 6}), run).train()
+    state = read_checkpoint(checkpoint_path(run))
+    state.pop("integrity")
+    state[RESUME_STATE_KEY]["env"]["core"]["ints"] = state[RESUME_STATE_KEY]["env"]["core"]["ints"][:2]
+    torch.save(with_integrity(state), checkpoint_path(run))
+    before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    with pytest.raises(TrainerError, match=r"cannot resume: .*'ints'.*expected int64 \(4, 6\)"):
+        Trainer(cfg(**{"trainer.episodes": 8, "trainer.resume": True}), run)
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == before
+
+
+# -- the env's episode state ------------------------------------------------------------------------
+
+
+def _pettingzoo(seed):
+    from phev_marl.envs import multimode_phev_v0
+
+    env = multimode_phev_v0.parallel_env()
+    env.reset(seed=seed)
+
+    def step(u):
+        if not env.agents:
+            env.reset()
+        obs, rew, _, trunc, info = env.step({"mg1": u[:1].astype(np.float32), "mg2": u[1:2].astype(np.float32)})
+        return [obs["mg1"].tolist(), obs["mg2"].tolist(), rew, trunc, info]
+
+    return env, step
+
+
+def _gymnasium(seed):
+    import gymnasium
+
+    env = gymnasium.make("phev_marl/MultiModePHEV-Joint-v0").unwrapped
+    env.reset(seed=seed)
+
+    def step(u):
+        obs, rew, term, trunc, info = env.step(u.astype(np.float32))
+        if term or trunc:
+            env.reset()
+        return [obs.tolist(), rew, trunc, info]
+
+    return env, step
+
+
+def _torchrl(seed):
+    from phev_marl.envs import make_torchrl_env
+
+    env = make_torchrl_env("multi", num_envs=3, seed=seed)
+    carry = {"td": env.reset()}
+
+    def step(u):
+        td = carry["td"]
+        td.set(("agents", "action"), torch.from_numpy(u.reshape(3, 2, 1).astype(np.float32)))
+        td, carry["td"] = env.step_and_maybe_reset(td)
+        nxt = td["next"]
+        return [nxt["agents", "observation"].tolist(), nxt["agents", "reward"].tolist(), nxt["done"].tolist(),
+                {k: v.tolist() for k, v in nxt["agents", "info"].items()}]
+
+    return env, step
+
+
+@pytest.mark.parametrize("make,width", [(_pettingzoo, 2), (_gymnasium, 2), (_torchrl, 6)],
+                         ids=["pettingzoo", "gymnasium", "torchrl"])
+def test_an_env_continues_its_episodes_from_its_episode_state(make, width) -> None:
+    """Another env of the same options, seeded otherwise, continues bit for bit from the saved state:
+    the rest of the episode, the reset at its end (the learning cycle's phase order drawn from the
+    saved generator, built in the new env on its first use) and the next episode."""
+    rng = np.random.default_rng(0)
+    a, step_a = make(0)
+    for _ in range(700):
+        step_a(rng.uniform(-1, 1, width))
+    state = a.episode_state()
+    assert state["core"]["ints"][:, 0].min() > 0  # inside an episode
+    b, step_b = make(12345)
+    b.load_episode_state(state)
+    n_resets = 0
+    for _ in range(1200):  # the learning cycle has 1128 steps: one reset at least
+        u = rng.uniform(-1, 1, width)
+        before = int(a.core.k.sum())
+        assert step_a(u) == step_b(u)
+        n_resets += int(a.core.k.sum()) < before
+    assert n_resets >= 1
+
+
+def test_a_core_refuses_the_state_of_another_env() -> None:
+    from phev_marl.envs.core import BatchedCore
+
+    three = BatchedCore(3)
+    three.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
+    with pytest.raises(ValueError, match=r"env state entry 'fs': expected float64 \(2, \d+\) .* got float64 \(3, "):
+        BatchedCore(2).load_state_dict(three.state_dict())
+    state = three.state_dict()
+    del state["kernel_out"]
+    with pytest.raises(ValueError, match=r"'kernel_out': expected .* got nothing"):
+        BatchedCore(3).load_state_dict(state)

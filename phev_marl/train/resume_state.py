@@ -41,7 +41,7 @@ from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 
 from phev_marl.train.episodes import EpisodeEnds
 
-__all__ = ["RESUME_STATE_KEY", "OpenBatch", "Restored", "capture", "env_view", "restore", "td_from_state",
+__all__ = ["RESUME_STATE_KEY", "OpenBatch", "Restored", "capture", "check", "env_view", "restore", "td_from_state",
            "td_state"]
 
 RESUME_STATE_KEY = "resume_state"
@@ -156,6 +156,35 @@ def capture(learner: Any, collector: Any, ends: EpisodeEnds, *, batch_ends_left:
         "round_updates": int(round_updates),
         "open_batch": None if open_batch is None else open_batch.state(),
     }
+
+
+def check(state: dict[str, Any], learner: Any, n_envs: int) -> None:
+    """Read every part of a checkpoint's ``resume_state`` against the learner's env before a resume
+    writes anything (the env takes the saved episodes; building the collector resets it again, and
+    :func:`restore` puts them back after).
+
+    Raises:
+        ValueError: a part is missing, damaged or of another env, naming it.
+    """
+    try:
+        env_view(learner).load_episode_state(_to_numpy(state["env"]))
+        td_from_state(state["collector"]["carrier"])
+        EpisodeEnds(n_envs).load_state_dict(state["episode_ends"])
+        if state["open_batch"] is not None:
+            ob = OpenBatch.from_state(state["open_batch"])
+            if tuple(ob.dones.shape) != (n_envs, ob.steps):
+                raise ValueError(f"open_batch: done flags of shape {tuple(ob.dones.shape)} for a batch of "
+                                 f"{tuple(ob.batch.shape)}")
+        left = int(state["batch_ends_left"])
+        if left < 0 or (state["open_batch"] is None and left != 0):
+            raise ValueError(f"batch_ends_left: {left} episode ends left open")
+        for actor_loss, critic_loss in state["losses"]:
+            float(actor_loss), float(critic_loss)
+        int(state["round_updates"])
+    except KeyError as exc:
+        raise ValueError(f"resume_state lacks the entry {exc}") from None
+    except (RuntimeError, TypeError, IndexError) as exc:  # a tensordict or tensor of another shape
+        raise ValueError(f"resume_state: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
 
 
 def restore(state: dict[str, Any], learner: Any, collector: Any, ends: EpisodeEnds) -> Restored:

@@ -19,13 +19,15 @@ Run directory layout::
     config.yaml              the resolved config
     .hydra/                  Hydra's config.yaml, hydra.yaml, overrides.yaml
     tb/                      TensorBoard event files
-    checkpoints/last.pt      networks, targets, optimisers, OU state, RNG states, counters, history
+    checkpoints/last.pt      networks, targets, optimisers, OU state, RNG states, counters, history,
+                             the running episodes and the batch in progress (train.resume_state)
     checkpoints/replay.pt    the replay buffer (trainer.save_replay_buffer=true)
     metrics.json             computation_time_s, convergence_episode, eval, history
     .lock                    while a training owns the run dir: its pid, host, start (train.lock)
 
 The loop's parts live beside it: :mod:`~phev_marl.train.selection` (validation and the kept policy),
 :mod:`~phev_marl.train.checkpoint` (run-dir checks, checkpoint, random states, resume),
+:mod:`~phev_marl.train.resume_state` (what a resume continues from),
 :mod:`~phev_marl.train.episodes` (episode ends and records), :mod:`~phev_marl.train.guards` (the NaN
 guard), :mod:`~phev_marl.train.signals` (SIGINT/SIGTERM), :mod:`~phev_marl.train.lock` (one training
 per run dir), :mod:`phev_marl.threads` (CPU threads) and
@@ -72,6 +74,7 @@ from phev_marl.train.logging import RunLogger, eval_figure
 from phev_marl.train.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, checkpoint_path,
                                     controller_from_learner, load_learner_state, summary_of)
 from phev_marl.train.resume_state import RESUME_STATE_KEY, OpenBatch, capture, restore
+from phev_marl.train.resume_state import check as check_resume_state  # beside checkpoint.check_start's checks
 from phev_marl.train.results import (CONVERGENCE_CRITERION, HPARAM_METRICS, TrainResult, convergence_episode,
                                      hparam_metrics)
 from phev_marl.train.rundir import CHECKPOINT_DIR, CONFIG_FILE, METRICS_FILE, checkpoint_path
@@ -321,6 +324,8 @@ class Trainer:
         self.selection.load_state(go_on if go_on is not None and self.episode < int(self.cfg.trainer.episodes) else own)
         self._saved_rng = state["rng"]
         self._resume_state = state.get(RESUME_STATE_KEY)  # absent in checkpoints of earlier versions
+        if self._resume_state is not None:
+            check_resume_state(self._resume_state, self.learner, self._n_envs)
         load_replay(self.buffer, self.run_dir, state, bool(self.cfg.trainer.save_replay_buffer), self.episode)
 
     # -- evaluation ---------------------------------------------------------------------------------
