@@ -184,7 +184,8 @@ def check(state: dict[str, Any], learner: Any, n_envs: int) -> None:
     except KeyError as exc:
         raise ValueError(f"resume_state lacks the entry {exc}") from None
     except (RuntimeError, TypeError, IndexError) as exc:  # a tensordict or tensor of another shape
-        raise ValueError(f"resume_state: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        raise ValueError(f"resume_state: {type(exc).__name__}: {detail}") from None
 
 
 def restore(state: dict[str, Any], learner: Any, collector: Any, ends: EpisodeEnds) -> Restored:

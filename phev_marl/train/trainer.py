@@ -494,10 +494,17 @@ class Trainer:
         self._episode_t0 = time.perf_counter()
         return collector
 
-    def _capture(self, open_batch: OpenBatch | None = None, keep_losses: bool = True) -> dict[str, Any]:
-        """What the next step continues from (train.resume_state) and the random states, now."""
+    def _capture(self, open_batch: OpenBatch | None = None, keep_losses: bool = True, carry: int = 0
+                 ) -> dict[str, Any]:
+        """What the next step continues from (train.resume_state) and the random states, now; ``carry``:
+        as after the running episodes took the open batch's ``carry`` steps (:meth:`EpisodeEnds.carry`)."""
         assert self._collector is not None  # a checkpoint is written only while the collector runs
-        state = capture(self.learner, self._collector, self._ends, batch_ends_left=self._batch_ends_left,
+        ends = self._ends
+        if carry:
+            ends = EpisodeEnds(self._n_envs)
+            ends.load_state_dict(self._ends.state_dict())
+            ends.carry(carry)
+        state = capture(self.learner, self._collector, ends, batch_ends_left=self._batch_ends_left,
                         losses=self._losses if keep_losses else [],
                         round_updates=self._round_updates if keep_losses else 0, open_batch=open_batch)
         state["rng"] = rng_state(self.learner)
@@ -532,7 +539,8 @@ class Trainer:
             final, validated_now, due = self._end_episodes(ob.batch, j, vehicles, ob.frames_before, ob.validated,
                                                            ob.group_start)
             ob.group_start = None
-            ob.validated, ob.checkpoint = ob.validated or validated_now, ob.checkpoint or due  # (at most one validation a batch)
+            # (at most one validation a batch)
+            ob.validated, ob.checkpoint = ob.validated or validated_now, ob.checkpoint or due
             if final:
                 return True
         if not ob.validated and _crossed(ob.frames_before, self.frames, int(self.cfg.trainer.eval_every_frames)):
@@ -627,9 +635,13 @@ class Trainer:
             # What a longer run goes on from: here, before the validation and evaluation of the run's end.
             ob = self._open
             assert ob is not None
-            self._held = self._capture(OpenBatch(
-                ob.batch, ob.dones, ob.frames_before, validated=ob.validated or scheduled,
-                checkpoint=ob.checkpoint or due, group_start=episode_before if rest else None), keep_losses=bool(rest))
+            if self._batch_ends_left > 0:  # the batch with its other ends
+                self._held = self._capture(OpenBatch(
+                    ob.batch, ob.dones, ob.frames_before, validated=ob.validated or scheduled,
+                    checkpoint=ob.checkpoint or due, group_start=episode_before if rest else None),
+                    keep_losses=bool(rest))
+            else:  # every end closed (and its validations run): the end of the batch, as its checkpoint holds
+                self._held = self._capture(keep_losses=False, carry=ob.steps)
             if not scheduled:
                 self.validate(self.episode)
                 self._tick()
