@@ -15,9 +15,10 @@ beside it):
 * ``episode_ends``, ``batch_ends_left``, ``losses``, ``round_updates``: the frames of each vehicle's
   running episode, the episode ends of the open batch not yet closed, the losses and updates since
   the last episode end (they go into the next episode's record);
-* ``open_batch``: the batch whose episode ends are being closed (None at the end of a batch): its
-  transitions, ``done`` flags, frame count before it, whether it validated and owes a checkpoint, and
-  the episode count at the start of a group of ends the checkpoint cut.
+* ``open_batch``: the batch whose episode ends are being closed (None at the end of a batch, and
+  where the run reached its target with every end of the batch closed): its transitions, ``done``
+  flags, frame count before it, whether it validated and owes a checkpoint, and the episode count at
+  the start of a group of ends the checkpoint cut.
 
 :func:`capture` takes the state, :func:`restore` puts it back into a freshly built learner and
 collector, so that a run split at any episode gives the same episodes, selection and test results as
