@@ -320,3 +320,14 @@ def test_a_core_refuses_the_state_of_another_env() -> None:
     del state["kernel_out"]
     with pytest.raises(ValueError, match=r"'kernel_out': expected .* got nothing"):
         BatchedCore(3).load_state_dict(state)
+
+
+def test_a_resume_without_the_saved_buffer_continues_the_episodes_and_says_it_is_not_exact(tmp_path) -> None:
+    cfg = lambda **o: _any_cfg("multi", "batched", "episodes", **{"trainer.save_replay_buffer": False, **o})  # noqa: E731
+    Trainer(cfg(**{"trainer.episodes": 6}), tmp_path / "run").train()
+    assert read_checkpoint(checkpoint_path(tmp_path / "run"))["exact_resume"] is False
+    with pytest.warns(UserWarning, match=r"continues its episodes with an empty buffer, but not bit for bit"):
+        resumed = Trainer(cfg(**{"trainer.episodes": 8, "trainer.resume": True}), tmp_path / "run")
+    resumed.train()
+    # The open batch's two other ends close where they were: episodes 7 and 8 keep their 20 steps and frames.
+    assert [(h.episode, h.steps, h.frames) for h in resumed.history[6:]] == [(7, 20, 160), (8, 20, 160)]

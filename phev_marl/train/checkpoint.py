@@ -152,10 +152,14 @@ def load_replay(buffer: Any, run_dir: Path, state: dict[str, Any], save_replay_b
     else:
         exact = False
     if not exact:
-        warnings.warn(f"resuming {run_dir} from episode {episode}: the checkpoint was taken in the middle "
-                      "of episodes or without the replay buffer (trainer.save_replay_buffer=false), so the run "
-                      "continues from its networks but not bit for bit as an uninterrupted run would.",
-                      stacklevel=3)
+        if "resume_state" in state:  # it holds the running episodes (phev_marl.train.resume_state)
+            why = ("the replay buffer was not saved (trainer.save_replay_buffer=false), so the run continues its "
+                   "episodes with an empty buffer,")
+        else:  # an earlier version's checkpoint, without the running episodes
+            why = ("the checkpoint was taken in the middle of episodes or without the replay buffer "
+                   "(trainer.save_replay_buffer=false), so the run continues from its networks")
+        warnings.warn(f"resuming {run_dir} from episode {episode}: {why} but not bit for bit as an uninterrupted "
+                      "run would.", stacklevel=3)
 
 
 def env_core(learner: Any) -> Any:
