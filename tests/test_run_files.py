@@ -469,3 +469,17 @@ def test_exports_without_a_hash_load_with_a_warning(exports, tmp_path) -> None:
         with pytest.warns(UserWarning, match=r"carries no content hash"):
             policy_ = ExportedPolicy.load(path)
         assert np.allclose(policy_.act(x), ExportedPolicy.load(exports[fmt]).act(x), atol=1e-6), fmt
+
+
+def test_train_main_leaves_the_root_logger_as_it_found_it(tmp_path) -> None:
+    """Hydra's job logging (a file handler in the run dir, a console handler on the stderr of the moment)
+    goes when train_main returns: a rejected run's dir is removed, and a later log record must not try to
+    open a file in it (a FileNotFoundError in whatever logs next in this process)."""
+    import logging
+
+    root = logging.getLogger()
+    before = root.handlers[:]
+    assert train_main([*SMOKE, "env.initial_soc=0.9", f"hydra.run.dir={tmp_path / 'run'}"]) == 2
+    assert not (tmp_path / "run").exists()
+    assert root.handlers == before
+    logging.getLogger("phev_marl.test").warning("a record after the rejected run")

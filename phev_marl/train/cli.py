@@ -13,6 +13,7 @@ Example:
 from __future__ import annotations
 
 import json
+import logging
 import sys
 from pathlib import Path
 from typing import Any
@@ -108,6 +109,22 @@ def _task(cfg: Any) -> None:
 _rejected_in_process: list[dict[str, Any]] = []
 
 
+def _restore_root_logger(handlers: list[logging.Handler], level: int) -> None:
+    """The root logger as it was before Hydra configured it for the job: Hydra's handlers (the job's log
+    file in the run dir, a console handler on the stderr of the moment) are closed and removed. Without
+    this, a process that trains again (a notebook, the tests) logs into a run dir that a rejected config
+    removed, or into a stderr that was replaced since."""
+    root = logging.getLogger()
+    for handler in root.handlers[:]:
+        if handler not in handlers:
+            root.removeHandler(handler)
+            handler.close()
+    for handler in handlers:
+        if handler not in root.handlers:
+            root.addHandler(handler)
+    root.setLevel(level)
+
+
 def _reject_job(hydra_cfg: Any, exc: Exception) -> None:
     """A sweep job with an invalid config: report it as *rejected* (not failed), record it in
     ``<sweep dir>/rejected.json`` and leave no run dir; the other jobs go on."""
@@ -166,6 +183,8 @@ def train_main(argv: list[str]) -> int:
     saved = sys.argv
     sys.argv = ["phev-marl train", *argv]
     _rejected_in_process.clear()
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
     try:
         main()
     except SystemExit as exc:
@@ -175,6 +194,7 @@ def train_main(argv: list[str]) -> int:
         return code if isinstance(code, int) else 1
     finally:
         sys.argv = saved
+        _restore_root_logger(handlers, level)
     if _rejected_in_process:
         print(f"phev-marl train: {len(_rejected_in_process)} sweep job(s) rejected, see {REJECTED_FILE} in the sweep dir",
               file=sys.stderr)
