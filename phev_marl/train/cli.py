@@ -28,6 +28,7 @@ from phev_marl.train.checks import check_override_types
 from phev_marl.train.config import (ConfigError, TrainConfig, check_cycle_name, conf_search_path, register_configs,
                                     validate)
 from phev_marl.train.config_help import register_help_resolver
+from phev_marl.train.lock import LOCK_FILE
 from phev_marl.train.rundir import REJECTED_FILE, check_run_dir, run_files, start_problem
 
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]  # conf_search_path: re-exported
@@ -56,8 +57,11 @@ def _task(cfg: Any) -> None:
         print(f"phev-marl train: invalid config: {exc}", file=sys.stderr)
         raise _Exit(EXIT_BAD_CONFIG) from None
 
-    problem = None if multirun else start_problem(run_dir, bool(cfg.trainer.resume))
-    if problem is not None:  # told before torch loads (a sweep's job hears it from the trainer, and fails alone)
+    # Told before torch loads; a sweep's job hears it from the trainer (and fails alone), and a locked run
+    # dir hears of its owner first.
+    locked = (run_dir / LOCK_FILE).exists()
+    problem = None if multirun or locked else start_problem(run_dir, bool(cfg.trainer.resume))
+    if problem is not None:
         print(f"phev-marl train: {problem}", file=sys.stderr)
         _remove_if_empty(run_dir)
         raise _Exit(EXIT_BAD_CONFIG)
