@@ -146,9 +146,12 @@ def _state(trainer: Trainer) -> dict[str, torch.Tensor]:
 
 
 @pytest.mark.parametrize(("backend", "system"), [
-    ("batched", "multi"), ("pettingzoo", "joint"),  # the fast tier's: each backend once, and the others in the slow tier
+    # The fast tier's case (the batched backend's is tests/test_resume.py's split at any episode); the
+    # others in the slow tier.
+    ("pettingzoo", "joint"),
     *(pytest.param(b, s, marks=pytest.mark.slow) for b, s in
-      [("batched", "single"), ("batched", "joint"), ("pettingzoo", "multi"), ("pettingzoo", "single")]),
+      [("batched", "multi"), ("batched", "single"), ("batched", "joint"), ("pettingzoo", "multi"),
+       ("pettingzoo", "single")]),
 ])
 def test_resume_equals_an_uninterrupted_run_bit_for_bit(tmp_path, system, backend) -> None:
     n = 2 if backend == "batched" else 1

@@ -6,7 +6,8 @@ also holds what the next step continues from (``resume_state``: the running epis
 and the rest of the collector's carrier, the batch whose episode ends it did not close yet), so a
 split at any episode, in the middle of a batch and of the other vehicles' episodes, continues bit for
 bit. The runs are the reliability tests' micro runs (episodes of 20 steps); one case of each test
-runs in the fast tier, every system on both backends and both validation schedules under ``-m slow``.
+runs in the fast tier (the split at any episode; the split at a multiple of the vehicles is its special
+case), every system on both backends and both validation schedules under ``-m slow``.
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ SCHEDULES = {
 }
 
 FAST = ("multi", "batched", "episodes")
-CASES = [pytest.param(system, backend, schedule,
-                      marks=[] if (system, backend, schedule) == FAST else [pytest.mark.slow])
+# A split at a multiple of the vehicles, every case in the slow tier: the fast tier's split at any episode
+# (test_a_split_at_any_episode_resumes_bit_for_bit) checks the same and more.
+CASES = [pytest.param(system, backend, schedule, marks=[pytest.mark.slow])
          for system in ("multi", "single", "joint") for backend in ("batched", "pettingzoo") for schedule in SCHEDULES]
 
 
