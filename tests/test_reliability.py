@@ -217,7 +217,10 @@ def _wait_for_episodes(run: Path, proc: subprocess.Popen, timeout_s: float = 240
     raise AssertionError("training did not start")
 
 
-@pytest.mark.parametrize("signum,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("signum,code", [
+    (signal.SIGINT, 130),
+    # SIGTERM's exit code and one line in the fast tier: tests/test_signals.py (start-up, a second signal)
+    pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)])
 def test_signal_writes_checkpoint_and_exits(tmp_path, signum, code) -> None:
     run = tmp_path / "run"
     proc = _start_training(run)
