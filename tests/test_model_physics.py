@@ -239,7 +239,8 @@ def test_start_fuel_and_aux_load_are_checked_and_documented():
     import dataclasses
 
     assert VEH.engine.start_fuel_g == pytest.approx(0.88)
-    assert VEH.battery.aux_power_w == pytest.approx(500.0)
+    assert VEH.battery.aux_power_w == pytest.approx(750.0)        # calibrated (docs/model.md, "Low-load figures")
+    assert load_vehicle("immd_phev_ocv").battery.aux_power_w == VEH.battery.aux_power_w   # the same car
     with pytest.raises(ValueError, match="engine.start_fuel_g"):
         dataclasses.replace(VEH.engine, start_fuel_g=-0.1)
     with pytest.raises(ValueError, match="battery.aux_power_w"):
