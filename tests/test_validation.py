@@ -9,6 +9,8 @@ FTP-75 with a cold start at 25 deg C and the EPA's 43/57 city weighting (phev_ma
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 
 from phev_marl.control import RuleBasedController
@@ -24,19 +26,24 @@ PUBLISHED_MPG = {"ftp75_city": 70.9, "hwfet": 70.5, "us06": 47.0}
 
 # (test, method) -> the model's difference to the published figure, %, as documented in docs/model.md.
 DOCUMENTED_DIFFERENCE_PCT = {
-    ("ftp75_city", "rule"): -10.0, ("ftp75_city", "aecms"): -17.3,
-    ("hwfet", "rule"): 4.4, ("hwfet", "aecms"): 1.0,
-    ("us06", "rule"): -5.6, ("us06", "aecms"): -10.5,
+    ("ftp75_city", "rule"): -2.8, ("ftp75_city", "aecms"): -6.9,
+    ("hwfet", "rule"): 7.7, ("hwfet", "aecms"): 3.9,
+    ("us06", "rule"): -4.7, ("us06", "aecms"): -7.5,
 }
 TOLERANCE_PCT_POINTS = 1.5
 """How far a difference may move from its documented value before the docs (and the validation table)
 must be redone: a change of physics moves at least one of them by more (the cold start alone moves the
 FTP-75 figures by 7.5-10 points; 250 W more auxiliary load moves them by 7, a 4 % change of the engine
 map the highway figures by 4)."""
+BAR_PCT = 10.0
+"""The validation bar: rule-based and adaptive ECMS within 10 % of the car's FTP-75 city (cold start) and
+HWFET figures (docs/model.md, "Validation against the published results")."""
+BAR_TESTS = ("ftp75_city", "hwfet")
 
 CONTROLLERS = {"rule": RuleBasedController, "aecms": AdaptiveECMSController}
 
 
+@functools.lru_cache(maxsize=None)      # the band and the bar tests read the same drives
 def _model_l_per_100km(test: str, method: str) -> float:
     if test == "ftp75_city":
         return simulate_ftp75(CONTROLLERS[method], 0.28, simulator=SIM).summary["fuel_city_l_per_100km"]
@@ -54,8 +61,11 @@ def test_model_stays_within_its_documented_band_of_the_published_result(test, me
         "published results', and this table")
 
 
-def test_highway_bar_is_met():
-    """HWFET within 10 % of the published highway figure, rule-based and adaptive ECMS."""
-    published = MPG_TO_L_PER_100KM / PUBLISHED_MPG["hwfet"]
-    for method in CONTROLLERS:
-        assert abs(_model_l_per_100km("hwfet", method) / published - 1.0) < 0.10
+@pytest.mark.parametrize("method", sorted(CONTROLLERS))
+@pytest.mark.parametrize("test", BAR_TESTS)
+def test_validation_bar_is_met(test, method):
+    """The FTP-75 with a cold start within 10 % of the published city figure, HWFET within 10 % of the
+    highway figure, for rule-based and adaptive ECMS."""
+    published = MPG_TO_L_PER_100KM / PUBLISHED_MPG[test]
+    diff = (_model_l_per_100km(test, method) / published - 1.0) * 100.0
+    assert abs(diff) < BAR_PCT, f"{method} on {test}: {diff:+.1f} % against the published {published:.3f} L/100 km"
