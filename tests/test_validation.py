@@ -10,6 +10,8 @@ FTP-75 with a cold start at 25 deg C and the EPA's 43/57 city weighting (phev_ma
 from __future__ import annotations
 
 import functools
+import re
+from pathlib import Path
 
 import pytest
 
@@ -41,6 +43,10 @@ HWFET figures (docs/model.md, "Validation against the published results")."""
 BAR_TESTS = ("ftp75_city", "hwfet")
 
 CONTROLLERS = {"rule": RuleBasedController, "aecms": AdaptiveECMSController}
+MODEL_MD = Path(__file__).resolve().parents[1] / "docs" / "model.md"
+TABLE_ROWS = {"ftp75_city": "| FTP-75, city weighting", "hwfet": "| HWFET (HWFE", "us06": "| US06 ("}
+AUX_RANGE_W = (500.0, 1050.0)
+"""The auxiliary load's plausible range (docs/model.md, "Low-load figures"): FASTSim's two 2016 Prius files."""
 
 
 @functools.lru_cache(maxsize=None)      # the band and the bar tests read the same drives
@@ -69,3 +75,19 @@ def test_validation_bar_is_met(test, method):
     published = MPG_TO_L_PER_100KM / PUBLISHED_MPG[test]
     diff = (_model_l_per_100km(test, method) / published - 1.0) * 100.0
     assert abs(diff) < BAR_PCT, f"{method} on {test}: {diff:+.1f} % against the published {published:.3f} L/100 km"
+
+
+def test_documented_table_is_the_one_this_file_holds():
+    """docs/model.md's validation table states the differences this file checks (rule-based, adaptive ECMS)."""
+    text = MODEL_MD.read_text()
+    for test, start in TABLE_ROWS.items():
+        row = next(line for line in text.splitlines() if line.startswith(start))
+        diffs = [float(x) for x in re.findall(r"([+-]\d+\.\d) %", row.split("|")[-2])]
+        assert diffs[:2] == [DOCUMENTED_DIFFERENCE_PCT[test, "rule"], DOCUMENTED_DIFFERENCE_PCT[test, "aecms"]], row
+
+
+def test_calibrated_auxiliary_load_is_inside_its_documented_range():
+    """The one fitted figure (docs/model.md, "Engine starts and auxiliary load") stays inside its range."""
+    aux = SIM.vehicle.battery.aux_power_w
+    assert AUX_RANGE_W[0] <= aux <= AUX_RANGE_W[1]
+    assert f"{AUX_RANGE_W[0]:.0f}-{AUX_RANGE_W[1]:.0f} W" in MODEL_MD.read_text()
