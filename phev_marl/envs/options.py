@@ -126,7 +126,7 @@ class EnvOptions:
     beta_high: float = _option(100.0, "SoC-surplus weight above soc_ref (0 = the paper's eq. 23)", _number(0.0),
                                float)
     equivalence_factor: float = _option(
-        2.655, "price of cell energy in r_global, J of fuel per J: ECMS's factor tuned on learning_fixed "
+        2.652, "price of cell energy in r_global, J of fuel per J: ECMS's factor tuned on learning_fixed "
         "(1 = the paper's eq. 25; docs/env.md, Rewards)", _number(0.0, 20.0), float, unit="J/J")
     soc_ref: Optional[float] = _option(None, "SoC target of eq. 22-23; null = each episode's initial SoC",
                                        _optional_number, Optional[float])
