@@ -309,10 +309,14 @@ def test_bad_metadata_json_is_an_export_file_error(exports, tmp_path) -> None:
 
 
 def _flip_in(data: bytes, needle: bytes, at: int = 5) -> bytes:
+    """Flip one bit in every copy of ``needle``: a checkpoint may hold equal copies of a tensor (the kept
+    policy and the current one, for example), and the copy read back must be a damaged one."""
     i = data.find(needle)
     assert i >= 0, "the tensor's bytes are not in the file"
     out = bytearray(data)
-    out[i + at] ^= 0x01
+    while i >= 0:
+        out[i + at] ^= 0x01
+        i = data.find(needle, i + 1)
     return bytes(out)
 
 
