@@ -307,8 +307,10 @@ def test_a_learned_controller_drives_a_batch_of_cycles_as_each_alone() -> None:
         alone = simulate(controller_from_learner(learner, soc_ref_shift=float(shifts[i])), names[i // 2],
                          np.array([soc0[i]]), record="summary").summary[0]
         assert batch[i].keys() == alone.keys()
-        for key, value in alone.items():  # the actor's matmul rounds by batch size in the last bits
-            assert batch[i][key] == pytest.approx(value, rel=1e-9, abs=1e-8), key
+        # The actor's float32 matmul rounds by batch size in the last bits, and the drive carries that on:
+        # rel 1e-9, or abs 1e-7 for the differences of near values (a SoC error of 1e-7 % is 3e-10 of SoC).
+        for key, value in alone.items():
+            assert batch[i][key] == pytest.approx(value, rel=1e-9, abs=1e-7), key
 
 
 def test_validation_keeps_the_best_target_with_the_policy(tmp_path) -> None:
