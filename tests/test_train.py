@@ -26,6 +26,7 @@ from phev_marl.train.config import default_config, validate
 from phev_marl.train.learners import build_learner
 from phev_marl.train.policy import SUMMARY_KEYS, controller_from_learner, load_controller, summary_of
 from phev_marl.train.trainer import Trainer, TrainerError, convergence_episode
+from phev_marl.cli import main as cli_main
 from tiny_runs import ONE_CASE, ONE_VALIDATION_CASE
 
 REPO = Path(__file__).resolve().parents[1]
@@ -748,7 +749,7 @@ def _cli(args: list[str], cwd: Path, timeout: int = 300) -> subprocess.Completed
                           capture_output=True, text=True, timeout=timeout)
 
 
-def test_cli_smoke_train_then_evaluate(tmp_path) -> None:
+def test_cli_smoke_train_then_evaluate(tmp_path, capsys) -> None:
     run = tmp_path / "run"
     proc = _cli(["train", "trainer=smoke", *ONE_CASE, "env.num_envs=4", "trainer.frames_per_batch=40",
                  "trainer.eval_cycles=[udds]", "logger.figures=false", f"hydra.run.dir={run}"], tmp_path)
@@ -758,9 +759,9 @@ def test_cli_smoke_train_then_evaluate(tmp_path) -> None:
     for name in ("config.yaml", ".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.json",
                  "checkpoints/last.pt"):
         assert (run / name).is_file(), name
-    proc = _cli(["evaluate", f"run_dir={run}", "cycle=wltc", "initial_soc=0.28"], tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "wltc" in proc.stdout and "corrected" in proc.stdout
+    assert cli_main(["evaluate", f"run_dir={run}", "cycle=wltc", "initial_soc=0.28"]) == 0  # in this process
+    out = capsys.readouterr().out
+    assert "wltc" in out and "corrected" in out
 
 
 def test_submitit_local_sweep(tmp_path) -> None:
