@@ -204,3 +204,40 @@ def test_a_copied_or_unpickled_core_keeps_its_state_views_on_its_packed_state() 
                 c.advance(np.array([0.4, 0.9]), np.array([0.5, -0.3]))
             np.testing.assert_array_equal(twin.observe(), ref.observe())
             assert twin.info(1) == ref.info(1) and twin.k.tolist() == ref.k.tolist()
+
+
+def test_the_views_fast_call_equals_the_dispatched_step_and_last_step_reads_every_vehicle() -> None:
+    """The N = 1 views drive the core's own commands through the compiled overload bound at construction
+    (``core_step.bound_overload``); any other array goes through numba's dispatcher. Both give the same
+    bits, and ``last_step``/``running`` read each vehicle as numpy does."""
+    import copy
+    import pickle
+
+    from phev_marl.envs.core_step import advance_batch
+
+    fast, slow = (BatchedCore(3, cycle=SEGMENT, initial_soc=(0.25, 0.35)) for _ in range(2))
+    assert fast._advance_own is not advance_batch  # bound on numba 0.59-0.69 (pyproject's range)
+    for core in (fast, slow):
+        core.reset(np.arange(3), [np.random.default_rng(i) for i in range(3)])
+    act = np.random.default_rng(3)
+    for step in range(2 * int(fast.episode_steps[0])):
+        u = act.uniform(-1.2, 1.2, (3, 2))
+        fast._u[:] = u
+        fast.drive(fast._u, ("a", "b"), 2)
+        slow.drive(u.copy(), ("a", "b"), 2)
+        np.testing.assert_array_equal(fast._fs, slow._fs, err_msg=f"step {step}")
+        np.testing.assert_array_equal(fast._ints, slow._ints)
+        for i in range(3):
+            obs, info, rewards, failed, truncated = fast.last_step(i)
+            np.testing.assert_array_equal(obs, fast.observe()[i])
+            assert info == fast.info(i) == {k: float(v[i]) for k, v in fast.info_arrays().items()}
+            assert rewards == [float(fast.agent_rewards()[0][i]), float(fast.agent_rewards()[1][i]),
+                               float(fast.single_reward()[i]), float(fast.r_local_mg2[i])]
+            assert (failed, truncated) == (bool(fast.failed[i]), bool(fast.truncated[i]))
+            assert fast.running(i) == bool(fast.started[i] and not fast.done[i])
+        done = np.flatnonzero(fast.done)
+        for core in (fast, slow):
+            if done.size:
+                core.reset(done, [np.random.default_rng(100 + step + i) for i in done.tolist()])
+    twin = pickle.loads(pickle.dumps(copy.deepcopy(fast)))
+    assert twin._advance_own is not None and twin.running(0) == fast.running(0)

@@ -33,12 +33,13 @@ def action_array(who: str, action: Any, shape: tuple[int, ...]) -> np.ndarray:
     return arr.astype(np.float64)
 
 
-def action_value(who: str, action: Any) -> Any:
-    """The one value of an action of shape (1,), checked as :func:`action_array` checks it (a float
-    array passes without a conversion: the N = 1 views write it into their float64 commands)."""
+def action_value(who: str, action: Any) -> float:
+    """The one value of an action of shape (1,) as a Python float, checked as :func:`action_array` checks
+    it (a float array's value converts exactly as numpy's cast to float64 does; the N = 1 views write it
+    into their float64 commands)."""
     if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
-        return action[0]
-    return action_array(who, action, (1,))[0]
+        return action.item()
+    return float(action_array(who, action, (1,))[0])
 
 
 def joint_commands(core: BatchedCore, u: np.ndarray, action: Any, shape: tuple[int, ...], who: str,

@@ -37,7 +37,8 @@ import numpy as np
 from phev_marl import cycles as _cycles
 from phev_marl._validate import number as finite_number  # the project's one number validator
 from phev_marl.envs import core_step as _cs
-from phev_marl.envs.core_step import INFO_KEYS, advance_batch, finish_batch, observe_batch, prepare_batch
+from phev_marl.envs.core_step import (INFO_KEYS, advance_batch, bound_overload, finish_batch, info_from_row, observe_batch,
+                                      prepare_batch)
 from phev_marl.envs.cycle_mix import LEARNING_ORDERS, ORDER_INDEX, cycle_mix
 from phev_marl.envs.observation import ObservationLayout
 from phev_marl.envs.options import EnvArgumentError, EnvOptions, make_options
@@ -59,6 +60,7 @@ AGENTS: tuple[str, str] = ("mg1", "mg2")
 
 _I_MODE = FIELD_INDEX["mode"]
 _INFO_COLUMN = {key: _cs.S_INFO + j for j, key in enumerate(INFO_KEYS)}
+_N_INTS, _N_FLAGS = len(_cs.INT_COLUMNS), len(_cs.FLAG_COLUMNS)
 
 
 def vehicle_seeds(seed: int, n: int) -> list[int]:
@@ -343,6 +345,20 @@ class BatchedCore:
         kp = self.sim.kp
         self._step_args = (kp.sc, kp.tab, kp.idx, self._warm, self._kout, self._cyc, self._table_rows, self._fs,
                            self._ints, self._flags, self._prm)
+        # What last_step reads each step of an N = 1 view, bound once: vehicle 0's rows, and the int and
+        # flag state as memoryviews (an element read is a Python int or bool, without a numpy scalar).
+        self._fs0, self._obs0 = fs[0], self._obs[0]
+        self._ints_mv = memoryview(ints).cast("B").cast("q")
+        self._flags_mv = memoryview(flags).cast("B").cast("?")
+        # The compiled step for the core's own commands `_u` (the views write their actions there).
+        self._advance_own = (bound_overload(advance_batch, (*self._step_args, self._u, 0, self._scratch, self._obs))
+                             if n < PARALLEL_THRESHOLD else None)
+
+    _UNPICKLED: tuple[str, ...] = ("_ints_mv", "_flags_mv", "_advance_own")
+    """Attributes rebuilt by :meth:`_bind_views` rather than pickled (memoryviews cannot be)."""
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {key: value for key, value in self.__dict__.items() if key not in self._UNPICKLED}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -539,7 +555,9 @@ class BatchedCore:
             ValueError: a NaN or inf action (naming it), or a vehicle outside its episode; nothing is
                 changed then.
         """
-        if self.n < PARALLEL_THRESHOLD:
+        if u is self._u and self._advance_own is not None:
+            code = self._advance_own(*self._step_args, u, checked, self._scratch, self._obs)
+        elif self.n < PARALLEL_THRESHOLD:
             code = advance_batch(*self._step_args, u, checked, self._scratch, self._obs)
         else:  # the same three parts, with the kernel's parallel loop (compiled only where it runs)
             code = prepare_batch(self._cyc, self._fs, self._ints, self._flags, self._prm, u, checked, self._scratch)
@@ -581,12 +599,20 @@ class BatchedCore:
         """Vehicle ``i`` after its last :meth:`drive` (the N = 1 views, in one read): its observation (a
         fresh float32 array), its info dict, its rewards ``[r_mg1, r_mg2, r_single, r_local_mg2]``, failed
         (terminated) and truncated."""
-        row = self._fs[i].tolist()
-        info = dict(zip(INFO_KEYS, row[_cs.S_INFO:]))
-        failed = bool(self._flags[i, _cs.B_FAILED])
-        k, _, steps = self._ints[i, :3].tolist()
-        return (self._obs[i].copy(), info, [row[_cs.S_R1], row[_cs.S_R2], row[_cs.S_RS], row[_cs.S_RL2]], failed,
-                k >= steps and not failed)
+        if i == 0:
+            row, obs = self._fs0.tolist(), self._obs0.copy()
+        else:
+            row, obs = self._fs[i].tolist(), self._obs[i].copy()
+        failed = self._flags_mv[i * _N_FLAGS + _cs.B_FAILED]
+        ints, at = self._ints_mv, i * _N_INTS
+        return (obs, info_from_row(row), [row[_cs.S_R1], row[_cs.S_R2], row[_cs.S_RS], row[_cs.S_RL2]], failed,
+                ints[at + _cs.K_K] >= ints[at + _cs.K_EP] and not failed)
+
+    def running(self, i: int = 0) -> bool:
+        """Vehicle ``i`` is inside an episode: reset, not failed, its cycle's last step not yet driven
+        (``started[i] and not done[i]``, read without numpy scalars: the N = 1 views check it every step)."""
+        flags, ints, b, at = self._flags_mv, self._ints_mv, i * _N_FLAGS, i * _N_INTS
+        return flags[b + _cs.B_STARTED] and not flags[b + _cs.B_FAILED] and ints[at + _cs.K_K] < ints[at + _cs.K_EP]
 
     @property
     def fuel_g(self) -> np.ndarray:
@@ -605,7 +631,7 @@ class BatchedCore:
     def info(self, i: int = 0) -> dict[str, float]:
         """The info dict (:data:`INFO_KEYS`, Python floats) of vehicle ``i``'s last step (the N = 1 views):
         :meth:`info_arrays` read at ``i``."""
-        return dict(zip(INFO_KEYS, self._fs[i, _cs.S_INFO:].tolist()))
+        return info_from_row(self._fs[i].tolist())
 
     def status_line(self, i: int = 0) -> str:
         """One line for ``render_mode="ansi"``."""

@@ -30,7 +30,8 @@ from phev_marl.sim import kernel as _k
 from phev_marl.sim.params import RPM_PER_RAD_PER_S
 
 __all__ = ["ADVANCE_OK", "ADVANCE_OUTSIDE_EPISODE", "CYCLE_ROWS", "FLAG_COLUMNS", "FLOAT_COLUMNS", "INFO_KEYS",
-           "INT_COLUMNS", "PARAMS", "advance_batch", "finish_batch", "observe_batch", "prepare_batch"]
+           "INT_COLUMNS", "PARAMS", "advance_batch", "bound_overload", "finish_batch", "info_from_row", "observe_batch",
+           "prepare_batch"]
 
 INFO_KEYS: tuple[str, ...] = (
     "fuel_g", "fuel_corrected_g", "soc", "p_loss_kw", "loss_eng_kw", "loss_batt_kw", "mode", "t_dem_nm",
@@ -85,6 +86,39 @@ C_SPEED, C_ACCEL, C_BRAKE, C_DIST = range(4)
  P_MG1COST, P_MG2SOC, P_RREL, P_STARTLOSS, P_DT, P_STARTFUEL, P_STRIDE, P_ISOC, P_IPREV, P_IENG, P_IAGENT,
  P_IOWN, P_OCVVAR, P_CAP, P_OCV, P_FUELJ) = range(28)
 assert len(FLOAT_COLUMNS) == N_FLOAT and len(PARAMS) == P_FUELJ + 1
+
+
+def _info_reader():
+    """:func:`info_from_row`, generated from :data:`INFO_KEYS` (one dict display: 1.3-1.5x faster than
+    ``dict(zip(INFO_KEYS, row[S_INFO:]))``, which an N = 1 view builds every step)."""
+    items = ", ".join(f"{key!r}: row[{S_INFO + j}]" for j, key in enumerate(INFO_KEYS))
+    namespace: dict = {}
+    exec(f"def info_from_row(row):\n    return {{{items}}}\n", namespace)  # noqa: S102 (trusted, built from constants)
+    fn = namespace["info_from_row"]
+    fn.__doc__ = ("The info dict (:data:`INFO_KEYS`, in order) of one vehicle from its ``fs`` row as a list "
+                  "(``fs[i].tolist()``).")
+    fn.__module__ = __name__
+    return fn
+
+
+info_from_row = _info_reader()
+
+
+def bound_overload(dispatcher, args):
+    """``dispatcher``'s compiled overload for the numba types of ``args`` (compiled, or loaded from the
+    cache, now), callable without the dispatcher's per-call type resolution: for an N = 1 view's step,
+    whose fifteen arguments cost about 0.6 us of resolution against about 1.3 us of work. It must only
+    be called with arguments of exactly those types (the core's own arrays); where numba's compiled
+    overloads do not expose their entry point, the dispatcher itself is returned.
+    """
+    import numba
+
+    sig = tuple(numba.typeof(a) for a in args)
+    try:
+        dispatcher.compile(sig)
+        return dispatcher.overloads[sig].entry_point
+    except (AttributeError, KeyError, TypeError):  # another numba's internals: dispatch as usual
+        return dispatcher
 
 ADVANCE_OK = 0
 ADVANCE_OUTSIDE_EPISODE = 1

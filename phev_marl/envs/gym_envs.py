@@ -60,7 +60,7 @@ class _GymBase(gymnasium.Env):
         self.render_mode = render_mode
         self.observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.core.obs_size,), np.float32)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (n_actions,), np.float32)
-        self._u = np.zeros((1, 2))
+        self._u = self.core._u  # the core's own commands: its compiled step's fast call
 
     @property
     def cycle(self) -> Any:
@@ -79,7 +79,8 @@ class _GymBase(gymnasium.Env):
         """Drive one step with ``u`` (1, 2), whose first ``len(names)`` columns are the actions as given."""
         core = self.core
         core.drive(u, names, len(names))  # checks, clips and counts the actions
-        self._rendering.update()
+        if self._rendering.frames is not None:
+            self._rendering.update()
         obs, info, rewards, failed, truncated = core.last_step(0)
         return obs, rewards[2], failed, truncated, info
 
@@ -97,6 +98,8 @@ class _GymBase(gymnasium.Env):
 
     def _check_running(self) -> None:
         core = self.core
+        if core.running(0):
+            return
         if not core.started[0]:
             raise ValueError("step() called before reset(); call reset() first.")
         if core.failed[0] or core.k[0] >= core.episode_steps[0]:  # core.done[0], without its arrays

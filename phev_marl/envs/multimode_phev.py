@@ -114,7 +114,8 @@ class MultiModePHEVEnv(ParallelEnv):
         self.state_space = obs_space  # the observation already is the global state
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
-        self._u = np.zeros((1, 2))
+        self._u = self.core._u  # the core's own commands: its compiled step's fast call
+        self._agent_specific = self.core.layout.agent_specific
 
     # -- PettingZoo API --------------------------------------------------------------------------
 
@@ -157,9 +158,8 @@ class MultiModePHEVEnv(ParallelEnv):
     def _mg2_observation(self, obs: np.ndarray) -> np.ndarray:
         """mg2's observation: mg1's (``obs``) with mg2's agent features, if any are observed."""
         obs2 = obs.copy()
-        layout = self.core.layout
-        if layout.agent_specific:
-            layout.agent_features(obs2[None], 1, self.core.prev_u)
+        if self._agent_specific:
+            self.core.layout.agent_features(obs2[None], 1, self.core.prev_u)
         return obs2
 
     def step(self, actions: dict[str, np.ndarray]):
@@ -179,13 +179,17 @@ class MultiModePHEVEnv(ParallelEnv):
         u[0, 0] = action_value(_AGENT_NAMES[0], actions["mg1"])
         u[0, 1] = action_value(_AGENT_NAMES[1], actions["mg2"])
         core.drive(u, _AGENT_NAMES, 2)  # checks, clips and counts both actions
-        self._rendering.update()
+        if self._rendering.frames is not None:
+            self._rendering.update()
         obs, info1, (r1, r2, _, r_local_mg2), failed, end = core.last_step(0)
-        info2 = dict(info1)
+        info2 = info1.copy()
         info2["r_local"] = r_local_mg2
         if failed or end:
             self.agents = []
-        return ({"mg1": obs, "mg2": self._mg2_observation(obs)}, {"mg1": r1, "mg2": r2},
+        obs2 = obs.copy()
+        if self._agent_specific:
+            core.layout.agent_features(obs2[None], 1, core.prev_u)
+        return ({"mg1": obs, "mg2": obs2}, {"mg1": r1, "mg2": r2},
                 {"mg1": failed, "mg2": failed}, {"mg1": end, "mg2": end}, {"mg1": info1, "mg2": info2})
 
     def episode_state(self) -> dict[str, Any]:
