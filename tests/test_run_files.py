@@ -487,3 +487,23 @@ def test_train_main_leaves_the_root_logger_as_it_found_it(tmp_path) -> None:
     assert not (tmp_path / "run").exists()
     assert root.handlers == before
     logging.getLogger("phev_marl.test").warning("a record after the rejected run")
+
+
+def test_keep_finished_keeps_this_configs_finished_run_and_no_other(tmp_path, capsys) -> None:
+    """``trainer.keep_finished=true`` (what ``phev-marl studies`` passes its jobs): a run dir holding
+    the same config's finished run is kept untouched; a finished run of another config is not kept
+    (naming the keys that differ) and the job is refused as any new run into a used run dir."""
+    run = tmp_path / "run"
+    assert train_main([*SMOKE, "trainer.episodes=1", f"hydra.run.dir={run}"]) == 0
+    files = [run / "metrics.json", run / "config.yaml", run / "checkpoints" / "last.pt"]
+    before = [p.stat().st_mtime_ns for p in files]
+    capsys.readouterr()
+    assert train_main([*SMOKE, "trainer.episodes=1", "trainer.keep_finished=true", "trainer.progress=false",
+                       f"hydra.run.dir={run}"]) == 0
+    assert "holds this config's finished run; kept, not trained again" in capsys.readouterr().out
+    assert [p.stat().st_mtime_ns for p in files] == before
+    assert train_main([*SMOKE, "trainer.episodes=1", "seed=1", "trainer.keep_finished=true",
+                       f"hydra.run.dir={run}"]) == 2
+    err = capsys.readouterr().err
+    assert "holds a finished run of another config (it differs in seed); not kept" in err
+    assert "already holds a run" in err and [p.stat().st_mtime_ns for p in files] == before

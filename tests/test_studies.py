@@ -89,3 +89,49 @@ def test_an_unwritable_out_is_refused(tmp_path, capsys) -> None:
     (tmp_path / "file").write_text("")
     assert studies_main([f"out={tmp_path / 'file'}"]) == 2
     assert "out=" in capsys.readouterr().err
+
+
+def _stopped_sweep(root: Path, study: str) -> Path:
+    """A study stopped in its second job: ``multirun.yaml`` sweeps two seeds, job 0 done, job 1 unfinished."""
+    sweep = root / study
+    for job, status in (("0", "done"), ("1", "running")):
+        (sweep / job).mkdir(parents=True)
+        (sweep / job / "metrics.json").write_text(json.dumps({"status": status}))
+    (sweep / "multirun.yaml").write_text("hydra:\n  overrides:\n    task:\n    - seed=0,1\n")
+    return sweep
+
+
+def test_a_stopped_study_goes_on_with_its_unfinished_jobs(tmp_path, capsys, monkeypatch) -> None:
+    """Its finished jobs stay for the trainer to keep (trainer.keep_finished=true); the unfinished ones'
+    run dirs move to stopped/ and train again. A multirun that stopped before its last job started is
+    not taken for finished either."""
+    sweep = _stopped_sweep(tmp_path, "ou_noise")
+    calls = []
+    monkeypatch.setattr("phev_marl.analysis.studies.subprocess.call", lambda cmd: calls.append(cmd) or 0)
+    assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 0
+    assert "1 unfinished job(s) moved to" in capsys.readouterr().out
+    assert sorted(p.name for p in sweep.iterdir()) == ["0", "multirun.yaml", "stopped"]
+    assert (sweep / "stopped" / "1" / "metrics.json").is_file()
+    assert len(calls) == 1 and "trainer.keep_finished=true" in calls[0]
+    (sweep / "1").mkdir()  # as if job 1 had been started and stopped again: set aside beside the first
+    (tmp_path / "ou_noise" / "1" / "metrics.json").write_text(json.dumps({"status": "interrupted"}))
+    assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 0
+    assert sorted(p.name for p in (sweep / "stopped").iterdir()) == ["1", "1-2"]
+    # job 1 never started: two jobs expected, one there
+    assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 0
+    assert "holds a finished multirun" not in capsys.readouterr().out and len(calls) == 3
+
+
+def test_a_stopped_study_whose_job_still_trains_is_left_alone(tmp_path, capsys, monkeypatch) -> None:
+    import os
+    import socket
+
+    from phev_marl.train.lock import LOCK_FILE, _proc_start
+
+    sweep = _stopped_sweep(tmp_path, "ou_noise")
+    owner = {"pid": os.getpid(), "host": socket.gethostname(), "proc_start": _proc_start(os.getpid())}
+    (sweep / "1" / LOCK_FILE).write_text(json.dumps(owner))
+    monkeypatch.setattr("phev_marl.analysis.studies.subprocess.call", lambda cmd: pytest.fail("trained"))
+    assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 1
+    assert "is being trained by another process" in capsys.readouterr().err
+    assert (sweep / "1" / "metrics.json").is_file() and not (sweep / "stopped").exists()

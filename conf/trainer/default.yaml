@@ -25,6 +25,7 @@ eval_initial_soc: null        # SoC at the start of each evaluation, 1; null = e
 checkpoint_every: 1           # checkpoint every k episodes (and at the end)
 save_replay_buffer: false     # also checkpoint the replay buffer so resume keeps it
 resume: false                 # continue from the checkpoint in hydra.run.dir
+keep_finished: false          # a run dir that holds this config's finished run is kept, not trained again (a stopped sweep goes on with its other jobs)
 num_threads: auto             # CPU threads (torch, numba, numpy BLAS): auto = 2, or 1 in a joblib/submitit_local job or on one core; an integer sets it
 progress: true                # tqdm progress bar
 convergence_window: 5         # moving-average window of the convergence criterion, episodes

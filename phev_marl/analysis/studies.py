@@ -8,7 +8,10 @@
 Each study is one ``phev-marl train`` multirun (a child process, so that each study's Hydra run is
 fresh) into ``<out>/<study>``, with the seed axis and the joblib launcher added; a study whose sweep
 dir already holds a finished multirun (``multirun.yaml`` and every job's ``metrics.json`` with
-status ``done``) is not trained again unless ``rerun=true``. Then ``phev-marl report`` writes the
+status ``done``) is not trained again unless ``rerun=true``. A stopped study goes on with its other
+jobs: its jobs run with ``trainer.keep_finished=true`` (a job whose run dir holds its finished run is
+kept), and the run dirs of its unfinished jobs are first moved to ``<out>/<study>/stopped/`` (kept, not
+deleted) so that they train again from their start. Then ``phev-marl report`` writes the
 tables, verdicts and figures of every trained study into ``report`` (default ``<out>/report``).
 The wall time of each study (kept from an earlier command for a kept study), their sum (``total``) and
 this command's (``this_command``) go to ``<out>/wall_times.json`` and are printed.
@@ -21,6 +24,7 @@ Example:
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -29,6 +33,8 @@ from pathlib import Path
 
 from phev_marl._cli_args import as_bool, as_int, as_list, keys, parse_overrides
 from phev_marl._io import atomic_write_bytes, check_output
+from phev_marl.analysis.sweep import expected_jobs
+from phev_marl.train.lock import lock_alive, read_owner
 
 __all__ = ["STUDIES", "study_command", "studies_main"]
 
@@ -51,21 +57,51 @@ def study_command(study: str, sweep_dir: Path, seeds: Sequence[int], n_jobs: int
     launcher = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={n_jobs}"] if n_jobs > 1 else []
     return [sys.executable, "-m", "phev_marl.cli", "train", *STUDIES[study],
             "seed=" + ",".join(str(s) for s in seeds), *launcher, "trainer.progress=false",
-            f"hydra.sweep.dir={sweep_dir}", *train_overrides]
+            "trainer.keep_finished=true", f"hydra.sweep.dir={sweep_dir}", *train_overrides]
+
+
+def _job_dirs(sweep_dir: Path) -> list[Path]:
+    return sorted((p for p in sweep_dir.iterdir() if p.is_dir() and p.name.isdigit()), key=lambda p: int(p.name))
+
+
+def _done(job: Path) -> bool:
+    try:
+        return json.loads((job / "metrics.json").read_text()).get("status") == "done"
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def _finished(sweep_dir: Path) -> bool:
+    """Every job of the multirun in ``sweep_dir`` (as many as its ``multirun.yaml`` sweeps) is done."""
     if not (sweep_dir / "multirun.yaml").is_file():
         return False
-    jobs = [p for p in sweep_dir.iterdir() if p.is_dir() and p.name.isdigit()]
-    for job in jobs:
-        try:
-            status = json.loads((job / "metrics.json").read_text()).get("status")
-        except (OSError, ValueError, AttributeError):
-            return False
-        if status != "done":
-            return False
-    return bool(jobs)
+    try:
+        expected = len(expected_jobs(sweep_dir / "multirun.yaml"))
+    except ValueError:
+        return False
+    jobs = _job_dirs(sweep_dir)
+    return bool(jobs) and len(jobs) >= expected and all(_done(job) for job in jobs)
+
+
+def _set_aside_unfinished(sweep_dir: Path) -> list[Path]:
+    """Move the run dirs of a stopped study's unfinished jobs to ``<sweep_dir>/stopped/`` (a job that
+    holds a live training's lock is an error: another command trains it)."""
+    moved = []
+    for job in _job_dirs(sweep_dir) if sweep_dir.is_dir() else []:
+        if _done(job):
+            continue
+        owner = read_owner(job)
+        if owner is not None and lock_alive(owner):
+            raise ValueError(f"{job} is being trained by another process ({owner.get('pid')}); wait for it or stop it")
+        target = sweep_dir / "stopped" / job.name
+        n = 1
+        while target.exists():
+            n += 1
+            target = sweep_dir / "stopped" / f"{job.name}-{n}"
+        target.parent.mkdir(exist_ok=True)
+        shutil.move(str(job), str(target))
+        moved.append(target)
+    return moved
 
 
 def _read_wall_times(path: Path) -> dict[str, float]:
@@ -116,6 +152,15 @@ def studies_main(argv: Sequence[str]) -> int:
         if not rerun and _finished(out / name):
             print(f"{name}: {out / name} holds a finished multirun; kept (rerun=true trains it again)", flush=True)
             continue
+        try:
+            moved = _set_aside_unfinished(out / name)
+        except (OSError, ValueError) as exc:
+            print(f"phev-marl studies: {name}: {exc}", file=sys.stderr)
+            failed.append(name)
+            continue
+        if moved:
+            print(f"{name}: a stopped study; {len(moved)} unfinished job(s) moved to {out / name / 'stopped'}, "
+                  "its finished jobs kept", flush=True)
         print(f"{name}: {' '.join(['phev-marl', *cmd[3:]])}", flush=True)
         t0 = time.perf_counter()
         rc = subprocess.call(cmd)

@@ -19,17 +19,19 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+import yaml
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
+from omegaconf import OmegaConf
 
 from phev_marl._cli_args import as_bool, as_float, default, keys, parse_overrides
 from phev_marl._io import RunFileError, atomic_write_bytes, check_output, os_error_line
 from phev_marl.train.checks import check_override_types
 from phev_marl.train.config import (ConfigError, TrainConfig, check_cycle_name, conf_search_path, register_configs,
-                                    validate)
+                                    to_container, validate)
 from phev_marl.train.config_help import register_help_resolver
 from phev_marl.train.lock import LOCK_FILE
-from phev_marl.train.rundir import REJECTED_FILE, check_run_dir, run_files, start_problem
+from phev_marl.train.rundir import REJECTED_FILE, check_run_dir, kept_run, run_files, start_problem
 
 __all__ = ["conf_search_path", "evaluate_main", "train_main", "EXIT_BAD_CONFIG"]  # conf_search_path: re-exported
 
@@ -57,6 +59,15 @@ def _task(cfg: Any) -> None:
         print(f"phev-marl train: invalid config: {exc}", file=sys.stderr)
         raise _Exit(EXIT_BAD_CONFIG) from None
 
+    if cfg.trainer.keep_finished:
+        kept, differs = kept_run(run_dir, yaml.safe_load(OmegaConf.to_yaml(OmegaConf.create(to_container(cfg)))))
+        if kept:
+            print(f"phev-marl train: {run_dir} holds this config's finished run; kept, not trained again "
+                  "(trainer.keep_finished=true)")
+            return
+        if differs:
+            print(f"phev-marl train: {run_dir} holds a finished run of another config (it differs in "
+                  f"{', '.join(differs[:6])}{', ...' if len(differs) > 6 else ''}); not kept", file=sys.stderr)
     # Told before torch loads; a sweep's job hears it from the trainer (and fails alone), and a locked run
     # dir hears of its owner first.
     locked = (run_dir / LOCK_FILE).exists()

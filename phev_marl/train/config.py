@@ -250,6 +250,7 @@ class TrainerConfig:
     checkpoint_every: int = checked(Integer(low=1))  # save a checkpoint every k episodes (and at the end)
     save_replay_buffer: bool = MISSING  # also save the replay buffer (large) so resume keeps it
     resume: bool = MISSING  # continue from the checkpoint in the run dir (hydra.run.dir=<old run>)
+    keep_finished: bool = MISSING  # a run dir holding this config's finished run is kept, not trained again
     # CPU threads of torch, numba and numpy's BLAS: an integer >= 1, or auto (2, or 1 in a joblib/submitit_local job or on one core)
     num_threads: Any = checked(Threads())
     progress: bool = MISSING  # tqdm progress bar

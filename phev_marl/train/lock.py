@@ -36,7 +36,7 @@ except ImportError:  # pragma: no cover - not POSIX: a stale lock is taken over 
 
 from phev_marl._signals import deferred
 
-__all__ = ["LOCK_FILE", "RunDirLocked", "RunLock", "StaleLockWarning", "read_owner"]
+__all__ = ["LOCK_FILE", "RunDirLocked", "RunLock", "StaleLockWarning", "lock_alive", "read_owner"]
 
 LOCK_FILE = ".lock"
 """The lock file of a run directory being trained."""
@@ -86,6 +86,19 @@ def read_owner(run_dir: str | Path) -> dict[str, Any] | None:
     except ValueError:
         return {}
     return owner if isinstance(owner, dict) else {}
+
+
+def lock_alive(owner: dict[str, Any]) -> bool:
+    """Whether the owner a lock file records (:func:`read_owner`) may still be training: True on another
+    host or without a pid (it cannot be checked from here), else whether its process runs (the same pid
+    with the recorded start time, where ``/proc`` gives it)."""
+    if owner.get("host") != socket.gethostname() or not isinstance(owner.get("pid"), int):
+        return True
+    pid = owner["pid"]
+    if not _alive(pid):
+        return False
+    started, now = owner.get("proc_start"), _proc_start(pid)
+    return started is None or now is None or started == now  # else the pid runs another process
 
 
 def _describe(owner: dict[str, Any]) -> str:
@@ -200,16 +213,9 @@ class RunLock:
         return True
 
     def _is_stale(self, owner: dict[str, Any]) -> bool:
-        if owner.get("host") != socket.gethostname() or not isinstance(owner.get("pid"), int):
-            return False  # cannot be checked from here
-        pid = owner["pid"]
-        if pid == os.getpid():
+        if owner.get("pid") == os.getpid() and owner.get("host") == socket.gethostname():
             return self._key not in _HELD  # this process holds it, or a dead one with the same pid left it
-        if not _alive(pid):
-            return True
-        started = owner.get("proc_start")
-        now = _proc_start(pid)
-        return started is not None and now is not None and started != now  # the pid runs another process
+        return not lock_alive(owner)
 
     def _take_over(self, owner: dict[str, Any]) -> None:
         """Delete the stale lock, under an exclusive ``flock`` of its file that every taker holds, and only

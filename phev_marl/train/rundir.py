@@ -32,7 +32,7 @@ from phev_marl.train.lock import LOCK_FILE
 __all__ = ["CHECKPOINT_DIR", "CHECKPOINT_NAME", "CONFIG_FILE", "METRICS_FILE", "REJECTED_FILE", "RunInfo",
            "check_run_dir",
            "checkpoint_path",
-           "load_yaml", "read_run", "run_files", "run_status"]
+           "kept_run", "load_yaml", "read_run", "run_files", "run_status"]
 
 CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
@@ -43,6 +43,9 @@ TB_DIR = "tb"
 RUN_FILES: tuple[str, ...] = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_DIR, LOCK_FILE, HYDRA_DIR, TB_DIR)
 """A run directory's own files and folders: only ``phev-marl train`` writes them; every other
 sub-command refuses an ``out=`` that is or lies inside one (:func:`run_files`)."""
+KEEP_IGNORED: tuple[str, ...] = ("trainer.keep_finished", "trainer.progress")
+"""Config keys that may differ between a finished run and the job that keeps it (:func:`kept_run`):
+they change neither the training nor its results."""
 REJECTED_FILE = "rejected.json"
 """A sweep dir's list of jobs whose config was rejected before any work (no run dir is left):
 ``[{"job": int, "overrides": [str], "error": str}, ...]``, written by ``phev-marl train -m``."""
@@ -194,6 +197,30 @@ def read_run(run_dir: str | Path) -> RunInfo:
         info.episodes = int(episodes or 0)
     info.status, info.reason = run_status(info.metrics, info.episodes_target)
     return info
+
+
+def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(d, dict):
+        return {prefix.rstrip("."): d}
+    out: dict[str, Any] = {}
+    for key, value in d.items():
+        out.update(_leaves(value, f"{prefix}{key}."))
+    return out
+
+
+def kept_run(run_dir: str | Path, config: dict[str, Any]) -> tuple[bool, list[str]]:
+    """Whether ``run_dir`` holds a finished run (``metrics.json`` ``"status": "done"`` with all its
+    episodes) of ``config`` (the resolved config as ``config.yaml`` holds it), which
+    ``trainer.keep_finished=true`` keeps instead of training again; and, for a finished run of
+    another config, the keys in which the two differ (:data:`KEEP_IGNORED` aside).
+    """
+    info = read_run(run_dir)
+    if info.status != "ok" or info.metrics.get("status") != "done" or not (Path(run_dir) / CONFIG_FILE).is_file():
+        return False, []
+    ours, theirs = _leaves(config), _leaves(info.config)
+    differs = sorted(k for k in set(ours) | set(theirs)
+                     if k not in KEEP_IGNORED and ours.get(k, "<absent>") != theirs.get(k, "<absent>"))
+    return not differs, differs
 
 
 def check_run_dir(run_dir: str | Path, *, system: str | None = None, allow_unfinished: bool = False,
