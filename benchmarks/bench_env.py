@@ -15,7 +15,10 @@ drawn beforehand (the env's cost, not the sampler's), resetting at every end of 
 * TorchRL ``PettingZooWrapper`` (``ALL_IN_ONE_GROUP``) ``rollout`` steps per second, if torchrl is installed.
 
 Every row's median and the load average (``/proc/loadavg``) at the start are printed: figures taken
-beside other work are not the env's speed.
+beside other work are not the env's speed. ``--clock cpu`` times by the process's CPU time
+(``time.process_time``, all its threads) instead of the wall clock: steps per CPU-second, which a
+competing load changes much less than the wall-clock rate (a multi-threaded path reads lower than its
+wall-clock rate on an idle machine).
 """
 
 from __future__ import annotations
@@ -31,13 +34,16 @@ from phev_marl.envs import MultiModePHEVJointEnv, MultiModePHEVSingleEnv, multim
 from phev_marl.sim import Simulator, StepOutput
 
 
+_CLOCK = time.perf_counter  # --clock cpu: time.process_time
+
+
 def _median_rate(run, steps: int, repeats: int) -> float:
     run(min(steps, 2000))  # warm-up (numba dispatch, caches)
     rates = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = _CLOCK()
         run(steps)
-        rates.append(steps / (time.perf_counter() - t0))
+        rates.append(steps / (_CLOCK() - t0))
     return statistics.median(rates)
 
 
@@ -151,7 +157,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--torchrl-steps", type=int, default=2000)
     parser.add_argument("--batch", type=int, default=1024, help="vehicles of the batched views' rows")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="wall: time.perf_counter; cpu: the process's CPU time (time.process_time)")
     args = parser.parse_args()
+    global _CLOCK
+    _CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
     with open("/proc/loadavg") as f:
         load = f.read().split()[0]
     import gymnasium as gym
@@ -174,7 +184,8 @@ def main() -> None:
     torchrl_rate = bench_torchrl(args.torchrl_steps, args.repeats)
     rows.append(("TorchRL PettingZooWrapper rollout (ALL_IN_ONE_GROUP)",
                  float("nan") if torchrl_rate is None else torchrl_rate))
-    print(f"median of {args.repeats} runs; {args.steps} env steps ({args.torchrl_steps} for TorchRL, "
+    unit = "steps per CPU-second" if args.clock == "cpu" else "steps/s"
+    print(f"{unit}, median of {args.repeats} runs; {args.steps} env steps ({args.torchrl_steps} for TorchRL, "
           f"{50 * args.steps} vehicle-steps batched); load average {load} at the start")
     for name, rate in rows:
         text = "not installed" if rate != rate else f"{rate:10.0f} steps/s  ({1e6 / rate:7.2f} us/step)"

@@ -113,10 +113,12 @@ def test_a_stopped_study_goes_on_with_its_unfinished_jobs(tmp_path, capsys, monk
     assert sorted(p.name for p in sweep.iterdir()) == ["0", "multirun.yaml", "stopped"]
     assert (sweep / "stopped" / "1" / "metrics.json").is_file()
     assert len(calls) == 1 and "trainer.keep_finished=true" in calls[0]
+    first = json.loads((tmp_path / "wall_times.json").read_text())["ou_noise"]
     (sweep / "1").mkdir()  # as if job 1 had been started and stopped again: set aside beside the first
     (tmp_path / "ou_noise" / "1" / "metrics.json").write_text(json.dumps({"status": "interrupted"}))
     assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 0
     assert sorted(p.name for p in (sweep / "stopped").iterdir()) == ["1", "1-2"]
+    assert json.loads((tmp_path / "wall_times.json").read_text())["ou_noise"] >= first  # the time adds up
     # job 1 never started: two jobs expected, one there
     assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 0
     assert "holds a finished multirun" not in capsys.readouterr().out and len(calls) == 3
@@ -135,3 +137,14 @@ def test_a_stopped_study_whose_job_still_trains_is_left_alone(tmp_path, capsys, 
     assert studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"]) == 1
     assert "is being trained by another process" in capsys.readouterr().err
     assert (sweep / "1" / "metrics.json").is_file() and not (sweep / "stopped").exists()
+
+
+def test_a_stopped_command_keeps_the_wall_time_it_measured(tmp_path, monkeypatch) -> None:
+    def stopped(cmd):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("phev_marl.analysis.studies.subprocess.call", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        studies_main(["studies=ou_noise", f"out={tmp_path}", "report=false"])
+    wall = json.loads((tmp_path / "wall_times.json").read_text())
+    assert set(wall) == {"ou_noise", "total", "this_command"} and wall["ou_noise"] >= 0.0

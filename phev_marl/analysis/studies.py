@@ -13,8 +13,9 @@ jobs: its jobs run with ``trainer.keep_finished=true`` (a job whose run dir hold
 kept), and the run dirs of its unfinished jobs are first moved to ``<out>/<study>/stopped/`` (kept, not
 deleted) so that they train again from their start. Then ``phev-marl report`` writes the
 tables, verdicts and figures of every trained study into ``report`` (default ``<out>/report``).
-The wall time of each study (kept from an earlier command for a kept study), their sum (``total``) and
-this command's (``this_command``) go to ``<out>/wall_times.json`` and are printed.
+The wall time of each study (kept from an earlier command for a kept study; a continued study adds
+this command's time to what the earlier ones recorded), their sum (``total``) and this command's
+(``this_command``) go to ``<out>/wall_times.json`` after every study and are printed.
 
 Example:
     >>> studies_main(["dry_run=true", "studies=systems"])  # doctest: +SKIP
@@ -113,6 +114,14 @@ def _read_wall_times(path: Path) -> dict[str, float]:
         if isinstance(data, dict) else {}
 
 
+def _save_wall_times(out: Path, wall: dict[str, float], start: float) -> None:
+    """``<out>/wall_times.json``: each study's wall time, their sum and this command's so far (written
+    after every study, so that a stopped command keeps what it measured)."""
+    wall["this_command"] = round(time.perf_counter() - start, 1)
+    wall["total"] = round(float(sum(v for k, v in wall.items() if k in STUDIES)), 1)
+    atomic_write_bytes(out / "wall_times.json", (json.dumps(wall, indent=2) + "\n").encode())
+
+
 def studies_main(argv: Sequence[str]) -> int:
     """Run ``phev-marl studies key=value ...``; return the exit code (0: every study trained and
     reported; 1: a study's multirun failed, the others still ran; 2: a bad argument)."""
@@ -162,17 +171,20 @@ def studies_main(argv: Sequence[str]) -> int:
             print(f"{name}: a stopped study; {len(moved)} unfinished job(s) moved to {out / name / 'stopped'}, "
                   "its finished jobs kept", flush=True)
         print(f"{name}: {' '.join(['phev-marl', *cmd[3:]])}", flush=True)
+        # A continued study's time adds to what its earlier commands recorded (a stopped one records its part).
+        before = wall.get(name, 0.0) if any(_done(job) for job in _job_dirs(out / name)) else 0.0
         t0 = time.perf_counter()
-        rc = subprocess.call(cmd)
-        wall[name] = round(time.perf_counter() - t0, 1)
+        try:
+            rc = subprocess.call(cmd)
+        finally:
+            wall[name] = round(before + time.perf_counter() - t0, 1)
+            _save_wall_times(out, wall, start)
         print(f"{name}: exit {rc}, {wall[name]:.0f} s", flush=True)
         if rc:
             failed.append(name)
             if rc in (130, 143):  # the user stopped it: stop here too
                 return rc
-    wall["this_command"] = round(time.perf_counter() - start, 1)
-    wall["total"] = round(float(sum(v for k, v in wall.items() if k in STUDIES)), 1)
-    atomic_write_bytes(out / "wall_times.json", (json.dumps(wall, indent=2) + "\n").encode())
+    _save_wall_times(out, wall, start)
     print(f"wall times [s]: {json.dumps(wall)} ({out / 'wall_times.json'})", flush=True)
     if report:
         done = [str(out / n) for n in names if _finished(out / n)]
