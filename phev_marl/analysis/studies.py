@@ -62,6 +62,8 @@ def study_command(study: str, sweep_dir: Path, seeds: Sequence[int], n_jobs: int
 
 
 def _job_dirs(sweep_dir: Path) -> list[Path]:
+    if not sweep_dir.is_dir():
+        return []
     return sorted((p for p in sweep_dir.iterdir() if p.is_dir() and p.name.isdigit()), key=lambda p: int(p.name))
 
 
@@ -88,7 +90,7 @@ def _set_aside_unfinished(sweep_dir: Path) -> list[Path]:
     """Move the run dirs of a stopped study's unfinished jobs to ``<sweep_dir>/stopped/`` (a job that
     holds a live training's lock is an error: another command trains it)."""
     moved = []
-    for job in _job_dirs(sweep_dir) if sweep_dir.is_dir() else []:
+    for job in _job_dirs(sweep_dir):
         if _done(job):
             continue
         owner = read_owner(job)
