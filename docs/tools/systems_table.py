@@ -2,6 +2,7 @@
 
     python docs/tools/systems_table.py out=docs/figures/systems baselines=docs/figures/table8/compare.csv \
         "multi-agent IDDPG=RUN,RUN,..." "multi-agent MADDPG=RUN,..." "single-agent=RUN,..." "joint=RUN,..."
+    python docs/tools/systems_table.py out=... baselines=... cycles=nedc,artemis_urban,hwfet,us06 socs=0.28 "IDDPG=RUN,..."
 
 Each ``label=run_dir,...`` argument is one system with one finished ``phev-marl train`` run per seed.
 Every run's kept (best-validated) policy drives the learning cycle (fixed order), UDDS and WLTC from SoC
@@ -11,7 +12,9 @@ same function as ``phev-marl compare``). ``baselines=`` is a ``compare.csv`` wit
 ECMS, adaptive-ECMS and DP rows of the same cases. Writes ``<out>/systems_runs.csv`` (one row per
 run and case), ``<out>/systems.md`` (per system and case: mean [95 % t-interval], median and worst
 seed of the gap, SoC error, how many seeds are charge-sustaining and beat rule-based) and prints
-the verdicts on the paper's claims (Welch intervals of the difference of the mean gaps).
+the verdicts on the paper's claims (Welch intervals of the difference of the mean gaps). ``cycles=`` and
+``socs=`` replace the nine cases by every cycle (shipped names, ``learning_fixed``) from every SoC; the
+verdicts are taken on each cycle but the learning cycle, from SoC 0.28 (or the first SoC given).
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from phev_marl.sim import simulate
 from phev_marl.sim.metrics import gap_to_optimum_pct
 from phev_marl.train.policy import load_controller
 
-CASES = [(c, s) for c in ("learning_fixed", "udds", "wltc") for s in (0.25, 0.28, 0.30)]
+CYCLES, SOCS = ("learning_fixed", "udds", "wltc"), (0.25, 0.28, 0.30)
+CASES = [(c, s) for c in CYCLES for s in SOCS]  # Table 8's nine; main() replaces them with cycles= and socs=
 CS_LIMIT_PCT = 5.0  # SoC error (eq. 28) that still counts as charge-sustaining
 
 
@@ -60,15 +64,23 @@ def main(argv: list[str]) -> int:
     out = Path("systems")
     baselines: dict[tuple[str, float, str], dict] = {}
     systems: dict[str, list[str]] = {}
+    chosen_cycles, chosen_socs = CYCLES, SOCS
     for arg in argv:
         key, value = arg.split("=", 1)
         if key == "out":
             out = Path(value)
+        elif key == "cycles":
+            chosen_cycles = tuple(c for c in value.split(",") if c)
+        elif key == "socs":
+            chosen_socs = tuple(float(x) for x in value.split(",") if x)
         elif key == "baselines":
             for r in csv.DictReader(open(value)):
                 baselines[(r["cycle"], round(float(r["initial_soc"]), 6), r["method"])] = r
         else:
             systems[key] = [d for d in value.split(",") if d]
+    CASES[:] = [(c, x) for c in chosen_cycles for x in chosen_socs]
+    verdict_soc = 0.28 if 0.28 in chosen_socs else chosen_socs[0]
+    verdict_cycles = [_cycle_name(c) for c in chosen_cycles if c != "learning_fixed"]
     out.mkdir(parents=True, exist_ok=True)
     dp_cache: dict = {}
     rows: list[dict] = []
@@ -107,21 +119,23 @@ def main(argv: list[str]) -> int:
             beat = "-" if rule is None else str(sum(g < float(rule["gap_to_dp_same_soc_pct"]) for g in gaps))
             md.append(f"| {name} | {soc0:.2f} | {label} | {format_ci(mean_ci(gaps), 1)} | {statistics.median(gaps):.1f} | "
                       f"{max(gaps):.1f} | {max(errs):.1f} | {cs}/{len(errs)} | {beat}/{len(gaps)} |")
-    md += ["", "## Verdicts (UDDS and WLTC from SoC 0.28, same-SoC gap to DP; Welch 95 % interval)", ""]
+    md += ["", f"## Verdicts ({', '.join(verdict_cycles)} from SoC {verdict_soc:.2f}, same-SoC gap to DP; "
+           "Welch 95 % interval)", ""]
     labels = list(systems)
-    for cyc in ("udds", "wltc"):
+    for cyc in verdict_cycles:
         for i, a in enumerate(labels):
             for b in labels[i + 1:]:
-                v = verdict_compare(cell(a, cyc, 0.28, "gap_to_dp_same_soc_pct"), cell(b, cyc, 0.28, "gap_to_dp_same_soc_pct"),
+                v = verdict_compare(cell(a, cyc, verdict_soc, "gap_to_dp_same_soc_pct"),
+                                    cell(b, cyc, verdict_soc, "gap_to_dp_same_soc_pct"),
                                     name_a=a, name_b=b, higher_is_better=False, what=f"the same-SoC gap on {cyc}")
                 md.append(f"- {v.text}")
-        for method in ("rule", "ecms"):
-            base = baselines.get((cyc, 0.28, method))
+        for method in ("rule", "ecms", "aecms"):
+            base = baselines.get((cyc, verdict_soc, method))
             if base is None:
                 continue
             ref = float(base["gap_to_dp_same_soc_pct"])
             for a in labels:
-                ci = mean_ci(cell(a, cyc, 0.28, "gap_to_dp_same_soc_pct"))
+                ci = mean_ci(cell(a, cyc, verdict_soc, "gap_to_dp_same_soc_pct"))
                 verdict = ("holds" if ci.high < ref else "does not hold" if ci.low > ref else "not distinguishable")
                 md.append(f"- {a} beats {method} ({ref:.1f} %) on {cyc}: {verdict} (mean {ci.mean:.1f} % "
                           f"[{ci.low:.1f}, {ci.high:.1f}])")
