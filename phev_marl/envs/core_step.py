@@ -107,7 +107,7 @@ info_from_row = _info_reader()
 def bound_overload(dispatcher, args):
     """``dispatcher``'s compiled overload for the numba types of ``args`` (compiled, or loaded from the
     cache, now), callable without the dispatcher's per-call type resolution: for an N = 1 view's step,
-    whose fifteen arguments cost about 0.6 us of resolution against about 1.3 us of work. It must only
+    the resolution of its fifteen arguments was 0.4-0.7 us of a 2.5-3 us call. It must only
     be called with arguments of exactly those types (the core's own arrays); where numba's compiled
     overloads do not expose their entry point, the dispatcher itself is returned.
     """

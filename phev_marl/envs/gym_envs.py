@@ -79,8 +79,7 @@ class _GymBase(gymnasium.Env):
         """Drive one step with ``u`` (1, 2), whose first ``len(names)`` columns are the actions as given."""
         core = self.core
         core.drive(u, names, len(names))  # checks, clips and counts the actions
-        if self._rendering.frames is not None:
-            self._rendering.update()
+        self._rendering.update()
         obs, info, rewards, failed, truncated = core.last_step(0)
         return obs, rewards[2], failed, truncated, info
 

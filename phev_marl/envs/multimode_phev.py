@@ -179,17 +179,13 @@ class MultiModePHEVEnv(ParallelEnv):
         u[0, 0] = action_value(_AGENT_NAMES[0], actions["mg1"])
         u[0, 1] = action_value(_AGENT_NAMES[1], actions["mg2"])
         core.drive(u, _AGENT_NAMES, 2)  # checks, clips and counts both actions
-        if self._rendering.frames is not None:
-            self._rendering.update()
+        self._rendering.update()
         obs, info1, (r1, r2, _, r_local_mg2), failed, end = core.last_step(0)
         info2 = info1.copy()
         info2["r_local"] = r_local_mg2
         if failed or end:
             self.agents = []
-        obs2 = obs.copy()
-        if self._agent_specific:
-            core.layout.agent_features(obs2[None], 1, core.prev_u)
-        return ({"mg1": obs, "mg2": obs2}, {"mg1": r1, "mg2": r2},
+        return ({"mg1": obs, "mg2": self._mg2_observation(obs)}, {"mg1": r1, "mg2": r2},
                 {"mg1": failed, "mg2": failed}, {"mg1": end, "mg2": end}, {"mg1": info1, "mg2": info2})
 
     def episode_state(self) -> dict[str, Any]:
